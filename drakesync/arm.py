@@ -1,0 +1,101 @@
+"""The arms: the shipped model file and adding one arm to a builder.
+
+Each robot is its own continuous `MultibodyPlant` (time_step 0) named
+`robotK.plant`, its root link welded to the world at its base position.  The
+controller's own model of the arm is a second, free-standing plant with its
+masses scaled (`controller_model.mass_scale`), used by `InverseDynamics`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from pydrake.math import RigidTransform
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+from pydrake.systems.framework import Context, DiagramBuilder
+
+from drakesync.network import system_name
+from drakesync.scenario import Scenario, ScenarioError, model_path
+
+DEFAULT_MODEL = Path(__file__).parent / "models" / "planar_2link.urdf"
+
+# Bases are spaced along +y so that the arms (moving in x-z planes) stand
+# side by side in a picture; this does not change the dynamics.
+BASE_SPACING_M = 1.0
+
+
+def arm_model_file(scenario: Scenario, robot_index: int) -> Path:
+    """The model file of a robot (the shipped arm unless the scenario names
+    one)."""
+    return model_path(scenario, robot_index) or DEFAULT_MODEL
+
+
+def _parse_arm(plant: MultibodyPlant, model_file: Path, *, base_position, where: str):
+    try:
+        (instance,) = Parser(plant).AddModels(str(model_file))
+    except Exception as e:  # Drake parse errors are RuntimeError / ValueError
+        message = " ".join(str(e).split())[:300]
+        raise ScenarioError(f"{where}: cannot load model '{model_file}': {message}") from None
+    root = plant.get_body(plant.GetBodyIndices(instance)[0])
+    plant.WeldFrames(plant.world_frame(), root.body_frame(), RigidTransform(np.asarray(base_position, float)))
+    plant.Finalize()
+    return instance
+
+
+def _check_joints(plant: MultibodyPlant, n_joints: int, *, where: str, model_file: Path):
+    counts = (plant.num_positions(), plant.num_velocities(), plant.num_actuators())
+    if counts != (n_joints, n_joints, n_joints):
+        raise ScenarioError(
+            f"{where}: model '{model_file.name}' has {counts[0]} positions,"
+            f" {counts[1]} velocities and {counts[2]} actuators; the scenario's"
+            f" q0 needs {n_joints} actuated joints")
+
+
+def base_position(robot_index: int) -> np.ndarray:
+    """Where robot i's base stands (m)."""
+    return np.array([0.0, BASE_SPACING_M * robot_index, 0.0])
+
+
+def add_arm(
+    builder: DiagramBuilder, *, scenario: Scenario, robot_index: int, scene_graph=None
+) -> MultibodyPlant:
+    """Adds robot i's plant `robotK.plant` to `builder` (registered with
+    `scene_graph` when one is given, for visualisation).
+
+    Ports used by the network: `state` output (2n: q, v), `actuation` input
+    (n, N·m), `applied_generalized_force` input (n, external torque).
+    """
+    model_file = arm_model_file(scenario, robot_index)
+    where = f"robots[{robot_index}].model"
+    plant = builder.AddSystem(MultibodyPlant(time_step=0.0))
+    plant.set_name(system_name(robot_index, "plant"))
+    if scene_graph is not None:
+        plant.RegisterAsSourceForSceneGraph(scene_graph)
+    _parse_arm(plant, model_file, base_position=base_position(robot_index), where=where)
+    _check_joints(plant, scenario.n_joints, where=where, model_file=model_file)
+    if scene_graph is not None:
+        builder.Connect(plant.get_geometry_pose_output_port(),
+                        scene_graph.get_source_pose_port(plant.get_source_id()))
+    return plant
+
+
+def make_controller_model(
+    *, scenario: Scenario, robot_index: int
+) -> tuple[MultibodyPlant, Context]:
+    """The controller's model of robot i's arm: a finalized plant (not part of
+    any Diagram) and a context whose masses are scaled by
+    `controller_model.mass_scale`."""
+    model_file = arm_model_file(scenario, robot_index)
+    where = f"robots[{robot_index}].model"
+    plant = MultibodyPlant(time_step=0.0)
+    _parse_arm(plant, model_file, base_position=np.zeros(3), where=where)
+    _check_joints(plant, scenario.n_joints, where=where, model_file=model_file)
+    context = plant.CreateDefaultContext()
+    scale = scenario.controller_model.mass_scale
+    if scale != 1.0:
+        for index in range(1, plant.num_bodies()):
+            body = plant.get_body(index)
+            body.SetMass(context, scale * body.default_mass())
+    return plant, context

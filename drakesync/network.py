@@ -1,0 +1,176 @@
+"""Graph maths of the robot network, and every name a user sees.
+
+`Network.from_scenario(scenario)` turns a validated `Scenario` into arrays:
+weights K and β (N×N), the weighted Laplacian Kc (15), the gains as (N, n)
+arrays, the directed links j -> i with their delay in whole communication
+periods, and the initial messages m_i = [q_i0, e2_i0] that fill every delay
+line (SPEC.md: constant initial history).
+
+Indices are 0-based in code; every name a user sees is 1-based
+(`robot1`, `link 2->1`) and is made here, in one place.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+
+from drakesync.scenario import Scenario, gain_matrix
+
+
+def robot_name(i: int) -> str:
+    """`robot1` for index 0."""
+    return f"robot{i + 1}"
+
+
+def system_name(i: int, part: str) -> str:
+    """The name of robot i's subsystem `part`, e.g. `robot2.controller`."""
+    return f"{robot_name(i)}.{part}"
+
+
+def link_name(sender: int, receiver: int) -> str:
+    """`link 2->1` carries robot 2's message (index 1) to robot 1 (index 0)."""
+    return f"link {sender + 1}->{receiver + 1}"
+
+
+def own_history_name(i: int, steps: int, *, only: bool) -> str:
+    """The delay line of robot i's own message (`paper` model): plain
+    `robot1.own_history` when the robot has one delay length, else with its
+    length in periods."""
+    return system_name(i, "own_history" if only else f"own_history {steps}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Link:
+    """A directed link: robot `sender`'s message reaches robot `receiver`
+    `steps` communication periods late (`delay` = steps·h seconds)."""
+
+    sender: int
+    receiver: int
+    steps: int
+    delay: float
+
+    @property
+    def name(self) -> str:
+        return link_name(self.sender, self.receiver)
+
+
+def laplacian(weights: np.ndarray) -> np.ndarray:
+    """Kc = diag(Σ_j K_ij) − K  (15)."""
+    return np.diag(weights.sum(axis=1)) - weights
+
+
+def e2_of(beta: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """e2_i = Σ_j β_ij (q_i − q_j) (5) for positions q of shape (N, n);
+    returns (N, n)."""
+    return laplacian(beta) @ q
+
+
+def components(weights: np.ndarray) -> list[list[int]]:
+    """Connected components of the graph (lists of robot indices)."""
+    n = len(weights)
+    seen, result = set(), []
+    for start in range(n):
+        if start in seen:
+            continue
+        stack, comp = [start], []
+        seen.add(start)
+        while stack:
+            i = stack.pop()
+            comp.append(i)
+            for j in np.flatnonzero(weights[i]):
+                if j not in seen:
+                    seen.add(int(j))
+                    stack.append(int(j))
+        result.append(sorted(comp))
+    return result
+
+
+@dataclasses.dataclass
+class Network:
+    """A scenario's network as arrays (shapes in the field comments)."""
+
+    n_robots: int
+    n_joints: int
+    K: np.ndarray          # (N, N) coupling weights of (7)
+    beta: np.ndarray       # (N, N) weights of e2 (5)
+    Kc: np.ndarray         # (N, N) weighted Laplacian of K (15)
+    kp: np.ndarray         # (N, n)
+    kd: np.ndarray         # (N, n)
+    lam: np.ndarray        # (N, n) Λ
+    q0: np.ndarray         # (N, n) initial joints, rad
+    v0: np.ndarray         # (N, n) initial velocities, rad/s
+    period: float          # h, s
+    model: str             # 'paper' or 'local'
+    links: list[Link]      # every directed link, sorted by (receiver, sender)
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario) -> "Network":
+        n_robots, n_joints = scenario.n_robots, scenario.n_joints
+        K = np.asarray(scenario.network.weights, dtype=float)
+        beta = K if scenario.network.beta is None else np.asarray(scenario.network.beta, dtype=float)
+        comm = scenario.communication
+        delays = np.full((n_robots, n_robots), float(comm.delay))
+        if comm.link_delays is not None:
+            delays = np.asarray(comm.link_delays, dtype=float)
+        links = []
+        for receiver in range(n_robots):
+            for sender in range(n_robots):
+                if sender != receiver and (K[receiver, sender] > 0 or beta[receiver, sender] > 0):
+                    steps = int(round(delays[sender, receiver] / comm.period))
+                    links.append(Link(sender, receiver, steps, steps * comm.period))
+        q0 = np.array([r.q0 for r in scenario.robots], dtype=float)
+        v0 = np.array([r.v0 if r.v0 is not None else [0.0] * n_joints for r in scenario.robots])
+        gains = scenario.gains
+        return cls(
+            n_robots=n_robots,
+            n_joints=n_joints,
+            K=K,
+            beta=beta,
+            Kc=laplacian(K),
+            kp=gain_matrix(gains.kp, n_robots, n_joints),
+            kd=gain_matrix(gains.kd, n_robots, n_joints),
+            lam=gain_matrix(gains.lam, n_robots, n_joints),
+            q0=q0,
+            v0=v0,
+            period=float(comm.period),
+            model=comm.model,
+            links=links,
+        )
+
+    @property
+    def direct(self) -> bool:
+        """True when every link has zero delay: direct wires, no sampling,
+        the delay-free controller (7)."""
+        return all(link.steps == 0 for link in self.links)
+
+    def incoming(self, i: int) -> list[Link]:
+        """Links into robot i, by sender."""
+        return [link for link in self.links if link.receiver == i]
+
+    def neighbors(self, i: int) -> list[int]:
+        """Senders of robot i's incoming links, ascending."""
+        return [link.sender for link in self.incoming(i)]
+
+    def own_history_steps(self, i: int) -> list[int]:
+        """Distinct delay lengths (periods) of robot i's incoming links,
+        ascending: the own-history lines of the `paper` model.  The last one
+        is τ̄_i = max_j τ_ij of (29)."""
+        steps = sorted({link.steps for link in self.incoming(i)})
+        return steps if steps else [0]
+
+    def initial_messages(self) -> np.ndarray:
+        """(N, 2n): m_i = [q_i0, e2_i0], what every robot sent before t = 0
+        while resting at its initial joints."""
+        return np.hstack([self.q0, e2_of(self.beta, self.q0)])
+
+    def warn_if_disconnected(self) -> list[list[int]]:
+        comps = components(self.K + self.beta)
+        if len(comps) > 1:
+            names = "; ".join(", ".join(robot_name(i) for i in c) for c in comps)
+            warnings.warn(
+                f"the network graph is disconnected ({names}): robots in"
+                " different components cannot synchronise", stacklevel=2)
+        return comps

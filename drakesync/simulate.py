@@ -1,0 +1,265 @@
+"""Running a scenario: `simulate(scenario) -> Result`, metrics, result files.
+
+A run builds the Diagram once, advances Drake's `Simulator` to
+`simulation.duration` and reads the `VectorLogSink`s.  A monitor stops the
+run at once when a joint passes 1e3 rad or a state is not finite
+(`status: diverged`, with the time).  `write_result` writes `result.npz` and
+`metrics.json` under temporary names and renames them, so a result file is
+either complete or absent.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+from pydrake.systems.framework import EventStatus
+
+from drakesync.diagram import NetworkDiagram, build_network
+from drakesync.scenario import Scenario, ScenarioError, scenario_to_dict
+
+DIVERGENCE_RAD = 1e3      # a joint beyond this (or NaN) means diverged
+CONVERGED_RAD = 1e-3      # both final errors below: converged
+SETTLED_RAD = 0.01        # settling time: both errors stay below this
+FINAL_WINDOW_S = 1.0      # final errors: max over the last second
+
+
+@dataclasses.dataclass
+class Result:
+    """A run's samples (arrays are (time, robot, joint)) and metrics.
+
+    t (T,) s; q (T, N, n) rad; v (T, N, n) rad/s; e2 (T, N, n) rad;
+    tau (T, N, n) N·m; q_d (T, n) rad.
+    """
+
+    scenario: Scenario
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    e2: np.ndarray
+    tau: np.ndarray
+    q_d: np.ndarray
+    metrics: dict
+
+    @property
+    def status(self) -> str:
+        return self.metrics["status"]
+
+
+def tracking_error(q: np.ndarray, q_d: np.ndarray) -> np.ndarray:
+    """max over robots and joints of |q_i − q_d|, (T,)."""
+    return np.max(np.abs(q - q_d[:, None, :]), axis=(1, 2))
+
+
+def sync_error(q: np.ndarray) -> np.ndarray:
+    """max over pairs and joints of |q_i − q_j|, (T,)."""
+    return np.max(q.max(axis=1) - q.min(axis=1), axis=1)
+
+
+def compute_metrics(
+    *, t: np.ndarray, q: np.ndarray, q_d: np.ndarray, diverged_at: float | None
+) -> dict:
+    """The metrics of metrics.json (without timings and scenario)."""
+    track, sync = tracking_error(q, q_d), sync_error(q)
+    finite = np.isfinite(track) & np.isfinite(sync)
+    window = t >= t[-1] - FINAL_WINDOW_S
+    final_track = float(np.max(track[window])) if finite[window].all() else float("inf")
+    final_sync = float(np.max(sync[window])) if finite[window].all() else float("inf")
+    converged = diverged_at is None and final_track < CONVERGED_RAD and final_sync < CONVERGED_RAD
+    above = np.flatnonzero(~finite | (track >= SETTLED_RAD) | (sync >= SETTLED_RAD))
+    if diverged_at is not None or (len(above) and above[-1] == len(t) - 1):
+        settling = None
+    else:
+        settling = float(t[above[-1] + 1]) if len(above) else float(t[0])
+    if diverged_at is not None:
+        status = "diverged"
+    else:
+        status = "converged" if converged else "bounded"
+    return {
+        "status": status,
+        "final_tracking_error": final_track,
+        "final_sync_error": final_sync,
+        "converged": bool(converged),
+        "settling_time_s": settling,
+        "diverged_at_s": diverged_at,
+        "sim_time_s": float(t[-1]),
+    }
+
+
+def _simulator_config(scenario: Scenario) -> SimulatorConfig:
+    config = scenario.simulation.integrator
+    return SimulatorConfig(
+        integration_scheme=config.scheme, max_step_size=config.max_step,
+        accuracy=config.accuracy, use_error_control=config.error_control,
+        publish_every_time_step=False)
+
+
+def make_simulator(net: NetworkDiagram) -> Simulator:
+    """A Simulator of the Diagram with the scenario's integrator, initial
+    conditions set and zero external torques; not yet initialised."""
+    simulator = Simulator(net.diagram)
+    ApplySimulatorConfig(_simulator_config(net.scenario), simulator)
+    context = simulator.get_mutable_context()
+    net.set_initial_conditions(context)
+    net.fix_unconnected_inputs(context)
+    return simulator
+
+
+class _Progress:
+    """A tqdm bar over simulated seconds, shown only on a terminal and only
+    for runs that take more than a couple of seconds of wall time."""
+
+    def __init__(self, duration: float, *, enabled: bool):
+        self._duration = duration
+        self._enabled = enabled and sys.stderr.isatty()
+        self._bar = None
+        self._start = time.perf_counter()
+        self._shown = 0.0
+
+    def update(self, t: float) -> None:
+        if not self._enabled:
+            return
+        if self._bar is None:
+            if time.perf_counter() - self._start < 2.0:
+                return
+            from tqdm import tqdm
+            self._bar = tqdm(total=self._duration, unit="sim s", desc="simulating",
+                             bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
+        if t - self._shown >= 0.05 * self._duration or t >= self._duration:
+            self._bar.update(t - self._shown)
+            self._shown = t
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
+    """Runs a scenario on the engine it names and returns its Result."""
+    if scenario.simulation.engine == "exact":
+        from drakesync.exact import simulate_exact
+        return simulate_exact(scenario)
+    start = time.perf_counter()
+    net = build_network(scenario)
+    simulator = make_simulator(net)
+    build_time = time.perf_counter() - start
+    duration = scenario.simulation.duration
+    diverged = {}
+    bar = _Progress(duration, enabled=progress)
+
+    def monitor(context):
+        x = context.get_continuous_state_vector().CopyToVector()
+        bar.update(context.get_time())
+        if not np.all(np.isfinite(x)) or np.max(np.abs(x)) > DIVERGENCE_RAD:
+            # Only joint angles count; velocities and integrals grow with them.
+            if _joints_diverged(net, context):
+                diverged["t"] = context.get_time()
+                return EventStatus.ReachedTermination(net.diagram, "diverged")
+        return EventStatus.DidNothing()
+
+    simulator.set_monitor(monitor)
+    start = time.perf_counter()
+    try:
+        simulator.Initialize()
+        simulator.AdvanceTo(duration)
+    except RuntimeError as e:
+        # The integrator gives up on a state that has blown up.
+        if not _joints_diverged(net, simulator.get_context(), relaxed=True):
+            raise
+        diverged["t"] = simulator.get_context().get_time()
+    finally:
+        bar.close()
+    wall = time.perf_counter() - start
+    return _collect(net, simulator, diverged.get("t"), wall_time=wall, build_time=build_time)
+
+
+def _joints_diverged(net: NetworkDiagram, context, *, relaxed: bool = False) -> bool:
+    for plant in net.plants:
+        q = plant.GetPositions(plant.GetMyContextFromRoot(context))
+        if not np.all(np.isfinite(q)) or np.max(np.abs(q)) > DIVERGENCE_RAD:
+            return True
+        if relaxed and np.max(np.abs(q)) > 0.1 * DIVERGENCE_RAD:
+            return True
+    return False
+
+
+def _collect(net: NetworkDiagram, simulator: Simulator, diverged_at, *, wall_time, build_time):
+    context = simulator.get_context()
+    n = net.network.n_joints
+    logs = [(log.state.FindLog(context), log.e2.FindLog(context), log.tau.FindLog(context))
+            for log in net.logs]
+    t = logs[0][0].sample_times()
+    length = min(len(t), *(len(log.sample_times()) for triple in logs for log in triple),
+                 len(net.desired_log.FindLog(context).sample_times()))
+    t = t[:length]
+    state = np.stack([triple[0].data()[:, :length].T for triple in logs], axis=1)
+    e2 = np.stack([triple[1].data()[:, :length].T for triple in logs], axis=1)
+    tau = np.stack([triple[2].data()[:, :length].T for triple in logs], axis=1)
+    q_d = net.desired_log.FindLog(context).data()[:, :length].T
+    q = state[:, :, :n]
+    metrics = compute_metrics(t=t, q=q, q_d=q_d, diverged_at=diverged_at)
+    metrics["wall_time_s"] = wall_time
+    metrics["build_time_s"] = build_time
+    metrics["engine"] = "diagram"
+    return Result(scenario=net.scenario, t=t, q=q, v=state[:, :, n:], e2=e2, tau=tau,
+                  q_d=q_d, metrics=metrics)
+
+
+def _atomic_write(path: Path, write) -> None:
+    """Calls write(tmp_path) then renames tmp_path to path."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def metrics_document(result: Result) -> dict:
+    """metrics.json's content: the metrics and the scenario as run."""
+    return {**result.metrics, "scenario": scenario_to_dict(result.scenario)}
+
+
+def write_result(result: Result, out_dir: str | Path, *, arrays: bool = True) -> None:
+    """Writes DIR/result.npz (unless arrays=False) and DIR/metrics.json."""
+    out_dir = Path(out_dir)
+    if arrays:
+        def write_npz(tmp):
+            with open(tmp, "wb") as f:
+                np.savez(f, t=result.t, q=result.q, v=result.v, e2=result.e2,
+                         tau=result.tau, q_d=result.q_d)
+        _atomic_write(out_dir / "result.npz", write_npz)
+
+    def write_json(tmp):
+        Path(tmp).write_text(json.dumps(metrics_document(result), indent=2) + "\n")
+    _atomic_write(out_dir / "metrics.json", write_json)
+
+
+def summary_line(result: Result) -> str:
+    m = result.metrics
+    rtf = m["sim_time_s"] / m["wall_time_s"] if m["wall_time_s"] > 0 else float("inf")
+    where = f" at t = {m['diverged_at_s']:.2f} s" if m.get("diverged_at_s") is not None else ""
+    return (f"{result.scenario.name}: {m['status']}{where}; final tracking error"
+            f" {m['final_tracking_error']:.3g} rad, sync error {m['final_sync_error']:.3g} rad;"
+            f" wall {m['wall_time_s']:.2f} s, real-time factor {rtf:.1f}")
+
+
+def check_engine_assumptions(scenario: Scenario) -> None:
+    """Refuses `engine: exact` where it is not exact (raised by that engine)."""
+    if scenario.simulation.engine == "exact":
+        from drakesync.exact import check_exact_assumptions
+        check_exact_assumptions(scenario)
+
+
+__all__ = ["Result", "simulate", "write_result", "compute_metrics", "summary_line",
+           "make_simulator", "ScenarioError", "check_engine_assumptions"]
