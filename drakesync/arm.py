@@ -11,12 +11,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from pydrake.geometry import IllustrationProperties, Rgba, Role
 from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.framework import Context, DiagramBuilder
 
-from drakesync.network import system_name
+from drakesync.network import robot_name, system_name
 from drakesync.scenario import Scenario, ScenarioError, model_path
 
 DEFAULT_MODEL = Path(__file__).parent / "models" / "planar_2link.urdf"
@@ -25,6 +27,17 @@ DEFAULT_MODEL = Path(__file__).parent / "models" / "planar_2link.urdf"
 # side by side in a picture; this does not change the dynamics.
 BASE_SPACING_M = 1.0
 
+# Each robot's colour in pictures (matplotlib's tab10, as in plots.py).
+ROBOT_COLORS = ((0.122, 0.467, 0.706), (1.0, 0.498, 0.055), (0.173, 0.627, 0.173),
+                (0.839, 0.153, 0.157), (0.580, 0.404, 0.741), (0.549, 0.337, 0.294),
+                (0.890, 0.467, 0.761), (0.498, 0.498, 0.498), (0.737, 0.741, 0.133),
+                (0.090, 0.745, 0.812))
+
+
+def robot_color(robot_index: int) -> tuple[float, float, float]:
+    """Robot i's colour (r, g, b in 0..1), cycling through ten."""
+    return ROBOT_COLORS[robot_index % len(ROBOT_COLORS)]
+
 
 def arm_model_file(scenario: Scenario, robot_index: int) -> Path:
     """The model file of a robot (the shipped arm unless the scenario names
@@ -32,9 +45,10 @@ def arm_model_file(scenario: Scenario, robot_index: int) -> Path:
     return model_path(scenario, robot_index) or DEFAULT_MODEL
 
 
-def _parse_arm(plant: MultibodyPlant, model_file: Path, *, base_position, where: str):
+def _parse_arm(plant: MultibodyPlant, model_file: Path, *, base_position, where: str,
+               prefix: str | None = None):
     try:
-        (instance,) = Parser(plant).AddModels(str(model_file))
+        (instance,) = Parser(plant, model_name_prefix=prefix or "").AddModels(str(model_file))
     except Exception as e:  # Drake parse errors are RuntimeError / ValueError
         message = " ".join(str(e).split())[:300]
         raise ScenarioError(f"{where}: cannot load model '{model_file}': {message}") from None
@@ -73,12 +87,26 @@ def add_arm(
     plant.set_name(system_name(robot_index, "plant"))
     if scene_graph is not None:
         plant.RegisterAsSourceForSceneGraph(scene_graph)
-    _parse_arm(plant, model_file, base_position=base_position(robot_index), where=where)
+    # The prefix `robotK::` keeps geometry names (Meshcat paths) apart.
+    instance = _parse_arm(plant, model_file, base_position=base_position(robot_index),
+                          where=where, prefix=robot_name(robot_index))
     _check_joints(plant, scenario.n_joints, where=where, model_file=model_file)
     if scene_graph is not None:
+        _colour_visuals(plant, instance, scene_graph, robot_color(robot_index))
         builder.Connect(plant.get_geometry_pose_output_port(),
                         scene_graph.get_source_pose_port(plant.get_source_id()))
     return plant
+
+
+def _colour_visuals(plant: MultibodyPlant, instance, scene_graph, rgb) -> None:
+    """Gives every visual geometry of `instance` the diffuse colour rgb."""
+    inspector = scene_graph.model_inspector()
+    for body_index in plant.GetBodyIndices(instance):
+        for geometry in plant.GetVisualGeometriesForBody(plant.get_body(body_index)):
+            props = IllustrationProperties(inspector.GetIllustrationProperties(geometry))
+            props.UpdateProperty("phong", "diffuse", Rgba(*rgb, 1.0))
+            scene_graph.RemoveRole(plant.get_source_id(), geometry, Role.kIllustration)
+            scene_graph.AssignRole(plant.get_source_id(), geometry, props)
 
 
 def make_controller_model(
@@ -96,6 +124,6 @@ def make_controller_model(
     scale = scenario.controller_model.mass_scale
     if scale != 1.0:
         for index in range(1, plant.num_bodies()):
-            body = plant.get_body(index)
+            body = plant.get_body(BodyIndex(index))
             body.SetMass(context, scale * body.default_mass())
     return plant, context

@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from pydrake.geometry import SceneGraph
+from pydrake.geometry import MeshcatVisualizer, SceneGraph
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder, LeafSystem
@@ -102,19 +102,22 @@ def build_network(
     logging: bool = True,
     scene_graph: bool = False,
     external_trajectory: bool = False,
+    meshcat=None,
 ) -> NetworkDiagram:
     """Builds the scenario's Diagram.
 
     log_period: seconds between logged samples (default
       `simulation.log_period`); `logging=False` adds no log sinks.
     scene_graph: registers every plant with one SceneGraph (for Meshcat).
+    meshcat: a `Meshcat`; adds a `MeshcatVisualizer` of that SceneGraph
+      (implies scene_graph=True).
     external_trajectory: exports input ports `q_d`, `qd_dot`, `qd_ddot`
       instead of adding the sine source (a leader from outside drives it).
     """
     network = Network.from_scenario(scenario)
     n, h = network.n_joints, network.period
     builder = DiagramBuilder()
-    sg = builder.AddSystem(SceneGraph()) if scene_graph else None
+    sg = builder.AddSystem(SceneGraph()) if scene_graph or meshcat is not None else None
 
     if external_trajectory:
         desired_ports = None
@@ -196,6 +199,8 @@ def build_network(
         builder.ExportOutput(inverse_dynamics[i].get_output_port_generalized_force(),
                              system_name(i, "tau"))
 
+    if meshcat is not None:
+        MeshcatVisualizer.AddToBuilder(builder, sg, meshcat)
     diagram = builder.Build()
     diagram.set_name(scenario.name or "network")
     return NetworkDiagram(

@@ -111,7 +111,7 @@ class Integrator:
     `max_step` in seconds (the fixed step when `error_control` is false)."""
 
     scheme: str = "runge_kutta3"
-    accuracy: float = 1e-8
+    accuracy: float = 1e-4
     max_step: float = 0.01
     error_control: bool = True
 

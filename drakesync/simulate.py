@@ -141,13 +141,14 @@ class _Progress:
             self._bar.close()
 
 
-def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
-    """Runs a scenario on the engine it names and returns its Result."""
+def simulate(scenario: Scenario, *, progress: bool = False, meshcat=None) -> Result:
+    """Runs a scenario on the engine it names and returns its Result
+    (`meshcat`: a Meshcat that a MeshcatVisualizer in the Diagram draws on)."""
     if scenario.simulation.engine == "exact":
         from drakesync.exact import simulate_exact
         return simulate_exact(scenario)
     start = time.perf_counter()
-    net = build_network(scenario)
+    net = build_network(scenario, meshcat=meshcat)
     simulator = make_simulator(net)
     build_time = time.perf_counter() - start
     duration = scenario.simulation.duration

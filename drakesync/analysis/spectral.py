@@ -1,0 +1,330 @@
+"""Characteristic roots and the exact delay margin of a `DelaySystem`.
+
+The characteristic matrix of Ẋ = A0 X + Σ_m A_m X(t − m u) is
+Δ(s) = s I − A0 − Σ_m A_m e^{−s m u}; its zeros are the system's roots.
+Two independent computations of the delay margin (the smallest delay at
+which a root reaches the imaginary axis):
+
+1. `margin_by_collocation`: the rightmost roots at a given delay by
+   Chebyshev collocation of the infinitesimal generator on [−τ_max, 0]
+   (Breda, Maset & Vermiglio, SIAM J. Sci. Comput. 27, 2005; the method of
+   TRACE-DDE and of DDE-BIFTOOL's `eigAD`), each refined by Newton on
+   det Δ(s) (step −1/tr(Δ⁻¹Δ')); the margin is the first sign change of the
+   rightmost real part on a grid of delays, refined by bisection.
+2. `crossings`: every imaginary-axis root at any delay, found algebraically.
+   On s = iω put z = e^{−iωu}, |z| = 1: iω is an eigenvalue of
+   M(z) = A0 + Σ A_m z^m, and −iω one of M(1/z) (the matrices are real), so
+   the Kronecker sum M(z) ⊕ M(1/z) is singular.  Times z^m_max this is a
+   matrix polynomial in z whose unit-circle zeros are all crossings
+   (Chen, Gu & Nett, Automatica 31, 1995; Jarlebring, PhD thesis, 2008).
+   Each is refined by Newton on Δ(iω; u) = 0 in (ω, u).  When none exists
+   and the delay-free system is stable, the system is stable for every
+   delay: this is a finite algebraic certificate, not a scan.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from drakesync.analysis.linear_model import DelaySystem
+
+UNIT_CIRCLE_TOL = 1e-4     # |ẑ| − 1 accepted before Newton refinement
+AXIS_TOL = 1e-9            # |Re s| of a refined crossing
+
+
+def characteristic_matrix(system: DelaySystem, s: complex, tau: float) -> np.ndarray:
+    """Δ(s) = s I − A0 − Σ A_m e^{−s τ_m} at reported delay τ (s); (d, d)."""
+    D = s * np.eye(system.dim) - system.A0
+    for h, A in zip(system.delays(tau), system.mats):
+        D = D - A * np.exp(-s * h)
+    return D
+
+
+def _dDelta_ds(system: DelaySystem, s: complex, tau: float) -> np.ndarray:
+    D = np.eye(system.dim, dtype=complex)
+    for h, A in zip(system.delays(tau), system.mats):
+        D = D + h * A * np.exp(-s * h)
+    return D
+
+
+def newton_root(system: DelaySystem, s: complex, tau: float, *, iters: int = 30,
+                tol: float = 1e-13) -> tuple[complex, bool]:
+    """Newton on det Δ(s) = 0 from s: s ← s − 1/tr(Δ⁻¹ Δ').  Returns the
+    root and whether it converged."""
+    for _ in range(iters):
+        try:
+            step = 1.0 / np.trace(np.linalg.solve(characteristic_matrix(system, s, tau),
+                                                  _dDelta_ds(system, s, tau)))
+        except np.linalg.LinAlgError:
+            return s, True   # Δ(s) exactly singular: s is a root
+        s = s - step
+        if abs(step) <= tol * max(1.0, abs(s)):
+            return s, True
+    return s, False
+
+
+def _cheb(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Chebyshev points x_j = cos(jπ/n), j = 0..n, and the differentiation
+    matrix (Trefethen, Spectral Methods in MATLAB, cheb.m)."""
+    x = np.cos(np.pi * np.arange(n + 1) / n)
+    c = np.ones(n + 1)
+    c[0] = c[-1] = 2.0
+    c *= (-1.0) ** np.arange(n + 1)
+    X = np.tile(x, (n + 1, 1)).T
+    dX = X - X.T
+    D = np.outer(c, 1.0 / c) / (dX + np.eye(n + 1))
+    D -= np.diag(D.sum(axis=1))
+    return x, D
+
+
+def _lagrange_row(x: np.ndarray, point: float) -> np.ndarray:
+    """Values at `point` of the Lagrange basis on Chebyshev points x
+    (barycentric weights (−1)^j, halved at the ends)."""
+    hit = np.flatnonzero(np.isclose(x, point, rtol=0, atol=1e-14))
+    if hit.size:
+        row = np.zeros_like(x)
+        row[hit[0]] = 1.0
+        return row
+    w = (-1.0) ** np.arange(len(x))
+    w[0] *= 0.5
+    w[-1] *= 0.5
+    t = w / (point - x)
+    return t / t.sum()
+
+
+def generator_matrix(system: DelaySystem, tau: float, *, nodes: int = 32) -> np.ndarray:
+    """The collocated infinitesimal generator ((nodes+1)·d square): its
+    eigenvalues approximate the rightmost roots at reported delay τ (s)."""
+    d = system.dim
+    h_max = float(np.max(system.delays(tau))) if system.mults else 0.0
+    if h_max <= 0.0:
+        return system.total()
+    x, Dx = _cheb(nodes)
+    D = (2.0 / h_max) * Dx                      # θ = h_max (x − 1)/2 ∈ [−h_max, 0]
+    G = np.kron(D, np.eye(d))
+    first = np.zeros((d, (nodes + 1) * d))
+    first[:, :d] = system.A0
+    for h, A in zip(system.delays(tau), system.mats):
+        first += np.kron(_lagrange_row(x, 1.0 - 2.0 * h / h_max)[None, :], A)
+    G[:d, :] = first
+    return G
+
+
+def rightmost_roots(system: DelaySystem, tau: float, *, count: int = 6,
+                    nodes: int = 32) -> np.ndarray:
+    """The `count` rightmost characteristic roots at delay τ (s), by
+    collocation then Newton, sorted by decreasing real part (conjugates
+    both listed)."""
+    if tau <= 0 or not system.mults:
+        ev = np.linalg.eigvals(system.total())
+        return ev[np.argsort(-ev.real)][:count]
+    ev = np.linalg.eigvals(generator_matrix(system, tau, nodes=nodes))
+    ev = ev[np.argsort(-ev.real)][: 2 * count]
+    roots = []
+    for s in ev:
+        r, ok = newton_root(system, s, tau)
+        r = r if ok and abs(r - s) < 0.1 * max(1.0, abs(s)) else s
+        if all(abs(r - q) > 1e-8 * max(1.0, abs(r)) for q in roots):
+            roots.append(r)
+    roots = np.array(roots)
+    return roots[np.argsort(-roots.real)][:count]
+
+
+def spectral_abscissa(system: DelaySystem, tau: float, *, nodes: int = 32) -> float:
+    """max Re s over the characteristic roots at delay τ (s), 1/s."""
+    return float(rightmost_roots(system, tau, count=2, nodes=nodes)[0].real)
+
+
+@dataclasses.dataclass
+class Crossing:
+    """A root s = ±iω (ω in rad/s) on the imaginary axis at delay τ (s); τ
+    is the smallest of its family τ + k·2π·tau_of_unit/(ω·m-unit)."""
+
+    tau: float
+    omega: float
+    period: float   # the family repeats every `period` seconds of τ
+
+
+def _polynomial_coefficients(system: DelaySystem) -> list[np.ndarray]:
+    """C_p, p = 0..2m: z^m (M(z) ⊗ I + I ⊗ M(1/z)) = Σ_p C_p z^p."""
+    d, m = system.dim, system.max_mult
+    I = np.eye(d)
+    C = [np.zeros((d * d, d * d)) for _ in range(2 * m + 1)]
+    for a, A in [(0, system.A0), *zip(system.mults, system.mats)]:
+        C[m + a] += np.kron(A, I)
+        C[m - a] += np.kron(I, A)
+    return C
+
+
+def _unit_circle_zeros(C: list[np.ndarray]) -> np.ndarray:
+    """Zeros z of det Σ_p C_p z^p with | |z| − 1 | < UNIT_CIRCLE_TOL.
+
+    The leading coefficient is singular here (A_m touches few rows), so the
+    polynomial is rewritten in w = 1/(z − σ) (σ off the unit circle): its
+    coefficients are P^{(r)}(σ)/r!, leading one P(σ), invertible for a
+    generic σ; then a block companion matrix gives the zeros."""
+    deg, n = len(C) - 1, C[0].shape[0]
+    sigma = 0.31 + 0.17j
+    # B_r = P^{(r)}(σ)/r! = Σ_p C_p binom(p, r) σ^{p−r}
+    B = [sum((math.comb(p, r) * sigma ** (p - r) * C[p] for p in range(r, deg + 1)),
+             np.zeros((n, n), dtype=complex)) for r in range(deg + 1)]
+    # w^deg B_0 + w^{deg−1} B_1 + ... + B_deg = 0
+    lead = np.linalg.inv(B[0])
+    comp = np.zeros((deg * n, deg * n), dtype=complex)
+    for r in range(1, deg + 1):
+        comp[:n, (r - 1) * n: r * n] = -lead @ B[r]
+    comp[n:, : (deg - 1) * n] = np.eye((deg - 1) * n)
+    w = np.linalg.eigvals(comp)
+    w = w[np.abs(w) > 1e-12]
+    z = sigma + 1.0 / w
+    return z[np.abs(np.abs(z) - 1.0) < UNIT_CIRCLE_TOL]
+
+
+def _refine_crossing(system: DelaySystem, omega: float, u: float) -> tuple[float, float, bool]:
+    """Newton on Δ(iω; u) = 0 in the real unknowns (ω, u), u the delay unit;
+    the two real equations are Re and Im of log det's increment."""
+    tau_of_unit = system.tau_of_unit
+    for _ in range(40):
+        tau = u * tau_of_unit
+        s = 1j * omega
+        D = characteristic_matrix(system, s, tau)
+        try:
+            Dinv = np.linalg.inv(D)
+        except np.linalg.LinAlgError:
+            return omega, u, True
+        # det Δ ≈ det Δ0 (1 + tr(Δ⁻¹ dΔ)): solve tr(Δ⁻¹ ∂Δ/∂ω) dω + tr(Δ⁻¹ ∂Δ/∂u) du = −1
+        dD_domega = 1j * _dDelta_ds(system, s, tau)
+        dD_du = sum((m * s * A * np.exp(-s * m * u) for m, A in zip(system.mults, system.mats)),
+                    np.zeros_like(D))
+        a, b = np.trace(Dinv @ dD_domega), np.trace(Dinv @ dD_du)
+        J = np.array([[a.real, b.real], [a.imag, b.imag]])
+        try:
+            step = np.linalg.solve(J, [-1.0, 0.0])
+        except np.linalg.LinAlgError:
+            return omega, u, False
+        # Damp: a Newton step on log det is good only near the root.
+        step *= min(1.0, 0.2 * max(abs(omega), 1e-3) / max(abs(step[0]), 1e-300))
+        omega, u = omega + step[0], u + step[1]
+        if abs(step[0]) < 1e-14 * max(1.0, abs(omega)) and abs(step[1]) < 1e-14 * max(1.0, u):
+            return omega, u, True
+    return omega, u, abs(step[0]) < 1e-9 and abs(step[1]) < 1e-9
+
+
+def crossings(system: DelaySystem) -> list[Crossing]:
+    """Every imaginary-axis crossing (ω > 0), each with the smallest
+    positive delay of its family, sorted by delay."""
+    if not system.mults:
+        return []
+    result: list[Crossing] = []
+    scale = 1.0 + np.linalg.norm(system.A0, 2) + sum(np.linalg.norm(A, 2) for A in system.mats)
+    for z in _unit_circle_zeros(_polynomial_coefficients(system)):
+        z = z / abs(z)
+        for lam in np.linalg.eigvals(system.matrix_polynomial(z)):
+            if abs(lam.real) > 1e-3 * scale or abs(lam.imag) < 1e-9 * scale:
+                continue
+            omega, zz = (lam.imag, z) if lam.imag > 0 else (-lam.imag, np.conj(z))
+            theta = (-np.angle(zz)) % (2 * np.pi)      # z = e^{−iωu}
+            u0 = theta / omega
+            if u0 <= 1e-12:
+                u0 += 2 * np.pi / omega
+            omega_r, u_r, ok = _refine_crossing(system, omega, u0)
+            if not ok or omega_r <= 0:
+                continue
+            period = 2 * np.pi / omega_r
+            u_r = u_r % period
+            if u_r <= 1e-12:
+                u_r += period
+            tau = u_r * system.tau_of_unit
+            s_check = np.linalg.svd(characteristic_matrix(system, 1j * omega_r, tau),
+                                    compute_uv=False)[-1]
+            if s_check > 1e-7 * scale:
+                continue
+            if all(abs(c.tau - tau) > 1e-9 or abs(c.omega - omega_r) > 1e-7 for c in result):
+                result.append(Crossing(tau=tau, omega=omega_r,
+                                       period=period * system.tau_of_unit))
+    return sorted(result, key=lambda c: c.tau)
+
+
+@dataclasses.dataclass
+class Margin:
+    """The exact delay margin τ* (s, None: stable for every delay, 0.0:
+    unstable without delay) and its crossing frequency ω (rad/s)."""
+
+    tau: float | None
+    omega: float | None
+    stable_without_delay: bool
+    method: str
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def delay_free_stable(system: DelaySystem) -> bool:
+    return bool(np.max(np.linalg.eigvals(system.total()).real) < 0)
+
+
+def margin_by_crossings(system: DelaySystem) -> Margin:
+    """Method 2: the smallest crossing delay; `tau=None` (stable for every
+    delay) when the delay-free system is stable and no root ever reaches
+    the imaginary axis."""
+    stable0 = delay_free_stable(system)
+    if not stable0:
+        return Margin(0.0, None, False, "crossings")
+    found = crossings(system)
+    if not found:
+        return Margin(None, None, True, "crossings")
+    return Margin(found[0].tau, found[0].omega, True, "crossings")
+
+
+def _bisect(f, lo: float, hi: float, *, xtol: float) -> float:
+    """The sign change of f in [lo, hi] (f(lo) < 0 ≤ f(hi)), by
+    regula falsi (Illinois) with bisection fallback, to xtol."""
+    flo, fhi = f(lo), f(hi)
+    side = 0
+    while hi - lo > xtol:
+        mid = hi - fhi * (hi - lo) / (fhi - flo)
+        if not lo + 0.01 * (hi - lo) < mid < hi - 0.01 * (hi - lo):
+            mid = 0.5 * (lo + hi)
+        fm = f(mid)
+        if fm < 0:
+            lo, flo = mid, fm
+            if side == -1:
+                fhi *= 0.5
+            side = -1
+        else:
+            hi, fhi = mid, fm
+            if side == 1:
+                flo *= 0.5
+            side = 1
+    return 0.5 * (lo + hi)
+
+
+def margin_by_collocation(system: DelaySystem, *, tau_max: float, steps: int = 200,
+                          nodes: int = 32, xtol: float = 1e-10) -> Margin:
+    """Method 1: scans the rightmost real part on τ ∈ (0, tau_max] (`steps`
+    points) and refines the first sign change; `tau=None` means no crossing
+    below tau_max (a scan proves nothing beyond it)."""
+    if not delay_free_stable(system):
+        return Margin(0.0, None, False, "collocation")
+    f = lambda tau: spectral_abscissa(system, tau, nodes=nodes)  # noqa: E731
+    prev = 0.0
+    for tau in np.linspace(tau_max / steps, tau_max, steps):
+        if f(tau) >= 0:
+            star = _bisect(f, prev, tau, xtol=xtol) if prev > 0 else _bisect(f, 1e-9, tau, xtol=xtol)
+            roots = rightmost_roots(system, star, count=2, nodes=nodes)
+            return Margin(star, float(abs(roots[0].imag)), True, "collocation")
+        prev = tau
+    return Margin(None, None, True, "collocation")
+
+
+def scalar_margin(a: float, b: float) -> float | None:
+    """Closed form for x' = −a x − b x(t − τ): arccos(−a/b)/sqrt(b² − a²)
+    where b > |a|; None (stable for every delay) where |b| ≤ a."""
+    if b > abs(a):
+        return math.acos(-a / b) / math.sqrt(b * b - a * a)
+    if abs(b) <= a:
+        return None
+    raise ValueError("x' = −a x − b x(t−τ) is unstable without delay (a + b ≤ 0)")

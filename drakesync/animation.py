@@ -1,0 +1,202 @@
+"""3-D pictures of a run: a Meshcat recording saved as one HTML file, and
+still frames rendered by headless Chromium.
+
+`record_animation(scenario, html_path)` runs the scenario with Drake's
+`MeshcatVisualizer` in the Diagram (`build_network(..., meshcat=...)`),
+records every visualizer publish (64 frames per simulated second), adds a
+translucent "ghost" arm at every robot's base that moves along the desired
+trajectory q_d(t), and writes `meshcat.StaticHtml()`: one self-contained page
+(scripts and scene inlined, no network needed) with Meshcat's playback
+controls (Open Controls -> Animations).  The Meshcat server listens on
+localhost only and is released when the run is over.
+
+`write_still_html(result, path, t)` poses the same scene at one instant of a
+run (no simulation, no animation) and `screenshot(html, png)` renders a page
+with headless Chromium (Debian package `chromium`) into a PNG.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from pydrake.geometry import Meshcat, MeshcatParams, Rgba, SceneGraph
+from pydrake.math import RigidTransform
+from pydrake.multibody.tree import BodyIndex
+from pydrake.systems.framework import DiagramBuilder
+
+from drakesync import arm
+from drakesync.network import robot_name
+from drakesync.scenario import Scenario
+from drakesync.simulate import Result, simulate
+from drakesync.trajectory import desired
+
+FRAMES_PER_SECOND = 64.0
+GHOST_RGBA = Rgba(0.15, 0.15, 0.15, 0.25)
+VISUALIZER_PATH = "/drake/visualizer"   # MeshcatVisualizer's default prefix
+GHOST_PATH = "/drake/desired"           # the ghost arms (q_d)
+STILL_PATH = "/drake/robots"            # the arms of a still frame
+
+
+def start_meshcat() -> Meshcat:
+    """A Meshcat server bound to localhost (a free port from 7000 on),
+    without the realtime-rate plot."""
+    return Meshcat(MeshcatParams(host="localhost", show_stats_plot=False))
+
+
+class ArmKinematics:
+    """Each robot's arm (its own plant, based where the Diagram puts it) for
+    forward kinematics and the shapes of its visual geometry."""
+
+    def __init__(self, scenario: Scenario):
+        builder = DiagramBuilder()
+        scene_graph = builder.AddSystem(SceneGraph())
+        self.n_robots = scenario.n_robots
+        self.plants = [arm.add_arm(builder, scenario=scenario, robot_index=i,
+                                   scene_graph=scene_graph) for i in range(scenario.n_robots)]
+        self.contexts = [plant.CreateDefaultContext() for plant in self.plants]
+        inspector = scene_graph.model_inspector()
+        # visuals[i]: (body, [(shape, X_BG), ...]) for every body with visuals
+        self.visuals = []
+        for plant in self.plants:
+            bodies = []
+            for index in range(plant.num_bodies()):
+                body = plant.get_body(BodyIndex(index))
+                geometries = plant.GetVisualGeometriesForBody(body)
+                if geometries:
+                    bodies.append((body, [(inspector.GetShape(g), inspector.GetPoseInFrame(g))
+                                          for g in geometries]))
+            self.visuals.append(bodies)
+        self._keep = (builder, scene_graph)
+
+    def body_paths(self, prefix: str, i: int) -> list[str]:
+        return [f"{prefix}/{robot_name(i)}/{body.name()}" for body, _ in self.visuals[i]]
+
+    def draw(self, meshcat: Meshcat, prefix: str, i: int, rgba: Rgba) -> None:
+        """Robot i's visual geometry under `prefix/robotK/<body>/`."""
+        for path, (_, shapes) in zip(self.body_paths(prefix, i), self.visuals[i]):
+            for k, (shape, X_BG) in enumerate(shapes):
+                meshcat.SetObject(f"{path}/visual{k}", shape, rgba)
+                meshcat.SetTransform(f"{path}/visual{k}", X_BG)
+
+    def poses(self, i: int, q: np.ndarray) -> list[RigidTransform]:
+        """World poses of robot i's bodies with visuals at joints q."""
+        plant, context = self.plants[i], self.contexts[i]
+        plant.SetPositions(context, q)
+        return [plant.EvalBodyPoseInWorld(context, body) for body, _ in self.visuals[i]]
+
+
+def set_camera(meshcat: Meshcat, n_robots: int) -> None:
+    """An oblique view of the row of arms (bases along +y, arms in x-z)."""
+    middle = 0.5 * (n_robots - 1) * arm.BASE_SPACING_M
+    meshcat.SetCameraPose(camera_in_world=np.array([4.6, middle - 4.2, 2.4]),
+                          target_in_world=np.array([0.0, middle, 0.0]))
+
+
+def add_ghosts(meshcat: Meshcat, kinematics: ArmKinematics, scenario: Scenario,
+               duration: float) -> None:
+    """The ghost arms (q_d at every base) into meshcat's recording, one frame
+    per recorded frame from t = 0 to `duration`."""
+    animation = meshcat.get_mutable_recording()
+    fps = animation.frames_per_second()
+    frames = np.arange(int(np.floor(duration * fps)) + 1)
+    q_d, _, _ = desired(scenario, frames / fps)
+    for i in range(kinematics.n_robots):
+        kinematics.draw(meshcat, GHOST_PATH, i, GHOST_RGBA)
+        paths = kinematics.body_paths(GHOST_PATH, i)
+        for frame, q in zip(frames, q_d):
+            for path, X_WB in zip(paths, kinematics.poses(i, q)):
+                animation.SetTransform(int(frame), path, X_WB)
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def record_animation(scenario: Scenario, html_path: str | Path, *,
+                     progress: bool = True) -> Result:
+    """Runs `scenario` with a MeshcatVisualizer, writes the recorded run as
+    one self-contained HTML file and returns the run's Result."""
+    html_path = Path(html_path)
+    meshcat = start_meshcat()
+    try:
+        meshcat.StartRecording(frames_per_second=FRAMES_PER_SECOND,
+                               set_visualizations_while_recording=False)
+        result = simulate(scenario, progress=progress, meshcat=meshcat)
+        meshcat.StopRecording()
+        add_ghosts(meshcat, ArmKinematics(scenario), scenario, float(result.t[-1]))
+        set_camera(meshcat, scenario.n_robots)
+        meshcat.PublishRecording()
+        _atomic_write_text(html_path, meshcat.StaticHtml())
+    finally:
+        del meshcat
+        gc.collect()
+    return result
+
+
+def write_still_html(result: Result, html_path: str | Path, t: float) -> Path:
+    """The scene of `result` at time t (s): every arm in its colour at the
+    logged q_i(t), the ghost arms at q_d(t); no animation."""
+    html_path = Path(html_path)
+    scenario = result.scenario
+    k = int(np.argmin(np.abs(result.t - t)))
+    kinematics = ArmKinematics(scenario)
+    meshcat = start_meshcat()
+    try:
+        for i in range(scenario.n_robots):
+            for prefix, rgba, q in ((STILL_PATH, Rgba(*arm.robot_color(i), 1.0), result.q[k, i]),
+                                    (GHOST_PATH, GHOST_RGBA, result.q_d[k])):
+                kinematics.draw(meshcat, prefix, i, rgba)
+                for path, X_WB in zip(kinematics.body_paths(prefix, i), kinematics.poses(i, q)):
+                    meshcat.SetTransform(path, X_WB)
+        set_camera(meshcat, scenario.n_robots)
+        _atomic_write_text(html_path, meshcat.StaticHtml())
+    finally:
+        del meshcat
+        gc.collect()
+    return html_path
+
+
+class ChromiumMissing(RuntimeError):
+    """No headless Chromium to render with."""
+
+
+def chromium_binary() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def screenshot(html_path: str | Path, png_path: str | Path, *, size=(1280, 720),
+               wait_ms: int = 4000, timeout_s: float = 120.0) -> Path:
+    """Renders a local page with headless Chromium (software WebGL) into a
+    PNG of `size` pixels.  Raises ChromiumMissing when there is no browser."""
+    binary = chromium_binary()
+    if binary is None:
+        raise ChromiumMissing("headless Chromium not found (Debian: apt-get install chromium)")
+    html_path, png_path = Path(html_path).resolve(), Path(png_path).resolve()
+    png_path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="drakesync-chromium-") as profile:
+        command = [
+            binary, "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
+            "--enable-unsafe-swiftshader", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            "--disable-dev-shm-usage", "--hide-scrollbars", f"--user-data-dir={profile}",
+            f"--window-size={size[0]},{size[1]}", f"--virtual-time-budget={wait_ms}",
+            f"--screenshot={png_path}", html_path.as_uri()]
+        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s)
+    if not png_path.is_file() or png_path.stat().st_size == 0:
+        tail = " ".join((done.stderr or "").split()[-40:])
+        raise RuntimeError(f"chromium wrote no screenshot (exit {done.returncode}): {tail}")
+    return png_path

@@ -1,0 +1,207 @@
+"""The `drakesync` command line: one function per command.
+
+A user mistake (`ScenarioError`, a bad option value) prints one line,
+`drakesync: error: <file>: <key path>: <what is wrong>`, and exits 2; a
+completed run exits 0 whatever its status.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+
+from drakesync.scenario import ScenarioError
+
+EXIT_USAGE = 2
+
+
+class UsageError(Exception):
+    """A bad command-line value (one line, exit 2)."""
+
+
+def _parse_value(text: str):
+    """A `--set` value as YAML reads it (numbers, lists, words)."""
+    from pydrake.common.yaml import yaml_load
+    try:
+        return yaml_load(data=f"value: {text}")["value"]
+    except Exception:
+        raise UsageError(f"cannot read value '{text}'") from None
+
+
+def _parse_sets(items: list[str]) -> dict:
+    overrides = {}
+    for item in items or []:
+        path, sep, value = item.partition("=")
+        if not sep or not path:
+            raise UsageError(f"--set {item}: expected PATH=VALUE, e.g. communication.delay=0.5")
+        overrides[path.strip()] = _parse_value(value)
+    return overrides
+
+
+def _overrides(args) -> dict:
+    """Scenario overrides from the common options."""
+    overrides = _parse_sets(getattr(args, "set", None))
+    for option, path in (("delay", "communication.delay"), ("duration", "simulation.duration"),
+                         ("model", "communication.model"), ("engine", "simulation.engine"),
+                         ("controller", "simulation.controller")):
+        value = getattr(args, option, None)
+        if value is not None:
+            overrides[path] = value
+    return overrides
+
+
+def _load(args, **extra):
+    from drakesync.scenario import load_scenario
+    return load_scenario(args.scenario, overrides={**_overrides(args), **extra})
+
+
+def _parse_delays(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise UsageError(f"--compare-delays {text}: expected numbers like 0,0.5,1") from None
+    if not values:
+        raise UsageError("--compare-delays: give at least one delay")
+    return values
+
+
+def cmd_simulate(args) -> int:
+    """Runs a scenario, writes result.npz, metrics.json and plots."""
+    scenario = _load(args)
+    delays = _parse_delays(args.compare_delays) if args.compare_delays else None
+    out_dir = Path(args.out or Path("results") / scenario.name)
+    scenarios = {None: scenario}
+    if delays:
+        scenarios = {d: _load(args, **{"communication.delay": d}) for d in delays}
+    for s in scenarios.values():
+        check_engine_assumptions(s)
+    if args.animate and (delays or scenario.simulation.engine != "diagram"):
+        raise UsageError("--animate records one run of the Diagram engine; leave out"
+                         " --compare-delays and --engine exact")
+    from drakesync.network import Network
+    Network.from_scenario(scenario).warn_if_disconnected()
+    results = {}
+    for delay, s in scenarios.items():
+        if args.animate:
+            from drakesync.animation import record_animation
+            result = record_animation(s, args.animate, progress=True)
+            print(f"wrote {args.animate} (open it in a browser; Open Controls -> Animations)")
+        else:
+            result = simulate(s, progress=True)
+        run_dir = out_dir if delay is None else out_dir / f"delay_{delay:g}"
+        write_result(result, run_dir)
+        if not args.no_plots:
+            plots.plot_result(result, run_dir)
+        results[delay] = result
+        print(summary_line(result) if delay is None else f"τ = {delay:g} s: {summary_line(result)}")
+    if delays and not args.no_plots:
+        path = plots.plot_compare_delays(results, out_dir / "sync_errors_compare.png")
+        print(f"wrote {path}")
+    print(f"results in {out_dir}/")
+    return 0
+
+
+def cmd_diagram(args) -> int:
+    """Writes the Diagram's Graphviz text DIR/<scenario>.dot."""
+    from drakesync.diagram import build_network
+    scenario = _load(args)
+    net = build_network(scenario)
+    out_dir = Path(args.out)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / f"{scenario.name}.dot"
+    path.write_text(net.diagram.GetGraphvizString(max_depth=args.depth))
+    print(f"wrote {path}")
+    from drakesync.plots import GRAPHVIZ_HINT, render_dot
+    pictures = render_dot(path)
+    for picture in pictures or []:
+        print(f"wrote {picture}")
+    if pictures is None:
+        print(GRAPHVIZ_HINT)
+    return 0
+
+
+def cmd_figures(args) -> int:
+    """Writes the README's figures (paper figures 4-11 and a 3-D still)."""
+    from drakesync.figures import QUICK_DURATION_S, make_figures
+    scenario = _load(args)
+    duration = QUICK_DURATION_S if args.quick else None
+    paths = make_figures(scenario, args.out, duration=duration, scene=not args.no_scene)
+    for path in paths:
+        print(f"wrote {path}")
+    return 0
+
+
+def _scenario_arguments(parser: argparse.ArgumentParser, *, run_options: bool = True) -> None:
+    parser.add_argument("scenario", help="scenario YAML file")
+    parser.add_argument("--set", action="append", metavar="PATH=VALUE",
+                        help="override a scenario key, e.g. --set gains.lambda=1 (repeatable)")
+    if run_options:
+        parser.add_argument("--delay", type=float, help="communication.delay (s) on every link")
+        parser.add_argument("--duration", type=float, help="simulation.duration (s)")
+        parser.add_argument("--model", choices=["paper", "local"], help="communication.model")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="drakesync",
+        description="Delayed synchronisation of robot manipulator networks on Drake.")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = commands.add_parser("simulate", help="run a scenario")
+    _scenario_arguments(p)
+    p.add_argument("--engine", choices=["diagram", "exact"], help="simulation.engine")
+    p.add_argument("--controller", choices=["python", "compiled"], help="simulation.controller")
+    p.add_argument("--out", help="output folder (default results/<scenario name>/)")
+    p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
+    p.add_argument("--compare-delays", metavar="D1,D2,...",
+                   help="run once per delay (s) and overlay the synchronisation errors")
+    p.add_argument("--animate", metavar="HTML",
+                   help="also record the run in Meshcat and write it as one self-contained"
+                        " HTML file")
+    p.set_defaults(func=cmd_simulate)
+
+    p = commands.add_parser("diagram", help="write the Diagram's Graphviz picture")
+    _scenario_arguments(p)
+    p.add_argument("--out", default="diagrams", help="output folder (default diagrams/)")
+    p.add_argument("--depth", type=int, default=1, help="Graphviz nesting depth (default 1)")
+    p.set_defaults(func=cmd_diagram)
+
+    p = commands.add_parser("figures", help="write the README's figures (paper figs. 4-11)")
+    p.add_argument("scenario", nargs="?", default="diagrams/paper.yaml",
+                   help="scenario YAML file (default diagrams/paper.yaml)")
+    p.add_argument("--set", action="append", metavar="PATH=VALUE",
+                   help="override a scenario key (repeatable)")
+    p.add_argument("--duration", type=float, help="simulation.duration (s) of every run")
+    p.add_argument("--model", choices=["paper", "local"], help="communication.model")
+    p.add_argument("--out", default="docs/figures", help="output folder (default docs/figures)")
+    p.add_argument("--quick", action="store_true",
+                   help="short runs (2 s) to check the command, not for the README")
+    p.add_argument("--no-scene", action="store_true",
+                   help="skip the 3-D still frame (needs headless Chromium)")
+    p.set_defaults(func=cmd_figures)
+
+    return parser
+
+
+def _one_line_warnings(message, category, filename, lineno, file=None, line=None):
+    print(f"drakesync: warning: {message}", file=sys.stderr)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    warnings.showwarning = _one_line_warnings
+    try:
+        return args.func(args)
+    except (ScenarioError, UsageError) as e:
+        print(f"drakesync: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("drakesync: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,205 @@
+"""Pictures of runs, like the paper's figures 4-11 (PNG, matplotlib Agg).
+
+`plot_result(result, out_dir)` writes `joints.png` (every robot's joint
+positions against q_d, one panel per joint; figures 4 and 7-9),
+`tracking_errors.png` (q_i − q_d, figure 5) and `sync_errors.png`
+(q_i − q_j, figure 6); `plot_compare_delays(results, path)` overlays the
+synchronisation errors of several delays; `plot_delay_comparison` puts the
+delay-free and a delayed run side by side above that overlay (figures
+10-11).  Every robot keeps its colour (`arm.robot_color`, the same as in the
+3-D scene); every figure has a title, axis labels with units and a legend,
+and a fixed size in pixels (FIGSIZE × DPI, COMPARISON_FIGSIZE × DPI).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from drakesync.arm import robot_color  # noqa: E402
+from drakesync.network import robot_name  # noqa: E402
+from drakesync.simulate import Result, sync_error  # noqa: E402
+
+FIGSIZE = (8.0, 5.0)              # inches: 960 × 600 px at DPI
+COMPARISON_FIGSIZE = (10.0, 7.0)  # inches: 1200 × 840 px at DPI
+DPI = 120
+DESIRED_STYLE = dict(color="k", linestyle="--", linewidth=1.2)
+# Delays and robot pairs get colours no robot has.
+DELAY_COLORS = ("#222222", "#d62728", "#9467bd", "#8c564b", "#17becf")
+PAIR_COLORS = ("#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+
+
+def figure_pixels(figsize=FIGSIZE) -> tuple[int, int]:
+    """(width, height) in pixels of a figure of `figsize` inches."""
+    return int(round(figsize[0] * DPI)), int(round(figsize[1] * DPI))
+
+
+def delay_label(result: Result) -> str:
+    comm = result.scenario.communication
+    if comm.link_delays is not None:
+        return f"per-link delays, {comm.model} model"
+    if comm.delay == 0:
+        return "no delay"
+    return f"τ = {comm.delay:g} s, {comm.model} model"
+
+
+def _save(fig, path: Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def _panels(n_joints: int, figsize=FIGSIZE):
+    fig, axes = plt.subplots(n_joints, 1, figsize=figsize, sharex=True, squeeze=False,
+                             layout="constrained")
+    return fig, axes[:, 0]
+
+
+def _joint_lines(ax, result: Result, k: int, *, legend: bool = True) -> None:
+    for i in range(result.q.shape[1]):
+        ax.plot(result.t, result.q[:, i, k], color=robot_color(i), label=robot_name(i))
+    ax.plot(result.t, result.q_d[:, k], label="q_d (desired)", **DESIRED_STYLE)
+    ax.grid(True, alpha=0.3)
+    if legend:
+        ax.legend(loc="best", fontsize="small", ncol=2)
+
+
+def plot_joints(result: Result, path: Path, *, title: str | None = None,
+                ylim: tuple[float, float] | None = None) -> Path:
+    """Joint positions of every robot against q_d, one panel per joint."""
+    fig, axes = _panels(result.q.shape[2])
+    for k, ax in enumerate(axes):
+        _joint_lines(ax, result, k)
+        ax.set_ylabel(f"joint {k + 1}: q (rad)")
+        if ylim is not None:
+            ax.set_ylim(*ylim)
+    axes[-1].set_xlabel("time t (s)")
+    fig.suptitle(title or f"{result.scenario.name}: joint positions and q_d"
+                 f" ({delay_label(result)})")
+    return _save(fig, path)
+
+
+def plot_tracking_errors(result: Result, path: Path, *, title: str | None = None) -> Path:
+    """q_i − q_d of every robot, one panel per joint."""
+    fig, axes = _panels(result.q.shape[2])
+    err = result.q - result.q_d[:, None, :]
+    for k, ax in enumerate(axes):
+        for i in range(err.shape[1]):
+            ax.plot(result.t, err[:, i, k], color=robot_color(i),
+                    label=f"{robot_name(i)}: q{k + 1} − q_d{k + 1}")
+        ax.axhline(0.0, color="k", linewidth=0.6)
+        ax.set_ylabel(f"joint {k + 1}: q_i − q_d (rad)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize="small")
+    axes[-1].set_xlabel("time t (s)")
+    fig.suptitle(title or f"{result.scenario.name}: tracking (position) errors"
+                 f" ({delay_label(result)})")
+    return _save(fig, path)
+
+
+def plot_sync_errors(result: Result, path: Path, *, title: str | None = None) -> Path:
+    """q_i − q_j for every pair of robots, one panel per joint."""
+    fig, axes = _panels(result.q.shape[2])
+    n_robots = result.q.shape[1]
+    pairs = [(i, j) for i in range(n_robots) for j in range(i + 1, n_robots)]
+    for k, ax in enumerate(axes):
+        for n, (i, j) in enumerate(pairs):
+            ax.plot(result.t, result.q[:, i, k] - result.q[:, j, k],
+                    color=PAIR_COLORS[n % len(PAIR_COLORS)],
+                    label=f"{robot_name(i)} − {robot_name(j)}")
+        ax.axhline(0.0, color="k", linewidth=0.6)
+        ax.set_ylabel(f"joint {k + 1}: q_i − q_j (rad)")
+        ax.grid(True, alpha=0.3)
+        if len(pairs) <= 10:
+            ax.legend(loc="upper right", fontsize="small", ncol=2)
+    axes[-1].set_xlabel("time t (s)")
+    fig.suptitle(title or f"{result.scenario.name}: synchronisation errors"
+                 f" ({delay_label(result)})")
+    return _save(fig, path)
+
+
+def plot_result(result: Result, out_dir: str | Path) -> list[Path]:
+    """The three figures of one run, in out_dir."""
+    out_dir = Path(out_dir)
+    return [plot_joints(result, out_dir / "joints.png"),
+            plot_tracking_errors(result, out_dir / "tracking_errors.png"),
+            plot_sync_errors(result, out_dir / "sync_errors.png")]
+
+
+def _delay_key(delay, result: Result) -> str:
+    return f"τ = {delay:g} s" if delay is not None else delay_label(result)
+
+
+def _sync_overlay(ax, results: dict[float, Result]) -> None:
+    for n, (delay, result) in enumerate(sorted(results.items(), key=lambda kv: kv[0] or 0.0)):
+        ax.semilogy(result.t, np.maximum(sync_error(result.q), 1e-16),
+                    color=DELAY_COLORS[n % len(DELAY_COLORS)], label=_delay_key(delay, result))
+    ax.set_xlabel("time t (s)")
+    ax.set_ylabel("max_ij |q_i − q_j| (rad)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper right", fontsize="small")
+
+
+def plot_compare_delays(results: dict[float, Result], path: str | Path) -> Path:
+    """max over pairs and joints of |q_i − q_j| against time for each delay
+    (log scale)."""
+    fig, ax = plt.subplots(figsize=FIGSIZE, layout="constrained")
+    _sync_overlay(ax, results)
+    any_result = next(iter(results.values()))
+    ax.set_title(f"{any_result.scenario.name}: synchronisation error for several delays"
+                 f" ({any_result.scenario.communication.model} model)")
+    return _save(fig, Path(path))
+
+
+def plot_delay_comparison(results: dict[float, Result], path: str | Path, *,
+                          joint: int = 0) -> Path:
+    """Figures 10-11: joint `joint` of every robot against q_d without delay
+    (left) and with the largest delay (right), and below them the
+    synchronisation error of every delay overlaid (log scale)."""
+    delays = sorted(results)
+    free, late = results[delays[0]], results[delays[-1]]
+    fig = plt.figure(figsize=COMPARISON_FIGSIZE, layout="constrained")
+    grid = fig.add_gridspec(2, 2, height_ratios=(1.0, 1.0))
+    left = fig.add_subplot(grid[0, 0])
+    right = fig.add_subplot(grid[0, 1], sharex=left, sharey=left)
+    bottom = fig.add_subplot(grid[1, :])
+    for ax, result, delay in ((left, free, delays[0]), (right, late, delays[-1])):
+        _joint_lines(ax, result, joint)
+        ax.set_title(f"joint {joint + 1}, {_delay_key(delay, result)}")
+        ax.set_xlabel("time t (s)")
+        ax.set_ylabel(f"q{joint + 1} (rad)")
+    _sync_overlay(bottom, results)
+    bottom.set_title("synchronisation error (max over pairs and joints) for every delay")
+    fig.suptitle(f"{free.scenario.name}: delay-free against delayed"
+                 f" ({late.scenario.communication.model} delay model)")
+    return _save(fig, Path(path))
+
+
+GRAPHVIZ_HINT = ("Graphviz `dot` not found: install it (Debian/Ubuntu: apt-get install graphviz)"
+                 " to also get the .svg and .png pictures")
+
+
+def render_dot(dot_path: str | Path, formats=("svg", "png"), *,
+               timeout_s: float = 120.0) -> list[Path] | None:
+    """Turns a Graphviz .dot file into pictures next to it (same stem) with
+    Graphviz's `dot`; None when `dot` is not installed."""
+    import shutil
+    import subprocess
+    dot = shutil.which("dot")
+    if dot is None:
+        return None
+    dot_path = Path(dot_path)
+    paths = []
+    for fmt in formats:
+        out = dot_path.with_suffix(f".{fmt}")
+        subprocess.run([dot, f"-T{fmt}", str(dot_path), "-o", str(out)], check=True,
+                       capture_output=True, timeout=timeout_s)
+        paths.append(out)
+    return paths

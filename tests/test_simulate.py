@@ -1,0 +1,156 @@
+"""Runs of the Diagram: exactness against scipy, the paper's behaviour,
+metrics and result files."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from drakesync.scenario import load_scenario
+from drakesync.simulate import compute_metrics, simulate, write_result
+
+PAPER = "diagrams/paper.yaml"
+
+# The default arm (SPEC.md): uniform rods, m = 1 kg, l = 1 m.
+M1 = M2 = 1.0
+L1 = L2 = 1.0
+LC1, LC2 = L1 / 2, L2 / 2
+I1, I2 = M1 * L1**2 / 12, M2 * L2**2 / 12
+G = 9.81
+
+
+def mass_matrix(q):
+    c2 = np.cos(q[1])
+    m11 = I1 + I2 + M1 * LC1**2 + M2 * (L1**2 + LC2**2 + 2 * L1 * LC2 * c2)
+    m12 = I2 + M2 * (LC2**2 + L1 * LC2 * c2)
+    return np.array([[m11, m12], [m12, I2 + M2 * LC2**2]])
+
+
+def coriolis_times_v(q, v):
+    h = -M2 * L1 * LC2 * np.sin(q[1])
+    return np.array([h * (2 * v[0] * v[1] + v[1] ** 2), -h * v[0] ** 2])
+
+
+def gravity(q):
+    """g(q) for angles measured from +x towards +z, gravity along −z."""
+    g2 = M2 * LC2 * G * np.cos(q[0] + q[1])
+    return np.array([(M1 * LC1 + M2 * L1) * G * np.cos(q[0]) + g2, g2])
+
+
+def delay_free_closed_loop(scenario, mass_scale):
+    """The τ = 0 network of SPEC.md as an ODE in (q, v, z1, z2) per robot."""
+    N, n = scenario.n_robots, scenario.n_joints
+    K = np.asarray(scenario.network.weights)
+    kp = np.asarray(scenario.gains.kp, float).reshape(N, 1)
+    kd = np.asarray(scenario.gains.kd, float).reshape(N, 1)
+    lam = float(np.asarray(scenario.gains.lam).ravel()[0])
+    degree = K.sum(axis=1)
+
+    def rhs(t, y):
+        y = y.reshape(N, 4, n)
+        q, v, z1, z2 = y[:, 0], y[:, 1], y[:, 2], y[:, 3]
+        q_d, qd_dot, qd_ddot = np.sin(t), np.cos(t), -np.sin(t)
+        e2 = degree[:, None] * q - K @ q                          # (5), β = K
+        coupling = degree[:, None] * e2 - K @ e2 + lam * e2       # Σ K_ij (e2_i − e2_j) + Λ e2_i
+        e = (q - q_d) + lam * z1 + z2
+        e_dot = (v - qd_dot) + lam * (q - q_d) + e2
+        vdot_des = qd_ddot - kp * e - kd * e_dot - lam * (v - qd_dot) + coupling
+        out = np.empty_like(y)
+        for i in range(N):
+            bias = coriolis_times_v(q[i], v[i]) + gravity(q[i])
+            tau = mass_scale * (mass_matrix(q[i]) @ vdot_des[i] + bias)   # controller's model
+            out[i, 1] = np.linalg.solve(mass_matrix(q[i]), tau - bias)   # (1)
+        out[:, 0], out[:, 2], out[:, 3] = v, q - q_d, e2
+        return out.ravel()
+
+    y0 = np.zeros((N, 4, n))
+    y0[:, 0] = [r.q0 for r in scenario.robots]
+    return rhs, y0.ravel()
+
+
+@pytest.mark.parametrize("mass_scale", [1.0, 1.25])
+def test_delay_free_run_equals_scipy(mass_scale):
+    duration = 5.0
+    scenario = load_scenario(PAPER, overrides={
+        "communication.delay": 0, "simulation.duration": duration,
+        "controller_model.mass_scale": mass_scale,
+        "simulation.integrator.accuracy": 1e-9})
+    result = simulate(scenario)
+    rhs, y0 = delay_free_closed_loop(scenario, mass_scale)
+    reference = solve_ivp(rhs, (0, duration), y0, method="DOP853", t_eval=result.t,
+                          rtol=1e-12, atol=1e-12)
+    q_ref = reference.y.reshape(3, 4, 2, -1)[:, 0].transpose(2, 0, 1)
+    assert np.max(np.abs(result.q - q_ref)) < 1e-6
+    assert np.max(np.abs(result.q[0] - y0.reshape(3, 4, 2)[:, 0])) == 0
+
+
+def _run(**overrides):
+    return simulate(load_scenario(PAPER, overrides=overrides))
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.5])
+def test_paper_scenario_converges(delay):
+    result = _run(**{"communication.delay": delay})
+    assert result.status == "converged"
+    assert result.metrics["final_tracking_error"] < 1e-4
+    assert result.metrics["final_sync_error"] < 1e-4
+    assert 0 < result.metrics["settling_time_s"] < 15
+
+
+def test_one_second_delay_converges_in_sixty_seconds():
+    result = _run(**{"communication.delay": 1.0, "simulation.duration": 60})
+    assert result.metrics["final_tracking_error"] < 1e-3
+    assert result.metrics["final_sync_error"] < 1e-3
+
+
+def test_small_lambda_with_long_delay_diverges(tmp_path):
+    result = _run(**{"communication.delay": 1.5, "gains.lambda": 0.5})
+    assert result.status == "diverged"
+    assert 0 < result.metrics["diverged_at_s"] < 30
+    assert result.t[-1] <= result.metrics["diverged_at_s"] + 0.011
+    write_result(result, tmp_path)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    assert metrics["status"] == "diverged"
+    assert np.load(tmp_path / "result.npz")["q"].shape[1:] == (3, 2)
+
+
+def test_local_model_keeps_a_tracking_offset():
+    """Own signals current, received ones late: q_d(t) − q_d(t − τ) stays in
+    e2, so the robots synchronise but lag the trajectory."""
+    result = _run(**{"communication.model": "local"})
+    assert result.status == "bounded"
+    m = result.metrics
+    assert 0.01 < m["final_tracking_error"] < 0.5
+    assert m["final_tracking_error"] > 10 * m["final_sync_error"]
+    assert np.all(np.abs(result.q) < 10)
+
+
+def test_metrics_by_hand():
+    t = np.arange(0, 3.001, 0.5)
+    q_d = np.zeros((len(t), 1))
+    q = np.zeros((len(t), 2, 1))
+    q[:, 0, 0] = [1, 0.5, 0.02, 0.005, 0.0005, 0.0002, 0.0001]
+    m = compute_metrics(t=t, q=q, q_d=q_d, diverged_at=None)
+    assert m["final_tracking_error"] == 0.0005  # max over t >= 2
+    assert m["final_sync_error"] == 0.0005
+    assert m["settling_time_s"] == 1.5
+    assert m["status"] == "converged"
+
+
+def test_result_files_are_complete(tmp_path):
+    result = _run(**{"simulation.duration": 0.5, "simulation.log_period": 0.05})
+    write_result(result, tmp_path)
+    data = np.load(tmp_path / "result.npz")
+    T = len(data["t"])
+    assert T == 11 and data["t"][-1] == pytest.approx(0.5)
+    for key in ("q", "v", "e2", "tau"):
+        assert data[key].shape == (T, 3, 2)
+    assert data["q_d"].shape == (T, 2)
+    np.testing.assert_allclose(data["q_d"][:, 0], np.sin(data["t"]), atol=1e-12)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    for key in ("final_tracking_error", "final_sync_error", "converged", "settling_time_s",
+                "status", "sim_time_s", "wall_time_s", "build_time_s", "scenario"):
+        assert key in metrics
+    assert metrics["scenario"]["gains"]["lambda"] == [[2.0]]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.json", "result.npz"]
