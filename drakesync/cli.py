@@ -75,6 +75,8 @@ def cmd_simulate(args) -> int:
     scenarios = {None: scenario}
     if delays:
         scenarios = {d: _load(args, **{"communication.delay": d}) for d in delays}
+    from drakesync import plots
+    from drakesync.simulate import check_engine_assumptions, simulate, summary_line, write_result
     for s in scenarios.values():
         check_engine_assumptions(s)
     if args.animate and (delays or scenario.simulation.engine != "diagram"):
@@ -133,6 +135,19 @@ def cmd_figures(args) -> int:
     return 0
 
 
+def cmd_export_fmu(args) -> int:
+    """Builds the scenario's FMU (FMI 2.0 or 3.0 co-simulation)."""
+    from drakesync.fmu_export import ExportError, export_fmu
+    output = Path(args.output or f"{Path(args.scenario).stem}{'' if args.fmi == 2 else '3'}.fmu")
+    try:
+        path = export_fmu(args.scenario, output, fmi=args.fmi, overrides=_overrides(args))
+    except ExportError as e:
+        print(f"drakesync: error: {e}", file=sys.stderr)
+        return 1
+    print(f"wrote {path} (FMI {args.fmi}.0 co-simulation)")
+    return 0
+
+
 def _scenario_arguments(parser: argparse.ArgumentParser, *, run_options: bool = True) -> None:
     parser.add_argument("scenario", help="scenario YAML file")
     parser.add_argument("--set", action="append", metavar="PATH=VALUE",
@@ -181,6 +196,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-scene", action="store_true",
                    help="skip the 3-D still frame (needs headless Chromium)")
     p.set_defaults(func=cmd_figures)
+
+    p = commands.add_parser("export-fmu", help="export the Diagram as an FMI co-simulation FMU")
+    _scenario_arguments(p, run_options=False)
+    p.add_argument("-o", "--output", help="FMU file (default <scenario>.fmu, <scenario>3.fmu for --fmi 3)")
+    p.add_argument("--fmi", type=int, choices=[2, 3], default=2, help="FMI version (default 2)")
+    p.set_defaults(func=cmd_export_fmu)
 
     return parser
 
