@@ -94,7 +94,7 @@ class ArmKinematics:
 def set_camera(meshcat: Meshcat, n_robots: int) -> None:
     """An oblique view of the row of arms (bases along +y, arms in x-z)."""
     middle = 0.5 * (n_robots - 1) * arm.BASE_SPACING_M
-    meshcat.SetCameraPose(camera_in_world=np.array([4.6, middle - 4.2, 2.4]),
+    meshcat.SetCameraPose(camera_in_world=np.array([2.6, middle - 2.6, 1.5]),
                           target_in_world=np.array([0.0, middle, 0.0]))
 
 
@@ -185,7 +185,8 @@ def screenshot(html_path: str | Path, png_path: str | Path, *, size=(1280, 720),
     binary = chromium_binary()
     if binary is None:
         raise ChromiumMissing("headless Chromium not found (Debian: apt-get install chromium)")
-    html_path, png_path = Path(html_path).resolve(), Path(png_path).resolve()
+    given = Path(png_path)
+    html_path, png_path = Path(html_path).resolve(), given.resolve()
     png_path.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="drakesync-chromium-") as profile:
         command = [
@@ -199,4 +200,4 @@ def screenshot(html_path: str | Path, png_path: str | Path, *, size=(1280, 720),
     if not png_path.is_file() or png_path.stat().st_size == 0:
         tail = " ".join((done.stderr or "").split()[-40:])
         raise RuntimeError(f"chromium wrote no screenshot (exit {done.returncode}): {tail}")
-    return png_path
+    return given

@@ -30,7 +30,7 @@ from drakesync.scenario import Scenario, with_overrides
 from drakesync.simulate import Result, simulate, summary_line
 
 PAPER_DELAYS = (0.0, 0.5, 1.0)
-SCENE_TIME_S = 1.5
+SCENE_TIME_S = 0.75
 SCENE_SIZE = (1280, 720)
 QUICK_DURATION_S = 2.0
 

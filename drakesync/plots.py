@@ -177,8 +177,8 @@ def plot_delay_comparison(results: dict[float, Result], path: str | Path, *,
         ax.set_ylabel(f"q{joint + 1} (rad)")
     _sync_overlay(bottom, results)
     bottom.set_title("synchronisation error (max over pairs and joints) for every delay")
-    fig.suptitle(f"{free.scenario.name}: delay-free against delayed"
-                 f" ({late.scenario.communication.model} delay model)")
+    fig.suptitle(f"Figures 10-11 analogue: delay-free against delayed"
+                 f" ({free.scenario.name}, {late.scenario.communication.model} delay model)")
     return _save(fig, Path(path))
 
 

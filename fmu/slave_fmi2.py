@@ -7,6 +7,7 @@ the scenario (two FMUs in one process must not share a module name) next to
 `drakesync_fmu.json` and the scenario file.
 """
 
+import sys
 import traceback
 from pathlib import Path
 
@@ -35,6 +36,12 @@ class DrakeSyncFmi2(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        # pythonfmu finds the class of a module it has imported before through
+        # that module's file: after a master deleted the folder it unzipped
+        # the FMU into (fmpy.simulate_fmu does), the next instantiation in the
+        # process fails.  Forgetting the module makes the next one import the
+        # slave afresh from its own resources.
+        sys.modules.pop(__name__, None)
         self.runtime = rt.NetworkRuntime(self.resources or _HERE, self._log)
         spec = self.runtime.spec
         self.modelName = spec["model_identifier"]
@@ -64,6 +71,7 @@ class DrakeSyncFmi2(Fmi2Slave):
         return self._guard(self.runtime.step, current_time, step_size)
 
     def _get_fmu_state(self):
+        drakesync_fmu_host.pin_thread()
         try:
             return self.runtime.get_state()
         except BaseException:
@@ -74,6 +82,7 @@ class DrakeSyncFmi2(Fmi2Slave):
         self._guard(self.runtime.set_state, state)
 
     def _guard(self, call, *args):
+        drakesync_fmu_host.pin_thread()
         try:
             return bool(call(*args))
         except BaseException:

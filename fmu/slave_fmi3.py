@@ -5,6 +5,7 @@ The same adapter as `slave_fmi2.py` for FMI 3: same variables (from
 the independent variable `time`.
 """
 
+import sys
 import traceback
 from pathlib import Path
 
@@ -32,6 +33,12 @@ class DrakeSyncFmi3(Fmi3Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        # pythonfmu finds the class of a module it has imported before through
+        # that module's file: after a master deleted the folder it unzipped
+        # the FMU into (fmpy.simulate_fmu does), the next instantiation in the
+        # process fails.  Forgetting the module makes the next one import the
+        # slave afresh from its own resources.
+        sys.modules.pop(__name__, None)
         self.runtime = rt.NetworkRuntime(self.resources or _HERE, self._log)
         spec = self.runtime.spec
         self.modelName = spec["model_identifier"]
@@ -70,6 +77,7 @@ class DrakeSyncFmi3(Fmi3Slave):
         return ok
 
     def _get_fmu_state(self):
+        drakesync_fmu_host.pin_thread()
         try:
             return {"time": self.time, "runtime": self.runtime.get_state()}
         except BaseException:
@@ -81,6 +89,7 @@ class DrakeSyncFmi3(Fmi3Slave):
         self._guard(self.runtime.set_state, state["runtime"])
 
     def _guard(self, call, *args):
+        drakesync_fmu_host.pin_thread()
         try:
             return bool(call(*args))
         except BaseException:

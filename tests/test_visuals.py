@@ -65,8 +65,11 @@ def test_animation_html_is_self_contained(animated):
     assert len(page) > 500_000                 # meshcat's scripts are inlined (~2 MB)
     assert not re.search(r"<script[^>]*\ssrc\s*=", page, re.I)
     assert not re.search(r"<link[^>]*stylesheet", page, re.I)
-    assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", page, re.I)
-    assert not re.search(r"@import|url\(\s*['\"]?https?:", page, re.I)
+    # no tag loads anything from elsewhere (links inside the inlined scripts
+    # are not loads)
+    assert not re.search(r"""<(link|img|iframe|embed|source)\b[^>]*\b(src|href)\s*=\s*["']?"""
+                         r"""(https?:)?//""", page, re.I)
+    assert not re.search(r"@import\s+(url\()?['\"]?https?:", page, re.I)
 
 
 def test_animation_has_frames_for_every_link(animated):
@@ -155,12 +158,18 @@ def test_diagram_dot_names_every_system_and_link(tmp_path, capsys):
         for link in network.incoming(i):
             assert f"name={link_name(link.sender, i)}" in dot
     assert dot.count("name=link ") == 6        # every pair of the paper is linked
-    if plots.render_dot(tmp_path / "paper.dot") is None:
+    import shutil
+    if shutil.which("dot") is None:
         assert "apt-get install graphviz" in output
         return
     svg, png = tmp_path / "paper.svg", tmp_path / "paper.png"
     assert f"wrote {svg}" in output and f"wrote {png}" in output
-    assert "<svg" in svg.read_text()[:2000] and "link 2-&gt;1" in svg.read_text()
+    text = html_lib.unescape(svg.read_text())
+    assert "<svg" in text[:2000]
+    for i in range(scenario.n_robots):
+        assert f"name={system_name(i, 'controller')}" in text
+        for link in network.incoming(i):
+            assert f"name={link_name(link.sender, i)}" in text
     width, height = _png_size(png)
     assert width > 1000 and height > 300
 

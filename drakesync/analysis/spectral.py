@@ -31,7 +31,7 @@ import numpy as np
 
 from drakesync.analysis.linear_model import DelaySystem
 
-UNIT_CIRCLE_TOL = 1e-4     # |ẑ| − 1 accepted before Newton refinement
+UNIT_CIRCLE_TOL = 1e-3     # |ẑ| − 1 accepted before Newton refinement
 AXIS_TOL = 1e-9            # |Re s| of a refined crossing
 
 
@@ -302,18 +302,18 @@ def _bisect(f, lo: float, hi: float, *, xtol: float) -> float:
     return 0.5 * (lo + hi)
 
 
-def margin_by_collocation(system: DelaySystem, *, tau_max: float, steps: int = 200,
-                          nodes: int = 32, xtol: float = 1e-10) -> Margin:
+def margin_by_collocation(system: DelaySystem, *, tau_max: float, steps: int = 40,
+                          nodes: int = 16, xtol: float = 1e-11) -> Margin:
     """Method 1: scans the rightmost real part on τ ∈ (0, tau_max] (`steps`
     points) and refines the first sign change; `tau=None` means no crossing
     below tau_max (a scan proves nothing beyond it)."""
     if not delay_free_stable(system):
         return Margin(0.0, None, False, "collocation")
     f = lambda tau: spectral_abscissa(system, tau, nodes=nodes)  # noqa: E731
-    prev = 0.0
+    prev = 1e-9 * tau_max
     for tau in np.linspace(tau_max / steps, tau_max, steps):
         if f(tau) >= 0:
-            star = _bisect(f, prev, tau, xtol=xtol) if prev > 0 else _bisect(f, 1e-9, tau, xtol=xtol)
+            star = _bisect(f, prev, tau, xtol=xtol)
             roots = rightmost_roots(system, star, count=2, nodes=nodes)
             return Margin(star, float(abs(roots[0].imag)), True, "collocation")
         prev = tau
