@@ -18,7 +18,6 @@ with headless Chromium (Debian package `chromium`) into a PNG.
 from __future__ import annotations
 
 import gc
-import os
 import shutil
 import subprocess
 import tempfile
@@ -33,7 +32,7 @@ from pydrake.systems.framework import DiagramBuilder
 from drakesync import arm
 from drakesync.network import robot_name
 from drakesync.scenario import Scenario
-from drakesync.simulate import Result, simulate
+from drakesync.simulate import Result, atomic_write_text, simulate
 from drakesync.trajectory import desired
 
 FRAMES_PER_SECOND = 64.0
@@ -114,14 +113,6 @@ def add_ghosts(meshcat: Meshcat, kinematics: ArmKinematics, scenario: Scenario,
                 animation.SetTransform(int(frame), path, X_WB)
 
 
-def _atomic_write_text(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def record_animation(scenario: Scenario, html_path: str | Path, *,
                      progress: bool = True) -> Result:
     """Runs `scenario` with a MeshcatVisualizer, writes the recorded run as
@@ -136,7 +127,7 @@ def record_animation(scenario: Scenario, html_path: str | Path, *,
         add_ghosts(meshcat, ArmKinematics(scenario), scenario, float(result.t[-1]))
         set_camera(meshcat, scenario.n_robots)
         meshcat.PublishRecording()
-        _atomic_write_text(html_path, meshcat.StaticHtml())
+        atomic_write_text(html_path, meshcat.StaticHtml())
     finally:
         del meshcat
         gc.collect()
@@ -159,7 +150,7 @@ def write_still_html(result: Result, html_path: str | Path, t: float) -> Path:
                 for path, X_WB in zip(kinematics.body_paths(prefix, i), kinematics.poses(i, q)):
                     meshcat.SetTransform(path, X_WB)
         set_camera(meshcat, scenario.n_robots)
-        _atomic_write_text(html_path, meshcat.StaticHtml())
+        atomic_write_text(html_path, meshcat.StaticHtml())
     finally:
         del meshcat
         gc.collect()

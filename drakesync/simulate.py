@@ -213,17 +213,25 @@ def _collect(net: NetworkDiagram, simulator: Simulator, diverged_at, *, wall_tim
                   q_d=q_d, metrics=metrics)
 
 
-def _atomic_write(path: Path, write) -> None:
+def atomic_write(path: Path, write) -> None:
     """Calls write(tmp_path) then renames tmp_path to path."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
     os.close(fd)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a result file is a normal file
     try:
         write(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def atomic_write_text(path: Path, text: str) -> None:
+    """Writes a text file complete or not at all."""
+    atomic_write(Path(path), lambda tmp: Path(tmp).write_text(text))
 
 
 def metrics_document(result: Result) -> dict:
@@ -239,11 +247,9 @@ def write_result(result: Result, out_dir: str | Path, *, arrays: bool = True) ->
             with open(tmp, "wb") as f:
                 np.savez(f, t=result.t, q=result.q, v=result.v, e2=result.e2,
                          tau=result.tau, q_d=result.q_d)
-        _atomic_write(out_dir / "result.npz", write_npz)
+        atomic_write(out_dir / "result.npz", write_npz)
 
-    def write_json(tmp):
-        Path(tmp).write_text(json.dumps(metrics_document(result), indent=2) + "\n")
-    _atomic_write(out_dir / "metrics.json", write_json)
+    atomic_write_text(out_dir / "metrics.json", json.dumps(metrics_document(result), indent=2) + "\n")
 
 
 def summary_line(result: Result) -> str:
