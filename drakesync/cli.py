@@ -148,6 +148,20 @@ def cmd_export_fmu(args) -> int:
     return 0
 
 
+def cmd_sweep(args) -> int:
+    """Runs a grid of scenarios on Dask, writes DIR/sweep.csv and pictures."""
+    from drakesync.sweep import parse_axes, run_sweep
+    axes = parse_axes(args.set)
+    out_dir = Path(args.out or Path("sweeps") / Path(args.scenario).stem)
+    restart = {} if args.restart_after is None else {"restart_after": args.restart_after}
+    summary = run_sweep(args.scenario, axes, out_dir, scheduler=args.scheduler,
+                        n_workers=args.workers, **restart,
+                        keep_results=args.keep_results, plots=not args.no_plots)
+    counts = ", ".join(f"{n} {status}" for status, n in sorted(summary.statuses.items()))
+    print(f"{summary.total} points ({counts}); wrote {summary.csv_path}")
+    return 0
+
+
 def _scenario_arguments(parser: argparse.ArgumentParser, *, run_options: bool = True) -> None:
     parser.add_argument("scenario", help="scenario YAML file")
     parser.add_argument("--set", action="append", metavar="PATH=VALUE",
@@ -202,6 +216,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", help="FMU file (default <scenario>.fmu, <scenario>3.fmu for --fmi 3)")
     p.add_argument("--fmi", type=int, choices=[2, 3], default=2, help="FMI version (default 2)")
     p.set_defaults(func=cmd_export_fmu)
+
+    p = commands.add_parser("sweep", help="run a delay × gain grid on Dask (docs/sweeps.md)")
+    p.add_argument("scenario", help="scenario YAML file")
+    p.add_argument("--set", action="append", metavar="PATH=VALUES",
+                   help="a swept key path with a comma list (0,0.5,1) or start:stop:step"
+                        " (0:2:0.1, stop included); several --set make the full grid")
+    p.add_argument("--out", help="output folder (default sweeps/<scenario file name>/)")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="an existing Dask scheduler, e.g. tcp://127.0.0.1:8786"
+                        " (default: a local cluster)")
+    p.add_argument("--workers", type=int, help="local cluster worker processes (default: one per core)")
+    p.add_argument("--restart-after", type=int, metavar="RUNS",
+                   help="restart each worker process after RUNS points (default 20)")
+    p.add_argument("--keep-results", action="store_true",
+                   help="also keep each point's result.npz (default: metrics.json only)")
+    p.add_argument("--no-plots", action="store_true", help="write no PNG picture")
+    p.set_defaults(func=cmd_sweep)
 
     return parser
 

@@ -38,6 +38,9 @@ from typing import Any, Callable
 import numpy as np
 
 SPEC_FILE = "drakesync_fmu.json"
+# Bumped whenever the spec or the variable names change: an FMU runs only
+# with the drakesync that has its format (re-export it after an upgrade).
+SPEC_FORMAT = 2
 
 # How the slaves map a variable kind onto FMI causality/variability.
 PARAMETER, INPUT, OUTPUT = "parameter", "input", "output"
@@ -58,7 +61,19 @@ class Variable:
 
 def load_spec(resources: str | Path) -> dict:
     """The spec written by `fmu_export` next to the slave script."""
-    return json.loads((Path(resources) / SPEC_FILE).read_text())
+    spec = json.loads((Path(resources) / SPEC_FILE).read_text())
+    if spec.get("format") != SPEC_FORMAT:
+        raise RuntimeError(
+            f"this FMU was exported by another drakesync (spec format {spec.get('format')},"
+            f" this drakesync reads {SPEC_FORMAT}): export it again with drakesync export-fmu")
+    return spec
+
+
+def pair_name(matrix: str, a: int, b: int) -> str:
+    """`network.weights_1_2`: K_12 = K_21 (robots a < b, 0-based in, 1-based
+    out).  Not `weights[1,2]`: a comma in a name breaks the CSV files of
+    masters such as ecos."""
+    return f"network.{matrix}_{a + 1}_{b + 1}"
 
 
 def _gain_names(spec: dict, key: str) -> list[tuple[str, int, int | None]]:
@@ -95,7 +110,7 @@ def variable_table(spec: dict) -> list[Variable]:
             continue
         for a in range(len(robots)):
             for b in range(a + 1, len(robots)):
-                name = f"network.{matrix}[{a + 1},{b + 1}]"
+                name = pair_name(matrix, a, b)
                 what = "coupling weight K" if matrix == "weights" else "beta of eq. (5)"
                 table.append(Variable(name, PARAMETER, REAL, s[name],
                                       f"{what}_{a + 1}{b + 1} = _{b + 1}{a + 1} (symmetric, >= 0)"))
@@ -150,7 +165,7 @@ def overrides_from_values(spec: dict, values: dict[str, Any]) -> dict[str, Any]:
         matrix = [[0.0] * n_robots for _ in range(n_robots)]
         for a in range(n_robots):
             for b in range(a + 1, n_robots):
-                matrix[a][b] = matrix[b][a] = float(values[f"network.{key}[{a + 1},{b + 1}]"])
+                matrix[a][b] = matrix[b][a] = float(values[pair_name(key, a, b)])
         overrides[f"network.{key}"] = matrix
     return overrides
 
@@ -185,9 +200,9 @@ def spec_for(scenario, *, scenario_file: str, model_identifier: str, module_name
         m = np.asarray(getattr(scenario.network, key), float)
         for a in range(n_robots):
             for b in range(a + 1, n_robots):
-                start[f"network.{key}[{a + 1},{b + 1}]"] = float(m[a, b])
+                start[pair_name(key, a, b)] = float(m[a, b])
     spec.update({
-        "format": 1,
+        "format": SPEC_FORMAT,
         "scenario_name": scenario.name,
         "scenario_file": scenario_file,
         "model_identifier": model_identifier,
@@ -289,18 +304,25 @@ class NetworkRuntime:
             self._leader_ports = None
             self._desired_port = diagram.GetSubsystemByName("trajectory").GetOutputPort("q_d")
         self.net, self.simulator = net, simulator
-        self._fix_inputs()
+        self._fixed = [None] * (len(self._tau_ports) + len(self._leader_ports or []))
+        self._fix_inputs(force=True)
         simulator.Initialize()
         self._update_outputs()
 
-    def _fix_inputs(self) -> None:
+    def _fix_inputs(self, *, force: bool = False) -> None:
+        """Holds the inputs over the next step.  A port is fixed again only
+        when its value changed: re-fixing invalidates every cache entry
+        downstream of it, which costs a large share of a step."""
         context = self.simulator.get_mutable_context()
         v = self.values
-        for port, names in zip(self._tau_ports, self._tau_names):
-            port.FixValue(context, np.array([float(v[name]) for name in names]))
+        ports = list(zip(self._tau_ports, self._tau_names))
         if self._leader_ports is not None:
-            for port, names in zip(self._leader_ports, self._leader_names):
-                port.FixValue(context, np.array([float(v[name]) for name in names]))
+            ports += list(zip(self._leader_ports, self._leader_names))
+        for k, (port, names) in enumerate(ports):
+            value = np.array([float(v[name]) for name in names])
+            if force or not np.array_equal(value, self._fixed[k]):
+                port.FixValue(context, value)
+                self._fixed[k] = value
 
     def _update_outputs(self) -> None:
         context = self.simulator.get_context()
@@ -403,6 +425,6 @@ class NetworkRuntime:
         for k, xd in enumerate(state["xd"]):
             context.SetDiscreteState(k, np.asarray(xd))
         self.simulator = simulator
-        self._fix_inputs()
+        self._fix_inputs(force=True)
         simulator.Initialize()
         self._update_outputs()

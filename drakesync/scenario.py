@@ -184,59 +184,70 @@ def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def _check_schema(value, schema, path: str) -> None:
+def _as_number(value):
+    """YAML 1.1 reads `1e-4` (no dot) as text: accept such text as a number."""
+    if isinstance(value, str):
+        try:
+            return float(value)
+        except ValueError:
+            return value
+    return value
+
+
+def _conform(value, schema, path: str):
     """Checks raw YAML data against a schema type, raising ScenarioError with
-    the key path of the first mismatch."""
+    the key path of the first mismatch; returns the data with numbers written
+    as text (`1e-4`) turned into numbers."""
     where = path or "the file"
     origin = typing.get_origin(schema)
     if origin in (typing.Union, types.UnionType):
         options = [a for a in typing.get_args(schema) if a is not type(None)]
         if value is None:
-            return
-        return _check_schema(value, options[0], path)
+            return None
+        return _conform(value, options[0], path)
     if dataclasses.is_dataclass(schema):
         if not isinstance(value, dict):
             raise ScenarioError(f"{where}: expected a mapping of keys, got {value!r}")
         known = _field_types(schema)
-        for key, item in value.items():
+        for key in value:
             if key not in known:
                 raise ScenarioError(
                     f"{path + '.' if path else ''}{key}: unknown key"
                     f" (known here: {', '.join(known)})"
                 )
-            _check_schema(item, known[key], f"{path + '.' if path else ''}{key}")
-        return
+        return {key: _conform(item, known[key], f"{path + '.' if path else ''}{key}")
+                for key, item in value.items()}
     if origin is list:
         (item_schema,) = typing.get_args(schema)
         if not isinstance(value, list):
             raise ScenarioError(f"{where}: expected a list, got {value!r}")
-        for k, item in enumerate(value):
-            _check_schema(item, item_schema, f"{path}[{k}]")
-        return
+        return [_conform(item, item_schema, f"{path}[{k}]") for k, item in enumerate(value)]
     if schema is float:
+        value = _as_number(value)
         if not _is_number(value):
             raise ScenarioError(f"{where}: expected a number, got {value!r}")
         if not math.isfinite(value):
             raise ScenarioError(f"{where}: must be finite, got {value!r}")
-        return
+        return value
     if schema is bool:
         if not isinstance(value, bool):
             raise ScenarioError(f"{where}: expected true or false, got {value!r}")
-        return
+        return value
     if schema is str:
         if not isinstance(value, str):
             raise ScenarioError(f"{where}: expected text, got {value!r}")
-        return
+        return value
     raise AssertionError(f"schema type {schema} at {path} is not handled")
 
 
 def _normalise_gain(value, path: str):
     """One number -> [[x]]; a list of numbers -> [[x1], ...]; nested lists
     stay as they are."""
+    value = _as_number(value)
     if _is_number(value):
         return [[value]]
-    if isinstance(value, list) and all(_is_number(v) for v in value):
-        return [[v] for v in value]
+    if isinstance(value, list) and all(_is_number(_as_number(v)) for v in value):
+        return [[_as_number(v)] for v in value]
     if isinstance(value, list) and all(isinstance(v, list) for v in value):
         return value
     raise ScenarioError(
@@ -256,8 +267,8 @@ def _normalise(raw: dict) -> dict:
     trajectory = raw.get("trajectory")
     if isinstance(trajectory, dict):
         for key, value in trajectory.items():
-            if _is_number(value):
-                trajectory[key] = [value]
+            if _is_number(_as_number(value)):
+                trajectory[key] = [_as_number(value)]
     return raw
 
 
@@ -308,9 +319,8 @@ def apply_overrides(raw: dict, overrides: dict[str, typing.Any]) -> dict:
     return raw
 
 
-def _typed(raw: dict, origin: str) -> Scenario:
-    data = _normalise(raw)
-    _check_schema(data, Scenario, "")
+def _typed(raw: dict) -> Scenario:
+    data = _conform(_normalise(raw), Scenario, "")
     gains = data.get("gains", {})
     if "lambda" in gains:
         gains["lam"] = gains.pop("lambda")
@@ -332,7 +342,7 @@ def scenario_from_dict(
                 _get_path(raw, path)
             except KeyError:
                 raise ScenarioError(f"{path}: missing key ({hint})") from None
-        scenario = _typed(raw, origin)
+        scenario = _typed(raw)
         if not scenario.name:
             scenario.name = Path(origin).stem
         scenario.base_dir = str(base_dir)
