@@ -8,6 +8,7 @@ completed run exits 0 whatever its status.
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import warnings
 from pathlib import Path
@@ -135,6 +136,19 @@ def cmd_figures(args) -> int:
     return 0
 
 
+def cmd_analyze(args) -> int:
+    """Prints the stability table; writes DIR/analysis.json and plots."""
+    scenario = _load(args)
+    from drakesync.analysis.report import analyze, format_table
+    out_dir = Path(args.out or Path("results") / scenario.name / "analysis")
+    models = (args.model,) if args.model else ("paper", "local")
+    report = analyze(scenario, models=models, out_dir=out_dir,
+                     simulate_margin=not args.no_simulate, progress=sys.stderr.isatty())
+    print(format_table(report))
+    print(f"wrote {out_dir / 'analysis.json'} and plots in {out_dir}/")
+    return 0
+
+
 def cmd_export_fmu(args) -> int:
     """Builds the scenario's FMU (FMI 2.0 or 3.0 co-simulation)."""
     from drakesync.fmu_export import ExportError, export_fmu
@@ -156,7 +170,8 @@ def cmd_sweep(args) -> int:
     restart = {} if args.restart_after is None else {"restart_after": args.restart_after}
     summary = run_sweep(args.scenario, axes, out_dir, scheduler=args.scheduler,
                         n_workers=args.workers, **restart,
-                        keep_results=args.keep_results, plots=not args.no_plots)
+                        keep_results=args.keep_results, plots=not args.no_plots,
+                        margin=not args.no_margin)
     counts = ", ".join(f"{n} {status}" for status, n in sorted(summary.statuses.items()))
     print(f"{summary.total} points ({counts}); wrote {summary.csv_path}")
     return 0
@@ -211,6 +226,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="skip the 3-D still frame (needs headless Chromium)")
     p.set_defaults(func=cmd_figures)
 
+    p = commands.add_parser("analyze", help="delay margins: the paper's bounds, LMIs, exact")
+    _scenario_arguments(p, run_options=False)
+    p.add_argument("--model", choices=["paper", "local"],
+                   help="analyse one delay model (default: both)")
+    p.add_argument("--out", help="output folder (default results/<scenario name>/analysis/)")
+    p.add_argument("--no-simulate", action="store_true",
+                   help="skip the simulated margin (bisection on simulation runs)")
+    p.set_defaults(func=cmd_analyze)
+
     p = commands.add_parser("export-fmu", help="export the Diagram as an FMI co-simulation FMU")
     _scenario_arguments(p, run_options=False)
     p.add_argument("-o", "--output", help="FMU file (default <scenario>.fmu, <scenario>3.fmu for --fmi 3)")
@@ -232,6 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-results", action="store_true",
                    help="also keep each point's result.npz (default: metrics.json only)")
     p.add_argument("--no-plots", action="store_true", help="write no PNG picture")
+    p.add_argument("--no-margin", action="store_true",
+                   help="do not draw the exact delay margin over the picture")
     p.set_defaults(func=cmd_sweep)
 
     return parser
@@ -245,6 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     warnings.showwarning = _one_line_warnings
+    logging.getLogger("drake").setLevel(logging.WARNING)  # solver chatter (Clarabel)
     try:
         return args.func(args)
     except (ScenarioError, UsageError) as e:

@@ -140,8 +140,8 @@ def spectral_abscissa(system: DelaySystem, tau: float, *, nodes: int = 32) -> fl
 
 @dataclasses.dataclass
 class Crossing:
-    """A root s = ±iω (ω in rad/s) on the imaginary axis at delay τ (s); τ
-    is the smallest of its family τ + k·2π·tau_of_unit/(ω·m-unit)."""
+    """A root s = ±iω (ω in rad/s) on the imaginary axis at delay τ (s), the
+    smallest of its family τ + k·period, k = 0, 1, ... (period in s)."""
 
     tau: float
     omega: float

@@ -1,0 +1,194 @@
+"""Delay-dependent LMIs as semidefinite programs (Drake `MathematicalProgram`).
+
+Two Lyapunov–Krasovskii LMIs, each solved as: maximise t subject to
+−Φ ⪰ t I, every weighting matrix ⪰ t I and the sum of their traces = 1
+(the LMIs are homogeneous, so this fixes the scale); the LMI holds
+strictly when t* > FEASIBLE_T.  `largest_delay` bisects on τ.
+
+- `printed_lmi_matrix`: (41) exactly as printed, for ẽ' = N δ with
+  δ = (ẽ(t), ẽ(t − τ)), N = [B0, B1], M = [I, 0], Q = [0, I], T = [I, −I]:
+      Φ = NᵀPM + MᵀPN + NᵀRN − QᵀRQ + τ MᵀZM − (1/τ) TᵀZT     (41)
+  (the printed "2NᵀPM" is read as its symmetric part).  Differentiating
+  the functional (38) along ẽ' = N δ gives MᵀRM (not NᵀRN) and τ NᵀZN
+  (not τ MᵀZM), so (41) does not bound v̇: `soundness_check` shows it
+  certifying delays at which a scalar system is unstable.
+- `jensen_lmi_matrix`: the standard Jensen-inequality LKF for
+  Ẋ = A0 X + Σ_k A_k X(t − h_k) with delays 0 = h_0 < h_1 < … < h_p,
+      V = XᵀPX + Σ_k ∫_{t−h_k}^{t−h_{k−1}} XᵀS_k X
+            + Σ_k δ_k ∫_{−h_k}^{−h_{k−1}} ∫_{t+θ}^{t} ẊᵀZ_k Ẋ,  δ_k = h_k − h_{k−1},
+  with Jensen's inequality on each segment: with ξ = (X(t), X(t−h_1), …,
+  X(t−h_p)), Γ = [A0, A_1, …, A_p] and E_k the k-th block selector,
+      Φ = ΓᵀPE_0 + E_0ᵀPΓ + Σ_k (E_{k−1}ᵀS_kE_{k−1} − E_kᵀS_kE_k)
+          + Γᵀ(Σ_k δ_k² Z_k)Γ − Σ_k (E_{k−1} − E_k)ᵀZ_k(E_{k−1} − E_k) ≺ 0.
+  For one delay this is the LMI of E. Fridman, Introduction to Time-Delay
+  Systems (Birkhäuser 2014), ch. 3 (simple LKF with Jensen's inequality;
+  see also K. Gu, V. Kharitonov, J. Chen, Stability of Time-Delay
+  Systems, 2003); splitting [−h_p, 0] at every delay is the usual extension
+  to several delays.  It certifies 4.47 s on the benchmark whose margin is
+  6.1725 s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.solvers import ClarabelSolver, MathematicalProgram
+
+from drakesync.analysis.linear_model import DelaySystem
+
+FEASIBLE_T = 1e-7          # t* above this: the LMI holds strictly (t* → 0⁺ where it fails)
+SCALAR_SYSTEM = (-0.5, -1.0)   # x' = −0.5 x − x(t − τ) of the soundness check
+
+
+def _sym_basis(d: int) -> list[np.ndarray]:
+    basis = []
+    for a in range(d):
+        for b in range(a, d):
+            E = np.zeros((d, d))
+            E[a, b] = E[b, a] = 1.0
+            basis.append(E)
+    return basis
+
+
+def _solve_lmi(phi, sizes: list[int]) -> float:
+    """max t s.t. −phi(X_1..X_r) ⪰ tI, X_k ⪰ tI, Σ tr X_k = 1, phi linear in
+    symmetric X_k of the given sizes.  Returns t* (−inf if it fails)."""
+    bases = [_sym_basis(d) for d in sizes]
+    zeros = [np.zeros((d, d)) for d in sizes]
+    dim = phi(*zeros).shape[0]
+    sym = lambda A: 0.5 * (A + A.T)  # noqa: E731  (rounding in products like NᵀRN)
+    prog = MathematicalProgram()
+    t = prog.NewContinuousVariables(1, "t")
+    variables = [prog.NewContinuousVariables(len(b), f"X{k}") for k, b in enumerate(bases)]
+    # −Φ − tI ⪰ 0 as an LMI F0 + Σ x_i F_i ⪰ 0 (Φ linear: evaluate on the basis).
+    F = [np.zeros((dim, dim)), -np.eye(dim)]
+    for k, basis in enumerate(bases):
+        for E in basis:
+            args = list(zeros)
+            args[k] = E
+            F.append(-sym(phi(*args)))
+    prog.AddLinearMatrixInequalityConstraint(F, np.concatenate([t, *variables]))
+    trace_row = []
+    for k, (basis, xs) in enumerate(zip(bases, variables)):
+        # X_k − tI ⪰ 0
+        Fk = [np.zeros_like(basis[0]), -np.eye(sizes[k])] + basis
+        prog.AddLinearMatrixInequalityConstraint(Fk, np.concatenate([t, xs]))
+        trace_row += [float(np.trace(E)) for E in basis]
+    prog.AddLinearEqualityConstraint(np.array([trace_row]), [1.0], np.concatenate(variables))
+    prog.AddLinearCost([-1.0], t)
+    result = ClarabelSolver().Solve(prog)
+    if not result.is_success():
+        return -np.inf
+    return float(result.GetSolution(t)[0])
+
+
+def printed_lmi_matrix(B0: np.ndarray, B1: np.ndarray, tau: float, P, R, Z) -> np.ndarray:
+    """Φ of (41) for ẽ' = N δ, N = [B0, B1] (each (d, d)); (2d, 2d)."""
+    d = B0.shape[0]
+    I, O = np.eye(d), np.zeros((d, d))
+    N = np.hstack([B0, B1])
+    M, Q, T = np.hstack([I, O]), np.hstack([O, I]), np.hstack([I, -I])
+    PM = N.T @ P @ M
+    return PM + PM.T + N.T @ R @ N - Q.T @ R @ Q + tau * M.T @ Z @ M - T.T @ Z @ T / tau  # (41)
+
+
+def printed_lmi_holds(B0: np.ndarray, B1: np.ndarray, tau: float) -> bool:
+    """True when (41) is feasible at delay τ (s) with P, R, Z ≻ 0."""
+    d = B0.shape[0]
+    t = _solve_lmi(lambda P, R, Z: printed_lmi_matrix(B0, B1, tau, P, R, Z), [d, d, d])
+    return t > FEASIBLE_T
+
+
+def jensen_lmi_matrix(system: DelaySystem, tau: float, P, *SZ) -> np.ndarray:
+    """Φ of the Jensen LMI (module doc) at reported delay τ (s); SZ holds
+    S_1..S_p then Z_1..Z_p; ((p+1)·d square)."""
+    d = system.dim
+    h = np.concatenate([[0.0], system.delays(tau)])
+    p = len(h) - 1
+    S, Z = SZ[:p], SZ[p:]
+    E = [np.hstack([np.eye(d) if j == k else np.zeros((d, d)) for j in range(p + 1)])
+         for k in range(p + 1)]
+    G = np.hstack([system.A0, *system.mats])
+    PE = G.T @ P @ E[0]
+    phi = PE + PE.T
+    Zsum = np.zeros((d, d))
+    for k in range(1, p + 1):
+        delta = h[k] - h[k - 1]
+        D = E[k - 1] - E[k]
+        phi = phi + E[k - 1].T @ S[k - 1] @ E[k - 1] - E[k].T @ S[k - 1] @ E[k]
+        phi = phi - D.T @ Z[k - 1] @ D
+        Zsum = Zsum + delta**2 * Z[k - 1]
+    return phi + G.T @ Zsum @ G
+
+
+def jensen_lmi_holds(system: DelaySystem, tau: float) -> bool:
+    """True when the Jensen LMI certifies stability at delay τ (s)."""
+    d, p = system.dim, len(system.mults)
+    t = _solve_lmi(lambda P, *SZ: jensen_lmi_matrix(system, tau, P, *SZ), [d] * (1 + 2 * p))
+    return t > FEASIBLE_T
+
+
+@dataclasses.dataclass
+class LmiBound:
+    """The largest delay τ (s) an LMI certifies, to `tol` s (None: not even
+    the smallest delay tried); `capped` when it holds at `tau_cap` too."""
+
+    tau: float | None
+    capped: bool
+    tau_cap: float
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def largest_delay(holds, *, tau_cap: float = 50.0, tau_min: float = 1e-3,
+                  tol: float = 1e-3, guess: float | None = None) -> LmiBound:
+    """Bisection for the largest τ ∈ [tau_min, tau_cap] with holds(τ), after
+    doubling from `guess` (default 2·tau_min; e.g. the exact margin, which
+    a sound LMI cannot pass); the LMIs hold on an interval [0, τ̂)."""
+    if not holds(tau_min):
+        return LmiBound(None, False, tau_cap)
+    lo, hi = tau_min, min(guess, tau_cap) if guess and guess > tau_min else 2 * tau_min
+    while hi < tau_cap and holds(hi):
+        lo, hi = hi, 2 * hi
+    if hi >= tau_cap:
+        if holds(tau_cap):
+            return LmiBound(tau_cap, True, tau_cap)
+        hi = tau_cap
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if holds(mid) else (lo, mid)
+    return LmiBound(lo, False, tau_cap)
+
+
+def jensen_bound(system: DelaySystem, **kwargs) -> LmiBound:
+    """Largest delay the Jensen LMI certifies for `system`."""
+    return largest_delay(lambda tau: jensen_lmi_holds(system, tau), **kwargs)
+
+
+def printed_bound(B0: np.ndarray, B1: np.ndarray, **kwargs) -> LmiBound:
+    """Largest delay (41) certifies for ẽ' = B0 ẽ + B1 ẽ(t − τ)."""
+    return largest_delay(lambda tau: printed_lmi_holds(B0, B1, tau), **kwargs)
+
+
+def soundness_check(exact_margin: float | None, *, a0: float = SCALAR_SYSTEM[0],
+                    a1: float = SCALAR_SYSTEM[1], B0=None, B1=None, tau_cap: float = 50.0) -> dict:
+    """Applies (41) to a system with a known exact margin (default the
+    scalar x' = a0 x + a1 x(t − τ); or matrices B0, B1) and reports whether
+    it certifies a delay beyond that margin."""
+    B0 = np.array([[a0]]) if B0 is None else np.asarray(B0, float)
+    B1 = np.array([[a1]]) if B1 is None else np.asarray(B1, float)
+    bound = printed_bound(B0, B1, tau_cap=tau_cap)
+    unsound = bound.tau is not None and exact_margin is not None and bound.tau > exact_margin
+    if unsound:
+        limit = f"every delay tried up to {bound.tau:g} s" if bound.capped else f"τ up to {bound.tau:.3f} s"
+        why = (f"the printed LMI (41) certifies {limit}, but the system is unstable beyond"
+               f" its exact margin {exact_margin:.4f} s, so (41) is unsound: differentiating the"
+               " functional (38) along ẽ' = Nδ gives MᵀRM − QᵀRQ and τNᵀZN, where (41) has"
+               " NᵀRN − QᵀRQ and τMᵀZM; its Z-term then weighs ẽ instead of ẽ' and no"
+               " longer pays for the Jensen term −(1/τ)TᵀZT, so ξ ≺ 0 does not imply v̇ < 0")
+    else:
+        why = "the printed LMI (41) certified no delay beyond the exact margin on this test"
+    return {"exact_margin": exact_margin, "printed_bound": bound.as_dict(),
+            "unsound": bool(unsound), "explanation": why}

@@ -1,0 +1,107 @@
+"""Pictures of the stability report (matplotlib, Agg backend).
+
+- `rightmost.png`: the rightmost characteristic root's real part (1/s)
+  against the delay τ (s), one panel per delay model, with the paper's
+  bound (45), the printed LMI (41), the Jensen LMI and the exact margin.
+- `stability_chart.png`: the (Λ, τ) plane for the scenario's other gains:
+  the exact margin τ*(Λ) per delay model (stable below it) and (45).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from drakesync.analysis import spectral
+from drakesync.analysis.linear_model import distinct_joints, joint_systems
+from drakesync.network import Network
+from drakesync.scenario import Scenario, with_overrides
+
+CHART_LAMBDAS = np.linspace(0.25, 4.0, 16)   # Λ grid of the stability chart, 1/s
+CURVE_POINTS = 40                            # delays per rightmost-root curve
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _marks(r: dict) -> list[tuple[str, float | None, str]]:
+    return [("eq. (45)", r["eq45"]["tau"], "tab:orange"),
+            ("printed LMI (41)", r["printed_lmi"]["tau"], "tab:red"),
+            ("Jensen LMI", r["jensen_lmi"]["tau"], "tab:green"),
+            ("exact margin", r["exact"]["tau"], "black")]
+
+
+def rightmost_plot(scenario: Scenario, report: dict, path: Path) -> None:
+    plt = _pyplot()
+    models = list(report["models"])
+    fig, axes = plt.subplots(1, len(models), figsize=(6 * len(models), 4), squeeze=False)
+    for ax, model in zip(axes[0], models):
+        r = report["models"][model]
+        net = Network.from_scenario(with_overrides(scenario, {"communication.model": model}))
+        systems = joint_systems(net, model=model)
+        exact = r["exact"]["tau"]
+        tau_end = 2.0 * exact if exact else 5.0
+        taus = np.linspace(0.0, tau_end, CURVE_POINTS)
+        for group in distinct_joints(systems):
+            alpha = [spectral.spectral_abscissa(systems[group[0]], t) for t in taus]
+            ax.plot(taus, alpha, label=f"joint {', '.join(str(k + 1) for k in group)}")
+        ax.axhline(0.0, color="grey", lw=0.8)
+        for name, tau, color in _marks(r):
+            if tau is not None and tau <= tau_end:
+                ax.axvline(tau, color=color, ls="--", lw=1.2, label=f"{name}: {tau:.3f} s")
+        ax.set_xlabel("delay τ [s]")
+        ax.set_ylabel("rightmost root real part [1/s]")
+        ax.set_title(f"{report['scenario']}, delay model '{model}'")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def stability_chart(scenario: Scenario, report: dict, path: Path) -> None:
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    top = 0.0
+    curves = {}
+    for model in report["models"]:
+        margins = []
+        for lam in CHART_LAMBDAS:
+            s = with_overrides(scenario, {"communication.model": model, "gains.lambda": float(lam)})
+            systems = joint_systems(Network.from_scenario(s), model=model)
+            taus = [spectral.margin_by_crossings(systems[g[0]]).tau for g in distinct_joints(systems)]
+            finite = [t for t in taus if t is not None]
+            margins.append(min(finite) if finite else np.nan)
+        curves[model] = np.array(margins)
+        top = max(top, np.nanmax(curves[model], initial=0.0))
+    top = 1.3 * top if top > 0 else 5.0
+    for model, margins in curves.items():
+        shown = np.where(np.isnan(margins), top, margins)
+        line, = ax.plot(CHART_LAMBDAS, shown, marker="o", ms=3,
+                        label=f"exact margin, '{model}' (top: stable for every delay)")
+        ax.fill_between(CHART_LAMBDAS, 0, shown, color=line.get_color(), alpha=0.12)
+    net = Network.from_scenario(scenario)
+    kappas = [k for k in np.linalg.eigvalsh(net.Kc) if k > 1e-12]
+    tau_c = [min((np.arccos(-lam / k) / np.sqrt(k * k - lam * lam) for k in kappas if k > lam),
+                 default=np.nan) for lam in CHART_LAMBDAS]
+    ax.plot(CHART_LAMBDAS, tau_c, "k--", label="eq. (45) bound")
+    ax.set_ylim(0, top)
+    ax.set_xlabel("Λ [1/s]")
+    ax.set_ylabel("delay τ [s]")
+    ax.set_title(f"{report['scenario']}: stable below each curve")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def write_plots(scenario: Scenario, report: dict, out_dir: Path) -> list[str]:
+    """Writes both pictures into out_dir; returns their file names."""
+    out_dir = Path(out_dir)
+    rightmost_plot(scenario, report, out_dir / "rightmost.png")
+    stability_chart(scenario, report, out_dir / "stability_chart.png")
+    return ["rightmost.png", "stability_chart.png"]

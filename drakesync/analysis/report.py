@@ -1,0 +1,338 @@
+"""`analyze(scenario)`: every stability result of the issue, per delay model.
+
+For each delay model (`paper`, `local`) the report holds, in seconds where
+it is a delay:
+
+1. `delay_free`: Kp > 0 and Kd − Kc ≻ 0 per joint (Kc the Laplacian (15)),
+   and the per-robot shortcut Kd_i > 2 Σ_j K_ij (16), each with its
+   smallest margin (min Kp; min eigenvalue of Kd − Kc; min Kd_i − 2Σ_j K_ij).
+2. `eq45`: τ_c = arccos(−Λ/κ)/sqrt(κ² − Λ²) (45) for every non-zero
+   eigenvalue κ > Λ of Kc (the paper's (42)-(43) write Kc; β = K by
+   default), per joint and per distinct Λ of that joint; `tau` the smallest.
+3. `printed_lmi`: (41) exactly as printed on (36)'s β0, β1 (the same for
+   both models: the paper's derivation knows no delay model), largest
+   certified τ; `soundness`: (41) on x' = −0.5x − x(t − τ) (margin 2.418 s).
+4. `jensen_lmi`: the sound Jensen LMI (lmi.py) on the model's closed loop.
+5. `exact`: the exact margin of the linear closed loop (linear_model.py)
+   by the algebraic crossing set and, independently, by collocation; the
+   crossing frequency ω (rad/s); None where stable for every delay.
+6. `simulated`: a bracket [stable, unstable] of delays (multiples of h) from
+   `simulate` runs of the homogeneous loop (q_d held still, so the `local`
+   model's forcing q_d(t) − q_d(t − τ) is absent), judged by the growth
+   rate of the error over the second half of each run.
+
+Joints with identical closed loops are analysed once; a margin is the
+smallest over joints.  `format_table` prints one row per method.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from drakesync.analysis import lmi, spectral
+from drakesync.analysis.linear_model import DelaySystem, distinct_joints, joint_systems, paper_matrices
+from drakesync.network import Network
+from drakesync.scenario import Scenario, with_overrides
+
+SCALAR_EXACT = spectral.scalar_margin(-lmi.SCALAR_SYSTEM[0], -lmi.SCALAR_SYSTEM[1])
+SIM_DURATION_S = 30.0        # length of a margin run
+SIM_ACCURACY = 1e-4          # integrator accuracy of a margin run
+SIM_WIDTH_S = 0.02           # the simulated bracket's target width
+NO_CROSSING_SCAN_S = 10.0    # collocation scan range where no crossing exists
+LMI_CAP_S = 20.0             # the largest delay an LMI bisection tries
+
+
+def _log(progress: bool, text: str) -> None:
+    if progress:
+        print(f"analyze: {text}", file=sys.stderr, flush=True)
+
+
+def delay_free_conditions(net: Network) -> dict:
+    """Item 1: the delay-free sufficient conditions and their margins."""
+    Kc = net.Kc                                                            # (15)
+    eig = [float(np.min(np.linalg.eigvalsh(np.diag(net.kd[:, k]) - Kc)))
+           for k in range(net.n_joints)]
+    shortcut = net.kd - 2.0 * net.K.sum(axis=1)[:, None]                   # (16)
+    return {
+        "kp_positive": bool(np.min(net.kp) > 0), "kp_margin": float(np.min(net.kp)),
+        "kd_minus_kc_positive_definite": bool(min(eig) > 0),
+        "kd_minus_kc_margin": min(eig),
+        "shortcut_16": bool(np.min(shortcut) > 0), "shortcut_16_margin": float(np.min(shortcut)),
+    }
+
+
+def eq45_bounds(net: Network) -> dict:
+    """Item 2: τ_c of (45) for every non-zero Laplacian eigenvalue κ > Λ."""
+    kappas = np.linalg.eigvalsh(net.Kc)
+    kappas = kappas[kappas > 1e-12 * max(1.0, float(np.max(np.abs(kappas))))]
+    bounds = []
+    for k in range(net.n_joints):
+        for lam in sorted(set(float(v) for v in net.lam[:, k])):
+            for kappa in kappas:
+                tau_c = (math.acos(-lam / kappa) / math.sqrt(kappa**2 - lam**2)
+                         if kappa > lam else None)                         # (45)
+                bounds.append({"joint": k + 1, "lambda": lam, "kappa": float(kappa), "tau_c": tau_c})
+    values = [b["tau_c"] for b in bounds if b["tau_c"] is not None]
+    return {"laplacian_eigenvalues": [float(x) for x in kappas], "bounds": bounds,
+            "tau": min(values) if values else None}
+
+
+def exact_margin(systems: list[DelaySystem]) -> dict:
+    """Item 5 over joints: both methods, their agreement, the crossing."""
+    per_joint = []
+    for group in distinct_joints(systems):
+        system = systems[group[0]]
+        by_crossing = spectral.margin_by_crossings(system)
+        tau_max = 2.0 * by_crossing.tau if by_crossing.tau else NO_CROSSING_SCAN_S
+        by_colloc = spectral.margin_by_collocation(system, tau_max=tau_max)
+        if by_crossing.tau is None or by_colloc.tau is None:
+            diff = 0.0 if by_crossing.tau == by_colloc.tau else math.inf
+        else:
+            diff = abs(by_crossing.tau - by_colloc.tau)
+        per_joint.append({"joints": [k + 1 for k in group], "crossings": by_crossing.as_dict(),
+                          "collocation": by_colloc.as_dict(), "difference": diff,
+                          "all_crossings": [vars(c) for c in spectral.crossings(system)[:6]]})
+    finite = [p for p in per_joint if p["crossings"]["tau"] is not None]
+    worst = min(finite, key=lambda p: p["crossings"]["tau"]) if finite else None
+    return {
+        "tau": worst["crossings"]["tau"] if worst else None,
+        "omega": worst["crossings"]["omega"] if worst else None,
+        "stable_for_every_delay": worst is None and all(p["crossings"]["stable_without_delay"]
+                                                        for p in per_joint),
+        "methods_agree_to": max(p["difference"] for p in per_joint),
+        "per_joint": per_joint,
+    }
+
+
+def margin_engine(scenario: Scenario) -> str:
+    """The engine of the margin runs: `exact` (the sampled-data engine, the
+    same runs as the Diagram to rounding, far faster) where its assumptions
+    hold, else `diagram`."""
+    from drakesync.scenario import ScenarioError
+    from drakesync.simulate import check_engine_assumptions
+    try:
+        check_engine_assumptions(with_overrides(scenario, {"simulation.engine": "exact"}))
+    except (ScenarioError, ImportError):
+        return "diagram"
+    return "exact"
+
+
+def _margin_run(scenario: Scenario, tau: float, *, duration: float, engine: str,
+                window: float) -> dict:
+    """One homogeneous run at uniform delay τ (s): the growth rate (1/s) of
+    max |q − q_d| over the second half, fitted to its maxima over windows
+    of `window` s (at least one oscillation period)."""
+    from drakesync.simulate import simulate
+    s = with_overrides(scenario, {"simulation.engine": engine,
+        "communication.delay": tau, "communication.link_delays": None,
+        "trajectory.amplitude": 0.0, "simulation.duration": duration,
+        "simulation.log_period": scenario.communication.period,
+        "simulation.integrator.accuracy": SIM_ACCURACY})
+    result = simulate(s)
+    if result.status == "diverged":
+        return {"tau": tau, "growth_rate": math.inf, "unstable": True, "status": "diverged"}
+    err = np.max(np.abs(result.q - result.q_d[:, None, :]), axis=(1, 2))
+    t = result.t
+    count = max(2, int(0.5 * t[-1] // window))
+    edges = np.linspace(0.5 * t[-1], t[-1], count + 1)
+    mids, peaks = [], []
+    for a, b in zip(edges[:-1], edges[1:]):
+        inside = (t >= a) & (t <= b)
+        mids.append(0.5 * (a + b))
+        peaks.append(math.log(max(float(np.max(err[inside])), 1e-300)))
+    rate = float(np.polyfit(mids, peaks, 1)[0])
+    return {"tau": tau, "growth_rate": rate, "unstable": rate > 0, "status": result.status}
+
+
+def simulated_margin(scenario: Scenario, *, guess: float, omega: float | None = None,
+                     duration: float = SIM_DURATION_S, width: float = SIM_WIDTH_S,
+                     max_runs: int = 12, engine: str | None = None) -> dict:
+    """Item 6: the largest stable and smallest unstable delays (multiples
+    of h) found by runs, starting from the h-grid points around `guess` (s)
+    and bisecting until the bracket is at most `width` wide (and at least
+    h).  `omega` (rad/s, the expected oscillation) sets the fitting window;
+    `engine`: 'diagram' or 'exact' (default: `margin_engine`)."""
+    h = scenario.communication.period
+    engine = engine or margin_engine(scenario)
+    window = 2 * math.pi / omega if omega else 2.0
+    runs: dict[int, dict] = {}
+
+    def unstable(steps: int) -> bool:
+        if steps not in runs:
+            runs[steps] = _margin_run(scenario, steps * h, duration=duration, engine=engine,
+                                      window=window)
+        return runs[steps]["unstable"]
+
+    lo = max(1, int(math.floor(guess / h + 1e-9)))
+    hi = lo + 1
+    step = 1
+    while unstable(lo) and len(runs) < max_runs and lo > 1:   # walk down to a stable delay
+        hi, lo, step = lo, max(1, lo - step), 2 * step
+    step = 1
+    while not unstable(hi) and len(runs) < max_runs:          # walk up to an unstable delay
+        lo, hi, step = hi, hi + step, 2 * step
+    while (hi - lo) * h > width + 1e-12 and hi - lo > 1 and len(runs) < max_runs:
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if unstable(mid) else (mid, hi)
+    ok = (not unstable(lo) and unstable(hi) and (hi - lo) * h <= width + 1e-12)
+    return {"bracket": [lo * h, hi * h] if ok else None, "period": h,
+            "runs": [runs[k] for k in sorted(runs)], "duration": duration, "engine": engine}
+
+
+def bracket_check(sim: dict, exact_tau: float) -> dict:
+    """Adds `contains_exact`: the bracket, widened by h on each side (the
+    sampled loop's margin differs from the continuous one by up to h),
+    contains the exact margin."""
+    bracket, h = sim["bracket"], sim["period"]
+    sim["contains_exact"] = bool(bracket is not None and bracket[0] - h - 1e-12
+                                 <= exact_tau <= bracket[1] + h + 1e-12)
+    return sim
+
+
+def _model_report(scenario: Scenario, model: str, *, simulate_margin: bool, progress: bool,
+                  printed: dict) -> dict:
+    s = with_overrides(scenario, {"communication.model": model})
+    net = Network.from_scenario(s)
+    systems = joint_systems(net, model=model)
+    _log(progress, f"{model}: exact margin")
+    exact = exact_margin(systems)
+    _log(progress, f"{model}: Jensen LMI")
+    jensen = [lmi.jensen_bound(systems[g[0]], guess=exact["tau"], tau_cap=LMI_CAP_S)
+              for g in distinct_joints(systems)]
+    jensen_tau = (None if any(b.tau is None for b in jensen) else min(b.tau for b in jensen))
+    tau_s = float(np.max([link.delay for link in net.links], initial=0.0))
+    abscissa = max(spectral.spectral_abscissa(systems[g[0]], tau_s)
+                   for g in distinct_joints(systems))
+    report = {
+        "delay_free": delay_free_conditions(net),
+        "eq45": eq45_bounds(net),
+        "printed_lmi": printed,
+        "jensen_lmi": {"tau": jensen_tau, "capped": any(b.capped for b in jensen),
+                       "per_joint_group": [b.as_dict() for b in jensen]},
+        "exact": exact,
+        "scenario_delay": tau_s,
+        "scenario_spectral_abscissa": abscissa,
+        "stable_at_scenario_delay": bool(abscissa < 0),
+    }
+    if simulate_margin and exact["tau"] is not None and exact["tau"] > 0:
+        _log(progress, f"{model}: simulated margin")
+        report["simulated"] = bracket_check(
+            simulated_margin(s, guess=exact["tau"], omega=exact["omega"]), exact["tau"])
+    elif simulate_margin:
+        report["simulated"] = {"bracket": None, "note": "no finite exact margin to bracket"}
+    return report
+
+
+def printed_lmi_report(scenario: Scenario) -> dict:
+    """Item 3: (41) as printed on (36)'s matrices, and its soundness check."""
+    net = Network.from_scenario(scenario)
+    groups = {}
+    for k in range(net.n_joints):
+        B0, B1 = paper_matrices(net, joint=k)
+        key = (B0.tobytes(), B1.tobytes())
+        if key not in groups:
+            groups[key] = lmi.printed_bound(B0, B1, tau_cap=LMI_CAP_S)
+    bounds = list(groups.values())
+    tau = None if any(b.tau is None for b in bounds) else min(b.tau for b in bounds)
+    return {"tau": tau, "capped": any(b.capped for b in bounds),
+            "soundness": lmi.soundness_check(SCALAR_EXACT, tau_cap=LMI_CAP_S)}
+
+
+def analyze(scenario: Scenario, *, models=("paper", "local"), out_dir=None,
+            simulate_margin: bool = True, progress: bool = False) -> dict:
+    """The stability report of `scenario` for each delay model (module
+    doc); writes out_dir/analysis.json and the plots when out_dir is given."""
+    for model in models:
+        if model not in ("paper", "local"):
+            raise ValueError(f"unknown delay model '{model}' (use paper or local)")
+    _log(progress, "printed LMI (41)")
+    printed = printed_lmi_report(scenario)
+    report = {
+        "scenario": scenario.name,
+        "lambda": Network.from_scenario(scenario).lam.tolist(),
+        "period": scenario.communication.period,
+        "models": {m: _model_report(scenario, m, simulate_margin=simulate_margin,
+                                    progress=progress, printed=printed) for m in models},
+    }
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "analysis.json").write_text(json.dumps(_jsonable(report), indent=2) + "\n")
+        from drakesync.analysis import plots
+        _log(progress, "plots")
+        report["plots"] = plots.write_plots(scenario, report, out)
+    return report
+
+
+def _jsonable(value):
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else str(float(value))
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def _fmt_tau(tau, *, capped=False, none="none") -> str:
+    if tau is None:
+        return none
+    return f"≥ {tau:g} (cap)" if capped else f"{tau:.4f}"
+
+
+def table_rows(report: dict) -> list[tuple[str, list[str]]]:
+    """(method, one cell per model) rows of the report's table."""
+    models = report["models"]
+    rows = []
+
+    def row(name, cell):
+        rows.append((name, [cell(models[m]) for m in models]))
+
+    row("delay-free: Kp>0, Kd−Kc≻0 (margin)", lambda r: (
+        f"{r['delay_free']['kd_minus_kc_positive_definite'] and r['delay_free']['kp_positive']}"
+        f" ({r['delay_free']['kd_minus_kc_margin']:.3g})"))
+    row("delay-free: Kd_i > 2ΣK_ij (16) (margin)", lambda r: (
+        f"{r['delay_free']['shortcut_16']} ({r['delay_free']['shortcut_16_margin']:.3g})"))
+    row("eq. (45) τ_c [s]", lambda r: _fmt_tau(r["eq45"]["tau"], none="no bound (κ ≤ Λ)"))
+    row("printed LMI (41) [s]", lambda r: _fmt_tau(r["printed_lmi"]["tau"],
+                                                  capped=r["printed_lmi"]["capped"]))
+    row("Jensen LMI (sound) [s]", lambda r: _fmt_tau(r["jensen_lmi"]["tau"],
+                                                    capped=r["jensen_lmi"]["capped"]))
+    row("exact margin [s]", lambda r: _fmt_tau(r["exact"]["tau"], none="stable for every delay"))
+    row("crossing frequency [rad/s]", lambda r: (
+        "—" if r["exact"]["omega"] is None else f"{r['exact']['omega']:.4f}"))
+    if all("simulated" in models[m] for m in models):
+        row("simulated bracket [s]", lambda r: (
+            "—" if r["simulated"].get("bracket") is None
+            else "[{:.2f}, {:.2f}]".format(*r["simulated"]["bracket"])))
+    return rows
+
+
+def format_table(report: dict) -> str:
+    """The report as a plain-text table: one row per method, one column per
+    delay model, then the soundness verdict on (41)."""
+    rows = table_rows(report)
+    header = ["method", *report["models"]]
+    widths = [max(len(header[c]), *(len(([name] + cells)[c]) for name, cells in rows))
+              for c in range(len(header))]
+    line = lambda cells: "  ".join(str(x).ljust(w) for x, w in zip(cells, widths))  # noqa: E731
+    out = [f"stability of {report['scenario']} (Λ = {_lam_text(report['lambda'])},"
+           f" h = {report['period']:g} s)", line(header), line(["-" * w for w in widths])]
+    out += [line([name, *cells]) for name, cells in rows]
+    first = next(iter(report["models"].values()))
+    out.append("printed LMI soundness check: " + first["printed_lmi"]["soundness"]["explanation"])
+    return "\n".join(out)
+
+
+def _lam_text(lam) -> str:
+    values = sorted({float(v) for row in lam for v in row})
+    return ", ".join(f"{v:g}" for v in values)
