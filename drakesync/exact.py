@@ -69,12 +69,15 @@ def check_exact_assumptions(scenario: Scenario) -> None:
     """Raises ScenarioError (one line) where `engine: exact` would not be
     exact: model error, joint damping the controller does not model, or a
     logging period that is not a whole number of communication periods."""
+    _check(scenario, Network.from_scenario(scenario))
+
+
+def _check(scenario: Scenario, network: Network) -> None:
     if scenario.controller_model.mass_scale != 1.0:
         raise ScenarioError(
             "simulation.engine: exact needs the controller's model equal to the arm"
             f" (controller_model.mass_scale is {scenario.controller_model.mass_scale});"
             " use engine: diagram to study model error")
-    network = Network.from_scenario(scenario)
     sim, h = scenario.simulation, network.period
     if not network.direct and not is_multiple(sim.log_period, h):
         raise ScenarioError(
@@ -99,8 +102,8 @@ def simulate_exact(scenario: Scenario) -> Result:
     the simulation; `output_time_s` the torques at the logged samples.
     """
     start = time.perf_counter()
-    check_exact_assumptions(scenario)
     network = Network.from_scenario(scenario)
+    _check(scenario, network)
     torque = _TorqueModel(scenario)
     if network.direct:
         run = _DirectRun(scenario, network)
@@ -147,8 +150,8 @@ class _SampledRun:
     """The per-(robot, joint) exact period update and the kernel's arrays.
 
     Block shapes (N robots, n joints): phi (N, n, 4, 4), phi_y (N, n, 4, 2),
-    gamma (N, n, 4, 2); acc_* the rows of ẍ (ẍ = acc_s·s + acc_y·y + acc_u·u);
-    e2_x, e2_y (N, n): e2 = e2_x x + e2_y y1 + u_e.
+    gamma (N, n, 4, 2); acc (N, n, 8) the row of ẍ over (s, y, u);
+    e2_coef (N, n, 2): e2 = e2_coef[0] x + e2_coef[1] y1 + u_e.
     """
 
     def __init__(self, scenario: Scenario, network: Network):
@@ -224,11 +227,18 @@ class _SampledRun:
             self._phi, self._phi_y, self._gamma, self._acc, self._e2_coef,
             self._ptr, self._sender, self._steps, self._beta, self._weight,
             self._max_steps, net.lam, self._local, self._bsum_offset, self._traj,
-            h, self._n_steps, self._log_every, s, q_hist, e2_hist, logs, DIVERGENCE_RAD)
+            _oscillator(scenario, np.arange(self._n_steps + 1) * h), self._n_steps, self._log_every, s, q_hist, e2_hist, logs, DIVERGENCE_RAD)
         t = np.arange(n_logged) * self._log_every * h
         diverged_at = None if diverged_step < 0 else diverged_step * h
         q, v, e2, qdd = (a[:n_logged] for a in logs)
         return t, q, v, e2, qdd, diverged_at
+
+
+def _oscillator(scenario: Scenario, t: np.ndarray) -> np.ndarray:
+    """y = (sin, cos)(ω t + φ) of the trajectory's sine, (T, n, 2)."""
+    p = trajectory_parameters(scenario)
+    angle = np.outer(t, p["frequency"]) + p["phase"]
+    return np.stack([np.sin(angle), np.cos(angle)], axis=-1)
 
 
 @numba.njit(cache=True)
@@ -260,30 +270,27 @@ def _sampled_inputs(k, ptr, sender, steps, beta, weight, max_steps, lam, local,
 
 @numba.njit(cache=True)
 def _run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, beta, weight,
-                 max_steps, lam, local, bsum_offset, traj, h, n_steps, log_every,
+                 max_steps, lam, local, bsum_offset, traj, oscillator, n_steps, log_every,
                  s, q_hist, e2_hist, logs, divergence):
     """Advances the sampled network n_steps periods from t = 0.
 
     s (N, n, 4) the error state, updated in place; q_hist, e2_hist
     (depth, N, n) the message ring, filled with the initial messages; traj
     (4, n) offset, amplitude, ω, φ; logs (4, T, N, n) receives q, q̇, e2, q̈ at
-    every log_every-th instant.  Returns (samples logged, step at which a
-    joint passed `divergence` or −1).
+    every log_every-th instant; oscillator (n_steps + 1, n, 2) the
+    trajectory's y = (sin, cos)(ω t_k + φ).  Returns (samples logged, step
+    at which a joint passed `divergence` or −1).
     """
     depth = q_hist.shape[0]
     N, n = lam.shape
     u = np.empty((N, n, 2))
-    y = np.empty((n, 2))
     s_next = np.empty(4)
     # Before t = 0 every delay line outputs the initial message.
     _sampled_inputs(-1, ptr, sender, steps, beta, weight, max_steps, lam, local,
                     bsum_offset, q_hist, e2_hist, u)
     logged = 0
     for k in range(n_steps + 1):
-        t = k * h
-        for j in range(n):
-            y[j, 0] = np.sin(traj[2, j] * t + traj[3, j])
-            y[j, 1] = np.cos(traj[2, j] * t + traj[3, j])
+        y = oscillator[k]
         slot = k % depth
         log = k % log_every == 0
         diverged = False
@@ -297,15 +304,15 @@ def _run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, beta, weig
                 if not abs(q) <= divergence:
                     diverged = True
                 if log:
-                    a = acc[i, j]
                     logs[0, logged, i, j] = q
                     logs[1, logged, i, j] = s[i, j, 1] + amp * omega * y[j, 1]
                     logs[2, logged, i, j] = e2
-                    logs[3, logged, i, j] = (
-                        a[0] * s[i, j, 0] + a[1] * s[i, j, 1] + a[2] * s[i, j, 2]
-                        + a[3] * s[i, j, 3] + a[4] * y[j, 0] + a[5] * y[j, 1]
-                        + a[6] * u[i, j, 0] + a[7] * u[i, j, 1]
-                        - amp * omega * omega * y[j, 0])             # q̈ = q̈_d + ẍ
+                    qdd = -amp * omega * omega * y[j, 0]             # q̈ = q̈_d + ẍ
+                    for c in range(4):
+                        qdd += acc[i, j, c] * s[i, j, c]
+                    for c in range(2):
+                        qdd += acc[i, j, 4 + c] * y[j, c] + acc[i, j, 6 + c] * u[i, j, c]
+                    logs[3, logged, i, j] = qdd
         if log:
             logged += 1
         if diverged:
@@ -334,7 +341,8 @@ def _sampled_kernel_compiled() -> None:
     _run_sampled(z((N, n, 4, 4)), z((N, n, 4, 2)), z((N, n, 4, 2)), z((N, n, 8)),
                  z((N, n, 2)), np.zeros(N + 1, np.int64), z(0, np.int64), z(0, np.int64),
                  z(0), z(0), z(N, np.int64), z((N, n)), False, z((N, n)), z((4, n)),
-                 0.01, 0, 1, z((N, n, 4)), z((1, N, n)), z((1, N, n)), z((4, 1, N, n)), 1e3)
+                 z((1, n, 2)), 0, 1, z((N, n, 4)), z((1, N, n)), z((1, N, n)),
+                 z((4, 1, N, n)), 1e3)
 
 
 # --- the directly wired network (τ = 0) ------------------------------------

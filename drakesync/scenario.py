@@ -319,8 +319,30 @@ def apply_overrides(raw: dict, overrides: dict[str, typing.Any]) -> dict:
     return raw
 
 
-def _typed(raw: dict) -> Scenario:
+def _build(schema, data):
+    """An instance of `schema` from data that `_conform` has checked."""
+    if dataclasses.is_dataclass(schema):
+        types_ = {f.name: t for f, t in zip(dataclasses.fields(schema),
+                                            typing.get_type_hints(schema).values())}
+        return schema(**{name: _build(types_[name], data[_yaml_key(name)])
+                         for name in types_ if _yaml_key(name) in data})
+    origin = typing.get_origin(schema)
+    if origin in (typing.Union, types.UnionType):
+        options = [a for a in typing.get_args(schema) if a is not type(None)]
+        return None if data is None else _build(options[0], data)
+    if origin is list:
+        (item_schema,) = typing.get_args(schema)
+        return [_build(item_schema, item) for item in data]
+    return float(data) if schema is float else data
+
+
+def _typed(raw: dict, *, via_yaml: bool) -> Scenario:
+    """A Scenario from raw data: through `yaml_load_typed` (scenario files),
+    or built directly from the checked data (scenarios made in memory, where
+    a YAML round trip of an N×N matrix costs minutes for N = 1000)."""
     data = _conform(_normalise(raw), Scenario, "")
+    if not via_yaml:
+        return _build(Scenario, data)
     gains = data.get("gains", {})
     if "lambda" in gains:
         gains["lam"] = gains.pop("lambda")
@@ -331,9 +353,10 @@ def _typed(raw: dict) -> Scenario:
 
 
 def scenario_from_dict(
-    raw: dict, *, origin: str = "<scenario>", base_dir: str = "."
+    raw: dict, *, origin: str = "<scenario>", base_dir: str = ".", via_yaml: bool = False
 ) -> Scenario:
-    """Builds and validates a Scenario from raw YAML data (a dict)."""
+    """Builds and validates a Scenario from raw YAML data (a dict);
+    `via_yaml` loads it with `yaml_load_typed` (as scenario files are)."""
     try:
         if not isinstance(raw, dict):
             raise ScenarioError("expected a mapping of keys at the top level")
@@ -342,7 +365,7 @@ def scenario_from_dict(
                 _get_path(raw, path)
             except KeyError:
                 raise ScenarioError(f"{path}: missing key ({hint})") from None
-        scenario = _typed(raw)
+        scenario = _typed(raw, via_yaml=via_yaml)
         if not scenario.name:
             scenario.name = Path(origin).stem
         scenario.base_dir = str(base_dir)
@@ -377,7 +400,7 @@ def load_scenario(
             raw = apply_overrides(raw, overrides)
         except ScenarioError as e:
             raise ScenarioError(f"{path}: {e}") from None
-    scenario = scenario_from_dict(raw, origin=str(path), base_dir=path.parent)
+    scenario = scenario_from_dict(raw, origin=str(path), base_dir=path.parent, via_yaml=True)
     if scenario.name == path.stem or not raw.get("name"):
         scenario.name = path.stem
     return scenario
@@ -501,12 +524,12 @@ def validate(scenario: Scenario) -> None:
               f" communication periods h = {comm.period} s")
     if comm.link_delays is not None:
         d = _check_matrix("communication.link_delays", comm.link_delays, n_robots)
-        for i, j in np.ndindex(d.shape):
-            if d[i, j] < 0:
-                _fail(f"communication.link_delays[{i}][{j}]", f"must be non-negative, got {d[i, j]}")
-            if not is_multiple(d[i, j], comm.period):
-                _fail(f"communication.link_delays[{i}][{j}]", f"{d[i, j]} s is not a whole"
-                      f" number of communication periods h = {comm.period} s")
+        for i, j in np.argwhere(d < 0)[:1]:
+            _fail(f"communication.link_delays[{i}][{j}]", f"must be non-negative, got {d[i, j]}")
+        off_grid = np.abs(np.round(d / comm.period) * comm.period - d) > 1e-9 * np.maximum(1.0, d)
+        for i, j in np.argwhere(off_grid)[:1]:
+            _fail(f"communication.link_delays[{i}][{j}]", f"{d[i, j]} s is not a whole"
+                  f" number of communication periods h = {comm.period} s")
     for key in ("amplitude", "frequency", "phase", "offset"):
         value = getattr(scenario.trajectory, key)
         if len(value) not in (1, n_joints):

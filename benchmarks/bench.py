@@ -1,0 +1,333 @@
+"""The benchmark: every engine and two oracles on networks of 3 to 1000 robots.
+
+    python benchmarks/bench.py            # N = 3, 10, 30, 100, 1000; 30 s; 3 repeats
+    python benchmarks/bench.py --short    # N = 3, 10; 2 s; 1 repeat (the test suite)
+
+In one process, for each size (N = 3 is the paper scenario, larger N
+`drakesync.scenarios.random_network(N, seed=1)`; τ = 0.5 s, `paper` model),
+it runs with repeats interleaved:
+
+- `diagram`: the Drake Diagram with the Python controller,
+- `diagram-compiled`: the same with `simulation.controller: compiled`
+  (skipped with a note where that controller is not available),
+- `exact`: the exact sampled-data engine (`simulation.engine: exact`),
+- `numpy-rk4`, `numba-rk4`: the oracles of `oracles.py`, fixed-step RK4 at
+  the communication period.
+
+Both Diagrams integrate with fixed-step RK5 at the communication period (the
+delay grid pins every integrator to ≤ h anyway; ≈2e-8 rad on the paper
+scenario).  Every engine's q is compared with a reference run in the same
+process: the Numba oracle with REFERENCE_SUBSTEPS RK4 steps per period
+(its error falls as the fourth power of the step: ≈4e-11 rad).  An engine
+whose estimated run (from the previous size, linear in N) exceeds --budget
+seconds is skipped with a note.
+
+Cost is the median over repeats of the time advancing the simulation per
+simulated second (`wall_time_s` of the metrics for the engines); peak memory
+the rise of the process's peak resident set over its size before the run
+(build and run); build time the engine's `build_time_s`.  Writes
+benchmarks/results.json and benchmarks/cost.png (or under --out).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import importlib.util
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import oracles
+from drakesync.scenario import Scenario, load_scenario
+from drakesync.scenarios import random_network
+from drakesync.simulate import simulate
+
+HERE = Path(__file__).resolve().parent
+PAPER = HERE.parent / "diagrams" / "paper.yaml"
+SIZES = (3, 10, 30, 100, 1000)
+SHORT_SIZES = (3, 10)
+DELAY_S = 0.5
+SEED = 1
+REFERENCE_SUBSTEPS = 16
+DIAGRAM_INTEGRATOR = {"scheme": "runge_kutta5", "error_control": False, "max_step": 0.01}
+# The issue's targets for the exact engine, s per simulated s.
+EXACT_TARGETS = {3: 1e-4, 100: 3e-3, 1000: 3e-2}
+MEMORY_CHECK = {"n_robots": 1000, "duration": 60.0, "log_period": 0.01, "limit_mb": 2048.0}
+ENGINES = ("diagram", "diagram-compiled", "exact", "numpy-rk4", "numba-rk4")
+
+
+@dataclasses.dataclass
+class Run:
+    """One timed run: q (T, N, n) rad, seconds, MB."""
+
+    q: np.ndarray
+    run_s: float
+    build_s: float
+    peak_mb: float | None
+    output_s: float | None = None    # exact: torques at the logged samples
+
+
+@functools.lru_cache(maxsize=None)
+def scenario_for(n_robots: int, duration: float) -> Scenario:
+    """The paper scenario for N = 3, else a random network; τ = DELAY_S
+    (made once: a 1000-robot scenario takes minutes to validate)."""
+    if n_robots == 3:
+        return load_scenario(PAPER, overrides={"simulation.duration": duration,
+                                               "communication.delay": DELAY_S})
+    return random_network(n_robots, SEED, delay=DELAY_S, duration=duration)
+
+
+def _variant(scenario: Scenario, **simulation) -> Scenario:
+    """The scenario with `simulation` fields replaced (dataclasses.replace:
+    `with_overrides` re-validates through YAML, minutes at N = 1000)."""
+    sim = scenario.simulation
+    if "integrator" in simulation:
+        simulation["integrator"] = dataclasses.replace(sim.integrator, **simulation["integrator"])
+    return dataclasses.replace(scenario, simulation=dataclasses.replace(sim, **simulation))
+
+
+def _status_kb(key: str) -> int:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(key + ":"):
+            return int(line.split()[1])
+    raise KeyError(key)
+
+
+def _measured(function):
+    """(result, peak MB above the resident set before the call); the peak is
+    None where the kernel does not let a process reset its high-water mark."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        before = _status_kb("VmRSS")
+    except OSError:
+        return function(), None
+    result = function()
+    return result, (_status_kb("VmHWM") - before) / 1024
+
+
+def run_engine(engine: str, scenario: Scenario) -> Run:
+    """Builds and runs one engine on `scenario`."""
+    if engine.startswith("diagram"):
+        controller = "compiled" if engine == "diagram-compiled" else "python"
+        variant = _variant(scenario, engine="diagram", controller=controller,
+                           integrator=DIAGRAM_INTEGRATOR)
+    elif engine == "exact":
+        variant = _variant(scenario, engine="exact")
+    else:
+        return _run_oracle(engine, scenario)
+    result, peak = _measured(lambda: simulate(variant))
+    m = result.metrics
+    if m["status"] == "diverged":
+        raise RuntimeError(f"{engine} diverged at t = {m['diverged_at_s']} s")
+    return Run(result.q, m["wall_time_s"], m["build_time_s"], peak, m.get("output_time_s"))
+
+
+def _run_oracle(engine: str, scenario: Scenario, *, substeps: int = 1) -> Run:
+    def run():
+        start = time.perf_counter()
+        problem = oracles.prepare(scenario)
+        if engine == "numba-rk4":
+            oracles.compile_numba()
+        built = time.perf_counter()
+        function = oracles.run_numba if engine == "numba-rk4" else oracles.run_numpy
+        _, q = function(problem, substeps=substeps)
+        return q, built - start, time.perf_counter() - built
+    (q, build, wall), peak = _measured(run)
+    return Run(q, wall, build, peak)
+
+
+def compiled_available(scenario: Scenario) -> str | None:
+    """None where `simulation.controller: compiled` runs, else why not."""
+    if importlib.util.find_spec("drakesync.controller_compiled") is None:
+        return "drakesync.controller_compiled is not in the package yet"
+    try:
+        simulate(_variant(scenario, controller="compiled", duration=0.05))
+    except Exception as e:  # whatever stops it, the table says so
+        return f"compiled controller fails: {type(e).__name__}: {str(e).splitlines()[0][:120]}"
+    return None
+
+
+def max_dq(q: np.ndarray, reference: np.ndarray) -> float:
+    if q.shape != reference.shape:
+        return float("inf")
+    return float(np.max(np.abs(q - reference)))
+
+
+def machine() -> dict:
+    """The machine the numbers came from."""
+    try:
+        lscpu = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        lscpu = ""
+    info = dict(line.split(":", 1) for line in lscpu.splitlines() if ":" in line)
+    import importlib.metadata
+
+    import numba
+    return {
+        "cpu": info.get("Model name", platform.processor()).strip(),
+        "cpus": info.get("CPU(s)", "?").strip(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": numba.__version__,
+        "drake": importlib.metadata.version("drake"),
+        "platform": platform.platform(),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+    }
+
+
+def benchmark(*, sizes, duration: float, repeats: int, budget: float) -> dict:
+    """Runs every engine on every size; returns the results document."""
+    rows, skipped_for_good, last_cost = [], {}, {}
+    paper = scenario_for(3, duration)
+    why = compiled_available(paper)
+    if why:
+        skipped_for_good["diagram-compiled"] = why
+    for n_robots in sizes:
+        start = time.perf_counter()
+        scenario = scenario_for(n_robots, duration)
+        print(f"N = {n_robots}: scenario {time.perf_counter() - start:.1f} s", flush=True)
+        reference = _run_oracle("numba-rk4", scenario, substeps=REFERENCE_SUBSTEPS).q
+        runs, notes = {e: [] for e in ENGINES}, {}
+        for engine in ENGINES:
+            if engine in skipped_for_good:
+                notes[engine] = skipped_for_good[engine]
+            elif engine in last_cost:
+                n_prev, cost = last_cost[engine]
+                estimate = cost * duration * n_robots / n_prev
+                if estimate > budget:
+                    notes[engine] = (f"skipped: about {estimate:.0f} s per run (from N = {n_prev})"
+                                     f" > budget {budget:.0f} s")
+        for _ in range(repeats):
+            for engine in ENGINES:
+                if engine in notes:
+                    continue
+                try:
+                    runs[engine].append(run_engine(engine, scenario))
+                except Exception as e:  # a failing engine is a row, not a crash
+                    notes[engine] = f"failed: {type(e).__name__}: {str(e).splitlines()[0][:120]}"
+        numba_cost = None
+        for engine in ENGINES:
+            done = runs[engine]
+            row = {"n_robots": n_robots, "engine": engine, "note": notes.get(engine, "")}
+            if done and engine not in notes:
+                cost = statistics.median(r.run_s for r in done) / duration
+                last_cost[engine] = (n_robots, cost)
+                peaks = [r.peak_mb for r in done if r.peak_mb is not None]
+                row.update({
+                    "s_per_sim_s": cost,
+                    "real_time_factor": 1.0 / cost,
+                    "runs_s": [r.run_s for r in done],
+                    "build_s": statistics.median(r.build_s for r in done),
+                    "peak_mb": max(peaks) if peaks else None,
+                    "max_dq_rad": max(max_dq(r.q, reference) for r in done),
+                })
+                if done[0].output_s is not None:
+                    row["output_s_per_sim_s"] = statistics.median(r.output_s for r in done) / duration
+                if engine == "numba-rk4":
+                    numba_cost = cost
+            rows.append(row)
+        for row in rows:
+            if row["n_robots"] == n_robots and "s_per_sim_s" in row and numba_cost:
+                row["ratio_to_numba"] = row["s_per_sim_s"] / numba_cost
+        print(table([r for r in rows if r["n_robots"] == n_robots]), flush=True)
+    return {
+        "machine": machine(),
+        "settings": {"sizes": list(sizes), "duration_s": duration, "repeats": repeats,
+                     "delay_s": DELAY_S, "seed": SEED, "budget_s": budget,
+                     "reference": f"numba-rk4 with {REFERENCE_SUBSTEPS} steps per period",
+                     "diagram_integrator": DIAGRAM_INTEGRATOR},
+        "results": rows,
+    }
+
+
+def memory_check(scenario: Scenario) -> dict:
+    """The exact engine's peak memory over MEMORY_CHECK's run."""
+    variant = _variant(scenario, engine="exact", duration=MEMORY_CHECK["duration"],
+                       log_period=MEMORY_CHECK["log_period"])
+    result, peak = _measured(lambda: simulate(variant))
+    return {**MEMORY_CHECK, "peak_mb": peak, "wall_time_s": result.metrics["wall_time_s"],
+            "output_time_s": result.metrics["output_time_s"]}
+
+
+def _fmt(value, spec, empty="—"):
+    return empty if value is None else format(value, spec)
+
+
+def table(rows: list[dict]) -> str:
+    """The results as a Markdown table."""
+    lines = ["| N | engine | s per sim s | real-time factor | × Numba | peak MB | build s"
+             " | max abs Δq rad | note |",
+             "|---:|---|---:|---:|---:|---:|---:|---:|---|"]
+    for r in rows:
+        target = EXACT_TARGETS.get(r["n_robots"]) if r["engine"] == "exact" else None
+        note = r["note"] or "; ".join(filter(None, [
+            f"target ≤ {target:g}" if target else "",
+            f"torques {r['output_s_per_sim_s']:.1e} s per sim s" if "output_s_per_sim_s" in r else ""]))
+        lines.append(
+            f"| {r['n_robots']} | {r['engine']} | {_fmt(r.get('s_per_sim_s'), '.2e')}"
+            f" | {_fmt(r.get('real_time_factor'), '.3g')} | {_fmt(r.get('ratio_to_numba'), '.3g')}"
+            f" | {_fmt(r.get('peak_mb'), '.0f')} | {_fmt(r.get('build_s'), '.2f')}"
+            f" | {_fmt(r.get('max_dq_rad'), '.1e')} | {note} |")
+    return "\n".join(lines)
+
+
+def plot(document: dict, path: Path) -> None:
+    """Log-log cost against N, one line per engine, the exact targets marked."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    for engine in ENGINES:
+        points = [(r["n_robots"], r["s_per_sim_s"]) for r in document["results"]
+                  if r["engine"] == engine and "s_per_sim_s" in r]
+        if points:
+            ax.loglog(*zip(*points), "o-", label=engine)
+    ax.loglog(list(EXACT_TARGETS), list(EXACT_TARGETS.values()), "k_", markersize=14,
+              label="exact target")
+    ax.set_xlabel("robots N")
+    ax.set_ylabel("wall s per simulated s")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    ax.set_title(f"τ = {DELAY_S} s, {document['settings']['duration_s']:g} s simulated")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--short", action="store_true",
+                        help="N = 3 and 10, 2 s, one repeat (what the tests run)")
+    parser.add_argument("--repeats", type=int, default=None)
+    parser.add_argument("--budget", type=float, default=60.0,
+                        help="skip an engine whose estimated run exceeds this (s)")
+    parser.add_argument("--out", type=Path, default=HERE, help="folder for results.json, cost.png")
+    args = parser.parse_args(argv)
+    sizes, duration = (SHORT_SIZES, 2.0) if args.short else (SIZES, 30.0)
+    repeats = args.repeats or (1 if args.short else 3)
+    document = benchmark(sizes=sizes, duration=duration, repeats=repeats, budget=args.budget)
+    if not args.short:
+        print("memory check ...", flush=True)
+        document["memory_check"] = memory_check(scenario_for(MEMORY_CHECK["n_robots"], duration))
+        print(f"memory: exact, N = 1000, 60 s, 10 ms logging: peak"
+              f" {_fmt(document['memory_check']['peak_mb'], '.0f')} MB (limit 2048 MB)")
+    print(table(document["results"]))
+    m = document["machine"]
+    print(f"machine: {m['cpu']}, {m['cpus']} CPUs, load average {m['load_average']}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "results.json").write_text(json.dumps(document, indent=2) + "\n")
+    plot(document, args.out / "cost.png")
+    return document
+
+
+if __name__ == "__main__":
+    main()
