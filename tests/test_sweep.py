@@ -1,0 +1,276 @@
+"""Sweeps on Dask (issue 6): the grid, the local cluster against an external
+scheduler, resume after Ctrl-C, statuses, bad --set.
+
+Points use the exact engine where it applies (fast) and short durations;
+clusters, schedulers and workers started here are always shut down.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from drakesync import cli
+from drakesync.sweep import (FAULT_ENV, RESTART_EVENT, SweepError, dask_client, parse_axes,
+                             parse_axis, read_csv, run_sweep)
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "diagrams" / "paper.yaml"
+BIN = Path(sys.executable).parent
+PHYSICS = ("status", "final_tracking_error", "final_sync_error", "settling_time_s",
+           "diverged_at_s")
+
+
+@pytest.fixture(scope="module")
+def client():
+    """One LocalCluster (two worker processes) shared by the tests."""
+    with dask_client(n_workers=2, dashboard=False) as c:
+        yield c
+
+
+def _by_point(rows):
+    return {row["point"]: row for row in rows}
+
+
+def _same_physics(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for point in a:
+        ra, rb = a[point], b[point]
+        assert ra["engine"] == rb["engine"], point
+        for column in PHYSICS:
+            if column == "status" or ra[column] == "" or rb[column] == "":
+                assert ra[column] == rb[column], (point, column)
+            else:
+                assert math.isclose(float(ra[column]), float(rb[column]), rel_tol=0,
+                                    abs_tol=1e-12), (point, column, ra[column], rb[column])
+
+
+# ---------------------------------------------------------------------------
+# --set parsing and validation (nothing starts)
+
+
+def test_axis_values():
+    assert parse_axis("communication.delay=0:2:0.1").values == tuple(
+        round(0.1 * k, 12) for k in range(21))
+    assert parse_axis("communication.delay=0:1:0.25").values == (0.0, 0.25, 0.5, 0.75, 1.0)
+    assert parse_axis("gains.lambda=0.5,1,2").values == (0.5, 1, 2)
+    assert parse_axis("communication.model=paper,local").values == ("paper", "local")
+    weights = parse_axis("network.weights=[[0,1],[1,0]],[[0,2],[2,0]]").values
+    assert weights == ([[0, 1], [1, 0]], [[0, 2], [2, 0]])
+    with pytest.raises(SweepError, match="given twice"):
+        parse_axes(["gains.lambda=1", "gains.lambda=2"])
+
+
+@pytest.mark.parametrize("item, expected", [
+    ("communication.delai=0,0.5", "communication.delai: unknown key path"),
+    ("gains.lambda=1,abc", "gains.lambda: expected a number"),
+    ("communication.delay=1:0:0.5", "is empty"),
+    ("communication.delay=0:1:0", "is empty"),
+    ("communication.delay=0:x:0.5", "not start:stop:step with numbers"),
+    ("communication.delay=0,,1", "empty value"),
+    ("communication.delay", "expected PATH=VALUES"),
+    ("communication.delay=0.005", "not a whole number of communication periods"),
+])
+def test_bad_set_is_one_line_exit_2(tmp_path, capsys, item, expected):
+    out = tmp_path / "sweep"
+    rc = cli.main(["sweep", str(PAPER), "--set", "simulation.duration=1", "--set", item,
+                   "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.count("\n") == 1 and err.startswith("drakesync: error: "), err
+    assert expected in err
+    assert not out.exists()
+
+
+# ---------------------------------------------------------------------------
+# The local cluster and an external scheduler give the same rows
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def _external_cluster():
+    """`dask scheduler` and `dask worker` (two processes) on loopback;
+    yields the scheduler's address, stops both on exit."""
+    from distributed import Client
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    port = address.rsplit(":", 1)[1]
+    # The scheduler settings docs/sweeps.md recommends for sweeps.
+    env = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0",
+           "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "1"}
+    procs = [subprocess.Popen(
+        [str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", port,
+         "--no-dashboard", "--idle-timeout", "300s"], env=env,
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)]
+    try:
+        procs.append(subprocess.Popen(
+            [str(BIN / "dask"), "worker", address, "--nworkers", "2", "--nthreads", "1",
+             "--host", "127.0.0.1", "--no-dashboard", "--death-timeout", "60s"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
+        with Client(address, timeout="60s") as c:
+            c.wait_for_workers(2, timeout=90)
+        yield address
+    finally:
+        for proc in reversed(procs):          # workers first, then the scheduler
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=10)
+
+
+@pytest.fixture
+def external_scheduler():
+    with _external_cluster() as address:
+        yield address
+
+
+def test_local_cluster_and_scheduler_agree(tmp_path, client, external_scheduler, capsys):
+    """The same 2×2 sweep on a LocalCluster (the one `dask_client` makes
+    without --scheduler) and, through the command line, on a `dask
+    scheduler` with two `dask worker` processes started here."""
+    grid = ["communication.delay=0,0.5", "gains.lambda=1,2", "simulation.duration=5"]
+    local, remote = tmp_path / "local", tmp_path / "remote"
+    run_sweep(PAPER, parse_axes(grid), local, client=client, plots=False,
+              echo=lambda line: None)
+    command = ["sweep", str(PAPER), "--out", str(remote), "--no-margin",
+               "--scheduler", external_scheduler, "--restart-after", "1"]
+    for item in grid:
+        command += ["--set", item]
+    assert cli.main(command) == 0
+    out = capsys.readouterr().out
+    assert f"running on {external_scheduler} (2 workers)" in out
+    assert "4 points" in out
+    a, b = _by_point(read_csv(local / "sweep.csv")), _by_point(read_csv(remote / "sweep.csv"))
+    assert len(a) == 4
+    _same_physics(a, b)
+    assert {r["engine"] for r in a.values()} <= {"exact", "diagram"}
+    assert {r["status"] for r in a.values()} <= {"converged", "bounded"}
+    for row in a.values():
+        assert (local / "runs" / row["point"] / "metrics.json").is_file()
+        assert not (local / "runs" / row["point"] / "result.npz").exists()
+    assert (remote / "sync_error_heatmap.png").stat().st_size > 0
+    # --restart-after 1: worker processes were replaced after a point.
+    from distributed import Client
+    with Client(external_scheduler, timeout="30s") as c:
+        restarts = c.get_events(RESTART_EVENT)
+    assert len(restarts) >= 1
+    assert all(event["runs"] >= 1 for _, event in restarts)
+
+
+# ---------------------------------------------------------------------------
+# Resume after Ctrl-C
+
+
+def test_resume_runs_only_missing_points(tmp_path, client):
+    out = tmp_path / "resume"
+    grid = ["simulation.engine=diagram", "simulation.duration=1",
+            "communication.delay=0,0.5,1", "gains.lambda=1,2"]
+    address = client.scheduler.address
+    command = [str(BIN / "drakesync"), "sweep", str(PAPER), "--out", str(out),
+               "--scheduler", address, "--no-plots"]
+    for item in grid:
+        command += ["--set", item]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while not list(out.glob("runs/*/metrics.json")):
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "no point completed"
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stdout + stderr
+    done = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("runs/*/metrics.json")}
+    assert 1 <= len(done) < 6
+    assert len(read_csv(out / "sweep.csv")) == len(done)
+
+    summary = run_sweep(PAPER, parse_axes(grid), out, client=client, plots=False,
+                        echo=lambda line: None)
+    assert (summary.total, summary.skipped, summary.ran) == (6, len(done), 6 - len(done))
+    for name, mtime in done.items():
+        assert (out / "runs" / name / "metrics.json").stat().st_mtime_ns == mtime
+    rows = read_csv(out / "sweep.csv")
+    assert len(rows) == 6 and all(r["engine"] == "diagram" for r in rows)
+    # A third run has nothing left to do and starts no cluster.
+    again = run_sweep(PAPER, parse_axes(grid), out, plots=False, echo=lambda line: None)
+    assert (again.skipped, again.ran) == (6, 0)
+    _same_physics(_by_point(rows), _by_point(read_csv(out / "sweep.csv")))
+
+
+# ---------------------------------------------------------------------------
+# Statuses: diverged is a result; a raising run and a dying worker are failures
+
+
+def test_diverged_and_failed_points(tmp_path, client, monkeypatch):
+    # τ = 1.5 s with Λ = 0.5 is past the exact delay margin (about 0.91 s):
+    # the network diverges within the 30 s.
+    monkeypatch.setenv(FAULT_ENV, "raise:communication.delay=1;exit:communication.delay=0.25")
+    axes = parse_axes(["communication.delay=0.25,0.5,1,1.5", "gains.lambda=0.5"])
+    summary = run_sweep(PAPER, axes, tmp_path / "s", client=client, plots=True,
+                        echo=lambda line: None)
+    rows = {float(r["communication.delay"]): r for r in read_csv(tmp_path / "s" / "sweep.csv")}
+    assert len(rows) == 4
+    assert rows[0.5]["status"] in ("converged", "bounded") and rows[0.5]["error"] == ""
+    assert rows[1.5]["status"] == "diverged" and rows[1.5]["error"] == ""
+    assert float(rows[1.5]["diverged_at_s"]) > 0
+    assert rows[1.0]["status"] == "failed"
+    assert "RuntimeError: injected fault" in rows[1.0]["error"]
+    assert rows[0.25]["status"] == "failed"
+    assert "worker running this point died" in rows[0.25]["error"]
+    assert summary.statuses["failed"] == 2
+    failed = json.loads((tmp_path / "s" / "runs" / rows[1.0]["point"] / "failed.json")
+                        .read_text())
+    assert failed["status"] == "failed" and "Traceback" in failed["detail"]
+    assert (tmp_path / "s" / "sync_error.png").stat().st_size > 0
+
+    # A failed point is not complete: the next run retries it (and only it).
+    monkeypatch.delenv(FAULT_ENV)
+    again = run_sweep(PAPER, axes, tmp_path / "s", client=client, plots=False,
+                      echo=lambda line: None)
+    assert (again.skipped, again.ran) == (2, 2)
+    assert "failed" not in again.statuses
+
+
+def test_model_that_fails_to_build_is_failed(tmp_path, capsys):
+    """A legit run-time error: the model file exists (so the scenario is
+    valid) but Drake cannot parse it.  Through the command line on its own
+    local cluster (one worker), with --keep-results."""
+    (tmp_path / "broken.urdf").write_text("<robot name='arm'><link name='a'>\n")
+    text = PAPER.read_text()
+    for k, q0 in enumerate(("[2.5, 2.5]", "[-2.0, -2.0]", "[1.5, 1.5]")):
+        text = text.replace(f"{{name: robot{k + 1}, q0: {q0}}}",
+                            f"{{name: robot{k + 1}, q0: {q0}, model: broken.urdf}}")
+    assert text.count("broken.urdf") == 3
+    (tmp_path / "broken.yaml").write_text(text)
+    out = tmp_path / "s"
+    assert cli.main(["sweep", str(tmp_path / "broken.yaml"), "--set", "communication.delay=0.5",
+                     "--out", str(out), "--workers", "1", "--keep-results"]) == 0
+    assert "running on a local Dask cluster (1 workers)" in capsys.readouterr().out
+    (row,) = read_csv(out / "sweep.csv")
+    assert row["status"] == "failed" and row["engine"] == "diagram"
+    assert row["error"] and "\n" not in row["error"]
+    assert (out / "runs" / row["point"] / "failed.json").is_file()
+    assert not (out / "runs" / row["point"] / "metrics.json").exists()
