@@ -51,9 +51,17 @@ def rightmost_plot(scenario: Scenario, report: dict, path: Path) -> None:
             alpha = [spectral.spectral_abscissa(systems[group[0]], t) for t in taus]
             ax.plot(taus, alpha, label=f"joint {', '.join(str(k + 1) for k in group)}")
         ax.axhline(0.0, color="grey", lw=0.8)
-        for name, tau, color in _marks(r):
-            if tau is not None and tau <= tau_end:
+        for k, (name, tau, color) in enumerate(_marks(r)):
+            if tau is None:
+                none = "stable for every delay" if name == "exact margin" else "none"
+                ax.plot([], [], color=color, ls=":", label=f"{name}: {none}")
+            elif tau <= tau_end:
                 ax.axvline(tau, color=color, ls="--", lw=1.2, label=f"{name}: {tau:.3f} s")
+            else:  # listed, with an arrow at the right edge
+                y = 0.95 - 0.06 * k
+                ax.annotate("", xy=(1.0, y), xycoords="axes fraction", xytext=(0.93, y),
+                            arrowprops={"arrowstyle": "->", "color": color})
+                ax.plot([], [], color=color, ls="--", label=f"{name}: {tau:.3f} s (→ off the plot)")
         ax.set_xlabel("delay τ [s]")
         ax.set_ylabel("rightmost root real part [1/s]")
         ax.set_title(f"{report['scenario']}, delay model '{model}'")
