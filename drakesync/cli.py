@@ -241,7 +241,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fmi", type=int, choices=[2, 3], default=2, help="FMI version (default 2)")
     p.set_defaults(func=cmd_export_fmu)
 
-    p = commands.add_parser("sweep", help="run a delay × gain grid on Dask (docs/sweeps.md)")
+    p = commands.add_parser("sweep", help="run a delay × gain grid on Dask (README: Sweeps)")
     p.add_argument("scenario", help="scenario YAML file")
     p.add_argument("--set", action="append", metavar="PATH=VALUES",
                    help="a swept key path with a comma list (0,0.5,1) or start:stop:step"

@@ -109,7 +109,7 @@ def _external_cluster():
     from distributed import Client
     address = f"tcp://127.0.0.1:{_free_port()}"
     port = address.rsplit(":", 1)[1]
-    # The scheduler settings docs/sweeps.md recommends for sweeps.
+    # The scheduler settings the README recommends for sweeps.
     env = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0",
            "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "1"}
     procs = [subprocess.Popen(
