@@ -92,8 +92,11 @@ def run_sim(scenario, duration: float, *, logging: bool = True) -> dict:
             "q_final": q}
 
 
-def time_derivatives(scenario, repeats: int) -> float:
-    """CPU µs per evaluation of the Diagram's time derivatives."""
+def time_derivatives(scenario, repeats: int, *, chunk: int = 10) -> tuple[float, float]:
+    """CPU µs per evaluation of the Diagram's time derivatives, after a
+    change of time and state (as in an integrator stage): (minimum, median)
+    over chunks of `chunk` evaluations.  The minimum is the cost without
+    interference from other processes on the machine."""
     net = build_network(scenario, logging=False)
     diagram = net.diagram
     context = diagram.CreateDefaultContext()
@@ -101,17 +104,65 @@ def time_derivatives(scenario, repeats: int) -> float:
     net.fix_unconnected_inputs(context)
     derivatives = diagram.AllocateTimeDerivatives()
     x = context.get_continuous_state_vector().CopyToVector()
-    start = time.process_time()
-    for k in range(repeats):
-        x[0] += 1e-9
-        context.SetContinuousState(x)
-        diagram.CalcTimeDerivatives(context, derivatives)
-    return 1e6 * (time.process_time() - start) / repeats
+    times = []
+    for k in range(max(1, repeats // chunk)):
+        start = time.process_time()
+        for j in range(chunk):
+            x[0] += 1e-9
+            context.SetTimeAndContinuousState(1e-6 * (k * chunk + j), x)
+            diagram.CalcTimeDerivatives(context, derivatives)
+        times.append((time.process_time() - start) / chunk)
+    return 1e6 * min(times), 1e6 * float(np.median(times))
+
+
+INTEGRATOR_CHOICES = [
+    # (scheme, error_control, accuracy, max_step)
+    ("runge_kutta3", True, 1e-8, 0.01),
+    ("runge_kutta3", True, 1e-6, 0.01),
+    ("runge_kutta3", True, 1e-4, 0.01),
+    ("runge_kutta3", False, None, 0.01),
+    ("runge_kutta2", False, None, 0.01),
+    ("runge_kutta2", False, None, 0.005),
+    ("runge_kutta5", False, None, 0.01),
+    ("runge_kutta5", True, 1e-6, 0.01),
+    ("bogacki_shampine3", True, 1e-6, 0.01),
+    ("bogacki_shampine3", False, None, 0.01),
+]
+REFERENCE = ("runge_kutta5", True, 1e-12, 0.001)
+
+
+def _with_integrator(scenario, choice):
+    scheme, error_control, accuracy, max_step = choice
+    overrides = {"simulation.integrator.scheme": scheme,
+                 "simulation.integrator.error_control": error_control,
+                 "simulation.integrator.max_step": max_step}
+    if accuracy is not None:
+        overrides["simulation.integrator.accuracy"] = accuracy
+    return with_overrides(scenario, overrides)
+
+
+def compare_integrators(scenario, duration: float) -> None:
+    """Cost and error (max |q − q_ref| over the logged samples) of each
+    integrator choice against a tight RK5 run."""
+    from drakesync.simulate import simulate
+    scenario = with_overrides(scenario, {"simulation.duration": duration})
+    ref = simulate(_with_integrator(scenario, REFERENCE))
+    print(f"reference {REFERENCE}: {ref.metrics['wall_time_s']:.1f} s wall", flush=True)
+    for choice in INTEGRATOR_CHOICES:
+        s = _with_integrator(scenario, choice)
+        r = run_sim(s, duration)
+        res = simulate(s)
+        n = min(len(res.t), len(ref.t))
+        error = float(np.max(np.abs(res.q[:n] - ref.q[:n])))
+        print(f"{choice[0]:18s} {'error-controlled' if choice[1] else 'fixed step':16s}"
+              f" accuracy {choice[2] or '-':>6}  max_step {choice[3]:<6}  cpu/sim s"
+              f" {r['cpu_per_sim_s']:.4f}  steps {r['steps']:6d}  derivs {r['derivs']:6d}"
+              f"  max |q - q_ref| {error:.2e} rad", flush=True)
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["sim", "derivs"])
+    parser.add_argument("what", choices=["sim", "derivs", "integrators"])
     parser.add_argument("--robots", type=int, nargs="+", default=[3, 10, 30, 100])
     parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument("--delay", type=float, default=0.5)
@@ -127,12 +178,19 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--repeats", type=int, default=2000)
     args = parser.parse_args(argv)
+    if args.what == "integrators":
+        scenario = with_overrides(load_scenario(_paper_path()), {
+            "simulation.controller": args.controller, "communication.delay": args.delay,
+            "communication.model": args.model})
+        compare_integrators(scenario, args.duration)
+        return
     for n_robots in args.robots:
         scenario = network_scenario(n_robots, args)
         if args.what == "derivs":
-            us = time_derivatives(scenario, args.repeats)
-            print(f"N={n_robots:4d}  {us:9.1f} us per derivative evaluation,"
-                  f" {us / n_robots:6.2f} us per robot", flush=True)
+            best, median = time_derivatives(scenario, args.repeats)
+            print(f"N={n_robots:4d}  {best:9.1f} us per derivative evaluation (min; median"
+                  f" {median:.1f}),  {best / n_robots:6.2f} us per robot (median"
+                  f" {median / n_robots:.2f})", flush=True)
         else:
             r = run_sim(scenario, args.duration, logging=not args.no_logging)
             print(f"N={n_robots:4d}  cpu/sim s {r['cpu_per_sim_s']:.4f}  wall/sim s"

@@ -3,56 +3,54 @@
 `CompiledSyncController` computes what `drakesync.controller.SyncController`
 computes, eqs. (4)-(7) and (28)-(29), with the same ports, but it is a
 `Diagram` of Drake primitives, so no Python runs while it is simulated.  The
-controller is linear in its inputs: with the integral states z = [z1, z2]
+controller is linear in its inputs u: with the integral states z = [z1, z2]
 
-    ż   = B u                    ż1 = q − q_d, ż2 = e2              (4)-(6)
-    v̇_des = C z + D u                                               (7)
+    ż      = B u        ż1 = q − q_d,  ż2 = e2                  (4)-(6)
+    v̇_des  = C z + D u                                          (7)
 
-where u stacks the robot's state, the desired trajectory, its own e2 and the
-coupling inputs.  Only the robot's own links enter its matrices (sparse
-coupling: each matrix is a few n×n blocks per incoming link, never N wide).
+Only the robot's own links enter its matrices (sparse coupling: a few n×n
+blocks per incoming link, never an N-wide matrix).  Few leaf systems, because
+every leaf context is memory that each derivative evaluation walks through
+(docs/compiled_controller.md).
 
-Inside (n joints; m incoming links; "robotJ" each neighbour, ascending):
+Sampled wiring (τ > 0), four leaves:
 
-    state ──┬──────────────────────────▶ [q_gain] ────────────────▶ q
-            │   neighbour positions     ┌─────────────┐
-            ├─▶ [positions mux] ───────▶│ e2_gain     ├──┬────────▶ e2
-            │    (direct: robotJ.q;     │ message_gain├──┼────────▶ message
-            │     sampled: robotJ.message, own_history S)│
-            │                           └─────────────┘  │
-            │   q_d, qd_dot, qd_ddot, e2, coupling inputs│
-            └─▶ [inputs mux] ◀───────────────────────────┘
-                      │      (direct: robotJ.e2; sampled: messages, own_history)
-                      ▼
-                [integrals]  LinearSystem, state z1, z2 ──────────▶ vdot_desired
+    state ─┬─▶ [q_select] Demultiplexer ────────────────────────▶ q
+           │
+           └─▶ [inputs] ──▶ [controller] LinearSystem ──▶ [outputs] ──▶ vdot_desired
+    q_d, qd_dot, qd_ddot ─▶   Multiplexer   state z1, z2           ├──▶ e2
+    robotJ.message ───────▶                 y = [v̇_des, e2, q, e2] └──▶ message
+    own_history S ────────▶  (`paper` model only)
 
-`q` depends on `state` only, and `e2`/`message` depend on positions, never on
-a neighbour's e2 (the `robotJ.e2` inputs reach only the integrals system,
-whose output `vdot_desired` feeds inverse dynamics): with τ = 0 the direct
-wiring has no algebraic loop, as with the Python controller.
+Direct wiring (τ = 0): e2 must not depend on a neighbour's e2 (or the loop
+through the neighbours would be algebraic), so it has its own path:
+
+    state ─┬─▶ [q_select] ──────────────────────────────────────▶ q
+           ├─▶ [positions] ──▶ [e2_gain] ──▶ [e2_outputs] ─┬────▶ e2
+    robotJ.q ─▶ Multiplexer    y = [e2, q, e2]             └────▶ message
+           └─▶ [inputs] ──▶ [controller] LinearSystem ──────────▶ vdot_desired
+    q_d, qd_dot, qd_ddot, robotJ.q, robotJ.e2 ─▶   (e2 recomputed from q, q_j)
+
+In both, `q` depends on `state` only, as in `SyncController`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import LinearSystem, MatrixGain, Multiplexer
+from pydrake.systems.primitives import Demultiplexer, LinearSystem, Multiplexer
 
 from drakesync.network import Network, robot_name
 
 
 class _Stack:
-    """Column layout of a stacked input vector: named blocks of columns."""
+    """Layout of a stacked (multiplexed) vector: named blocks in order."""
 
-    def __init__(self):
-        self.sizes: list[int] = []
-        self.offsets: dict[str, int] = {}
-        self.size = 0
-
-    def add(self, key: str, size: int) -> None:
-        self.offsets[key] = self.size
-        self.sizes.append(size)
-        self.size += size
+    def __init__(self, blocks: dict[str, int]):
+        self.sizes = list(blocks.values())
+        self.keys = list(blocks)
+        self.offsets = dict(zip(self.keys, np.cumsum([0] + self.sizes[:-1]).tolist()))
+        self.size = sum(self.sizes)
 
     def columns(self, key: str, start: int, width: int) -> slice:
         offset = self.offsets[key] + start
@@ -67,136 +65,116 @@ class CompiledSyncController(Diagram):
         super().__init__()
         i = robot_index
         n = self._n = network.n_joints
-        self._direct = network.direct
-        paper = network.model == "paper"
+        direct = self._direct = network.direct
+        paper = network.model == "paper" and not direct
         incoming = network.incoming(i)
-        senders = [robot_name(link.sender) for link in incoming]
-        beta = [network.beta[i, link.sender] for link in incoming]
-        K = [network.K[i, link.sender] for link in incoming]
+        senders = self._senders = [robot_name(link.sender) for link in incoming]
+        own_steps = self._own_steps = network.own_history_steps(i) if paper else []
         kp, kd = np.diag(network.kp[i]), np.diag(network.kd[i])
         lam = np.diag(network.lam[i])
         eye = np.eye(n)
-        own_steps = network.own_history_steps(i) if (not self._direct and paper) else []
 
-        # The exported inputs, in SyncController's order: name -> size.
+        # The exported inputs, named and ordered as SyncController's.
         inputs = {"state": 2 * n, "q_d": n, "qd_dot": n, "qd_ddot": n}
-        if self._direct:
+        if direct:
             inputs.update({f"{s}.q": n for s in senders})
             inputs.update({f"{s}.e2": n for s in senders})
         else:
             inputs.update({f"{s}.message": 2 * n for s in senders})
             inputs.update({f"own_history {s}": 2 * n for s in own_steps})
+        U = _Stack(inputs)
 
-        # Positions stack P: what e2 (5)/(28) is made of.
-        P = _Stack()
-        P.add("state", 2 * n)
-        if self._direct:
-            for s in senders:
-                P.add(f"{s}.q", n)
+        # e2 and the coupling as terms (input, first element, n×n gain):
+        # e2 = Σ gain · u[input][first : first + n]; the input "e2" stands
+        # for the robot's own e2 (its terms).
+        own = "own_history {}".format
+        e2_terms, coupling_terms = [], []
+        for link, s in zip(incoming, senders):
+            beta, k = network.beta[i, link.sender] * eye, network.K[i, link.sender] * eye
+            if direct:                                                   # (5), (7)
+                e2_terms += [("state", 0, beta), (f"{s}.q", 0, -beta)]
+                coupling_terms += [("e2", 0, k), (f"{s}.e2", 0, -k)]
+            elif paper:                                                  # (28), (29)
+                e2_terms += [(own(link.steps), 0, beta), (f"{s}.message", 0, -beta)]
+                coupling_terms += [(own(link.steps), n, k), (f"{s}.message", n, -k)]
+            else:                                                        # local (28), (29)
+                e2_terms += [("state", 0, beta), (f"{s}.message", 0, -beta)]
+                coupling_terms += [("e2", 0, k), (f"{s}.message", n, -k)]
+        if paper:
+            coupling_terms.append((own(own_steps[-1]), n, lam))         # Λ e2_i(t − τ̄_i)
         else:
-            for s in senders:
-                P.add(f"{s}.message", 2 * n)
-            for s in own_steps:
-                P.add(f"own_history {s}", 2 * n)
-        e2_of_P = np.zeros((n, P.size))
-        for link, s, b in zip(incoming, senders, beta):
-            if self._direct:                                   # (5)
-                e2_of_P[:, P.columns("state", 0, n)] += b * eye
-                e2_of_P[:, P.columns(f"{s}.q", 0, n)] -= b * eye
-            elif paper:                                        # (28)
-                e2_of_P[:, P.columns(f"own_history {link.steps}", 0, n)] += b * eye
-                e2_of_P[:, P.columns(f"{s}.message", 0, n)] -= b * eye
-            else:                                              # local (28)
-                e2_of_P[:, P.columns("state", 0, n)] += b * eye
-                e2_of_P[:, P.columns(f"{s}.message", 0, n)] -= b * eye
-        q_of_P = np.zeros((n, P.size))
-        q_of_P[:, P.columns("state", 0, n)] = eye
-        message_of_P = np.vstack([q_of_P, e2_of_P])
+            coupling_terms.append(("e2", 0, lam))                        # Λ e2_i
 
-        # Inputs stack U of the integrals system.
-        U = _Stack()
-        for key in ("state", "q_d", "qd_dot", "qd_ddot"):
-            U.add(key, inputs[key])
-        U.add("e2", n)
-        if self._direct:
-            for s in senders:
-                U.add(f"{s}.e2", n)
-        elif paper:
-            for s in senders:
-                U.add(f"{s}.message", 2 * n)
-            for s in own_steps:
-                U.add(f"own_history {s}", 2 * n)
-        else:
-            for s in senders:
-                U.add(f"{s}.message", 2 * n)
-
-        def block(matrix, key, start=0):
-            return matrix[:, U.columns(key, start, n)]
+        def add(matrix, rows, stack, terms, left):
+            """matrix[rows] += left · Σ terms (over the columns of `stack`)."""
+            for key, first, gain in terms:
+                if key == "e2":
+                    add(matrix, rows, stack, e2_terms, left @ gain)
+                else:
+                    matrix[rows, stack.columns(key, first, n)] += left @ gain
 
         # ż1 = q − q_d, ż2 = e2.
         B = np.zeros((2 * n, U.size))
         B[:n, U.columns("state", 0, n)] = eye
         B[:n, U.columns("q_d", 0, n)] = -eye
-        B[n:, U.columns("e2", 0, n)] = eye
+        add(B, slice(n, 2 * n), U, e2_terms, eye)
         # e = (q − q_d) + Λ z1 + z2 (4), (6);  ė = (v − q̇_d) + Λ (q − q_d) + e2;
-        # v̇_des = q̈_d − Kp e − Kd ė − Λ (v − q̇_d) + coupling (7).
+        # v̇_des = q̈_d − Kp e − Kd ė − Λ (v − q̇_d) + coupling (7), (29).
         C = np.hstack([-kp @ lam, -kp])
         D = np.zeros((n, U.size))
-        D[:, U.columns("state", 0, n)] = -kp - kd @ lam                    # q
-        D[:, U.columns("state", n, n)] = -kd - lam                         # v
+        D[:, U.columns("state", 0, n)] = -kp - kd @ lam                  # q
+        D[:, U.columns("state", n, n)] = -kd - lam                       # v
         D[:, U.columns("q_d", 0, n)] = kp + kd @ lam
         D[:, U.columns("qd_dot", 0, n)] = kd + lam
         D[:, U.columns("qd_ddot", 0, n)] = eye
-        D[:, U.columns("e2", 0, n)] = -kd
-        # coupling: Σ_j K_ij (e2_i − e2_j) + Λ e2_i, each model's delays (7)/(29).
-        for link, s, k in zip(incoming, senders, K):
-            if self._direct:                                               # (7)
-                D[:, U.columns("e2", 0, n)] += k * eye
-                D[:, U.columns(f"{s}.e2", 0, n)] -= k * eye
-            elif paper:                                                    # (29)
-                D[:, U.columns(f"own_history {link.steps}", n, n)] += k * eye
-                D[:, U.columns(f"{s}.message", n, n)] -= k * eye
-            else:                                                          # local (29)
-                D[:, U.columns("e2", 0, n)] += k * eye
-                D[:, U.columns(f"{s}.message", n, n)] -= k * eye
-        if paper and not self._direct:
-            D[:, U.columns(f"own_history {own_steps[-1]}", n, n)] += lam   # Λ e2_i(t − τ̄_i)
-        else:
-            D[:, U.columns("e2", 0, n)] += lam
+        add(D, slice(None), U, e2_terms, -kd)                            # − Kd e2 of ė
+        add(D, slice(None), U, coupling_terms, eye)
 
         builder = DiagramBuilder()
-        q_gain = builder.AddNamedSystem("q_gain", MatrixGain(np.hstack([eye, np.zeros((n, n))])))
-        positions = builder.AddNamedSystem("positions", Multiplexer(P.sizes))
-        e2_gain = builder.AddNamedSystem("e2_gain", MatrixGain(e2_of_P))
-        message_gain = builder.AddNamedSystem("message_gain", MatrixGain(message_of_P))
-        stacked = builder.AddNamedSystem("inputs", Multiplexer(U.sizes))
-        integrals = builder.AddNamedSystem(
-            "integrals", LinearSystem(np.zeros((2 * n, 2 * n)), B, C, D))
-        builder.Connect(positions.get_output_port(0), e2_gain.get_input_port())
-        builder.Connect(positions.get_output_port(0), message_gain.get_input_port())
-        builder.Connect(stacked.get_output_port(0), integrals.get_input_port())
-
-        # Where each exported input goes: (multiplexer, its stack) pairs.
-        targets = {name: [] for name in inputs}
-        targets["state"].append(q_gain.get_input_port())
-        for mux, stack in ((positions, P), (stacked, U)):
-            for index, key in enumerate(stack.offsets):
-                if key in targets:
-                    targets[key].append(mux.get_input_port(index))
-                else:  # e2, computed here
-                    builder.Connect(e2_gain.get_output_port(), mux.get_input_port(index))
+        targets = {name: [] for name in inputs}   # subsystem ports of each input
+        q_select = builder.AddNamedSystem("q_select", Demultiplexer([n, n]))
+        targets["state"].append(q_select.get_input_port())
+        mux = builder.AddNamedSystem("inputs", Multiplexer(U.sizes))
+        for index, key in enumerate(U.keys):
+            targets[key].append(mux.get_input_port(index))
+        zero = np.zeros((2 * n, 2 * n))
+        if direct:
+            controller = builder.AddNamedSystem("controller", LinearSystem(zero, B, C, D))
+            P = _Stack({"state": 2 * n, **{f"{s}.q": n for s in senders}})
+            positions = builder.AddNamedSystem("positions", Multiplexer(P.sizes))
+            for index, key in enumerate(P.keys):
+                targets[key].append(positions.get_input_port(index))
+            Y = np.zeros((3 * n, P.size))                                # [e2, q, e2]
+            add(Y, slice(0, n), P, e2_terms, eye)
+            Y[n:2 * n, P.columns("state", 0, n)] = eye
+            Y[2 * n:] = Y[:n]
+            e2_gain = builder.AddNamedSystem("e2_gain", LinearSystem(
+                np.zeros((0, 0)), np.zeros((0, P.size)), np.zeros((3 * n, 0)), Y))
+            e2_outputs = builder.AddNamedSystem("e2_outputs", Demultiplexer([n, 2 * n]))
+            builder.Connect(positions.get_output_port(0), e2_gain.get_input_port())
+            builder.Connect(e2_gain.get_output_port(), e2_outputs.get_input_port())
+            vdot_port = controller.get_output_port()
+            e2_port, message_port = e2_outputs.get_output_port(0), e2_outputs.get_output_port(1)
+        else:
+            Y = np.zeros((3 * n, U.size))                                # [e2, q, e2]
+            add(Y, slice(0, n), U, e2_terms, eye)
+            Y[n:2 * n, U.columns("state", 0, n)] = eye
+            Y[2 * n:] = Y[:n]
+            controller = builder.AddNamedSystem("controller", LinearSystem(
+                zero, B, np.vstack([C, np.zeros((3 * n, 2 * n))]), np.vstack([D, Y])))
+            outputs = builder.AddNamedSystem("outputs", Demultiplexer([n, n, 2 * n]))
+            builder.Connect(controller.get_output_port(), outputs.get_input_port())
+            vdot_port, e2_port, message_port = (outputs.get_output_port(k) for k in range(3))
+        builder.Connect(mux.get_output_port(0), controller.get_input_port())
         for name, ports in targets.items():
             builder.ExportInput(ports[0], name)
             for port in ports[1:]:
                 builder.ConnectInput(name, port)
-        builder.ExportOutput(q_gain.get_output_port(), "q")
-        builder.ExportOutput(e2_gain.get_output_port(), "e2")
-        builder.ExportOutput(message_gain.get_output_port(), "message")
-        builder.ExportOutput(integrals.get_output_port(), "vdot_desired")
+        builder.ExportOutput(q_select.get_output_port(0), "q")
+        builder.ExportOutput(e2_port, "e2")
+        builder.ExportOutput(message_port, "message")
+        builder.ExportOutput(vdot_port, "vdot_desired")
         builder.BuildInto(self)
-
-        self._senders = senders
-        self._own_steps = own_steps
 
     # Port accessors (as SyncController's).
     def get_state_input_port(self):

@@ -124,7 +124,7 @@ class Simulation:
     duration: float = 30.0
     log_period: float = 0.01
     integrator: Integrator = field(default_factory=Integrator)
-    controller: str = "python"
+    controller: str = "compiled"
     engine: str = "diagram"
 
 

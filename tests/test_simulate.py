@@ -69,13 +69,16 @@ def delay_free_closed_loop(scenario, mass_scale):
     return rhs, y0.ravel()
 
 
-@pytest.mark.parametrize("mass_scale", [1.0, 1.25])
-def test_delay_free_run_equals_scipy(mass_scale):
+@pytest.mark.parametrize("controller, mass_scale",
+                         [("python", 1.25), ("compiled", 1.0), ("compiled", 1.25)])
+def test_delay_free_run_equals_scipy(controller, mass_scale):
+    """With model error (mass_scale ≠ 1) the arm's M, C, g no longer cancel:
+    the hand-written ones must match the plant's."""
     duration = 5.0
     scenario = load_scenario(PAPER, overrides={
         "communication.delay": 0, "simulation.duration": duration,
-        "controller_model.mass_scale": mass_scale,
-        "simulation.integrator.accuracy": 1e-9})
+        "controller_model.mass_scale": mass_scale, "simulation.controller": controller,
+        "simulation.integrator.accuracy": 1e-7})
     result = simulate(scenario)
     rhs, y0 = delay_free_closed_loop(scenario, mass_scale)
     reference = solve_ivp(rhs, (0, duration), y0, method="DOP853", t_eval=result.t,
