@@ -11,7 +11,7 @@ controller is linear in its inputs u: with the integral states z = [z1, z2]
 Only the robot's own links enter its matrices (sparse coupling: a few n×n
 blocks per incoming link, never an N-wide matrix).  Few leaf systems, because
 every leaf context is memory that each derivative evaluation walks through
-(docs/compiled_controller.md).
+(README: "Why the cost per robot grows with N").
 
 Sampled wiring (τ > 0), four leaves:
 
