@@ -50,3 +50,70 @@ def prepare(resources) -> dict:
             site.addsitedir(path)   # also reads its .pth files (editable installs)
     pin_thread()
     return spec
+
+
+class SlaveAdapter:
+    """What the FMI 2 and FMI 3 slaves share, mixed in before pythonfmu's
+    `Fmi2Slave` / pythonfmu3's `Fmi3Slave`.  A slave class sets `STATUS`
+    ('ok'/'warning'/'error' -> its status enum), `KINDS` (the runtime's
+    variable kinds -> (causality, variability)), `TYPES` (the runtime's
+    variable types -> variable classes) and `DefaultExperiment`."""
+
+    author = "drakesync"
+    license = "BSD-3-Clause"
+
+    def _start(self, here: Path) -> None:
+        """Called from the slave's __init__ after pythonfmu's."""
+        from drakesync import fmu_runtime as rt
+        # pythonfmu finds the class of a module it has imported before through
+        # that module's file: after a master deleted the folder it unzipped
+        # the FMU into (fmpy.simulate_fmu does), the next instantiation in the
+        # process fails.  Forgetting the module makes the next one import the
+        # slave afresh from its own resources.
+        sys.modules.pop(type(self).__module__, None)
+        self.runtime = rt.NetworkRuntime(self.resources or here, self._log)
+        spec = self.runtime.spec
+        self.modelName = spec["model_identifier"]
+        self.author, self.license = SlaveAdapter.author, SlaveAdapter.license
+        self.description = (f"drakesync network '{spec['scenario_name']}': "
+                            f"{len(spec['robots'])} robots, {spec['n_joints']} joints each")
+        self.default_experiment = self.DefaultExperiment(
+            start_time=0.0, stop_time=spec["duration"], step_size=spec["period"])
+
+    def _register_network_variables(self) -> None:
+        from drakesync import fmu_runtime as rt
+        for v in self.runtime.table:
+            causality, variability = self.KINDS[v.kind]
+            var = self.TYPES[v.type](
+                v.name, causality=causality, variability=variability, description=v.description,
+                getter=lambda name=v.name: self.runtime.get(name),
+                setter=None if v.kind == rt.OUTPUT else (
+                    lambda value, name=v.name: self.runtime.set(name, value)))
+            self.register_variable(var, nested=False)
+
+    def _log(self, message, level):
+        self.log(message, self.STATUS[level])
+
+    def exit_initialization_mode(self):
+        self._guard(self.runtime.initialize)
+
+    def _runtime_state(self):
+        pin_thread()
+        try:
+            return self.runtime.get_state()
+        except BaseException:
+            import traceback
+            self.log(traceback.format_exc(), self.STATUS["error"])
+            return {"broken": True}
+
+    def _guard(self, call, *args) -> bool:
+        """Runs a runtime call; an exception is logged and becomes False
+        (Discard), never an exception into pythonfmu's fatal path."""
+        pin_thread()
+        try:
+            return bool(call(*args))
+        except BaseException:
+            import traceback
+            self.runtime.failed = traceback.format_exc()
+            self.log(self.runtime.failed, self.STATUS["error"])
+            return False
