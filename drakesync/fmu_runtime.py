@@ -227,7 +227,6 @@ class NetworkRuntime:
         self.spec = load_spec(self.resources)
         self.table = variable_table(self.spec)
         self.values: dict[str, Any] = {v.name: v.start for v in self.table}
-        self._outputs = [v.name for v in self.table if v.kind == OUTPUT]
         self._log = log
         self.start_time = 0.0
         self.net = None
@@ -238,6 +237,13 @@ class NetworkRuntime:
         self._leader_names = [[f"leader.{k}[{j + 1}]" for j in range(n)]
                               for k in ("q_d", "qd_dot", "qd_ddot")]
         self._shape = (n_robots, n)
+        # The order in which _update_outputs writes its output vector.
+        self._output_order = [f"{r}.{k}[{j + 1}]" for r in self.spec["robots"]
+                              for k in ("q", "v", "e2", "tau") for j in range(n)]
+        self._output_order += [f"q_d[{j + 1}]" for j in range(n)]
+        self._output_order += ["tracking_error", "sync_error"]
+        assert sorted(self._output_order) == sorted(v.name for v in self.table if v.kind == OUTPUT)
+        self._q = np.zeros(self._shape)
 
     # --- variables -------------------------------------------------------
     def get(self, name: str):
@@ -302,7 +308,8 @@ class NetworkRuntime:
             self._desired_port = None
         else:
             self._leader_ports = None
-            self._desired_port = diagram.GetSubsystemByName("trajectory").GetOutputPort("q_d")
+            self._trajectory = diagram.GetSubsystemByName("trajectory")
+            self._desired_port = self._trajectory.GetOutputPort("q_d")
         self.net, self.simulator = net, simulator
         self._fixed = [None] * (len(self._tau_ports) + len(self._leader_ports or []))
         self._fix_inputs(force=True)
@@ -319,36 +326,30 @@ class NetworkRuntime:
         if self._leader_ports is not None:
             ports += list(zip(self._leader_ports, self._leader_names))
         for k, (port, names) in enumerate(ports):
-            value = np.array([float(v[name]) for name in names])
-            if force or not np.array_equal(value, self._fixed[k]):
-                port.FixValue(context, value)
+            value = tuple(float(v[name]) for name in names)
+            if force or value != self._fixed[k]:
+                port.FixValue(context, np.array(value))
                 self._fixed[k] = value
 
     def _update_outputs(self) -> None:
+        """Reads every output port once into `values` (the per-step cost of
+        the FMU beside AdvanceTo: one vector, no per-name formatting)."""
         context = self.simulator.get_context()
-        n_robots, n = self._shape
-        q = np.empty(self._shape)
-        out = self.values
-        for i, robot in enumerate(self.spec["robots"]):
-            x = self._state_ports[i].Eval(context)
-            e2 = self._e2_ports[i].Eval(context)
-            tau = self._tau_out_ports[i].Eval(context)
-            q[i] = x[:n]
-            for j in range(n):
-                out[f"{robot}.q[{j + 1}]"] = float(x[j])
-                out[f"{robot}.v[{j + 1}]"] = float(x[n + j])
-                out[f"{robot}.e2[{j + 1}]"] = float(e2[j])
-                out[f"{robot}.tau[{j + 1}]"] = float(tau[j])
+        n = self._shape[1]
+        parts = []
+        for state, e2, tau, k in zip(self._state_ports, self._e2_ports, self._tau_out_ports,
+                                     range(self._shape[0])):
+            x = state.Eval(context)
+            self._q[k] = x[:n]
+            parts += [x, e2.Eval(context), tau.Eval(context)]
         if self._desired_port is not None:
-            q_d = self._desired_port.Eval(
-                self.net.diagram.GetSubsystemByName("trajectory").GetMyContextFromRoot(context))
+            q_d = self._desired_port.Eval(self._trajectory.GetMyContextFromRoot(context))
         else:
             q_d = self._leader_ports[0].Eval(context)
-        for j in range(n):
-            out[f"q_d[{j + 1}]"] = float(q_d[j])
-        from drakesync.simulate import sync_error, tracking_error
-        out["tracking_error"] = float(tracking_error(q[None], np.asarray(q_d)[None])[0])
-        out["sync_error"] = float(sync_error(q[None])[0])
+        tracking = np.max(np.abs(self._q - q_d))              # as simulate.tracking_error
+        sync = np.max(self._q.max(axis=0) - self._q.min(axis=0))  # as simulate.sync_error
+        vector = np.concatenate(parts + [q_d, [tracking, sync]])
+        self.values.update(zip(self._output_order, vector.tolist()))
 
     def step(self, current_time: float, step_size: float) -> bool:
         """Advances to current_time + step_size; False (with the reason in
@@ -371,8 +372,7 @@ class NetworkRuntime:
                            + traceback.format_exc())
             self._log(self.failed, "error")
             return False
-        q = np.array([self.values[f"{r}.q[{j + 1}]"] for r in self.spec["robots"]
-                      for j in range(self._shape[1])])
+        q = self._q
         if not np.all(np.isfinite(q)) or np.max(np.abs(q)) > DIVERGENCE_RAD:
             self.failed = (f"diverged at t = {target:.6g} s: a joint angle passed"
                            f" {DIVERGENCE_RAD:g} rad (max |q| = {np.max(np.abs(q)):.3g})")
