@@ -687,6 +687,16 @@ def _failure_reason(error: BaseException) -> str:
 # Pictures
 
 
+# Units of the swept keys that have one (axis labels).
+_UNITS = {"communication.delay": "s", "communication.period": "s", "gains.lambda": "1/s",
+          "gains.kp": "1/s²", "gains.kd": "1/s", "simulation.duration": "s",
+          "trajectory.amplitude": "rad", "trajectory.frequency": "rad/s"}
+
+
+def _axis_label(path: str) -> str:
+    return f"{path} ({_UNITS[path]})" if path in _UNITS else path
+
+
 def _numeric(values) -> bool:
     return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
 
@@ -865,7 +875,7 @@ def _plot_heatmap(points, docs, swept, path: Path, margins) -> Path:
     for axis, labels, positions, setter, ticks in (
             (ax_x, xlabels, xs, ax.set_xlabel, ax.set_xticks),
             (ax_y, ylabels, ys, ax.set_ylabel, ax.set_yticks)):
-        setter(axis.path)
+        setter(_axis_label(axis.path))
         if labels is not None:
             ticks(positions, labels)
     if ax.get_legend_handles_labels()[0]:
@@ -916,7 +926,7 @@ def _plot_line(points, docs, axis: Axis, path: Path, margins) -> Path:
         tau = found.get(None) if found else None
         if tau is not None:
             ax.axvline(tau, color="red", ls="--", label=f"exact delay margin τ* = {tau:.3g} s")
-    ax.set_xlabel(axis.path)
+    ax.set_xlabel(_axis_label(axis.path))
     ax.set_ylabel("error (rad)")
     if labels is not None:
         ax.set_xticks(xs, labels)
