@@ -1,13 +1,6 @@
 """Stability analysis (issue 4): exact margins, the LMIs, eq. (45), the
 simulated margin and the `analyze` command's refusals."""
 
-import os
-
-# The spectral code's eigenvalue problems are small (≤ 330 rows): on a shared
-# 2-core machine threaded BLAS only contends (2-3x slower).  Effective when
-# this module is imported before NumPy, as it is when run alone or first.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
 import json
 import math
 import subprocess
