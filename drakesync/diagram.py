@@ -27,22 +27,13 @@ from pydrake.geometry import MeshcatVisualizer, SceneGraph
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import DiscreteTimeDelay, LogVectorOutput, VectorLogSink
+from pydrake.systems.primitives import DiscreteTimeDelay, LogVectorOutput, Multiplexer, VectorLogSink
 
 from drakesync import arm
 from drakesync.controller import SyncController
 from drakesync.network import Network, link_name, own_history_name, system_name
 from drakesync.scenario import Scenario
 from drakesync.trajectory import add_trajectory_source
-
-
-@dataclasses.dataclass
-class RobotLogs:
-    """Log sinks of one robot: state (2n), e2 (n), tau (n)."""
-
-    state: VectorLogSink
-    e2: VectorLogSink
-    tau: VectorLogSink
 
 
 @dataclasses.dataclass
@@ -66,8 +57,9 @@ class NetworkDiagram:
     controllers: list[LeafSystem]
     inverse_dynamics: list[InverseDynamics]
     delays: dict[str, DelayLine]      # by system name
-    logs: list[RobotLogs] | None
-    desired_log: VectorLogSink | None
+    # One sink of [q_1, v_1, e2_1, tau_1, ..., q_N, v_N, e2_N, tau_N, q_d]
+    # (4n per robot, then n); None with logging=False.
+    log: VectorLogSink | None
     scene_graph: SceneGraph | None
     # Keeps the controllers' arm models alive as long as the Diagram.
     controller_models: list
@@ -180,18 +172,23 @@ def build_network(
                                 controller.get_own_history_input_port(steps))
                 delays[delay.get_name()] = DelayLine(delay, i, steps)
 
-    logs, desired_log = None, None
+    log = None
     if logging:
+        if desired_ports is None:
+            raise ValueError("logging needs the trajectory source (external_trajectory=False)")
         period = scenario.simulation.log_period if log_period is None else log_period
-        logs = []
+        # One Multiplexer and one sink: a sink per signal costs a publish
+        # event and a context per robot and signal.
+        logged = []
         for i, plant in enumerate(plants):
-            logs.append(RobotLogs(
-                state=_log(builder, plant.get_state_output_port(), period, system_name(i, "state_log")),
-                e2=_log(builder, controllers[i].get_e2_output_port(), period, system_name(i, "e2_log")),
-                tau=_log(builder, inverse_dynamics[i].get_output_port_generalized_force(), period,
-                         system_name(i, "tau_log"))))
-        if desired_ports is not None:
-            desired_log = _log(builder, desired_ports[0], period, "q_d_log")
+            logged += [plant.get_state_output_port(), controllers[i].get_e2_output_port(),
+                       inverse_dynamics[i].get_output_port_generalized_force()]
+        logged.append(desired_ports[0])
+        mux = builder.AddNamedSystem("log_mux", Multiplexer([port.size() for port in logged]))
+        for k, port in enumerate(logged):
+            builder.Connect(port, mux.get_input_port(k))
+        log = LogVectorOutput(mux.get_output_port(), builder, period)
+        log.set_name("log")
 
     for i in range(network.n_robots):
         builder.ExportOutput(plants[i].get_state_output_port(), system_name(i, "state"))
@@ -206,13 +203,7 @@ def build_network(
     return NetworkDiagram(
         scenario=scenario, network=network, diagram=diagram, plants=plants,
         controllers=controllers, inverse_dynamics=inverse_dynamics, delays=delays,
-        logs=logs, desired_log=desired_log, scene_graph=sg, controller_models=models)
-
-
-def _log(builder, port, period, name) -> VectorLogSink:
-    sink = LogVectorOutput(port, builder, period)
-    sink.set_name(name)
-    return sink
+        log=log, scene_graph=sg, controller_models=models)
 
 
 def make_controller(*, network: Network, robot_index: int, scenario: Scenario):

@@ -189,18 +189,13 @@ def _joints_diverged(net: NetworkDiagram, context, *, relaxed: bool = False) -> 
 
 
 def _collect(net: NetworkDiagram, simulator: Simulator, diverged_at, *, wall_time, build_time):
-    context = simulator.get_context()
-    n = net.network.n_joints
-    logs = [(log.state.FindLog(context), log.e2.FindLog(context), log.tau.FindLog(context))
-            for log in net.logs]
-    t = logs[0][0].sample_times()
-    length = min(len(t), *(len(log.sample_times()) for triple in logs for log in triple),
-                 len(net.desired_log.FindLog(context).sample_times()))
-    t = t[:length]
-    state = np.stack([triple[0].data()[:, :length].T for triple in logs], axis=1)
-    e2 = np.stack([triple[1].data()[:, :length].T for triple in logs], axis=1)
-    tau = np.stack([triple[2].data()[:, :length].T for triple in logs], axis=1)
-    q_d = net.desired_log.FindLog(context).data()[:, :length].T
+    log = net.log.FindLog(simulator.get_context())
+    n_robots, n = net.network.n_robots, net.network.n_joints
+    t = log.sample_times()
+    data = log.data().T                                  # (T, 4nN + n), see NetworkDiagram.log
+    per_robot = data[:, : 4 * n * n_robots].reshape(len(t), n_robots, 4 * n)
+    state, e2, tau = per_robot[:, :, : 2 * n], per_robot[:, :, 2 * n: 3 * n], per_robot[:, :, 3 * n:]
+    q_d = data[:, 4 * n * n_robots:]
     q = state[:, :, :n]
     if diverged_at is not None:
         # Cut the run at the first sample past the bound (checks are
