@@ -334,6 +334,7 @@ class NetworkRuntime:
     def _update_outputs(self) -> None:
         """Reads every output port once into `values` (the per-step cost of
         the FMU beside AdvanceTo: one vector, no per-name formatting)."""
+        from drakesync.simulate import sync_error, tracking_error
         context = self.simulator.get_context()
         n = self._shape[1]
         parts = []
@@ -346,9 +347,8 @@ class NetworkRuntime:
             q_d = self._desired_port.Eval(self._trajectory.GetMyContextFromRoot(context))
         else:
             q_d = self._leader_ports[0].Eval(context)
-        tracking = np.max(np.abs(self._q - q_d))              # as simulate.tracking_error
-        sync = np.max(self._q.max(axis=0) - self._q.min(axis=0))  # as simulate.sync_error
-        vector = np.concatenate(parts + [q_d, [tracking, sync]])
+        tracking = tracking_error(self._q[None], np.asarray(q_d)[None])
+        vector = np.concatenate(parts + [q_d, tracking, sync_error(self._q[None])])
         self.values.update(zip(self._output_order, vector.tolist()))
 
     def step(self, current_time: float, step_size: float) -> bool:
