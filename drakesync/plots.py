@@ -62,6 +62,19 @@ def _panels(n_joints: int, figsize=FIGSIZE):
     return fig, axes[:, 0]
 
 
+def _error_axes(ax, ylabel: str) -> None:
+    ax.axhline(0.0, color="k", linewidth=0.6)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+
+
+def _finish(fig, axes, path: Path, title: str) -> Path:
+    """Time axis label under the last panel, the title, and save."""
+    axes[-1].set_xlabel("time t (s)")
+    fig.suptitle(title)
+    return _save(fig, path)
+
+
 def _joint_lines(ax, result: Result, k: int, *, legend: bool = True) -> None:
     for i in range(result.q.shape[1]):
         ax.plot(result.t, result.q[:, i, k], color=robot_color(i), label=robot_name(i))
@@ -80,10 +93,8 @@ def plot_joints(result: Result, path: Path, *, title: str | None = None,
         ax.set_ylabel(f"joint {k + 1}: q (rad)")
         if ylim is not None:
             ax.set_ylim(*ylim)
-    axes[-1].set_xlabel("time t (s)")
-    fig.suptitle(title or f"{result.scenario.name}: joint positions and q_d"
-                 f" ({delay_label(result)})")
-    return _save(fig, path)
+    return _finish(fig, axes, path, title or f"{result.scenario.name}: joint positions and"
+                   f" q_d ({delay_label(result)})")
 
 
 def plot_tracking_errors(result: Result, path: Path, *, title: str | None = None) -> Path:
@@ -94,14 +105,10 @@ def plot_tracking_errors(result: Result, path: Path, *, title: str | None = None
         for i in range(err.shape[1]):
             ax.plot(result.t, err[:, i, k], color=robot_color(i),
                     label=f"{robot_name(i)}: q{k + 1} − q_d{k + 1}")
-        ax.axhline(0.0, color="k", linewidth=0.6)
-        ax.set_ylabel(f"joint {k + 1}: q_i − q_d (rad)")
-        ax.grid(True, alpha=0.3)
+        _error_axes(ax, f"joint {k + 1}: q_i − q_d (rad)")
         ax.legend(loc="upper right", fontsize="small")
-    axes[-1].set_xlabel("time t (s)")
-    fig.suptitle(title or f"{result.scenario.name}: tracking (position) errors"
-                 f" ({delay_label(result)})")
-    return _save(fig, path)
+    return _finish(fig, axes, path, title or f"{result.scenario.name}: tracking (position)"
+                   f" errors ({delay_label(result)})")
 
 
 def plot_sync_errors(result: Result, path: Path, *, title: str | None = None) -> Path:
@@ -114,15 +121,11 @@ def plot_sync_errors(result: Result, path: Path, *, title: str | None = None) ->
             ax.plot(result.t, result.q[:, i, k] - result.q[:, j, k],
                     color=PAIR_COLORS[n % len(PAIR_COLORS)],
                     label=f"{robot_name(i)} − {robot_name(j)}")
-        ax.axhline(0.0, color="k", linewidth=0.6)
-        ax.set_ylabel(f"joint {k + 1}: q_i − q_j (rad)")
-        ax.grid(True, alpha=0.3)
+        _error_axes(ax, f"joint {k + 1}: q_i − q_j (rad)")
         if len(pairs) <= 10:
             ax.legend(loc="upper right", fontsize="small", ncol=2)
-    axes[-1].set_xlabel("time t (s)")
-    fig.suptitle(title or f"{result.scenario.name}: synchronisation errors"
-                 f" ({delay_label(result)})")
-    return _save(fig, path)
+    return _finish(fig, axes, path, title or f"{result.scenario.name}: synchronisation"
+                   f" errors ({delay_label(result)})")
 
 
 def plot_result(result: Result, out_dir: str | Path) -> list[Path]:
