@@ -48,7 +48,8 @@ def delay_label(result: Result) -> str:
     return f"τ = {comm.delay:g} s, {comm.model} model"
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
+    """Writes a figure as PNG (DPI dots per inch) and closes it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
@@ -72,7 +73,7 @@ def _finish(fig, axes, path: Path, title: str) -> Path:
     """Time axis label under the last panel, the title, and save."""
     axes[-1].set_xlabel("time t (s)")
     fig.suptitle(title)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _joint_lines(ax, result: Result, k: int, *, legend: bool = True) -> None:
@@ -158,7 +159,7 @@ def plot_compare_delays(results: dict[float, Result], path: str | Path) -> Path:
     any_result = next(iter(results.values()))
     ax.set_title(f"{any_result.scenario.name}: synchronisation error for several delays"
                  f" ({any_result.scenario.communication.model} model)")
-    return _save(fig, Path(path))
+    return save_figure(fig, Path(path))
 
 
 def plot_delay_comparison(results: dict[float, Result], path: str | Path, *,
@@ -182,7 +183,7 @@ def plot_delay_comparison(results: dict[float, Result], path: str | Path, *,
     bottom.set_title("synchronisation error (max over pairs and joints) for every delay")
     fig.suptitle(f"Figures 10-11 analogue: delay-free against delayed"
                  f" ({free.scenario.name}, {late.scenario.communication.model} delay model)")
-    return _save(fig, Path(path))
+    return save_figure(fig, Path(path))
 
 
 GRAPHVIZ_HINT = ("Graphviz `dot` not found: install it (Debian/Ubuntu: apt-get install graphviz)"

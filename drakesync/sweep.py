@@ -814,6 +814,8 @@ def _plot_heatmap(points, docs, swept, path: Path, margins) -> Path:
     import matplotlib.pyplot as plt
     import numpy as np
     from matplotlib.colors import LogNorm
+
+    from drakesync.plots import save_figure
     ax_x, ax_y = swept
     ox, xs, xe, xlabels = _positions(ax_x)
     oy, ys, ye, ylabels = _positions(ax_y)
@@ -881,16 +883,15 @@ def _plot_heatmap(points, docs, swept, path: Path, margins) -> Path:
     if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="upper right", fontsize="small", framealpha=0.8)
     ax.set_title("final synchronisation error over the sweep")
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def _plot_line(points, docs, axis: Axis, path: Path, margins) -> Path:
     import matplotlib.pyplot as plt
     import numpy as np
+
+    from drakesync.plots import save_figure
     order, xs, _, labels = _positions(axis)
     by_value = {}
     for p in points:
@@ -933,11 +934,8 @@ def _plot_line(points, docs, axis: Axis, path: Path, margins) -> Path:
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize="small")
     ax.set_title("final errors over the sweep")
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 __all__ = ["Axis", "Point", "SweepError", "SweepSummary", "parse_axis", "parse_axes",

@@ -16,6 +16,7 @@ import numpy as np
 from drakesync.analysis import spectral
 from drakesync.analysis.linear_model import distinct_joints, joint_systems
 from drakesync.network import Network
+from drakesync.plots import save_figure
 from drakesync.scenario import Scenario, with_overrides
 
 CHART_LAMBDAS = np.linspace(0.25, 4.0, 16)   # Λ grid of the stability chart, 1/s
@@ -67,8 +68,7 @@ def rightmost_plot(scenario: Scenario, report: dict, path: Path) -> None:
         ax.set_title(f"{report['scenario']}, delay model '{model}'")
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def stability_chart(scenario: Scenario, report: dict, path: Path) -> None:
@@ -103,8 +103,7 @@ def stability_chart(scenario: Scenario, report: dict, path: Path) -> None:
     ax.set_title(f"{report['scenario']}: stable below each curve")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def write_plots(scenario: Scenario, report: dict, out_dir: Path) -> list[str]:
