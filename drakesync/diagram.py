@@ -26,7 +26,7 @@ import numpy as np
 from pydrake.geometry import MeshcatVisualizer, SceneGraph
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.controllers import InverseDynamics
-from pydrake.systems.framework import Context, Diagram, DiagramBuilder, LeafSystem
+from pydrake.systems.framework import Context, Diagram, DiagramBuilder, System
 from pydrake.systems.primitives import DiscreteTimeDelay, LogVectorOutput, Multiplexer, VectorLogSink
 
 from drakesync import arm
@@ -54,7 +54,7 @@ class NetworkDiagram:
     network: Network
     diagram: Diagram
     plants: list[MultibodyPlant]
-    controllers: list[LeafSystem]
+    controllers: list[System]      # SyncController or CompiledSyncController
     inverse_dynamics: list[InverseDynamics]
     delays: dict[str, DelayLine]      # by system name
     # One sink of [q_1, v_1, e2_1, tau_1, ..., q_N, v_N, e2_N, tau_N, q_d]

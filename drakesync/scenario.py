@@ -400,10 +400,7 @@ def load_scenario(
             raw = apply_overrides(raw, overrides)
         except ScenarioError as e:
             raise ScenarioError(f"{path}: {e}") from None
-    scenario = scenario_from_dict(raw, origin=str(path), base_dir=path.parent, via_yaml=True)
-    if scenario.name == path.stem or not raw.get("name"):
-        scenario.name = path.stem
-    return scenario
+    return scenario_from_dict(raw, origin=str(path), base_dir=path.parent, via_yaml=True)
 
 
 def scenario_to_dict(scenario: Scenario) -> dict:
@@ -417,9 +414,7 @@ def scenario_to_dict(scenario: Scenario) -> dict:
 def with_overrides(scenario: Scenario, overrides: dict[str, typing.Any]) -> Scenario:
     """A validated copy of `scenario` with key paths overridden."""
     raw = apply_overrides(scenario_to_dict(scenario), overrides)
-    result = scenario_from_dict(raw, origin=scenario.name, base_dir=scenario.base_dir)
-    result.name = scenario.name
-    return result
+    return scenario_from_dict(raw, origin=scenario.name, base_dir=scenario.base_dir)
 
 
 def gain_matrix(value: list[list[float]], n_robots: int, n_joints: int) -> np.ndarray:
@@ -461,10 +456,11 @@ def _check_weights(path: str, value, n: int) -> np.ndarray:
     return m
 
 
-def is_multiple(value: float, period: float) -> bool:
-    """True where `value` is a whole number of periods (to 1e-9 relative)."""
-    steps = round(value / period)
-    return abs(steps * period - value) <= 1e-9 * max(1.0, abs(value))
+def is_multiple(value, period: float):
+    """True where `value` (a number or an array) is a whole number of
+    periods (to 1e-9 relative)."""
+    value = np.asarray(value, dtype=float)
+    return np.abs(np.round(value / period) * period - value) <= 1e-9 * np.maximum(1.0, np.abs(value))
 
 
 def validate(scenario: Scenario) -> None:
@@ -526,8 +522,7 @@ def validate(scenario: Scenario) -> None:
         d = _check_matrix("communication.link_delays", comm.link_delays, n_robots)
         for i, j in np.argwhere(d < 0)[:1]:
             _fail(f"communication.link_delays[{i}][{j}]", f"must be non-negative, got {d[i, j]}")
-        off_grid = np.abs(np.round(d / comm.period) * comm.period - d) > 1e-9 * np.maximum(1.0, d)
-        for i, j in np.argwhere(off_grid)[:1]:
+        for i, j in np.argwhere(~is_multiple(d, comm.period))[:1]:
             _fail(f"communication.link_delays[{i}][{j}]", f"{d[i, j]} s is not a whole"
                   f" number of communication periods h = {comm.period} s")
     for key in ("amplitude", "frequency", "phase", "offset"):

@@ -23,7 +23,7 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
 from drakesync.diagram import NetworkDiagram, build_network
-from drakesync.scenario import Scenario, ScenarioError, scenario_to_dict
+from drakesync.scenario import Scenario, scenario_to_dict
 
 DIVERGENCE_RAD = 1e3      # a joint beyond this (or NaN) means diverged
 CONVERGED_RAD = 1e-3      # both final errors below: converged
@@ -270,4 +270,4 @@ def check_engine_assumptions(scenario: Scenario) -> None:
 
 
 __all__ = ["Result", "simulate", "write_result", "compute_metrics", "summary_line",
-           "make_simulator", "ScenarioError", "check_engine_assumptions"]
+           "make_simulator", "check_engine_assumptions"]
