@@ -58,7 +58,8 @@ class NetworkDiagram:
     inverse_dynamics: list[InverseDynamics]
     delays: dict[str, DelayLine]      # by system name
     # One sink of [q_1, v_1, e2_1, tau_1, ..., q_N, v_N, e2_N, tau_N, q_d]
-    # (4n per robot, then n); None with logging=False.
+    # (4n per robot, then n; rad, rad/s, rad, N·m, rad) behind the
+    # Multiplexer `signals`; None with logging=False.
     log: VectorLogSink | None
     scene_graph: SceneGraph | None
     # Keeps the controllers' arm models alive as long as the Diagram.
@@ -94,6 +95,7 @@ def build_network(
     logging: bool = True,
     scene_graph: bool = False,
     external_trajectory: bool = False,
+    signals: bool = False,
     meshcat=None,
 ) -> NetworkDiagram:
     """Builds the scenario's Diagram.
@@ -105,6 +107,9 @@ def build_network(
       (implies scene_graph=True).
     external_trajectory: exports input ports `q_d`, `qd_dot`, `qd_ddot`
       instead of adding the sine source (a leader from outside drives it).
+    signals: exports output port `signals`, the logged vector (see
+      `NetworkDiagram.log`), so that a caller reads every signal with one
+      `Eval` (the FMU does, once per step).
     """
     network = Network.from_scenario(scenario)
     n, h = network.n_joints, network.period
@@ -173,22 +178,27 @@ def build_network(
                 delays[delay.get_name()] = DelayLine(delay, i, steps)
 
     log = None
-    if logging:
-        if desired_ports is None:
-            raise ValueError("logging needs the trajectory source (external_trajectory=False)")
-        period = scenario.simulation.log_period if log_period is None else log_period
-        # One Multiplexer and one sink: a sink per signal costs a publish
+    if logging or signals:
+        # One Multiplexer (and one sink): a sink per signal costs a publish
         # event and a context per robot and signal.
         logged = []
         for i, plant in enumerate(plants):
             logged += [plant.get_state_output_port(), controllers[i].get_e2_output_port(),
                        inverse_dynamics[i].get_output_port_generalized_force()]
-        logged.append(desired_ports[0])
-        mux = builder.AddNamedSystem("log_mux", Multiplexer([port.size() for port in logged]))
+        sizes = [port.size() for port in logged] + [n]
+        mux = builder.AddNamedSystem("signals", Multiplexer(sizes))
         for k, port in enumerate(logged):
             builder.Connect(port, mux.get_input_port(k))
-        log = LogVectorOutput(mux.get_output_port(), builder, period)
-        log.set_name("log")
+        if desired_ports is None:
+            builder.ConnectInput("q_d", mux.get_input_port(len(logged)))
+        else:
+            builder.Connect(desired_ports[0], mux.get_input_port(len(logged)))
+        if signals:
+            builder.ExportOutput(mux.get_output_port(), "signals")
+        if logging:
+            period = scenario.simulation.log_period if log_period is None else log_period
+            log = LogVectorOutput(mux.get_output_port(), builder, period)
+            log.set_name("log")
 
     for i in range(network.n_robots):
         builder.ExportOutput(plants[i].get_state_output_port(), system_name(i, "state"))

@@ -226,7 +226,8 @@ class NetworkRuntime:
         self.resources = Path(resources)
         self.spec = load_spec(self.resources)
         self.table = variable_table(self.spec)
-        self.values: dict[str, Any] = {v.name: v.start for v in self.table}
+        # Parameters and inputs by name; outputs in `outputs`, in output order.
+        self.values: dict[str, Any] = {v.name: v.start for v in self.table if v.kind != OUTPUT}
         self._log = log
         self.start_time = 0.0
         self.net = None
@@ -237,20 +238,29 @@ class NetworkRuntime:
         self._leader_names = [[f"leader.{k}[{j + 1}]" for j in range(n)]
                               for k in ("q_d", "qd_dot", "qd_ddot")]
         self._shape = (n_robots, n)
-        # The order in which _update_outputs writes its output vector.
-        self._output_order = [f"{r}.{k}[{j + 1}]" for r in self.spec["robots"]
-                              for k in ("q", "v", "e2", "tau") for j in range(n)]
-        self._output_order += [f"q_d[{j + 1}]" for j in range(n)]
-        self._output_order += ["tracking_error", "sync_error"]
-        assert sorted(self._output_order) == sorted(v.name for v in self.table if v.kind == OUTPUT)
-        self._q = np.zeros(self._shape)
+        # The output order: the Diagram's `signals` vector (per robot q, v,
+        # e2, tau; then q_d), then the two errors.
+        output_order = [f"{r}.{k}[{j + 1}]" for r in self.spec["robots"]
+                        for k in ("q", "v", "e2", "tau") for j in range(n)]
+        output_order += [f"q_d[{j + 1}]" for j in range(n)]
+        output_order += ["tracking_error", "sync_error"]
+        assert sorted(output_order) == sorted(v.name for v in self.table if v.kind == OUTPUT)
+        self.output_index = {name: k for k, name in enumerate(output_order)}
+        self.outputs: list[float] = [0.0] * len(output_order)
+        self._q: list[list[float]] = []          # q of each robot after the last step
+        self._input_names = {name for names in self._tau_names + self._leader_names
+                             for name in names}
+        self._inputs_changed = True
 
     # --- variables -------------------------------------------------------
     def get(self, name: str):
-        return self.values[name]
+        k = self.output_index.get(name)
+        return self.values[name] if k is None else self.outputs[k]
 
     def set(self, name: str, value) -> None:
         self.values[name] = value
+        if name in self._input_names:
+            self._inputs_changed = True
 
     # --- life cycle ------------------------------------------------------
     def setup(self, start_time: float | None) -> None:
@@ -293,25 +303,23 @@ class NetworkRuntime:
         from drakesync.network import system_name
         from drakesync.simulate import make_simulator
         external = bool(self.values["external_trajectory"])
-        net = build_network(scenario, logging=False, external_trajectory=external)
+        net = build_network(scenario, logging=False, signals=True, external_trajectory=external)
         simulator = make_simulator(net)
         context = simulator.get_mutable_context()
         context.SetTime(self.start_time)
         diagram = net.diagram
         n_robots = self._shape[0]
         self._tau_ports = [diagram.GetInputPort(system_name(i, "tau_ext")) for i in range(n_robots)]
-        self._state_ports = [diagram.GetOutputPort(system_name(i, "state")) for i in range(n_robots)]
-        self._e2_ports = [diagram.GetOutputPort(system_name(i, "e2")) for i in range(n_robots)]
-        self._tau_out_ports = [diagram.GetOutputPort(system_name(i, "tau")) for i in range(n_robots)]
+        self._signals_port = diagram.GetOutputPort("signals")
+        self._leader_ports = ([diagram.GetInputPort(k) for k in ("q_d", "qd_dot", "qd_ddot")]
+                              if external else None)
+        self._inputs = list(zip(self._tau_ports, self._tau_names))
         if external:
-            self._leader_ports = [diagram.GetInputPort(k) for k in ("q_d", "qd_dot", "qd_ddot")]
-            self._desired_port = None
-        else:
-            self._leader_ports = None
-            self._trajectory = diagram.GetSubsystemByName("trajectory")
-            self._desired_port = self._trajectory.GetOutputPort("q_d")
+            self._inputs += list(zip(self._leader_ports, self._leader_names))
+        from drakesync.simulate import DIVERGENCE_RAD
+        self._divergence_rad = DIVERGENCE_RAD
         self.net, self.simulator = net, simulator
-        self._fixed = [None] * (len(self._tau_ports) + len(self._leader_ports or []))
+        self._fixed = [None] * len(self._inputs)
         self._fix_inputs(force=True)
         simulator.Initialize()
         self._update_outputs()
@@ -320,36 +328,30 @@ class NetworkRuntime:
         """Holds the inputs over the next step.  A port is fixed again only
         when its value changed: re-fixing invalidates every cache entry
         downstream of it, which costs a large share of a step."""
+        if not (force or self._inputs_changed):
+            return
         context = self.simulator.get_mutable_context()
         v = self.values
-        ports = list(zip(self._tau_ports, self._tau_names))
-        if self._leader_ports is not None:
-            ports += list(zip(self._leader_ports, self._leader_names))
-        for k, (port, names) in enumerate(ports):
+        for k, (port, names) in enumerate(self._inputs):
             value = tuple(float(v[name]) for name in names)
             if force or value != self._fixed[k]:
                 port.FixValue(context, np.array(value))
                 self._fixed[k] = value
+        self._inputs_changed = False
 
     def _update_outputs(self) -> None:
-        """Reads every output port once into `values` (the per-step cost of
-        the FMU beside AdvanceTo: one vector, no per-name formatting)."""
-        from drakesync.simulate import sync_error, tracking_error
-        context = self.simulator.get_context()
-        n = self._shape[1]
-        parts = []
-        for state, e2, tau, k in zip(self._state_ports, self._e2_ports, self._tau_out_ports,
-                                     range(self._shape[0])):
-            x = state.Eval(context)
-            self._q[k] = x[:n]
-            parts += [x, e2.Eval(context), tau.Eval(context)]
-        if self._desired_port is not None:
-            q_d = self._desired_port.Eval(self._trajectory.GetMyContextFromRoot(context))
-        else:
-            q_d = self._leader_ports[0].Eval(context)
-        tracking = tracking_error(self._q[None], np.asarray(q_d)[None])
-        vector = np.concatenate(parts + [q_d, tracking, sync_error(self._q[None])])
-        self.values.update(zip(self._output_order, vector.tolist()))
+        """Reads the Diagram's `signals` vector (one `Eval`) into `outputs`:
+        with AdvanceTo, the whole per-step cost of the FMU."""
+        y = self._signals_port.Eval(self.simulator.get_context())
+        n_robots, n = self._shape
+        # simulate.tracking_error and sync_error of this one sample, on
+        # lists: NumPy's per-call cost on a few numbers was half this method.
+        values = y.tolist()
+        q = self._q = [values[4 * n * k:4 * n * k + n] for k in range(n_robots)]
+        q_d = values[4 * n * n_robots:]
+        tracking = max(abs(x - x_d) for q_i in q for x, x_d in zip(q_i, q_d))
+        sync = max(max(joint) - min(joint) for joint in zip(*q))
+        self.outputs = values + [tracking, sync]
 
     def step(self, current_time: float, step_size: float) -> bool:
         """Advances to current_time + step_size; False (with the reason in
@@ -360,7 +362,6 @@ class NetworkRuntime:
         if self.simulator is None:
             self._log("doStep before exitInitializationMode", "error")
             return False
-        from drakesync.simulate import DIVERGENCE_RAD
         target = current_time + step_size
         try:
             self._fix_inputs()
@@ -372,10 +373,11 @@ class NetworkRuntime:
                            + traceback.format_exc())
             self._log(self.failed, "error")
             return False
-        q = self._q
-        if not np.all(np.isfinite(q)) or np.max(np.abs(q)) > DIVERGENCE_RAD:
+        limit = self._divergence_rad
+        if not all(abs(x) <= limit for q_i in self._q for x in q_i):     # also NaN
+            largest = float(np.max(np.abs(self._q)))
             self.failed = (f"diverged at t = {target:.6g} s: a joint angle passed"
-                           f" {DIVERGENCE_RAD:g} rad (max |q| = {np.max(np.abs(q)):.3g})")
+                           f" {limit:g} rad (max |q| = {largest:.3g})")
             self._log(self.failed, "error")
             return False
         return True
@@ -391,8 +393,8 @@ class NetworkRuntime:
         does: a replay from a restored state repeats the original bit for
         bit (saving perturbs the continuation at the integrator-accuracy
         level, not beyond)."""
-        state: dict[str, Any] = {"values": dict(self.values), "failed": self.failed,
-                                 "start_time": self.start_time}
+        state: dict[str, Any] = {"values": dict(self.values), "outputs": list(self.outputs),
+                                 "failed": self.failed, "start_time": self.start_time}
         if self.simulator is not None:
             context = self.simulator.get_context()
             state["t"] = context.get_time()
@@ -407,6 +409,7 @@ class NetworkRuntime:
         rebuild = self.simulator is None or any(
             state["values"][p] != self.values[p] for p in parameters)
         self.values = dict(state["values"])
+        self.outputs = list(state["outputs"])
         self.failed = state["failed"]
         self.start_time = state["start_time"]
         if "t" not in state:

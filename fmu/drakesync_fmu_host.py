@@ -82,6 +82,7 @@ class SlaveAdapter:
 
     def _register_network_variables(self) -> None:
         from drakesync import fmu_runtime as rt
+        self._output_vr = {}   # value reference -> index in runtime.outputs
         for v in self.runtime.table:
             causality, variability = self.KINDS[v.kind]
             var = self.TYPES[v.type](
@@ -90,6 +91,19 @@ class SlaveAdapter:
                 setter=None if v.kind == rt.OUTPUT else (
                     lambda value, name=v.name: self.runtime.set(name, value)))
             self.register_variable(var, nested=False)
+            if v.kind == rt.OUTPUT:
+                self._output_vr[var.value_reference] = self.runtime.output_index[v.name]
+
+    def _get_reals(self, vrs, getters):
+        """Real values of value references `vrs`: outputs straight from
+        `runtime.outputs` (fmpy reads every output after every step; one
+        getter call per output cost about a tenth of a step), the rest
+        through pythonfmu's `getters` (its get_real / get_float64)."""
+        index, outputs = self._output_vr, self.runtime.outputs
+        try:
+            return [outputs[index[vr]] for vr in vrs]
+        except KeyError:
+            return getters(vrs)
 
     def _log(self, message, level):
         self.log(message, self.STATUS[level])

@@ -39,6 +39,9 @@ class DrakeSyncFmi2(drakesync_fmu_host.SlaveAdapter, Fmi2Slave):
     def setup_experiment(self, start_time, stop_time, tolerance):
         self.runtime.setup(start_time)
 
+    def get_real(self, vrs):
+        return self._get_reals(vrs, super().get_real)
+
     def do_step(self, current_time, step_size):
         return self._guard(self.runtime.step, current_time, step_size)
 

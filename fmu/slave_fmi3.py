@@ -39,6 +39,9 @@ class DrakeSyncFmi3(drakesync_fmu_host.SlaveAdapter, Fmi3Slave):
     def setup_experiment(self, start_time):
         self.runtime.setup(start_time)
 
+    def get_float64(self, vrs):
+        return self._get_reals(vrs, super().get_float64)
+
     def do_step(self, current_time, step_size):
         ok = self._guard(self.runtime.step, current_time, step_size)
         if ok:
