@@ -3,12 +3,18 @@ derivative evaluation against the number of robots N.
 
     .venv/bin/python benchmarks/profile_compiled.py sim --robots 3 10 30 100
     .venv/bin/python benchmarks/profile_compiled.py derivs --robots 3 10 30 100
+    .venv/bin/python benchmarks/profile_compiled.py floor --robots 3 10 30 100
 
 `sim` runs `simulate`-like Simulator runs (no Python monitor) and reports
 CPU seconds (process time, robust to other jobs on the machine) per simulated
 second, integrator steps and derivative evaluations.  `derivs` times the
 Diagram's time derivatives alone (state perturbed before each call so that
-no cache entry survives), per robot.  Networks are rings (each robot linked
+no cache entry survives), per robot.  `floor` measures what issue 7's
+targets sit on: N plants alone, and N plants each driven by its
+InverseDynamics (desired acceleration a constant), with no controller, no
+delay line and no logging; the derivative cost per robot, and the cost per
+simulated second of RK3 with a fixed 10 ms step (3 evaluations per period,
+the least any RK3 run of the Diagram can take).  Networks are rings (each robot linked
 to its two neighbours, K = 0.4) unless `drakesync.scenarios.random_network`
 exists and `--random` is given.
 """
@@ -92,16 +98,9 @@ def run_sim(scenario, duration: float, *, logging: bool = True) -> dict:
             "q_final": q}
 
 
-def time_derivatives(scenario, repeats: int, *, chunk: int = 10) -> tuple[float, float]:
-    """CPU µs per evaluation of the Diagram's time derivatives, after a
-    change of time and state (as in an integrator stage): (minimum, median)
-    over chunks of `chunk` evaluations.  The minimum is the cost without
-    interference from other processes on the machine."""
-    net = build_network(scenario, logging=False)
-    diagram = net.diagram
-    context = diagram.CreateDefaultContext()
-    net.set_initial_conditions(context)
-    net.fix_unconnected_inputs(context)
+def _derivative_cost(diagram, context, repeats: int, chunk: int) -> list[float]:
+    """CPU seconds per `CalcTimeDerivatives` after a change of time and
+    state, one figure per chunk of `chunk` evaluations."""
     derivatives = diagram.AllocateTimeDerivatives()
     x = context.get_continuous_state_vector().CopyToVector()
     times = []
@@ -112,7 +111,63 @@ def time_derivatives(scenario, repeats: int, *, chunk: int = 10) -> tuple[float,
             context.SetTimeAndContinuousState(1e-6 * (k * chunk + j), x)
             diagram.CalcTimeDerivatives(context, derivatives)
         times.append((time.process_time() - start) / chunk)
+    return times
+
+
+def time_derivatives(scenario, repeats: int, *, chunk: int = 10) -> tuple[float, float]:
+    """CPU µs per evaluation of the Diagram's time derivatives, after a
+    change of time and state (as in an integrator stage): (minimum, median)
+    over chunks of `chunk` evaluations.  The minimum is the cost without
+    interference from other processes on the machine."""
+    net = build_network(scenario, logging=False)
+    diagram = net.diagram
+    context = diagram.CreateDefaultContext()
+    net.set_initial_conditions(context)
+    net.fix_unconnected_inputs(context)
+    times = _derivative_cost(diagram, context, repeats, chunk)
     return 1e6 * min(times), 1e6 * float(np.median(times))
+
+
+def plant_floor(scenario, *, inverse_dynamics: bool, repeats: int) -> tuple[float, float]:
+    """(CPU µs per derivative evaluation, CPU s per simulated second with
+    RK3 fixed at 10 ms) of the scenario's arms alone: one plant per arm,
+    each driven by its own InverseDynamics (as in `build_network`) or by a
+    constant torque."""
+    from pydrake.systems.analysis import SimulatorConfig
+    from pydrake.systems.controllers import InverseDynamics
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from drakesync import arm
+    builder = DiagramBuilder()
+    source = builder.AddSystem(ConstantVectorSource(np.zeros(scenario.n_joints)))
+    plants, models = [], []
+    for i in range(scenario.n_robots):
+        plant = arm.add_arm(builder, scenario=scenario, robot_index=i, scene_graph=None)
+        plants.append(plant)
+        if inverse_dynamics:
+            model_plant, model_context = arm.make_controller_model(scenario=scenario, robot_index=i)
+            models.append((model_plant, model_context))
+            inv = builder.AddSystem(InverseDynamics(model_plant, plant_context=model_context))
+            builder.Connect(plant.get_state_output_port(), inv.get_input_port_estimated_state())
+            builder.Connect(source.get_output_port(), inv.get_input_port_desired_acceleration())
+            builder.Connect(inv.get_output_port_generalized_force(), plant.get_actuation_input_port())
+        else:
+            builder.Connect(source.get_output_port(), plant.get_actuation_input_port())
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    for plant in plants:
+        plant.get_applied_generalized_force_input_port().FixValue(
+            plant.GetMyMutableContextFromRoot(context), np.zeros(scenario.n_joints))
+    per_eval = min(_derivative_cost(diagram, context, repeats, 10))
+    simulator = Simulator(diagram, context)
+    ApplySimulatorConfig(SimulatorConfig(integration_scheme="runge_kutta3", max_step_size=0.01,
+                                         use_error_control=False), simulator)
+    simulator.Initialize()
+    duration = 2.0
+    start = time.process_time()
+    simulator.AdvanceTo(duration)
+    return 1e6 * per_eval, (time.process_time() - start) / duration
 
 
 INTEGRATOR_CHOICES = [
@@ -165,7 +220,7 @@ def compare_integrators(scenario, duration: float) -> None:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("what", choices=["sim", "derivs", "integrators"])
+    parser.add_argument("what", choices=["sim", "derivs", "floor", "integrators"])
     parser.add_argument("--robots", type=int, nargs="+", default=[3, 10, 30, 100])
     parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument("--delay", type=float, default=0.5)
@@ -189,7 +244,14 @@ def main(argv=None):
         return
     for n_robots in args.robots:
         scenario = network_scenario(n_robots, args)
-        if args.what == "derivs":
+        if args.what == "floor":
+            for with_id in (False, True):
+                us, cost = plant_floor(scenario, inverse_dynamics=with_id,
+                                       repeats=max(200, args.repeats * 10 // n_robots))
+                print(f"N={n_robots:4d}  {'plant + InverseDynamics' if with_id else 'plant alone':23s}"
+                      f"  {us:8.1f} us per derivative evaluation, {us / n_robots:5.1f} us per"
+                      f" robot;  RK3 fixed 10 ms: {cost:.4f} s per simulated s", flush=True)
+        elif args.what == "derivs":
             best, median = time_derivatives(scenario, args.repeats)
             print(f"N={n_robots:4d}  {best:9.1f} us per derivative evaluation (min; median"
                   f" {median:.1f}),  {best / n_robots:6.2f} us per robot (median"

@@ -269,9 +269,14 @@ class NetworkRuntime:
     def scenario(self):
         """The bundled scenario with the parameter values applied
         (ScenarioError for a refused value)."""
-        from drakesync.scenario import load_scenario, with_overrides
-        base = load_scenario(self.resources / self.spec["scenario_file"])
-        return with_overrides(base, overrides_from_values(self.spec, self.values))
+        from drakesync.scenario import apply_overrides, read_raw, scenario_from_dict
+        # Built straight from the file's data: it passed `load_scenario` at
+        # export, and the `yaml_load_typed` round trip was 15 ms of each
+        # instantiation.
+        raw = apply_overrides(read_raw(self.resources / self.spec["scenario_file"]),
+                              overrides_from_values(self.spec, self.values))
+        return scenario_from_dict(raw, origin=self.spec["scenario_name"],
+                                  base_dir=str(self.resources))
 
     def initialize(self) -> bool:
         """Builds Diagram and Simulator from the parameters; False (and an
@@ -316,8 +321,8 @@ class NetworkRuntime:
         self._inputs = list(zip(self._tau_ports, self._tau_names))
         if external:
             self._inputs += list(zip(self._leader_ports, self._leader_names))
-        from drakesync.simulate import DIVERGENCE_RAD
-        self._divergence_rad = DIVERGENCE_RAD
+        from drakesync.simulate import DIVERGENCE_RAD, on_period_grid
+        self._divergence_rad, self._on_period_grid = DIVERGENCE_RAD, on_period_grid
         self.net, self.simulator = net, simulator
         self._fixed = [None] * len(self._inputs)
         self._fix_inputs(force=True)
@@ -362,7 +367,10 @@ class NetworkRuntime:
         if self.simulator is None:
             self._log("doStep before exitInitializationMode", "error")
             return False
-        target = current_time + step_size
+        # The master's communication points are sums of step sizes: on the
+        # period grid only up to rounding, which costs an extra integrator
+        # step per doStep (20 % of a run) unless snapped back onto it.
+        target = self._on_period_grid(current_time + step_size, self.spec["period"])
         try:
             self._fix_inputs()
             if target > self.simulator.get_context().get_time():

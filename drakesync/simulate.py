@@ -142,6 +142,17 @@ class _Progress:
             self._bar.close()
 
 
+def on_period_grid(t: float, period: float) -> float:
+    """`t` (s), moved onto the communication grid k·period where it is within
+    rounding of it.  The delay lines update at k·period exactly; a time that
+    misses by rounding (3 × 0.1 = 0.30000000000000004 ≠ 30 × 0.01) makes
+    AdvanceTo stop a hair off the event and then take an extra integrator
+    step of 1e-17 s: a whole step (3 derivative evaluations) wasted at
+    every such AdvanceTo."""
+    k = round(t / period)
+    return k * period if abs(t - k * period) <= 1e-9 * period else t
+
+
 def simulate(scenario: Scenario, *, progress: bool = False, meshcat=None) -> Result:
     """Runs a scenario on the engine it names and returns its Result
     (`meshcat`: a Meshcat that a MeshcatVisualizer in the Diagram draws on)."""
@@ -162,7 +173,8 @@ def simulate(scenario: Scenario, *, progress: bool = False, meshcat=None) -> Res
         # monitor called every step cost 15 % of a run).
         chunks = int(np.ceil(duration / CHECK_PERIOD_S - 1e-9))
         for k in range(1, chunks + 1):
-            simulator.AdvanceTo(min(duration, k * CHECK_PERIOD_S))
+            simulator.AdvanceTo(on_period_grid(min(duration, k * CHECK_PERIOD_S),
+                                               scenario.communication.period))
             bar.update(simulator.get_context().get_time())
             if _joints_diverged(net, simulator.get_context()):
                 diverged_at = simulator.get_context().get_time()

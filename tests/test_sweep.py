@@ -180,7 +180,8 @@ def test_local_cluster_and_scheduler_agree(tmp_path, client, external_scheduler,
 
 def test_resume_runs_only_missing_points(tmp_path, client):
     out = tmp_path / "resume"
-    grid = ["simulation.engine=diagram", "simulation.duration=1",
+    # 3 s points: long enough that the interrupt lands while points remain.
+    grid = ["simulation.engine=diagram", "simulation.duration=3",
             "communication.delay=0,0.5,1", "gains.lambda=1,2"]
     address = client.scheduler.address
     command = [str(BIN / "drakesync"), "sweep", str(PAPER), "--out", str(out),
