@@ -342,3 +342,54 @@ def test_ecos_command_line_master(fmus, fmi, tmp_path):
     for k, name in enumerate(Q_NAMES):
         column = header.index(f"instance::{name}[REAL]")
         assert abs(float(last[column]) - reference[k]) < 2e-6, name   # the CSV has 6 decimals
+
+
+def test_accumulated_communication_points_cost_no_extra_steps(fmus):
+    """A master that adds up its step sizes (t += h) misses the Diagram's
+    event times k·h by rounding; the FMU snaps its targets back onto the
+    grid, so it takes exactly the integrator steps of a run advanced to k·h
+    (without the snap: one extra step per doStep that misses), and lands on
+    the same state."""
+    from drakesync.fmu_runtime import NetworkRuntime
+    resources = _resources(fmus[2])
+    runs = []
+    for accumulate in (False, True):
+        runtime = NetworkRuntime(resources, lambda message, level: None)
+        assert runtime.initialize()
+        t = 0.0
+        for k in range(100):
+            assert runtime.step(t, H)
+            t = t + H if accumulate else (k + 1) * H
+        assert accumulate or t == 100 * H
+        integrator = runtime.simulator.get_integrator()
+        runs.append((integrator.get_num_steps_taken(), list(runtime.outputs)))
+    assert t != 100 * H                       # the accumulated time did drift
+    assert runs[0][0] == runs[1][0]
+    assert runs[0][1] == runs[1][1]
+
+
+def test_outputs_equal_the_diagram_ports(fmus):
+    """Every output value the FMU serves (one `signals` Eval per step) equals
+    the Diagram's own ports at the same time, and the two errors equal
+    simulate's formulas."""
+    from drakesync.fmu_runtime import NetworkRuntime
+    from drakesync.simulate import sync_error, tracking_error
+    runtime = NetworkRuntime(_resources(fmus[2]), lambda message, level: None)
+    assert runtime.initialize()
+    for k in range(50):
+        assert runtime.step(k * H, H)
+    diagram, context = runtime.net.diagram, runtime.simulator.get_context()
+    q = []
+    for i in range(3):
+        x = diagram.GetOutputPort(system_name(i, "state")).Eval(context)
+        e2 = diagram.GetOutputPort(system_name(i, "e2")).Eval(context)
+        tau = diagram.GetOutputPort(system_name(i, "tau")).Eval(context)
+        for key, values in (("q", x[:2]), ("v", x[2:]), ("e2", e2), ("tau", tau)):
+            for j in range(2):
+                assert runtime.get(f"robot{i + 1}.{key}[{j + 1}]") == values[j]
+        q.append(x[:2])
+    q = np.array(q)[None]
+    q_d = np.sin(np.full(2, context.get_time()))[None]       # paper.yaml: q_d = sin t
+    assert np.allclose([runtime.get(f"q_d[{j}]") for j in (1, 2)], q_d[0], atol=1e-15)
+    assert runtime.get("tracking_error") == pytest.approx(tracking_error(q, q_d)[0], abs=1e-15)
+    assert runtime.get("sync_error") == pytest.approx(sync_error(q)[0], abs=1e-15)
