@@ -321,8 +321,6 @@ class NetworkRuntime:
         self._inputs = list(zip(self._tau_ports, self._tau_names))
         if external:
             self._inputs += list(zip(self._leader_ports, self._leader_names))
-        from drakesync.simulate import DIVERGENCE_RAD, on_period_grid
-        self._divergence_rad, self._on_period_grid = DIVERGENCE_RAD, on_period_grid
         self.net, self.simulator = net, simulator
         self._fixed = [None] * len(self._inputs)
         self._fix_inputs(force=True)
@@ -367,10 +365,11 @@ class NetworkRuntime:
         if self.simulator is None:
             self._log("doStep before exitInitializationMode", "error")
             return False
+        from drakesync.simulate import DIVERGENCE_RAD, on_period_grid
         # The master's communication points are sums of step sizes: on the
         # period grid only up to rounding, which costs an extra integrator
         # step per doStep (20 % of a run) unless snapped back onto it.
-        target = self._on_period_grid(current_time + step_size, self.spec["period"])
+        target = on_period_grid(current_time + step_size, self.spec["period"])
         try:
             self._fix_inputs()
             if target > self.simulator.get_context().get_time():
@@ -381,11 +380,10 @@ class NetworkRuntime:
                            + traceback.format_exc())
             self._log(self.failed, "error")
             return False
-        limit = self._divergence_rad
-        if not all(abs(x) <= limit for q_i in self._q for x in q_i):     # also NaN
+        if not all(abs(x) <= DIVERGENCE_RAD for q_i in self._q for x in q_i):   # also NaN
             largest = float(np.max(np.abs(self._q)))
             self.failed = (f"diverged at t = {target:.6g} s: a joint angle passed"
-                           f" {limit:g} rad (max |q| = {largest:.3g})")
+                           f" {DIVERGENCE_RAD:g} rad (max |q| = {largest:.3g})")
             self._log(self.failed, "error")
             return False
         return True
