@@ -45,6 +45,15 @@ def arm_model_file(scenario: Scenario, robot_index: int) -> Path:
     return model_path(scenario, robot_index) or DEFAULT_MODEL
 
 
+def robots_by_model(scenario: Scenario) -> dict[str, list[int]]:
+    """Robot indices (0-based) grouped by the arm model file they load, keyed
+    by the file's resolved path."""
+    groups: dict[str, list[int]] = {}
+    for i in range(scenario.n_robots):
+        groups.setdefault(str(arm_model_file(scenario, i).resolve()), []).append(i)
+    return groups
+
+
 def _parse_arm(plant: MultibodyPlant, model_file: Path, *, base_position, where: str,
                prefix: str | None = None):
     try:

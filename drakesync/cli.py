@@ -77,7 +77,8 @@ def cmd_simulate(args) -> int:
     if delays:
         scenarios = {d: _load(args, **{"communication.delay": d}) for d in delays}
     from drakesync import plots
-    from drakesync.simulate import check_engine_assumptions, simulate, summary_line, write_result
+    from drakesync.results import summary_line, write_result
+    from drakesync.simulate import check_engine_assumptions, simulate
     for s in scenarios.values():
         check_engine_assumptions(s)
     if args.animate and (delays or scenario.simulation.engine != "diagram"):

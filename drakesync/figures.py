@@ -27,7 +27,8 @@ import numpy as np
 
 from drakesync import plots
 from drakesync.scenario import Scenario, with_overrides
-from drakesync.simulate import Result, simulate, summary_line
+from drakesync.results import Result, summary_line
+from drakesync.simulate import simulate
 
 PAPER_DELAYS = (0.0, 0.5, 1.0)
 SCENE_TIME_S = 0.75

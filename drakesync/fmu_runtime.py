@@ -365,7 +365,8 @@ class NetworkRuntime:
         if self.simulator is None:
             self._log("doStep before exitInitializationMode", "error")
             return False
-        from drakesync.simulate import DIVERGENCE_RAD, on_period_grid
+        from drakesync.results import DIVERGENCE_RAD
+        from drakesync.simulate import on_period_grid
         # The master's communication points are sums of step sizes: on the
         # period grid only up to rounding, which costs an extra integrator
         # step per doStep (20 % of a run) unless snapped back onto it.

@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 
 from drakesync.arm import robot_color  # noqa: E402
 from drakesync.network import robot_name  # noqa: E402
-from drakesync.simulate import Result, sync_error  # noqa: E402
+from drakesync.results import Result, sync_error  # noqa: E402
 
 FIGSIZE = (8.0, 5.0)              # inches: 960 × 600 px at DPI
 COMPARISON_FIGSIZE = (10.0, 7.0)  # inches: 1200 × 840 px at DPI

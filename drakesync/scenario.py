@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
 
+from drakesync.errors import ScenarioError
+
 DELAY_MODELS = ("paper", "local")
 CONTROLLERS = ("python", "compiled")
 ENGINES = ("diagram", "exact")
@@ -44,11 +46,6 @@ INTEGRATORS = (
 # The schema stores every gain as a nested list; `_GAIN_KEYS` are normalised
 # on the way in (one number -> [[x]], N numbers -> [[x1], ..., [xN]]).
 _GAIN_KEYS = ("kp", "kd", "lambda")
-
-
-class ScenarioError(ValueError):
-    """A user mistake in a scenario: the message is one line naming the file,
-    the key path and what is wrong."""
 
 
 @dataclass

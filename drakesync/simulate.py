@@ -1,97 +1,26 @@
-"""Running a scenario: `simulate(scenario) -> Result`, metrics, result files.
+"""Running a scenario: `simulate(scenario) -> Result` picks the engine the
+scenario names; this module is also the Diagram engine.
 
-A run builds the Diagram once, advances Drake's `Simulator` to
+A Diagram run builds the Diagram once, advances Drake's `Simulator` to
 `simulation.duration` and reads the `VectorLogSink`s.  The joints are checked
 every CHECK_PERIOD_S of simulated time: a run where a joint passes 1e3 rad
 or a state is not finite stops there and is cut at the first logged sample
-past the bound (`status: diverged`, with that time).  `write_result` writes `result.npz` and
-`metrics.json` under temporary names and renames them, so a result file is
-either complete or absent.
+past the bound (`status: diverged`, with that time).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import json
-import os
 import sys
-import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
 from drakesync.diagram import NetworkDiagram, build_network
-from drakesync.scenario import Scenario, scenario_to_dict
+from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics
+from drakesync.scenario import Scenario
 
-DIVERGENCE_RAD = 1e3      # a joint beyond this (or NaN) means diverged
-CONVERGED_RAD = 1e-3      # both final errors below: converged
-SETTLED_RAD = 0.01        # settling time: both errors stay below this
-FINAL_WINDOW_S = 1.0      # final errors: max over the last second
 CHECK_PERIOD_S = 0.1      # simulated time between divergence checks
-
-
-@dataclasses.dataclass
-class Result:
-    """A run's samples (arrays are (time, robot, joint)) and metrics.
-
-    t (T,) s; q (T, N, n) rad; v (T, N, n) rad/s; e2 (T, N, n) rad;
-    tau (T, N, n) N·m; q_d (T, n) rad.
-    """
-
-    scenario: Scenario
-    t: np.ndarray
-    q: np.ndarray
-    v: np.ndarray
-    e2: np.ndarray
-    tau: np.ndarray
-    q_d: np.ndarray
-    metrics: dict
-
-    @property
-    def status(self) -> str:
-        return self.metrics["status"]
-
-
-def tracking_error(q: np.ndarray, q_d: np.ndarray) -> np.ndarray:
-    """max over robots and joints of |q_i − q_d|, (T,)."""
-    return np.max(np.abs(q - q_d[:, None, :]), axis=(1, 2))
-
-
-def sync_error(q: np.ndarray) -> np.ndarray:
-    """max over pairs and joints of |q_i − q_j|, (T,)."""
-    return np.max(q.max(axis=1) - q.min(axis=1), axis=1)
-
-
-def compute_metrics(
-    *, t: np.ndarray, q: np.ndarray, q_d: np.ndarray, diverged_at: float | None
-) -> dict:
-    """The metrics of metrics.json (without timings and scenario)."""
-    track, sync = tracking_error(q, q_d), sync_error(q)
-    finite = np.isfinite(track) & np.isfinite(sync)
-    window = t >= t[-1] - FINAL_WINDOW_S
-    final_track = float(np.max(track[window])) if finite[window].all() else float("inf")
-    final_sync = float(np.max(sync[window])) if finite[window].all() else float("inf")
-    converged = diverged_at is None and final_track < CONVERGED_RAD and final_sync < CONVERGED_RAD
-    above = np.flatnonzero(~finite | (track >= SETTLED_RAD) | (sync >= SETTLED_RAD))
-    if diverged_at is not None or (len(above) and above[-1] == len(t) - 1):
-        settling = None
-    else:
-        settling = float(t[above[-1] + 1]) if len(above) else float(t[0])
-    if diverged_at is not None:
-        status = "diverged"
-    else:
-        status = "converged" if converged else "bounded"
-    return {
-        "status": status,
-        "final_tracking_error": final_track,
-        "final_sync_error": final_sync,
-        "converged": bool(converged),
-        "settling_time_s": settling,
-        "diverged_at_s": diverged_at,
-        "sim_time_s": float(t[-1]),
-    }
 
 
 def _simulator_config(scenario: Scenario) -> SimulatorConfig:
@@ -224,54 +153,6 @@ def _collect(net: NetworkDiagram, simulator: Simulator, diverged_at, *, wall_tim
     metrics["engine"] = "diagram"
     return Result(scenario=net.scenario, t=t, q=q, v=state[:, :, n:], e2=e2, tau=tau,
                   q_d=q_d, metrics=metrics)
-
-
-def atomic_write(path: Path, write) -> None:
-    """Calls write(tmp_path) then renames tmp_path to path."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a result file is a normal file
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Writes a text file complete or not at all."""
-    atomic_write(Path(path), lambda tmp: Path(tmp).write_text(text))
-
-
-def metrics_document(result: Result) -> dict:
-    """metrics.json's content: the metrics and the scenario as run."""
-    return {**result.metrics, "scenario": scenario_to_dict(result.scenario)}
-
-
-def write_result(result: Result, out_dir: str | Path, *, arrays: bool = True) -> None:
-    """Writes DIR/result.npz (unless arrays=False) and DIR/metrics.json."""
-    out_dir = Path(out_dir)
-    if arrays:
-        def write_npz(tmp):
-            with open(tmp, "wb") as f:
-                np.savez(f, t=result.t, q=result.q, v=result.v, e2=result.e2,
-                         tau=result.tau, q_d=result.q_d)
-        atomic_write(out_dir / "result.npz", write_npz)
-
-    atomic_write_text(out_dir / "metrics.json", json.dumps(metrics_document(result), indent=2) + "\n")
-
-
-def summary_line(result: Result) -> str:
-    m = result.metrics
-    rtf = m["sim_time_s"] / m["wall_time_s"] if m["wall_time_s"] > 0 else float("inf")
-    where = f" at t = {m['diverged_at_s']:.2f} s" if m.get("diverged_at_s") is not None else ""
-    return (f"{result.scenario.name}: {m['status']}{where}; final tracking error"
-            f" {m['final_tracking_error']:.3g} rad, sync error {m['final_sync_error']:.3g} rad;"
-            f" wall {m['wall_time_s']:.2f} s, real-time factor {rtf:.1f}")
 
 
 def check_engine_assumptions(scenario: Scenario) -> None:

@@ -59,7 +59,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable
 
 from drakesync.scenario import ScenarioError, read_raw
-from drakesync.simulate import atomic_write_text
+from drakesync.results import atomic_write_text
 
 CSV_NAME = "sweep.csv"
 RUNS_DIR = "runs"
@@ -406,7 +406,7 @@ def completed_metrics(run_dir: Path, point: Point, *, keep_results: bool) -> dic
 
 
 def _record_result(run_dir: Path, result, *, keep_results: bool) -> dict:
-    from drakesync.simulate import metrics_document, write_result
+    from drakesync.results import metrics_document, write_result
     (run_dir / "failed.json").unlink(missing_ok=True)
     if not keep_results:
         (run_dir / "result.npz").unlink(missing_ok=True)

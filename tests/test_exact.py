@@ -14,7 +14,8 @@ import pytest
 from drakesync.exact import check_exact_assumptions, simulate_exact
 from drakesync.scenario import ScenarioError, load_scenario, with_overrides
 from drakesync.scenarios import random_network
-from drakesync.simulate import simulate, write_result
+from drakesync.results import write_result
+from drakesync.simulate import simulate
 
 PAPER = "diagrams/paper.yaml"
 AGREEMENT_RAD = 1e-6            # the bound on |Δq|

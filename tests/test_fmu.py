@@ -373,7 +373,7 @@ def test_outputs_equal_the_diagram_ports(fmus):
     the Diagram's own ports at the same time, and the two errors equal
     simulate's formulas."""
     from drakesync.fmu_runtime import NetworkRuntime
-    from drakesync.simulate import sync_error, tracking_error
+    from drakesync.results import sync_error, tracking_error
     runtime = NetworkRuntime(_resources(fmus[2]), lambda message, level: None)
     assert runtime.initialize()
     for k in range(50):

@@ -8,7 +8,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from drakesync.scenario import load_scenario
-from drakesync.simulate import compute_metrics, simulate, write_result
+from drakesync.results import compute_metrics, write_result
+from drakesync.simulate import simulate
 
 PAPER = "diagrams/paper.yaml"
 

@@ -1,0 +1,243 @@
+"""The exact engine's run: checks, the per-period matrix exponentials of the
+sampled network and the matrix exponentials of the directly wired one (the
+package docstring gives the equations)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.linalg
+from pydrake.multibody.tree import JointIndex
+
+from drakesync import arm
+from drakesync.errors import RunRefused
+from drakesync.exact.kernel import compile_kernel, run_sampled
+from drakesync.exact.torque import TorqueModel
+from drakesync.network import Network, laplacian
+from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics
+from drakesync.scenario import Scenario, is_multiple
+from drakesync.trajectory import desired, trajectory_parameters
+
+
+def check_exact_assumptions(scenario: Scenario) -> None:
+    """Raises RunRefused (one line) where `engine: exact` would not be
+    exact: model error, joint damping the controller does not model, or a
+    logging period that is not a whole number of communication periods."""
+    _check(scenario, Network.from_scenario(scenario))
+
+
+def _check(scenario: Scenario, network: Network) -> None:
+    if scenario.controller_model.mass_scale != 1.0:
+        raise RunRefused(
+            "simulation.engine: exact needs the controller's model equal to the arm"
+            f" (controller_model.mass_scale is {scenario.controller_model.mass_scale});"
+            " use engine: diagram to study model error")
+    sim, h = scenario.simulation, network.period
+    if not network.direct and not is_multiple(sim.log_period, h):
+        raise RunRefused(
+            f"simulation.log_period: engine exact logs at the communication instants;"
+            f" {sim.log_period} s is not a whole number of periods h = {h} s")
+    for index in arm.robots_by_model(scenario).values():
+        plant, _ = arm.make_controller_model(scenario=scenario, robot_index=index[0])
+        for k in range(plant.num_joints()):
+            joint = plant.get_joint(JointIndex(k))
+            if np.any(joint.default_damping_vector() != 0):
+                raise RunRefused(
+                    f"robots[{index[0]}].model: joint '{joint.name()}' has damping, which the"
+                    " controller's inverse dynamics does not cancel; use engine: diagram")
+
+
+def simulate_exact(scenario: Scenario) -> Result:
+    """Runs `scenario` on the exact engine; the same Result, metrics and
+    status as `simulate` on the Diagram (`engine: exact` in the metrics).
+
+    `build_time_s` covers the checks, the matrix exponentials, the kernel
+    (Numba, cached on disk) and the torque functions; `wall_time_s` advancing
+    the simulation; `output_time_s` the torques at the logged samples.
+    """
+    start = time.perf_counter()
+    network = Network.from_scenario(scenario)
+    _check(scenario, network)
+    torque = TorqueModel(scenario)
+    if network.direct:
+        run = _DirectRun(scenario, network)
+    else:
+        run = _SampledRun(scenario, network)
+    build_time = time.perf_counter() - start
+
+    start = time.perf_counter()
+    t, q, v, e2, qdd, diverged_at = run.advance()
+    wall_time = time.perf_counter() - start
+
+    start = time.perf_counter()
+    tau = torque(q, v, qdd)
+    output_time = time.perf_counter() - start
+
+    q_d = desired(scenario, t)[0]
+    metrics = compute_metrics(t=t, q=q, q_d=q_d, diverged_at=diverged_at)
+    metrics["wall_time_s"] = wall_time
+    metrics["build_time_s"] = build_time
+    metrics["output_time_s"] = output_time
+    metrics["engine"] = "exact"
+    return Result(scenario=scenario, t=t, q=q, v=v, e2=e2, tau=tau, q_d=q_d,
+                  metrics=metrics)
+
+
+
+
+def _n_samples(scenario: Scenario, period: float) -> int:
+    """Logged samples at 0, period, 2 period, ... ≤ duration (as the
+    Diagram's periodic loggers)."""
+    return int(np.floor(scenario.simulation.duration / period + 1e-9)) + 1
+
+
+# --- the sampled network ---------------------------------------------------
+
+
+class _SampledRun:
+    """The per-(robot, joint) exact period update and the kernel's arrays.
+
+    Block shapes (N robots, n joints): phi (N, n, 4, 4), phi_y (N, n, 4, 2),
+    gamma (N, n, 4, 2); acc (N, n, 8) the row of ẍ over (s, y, u);
+    e2_coef (N, n, 2): e2 = e2_coef[0] x + e2_coef[1] y1 + u_e.
+    """
+
+    def __init__(self, scenario: Scenario, network: Network):
+        N, n, h = network.n_robots, network.n_joints, network.period
+        self._scenario = scenario
+        self._network = network
+        self._local = network.model == "local"
+        p = trajectory_parameters(scenario)
+        self._traj = np.stack([p["offset"], p["amplitude"], p["frequency"], p["phase"]])
+
+        links = network.links  # sorted by (receiver, sender)
+        self._ptr = np.searchsorted([link.receiver for link in links], np.arange(N + 1))
+        self._sender = np.array([link.sender for link in links], dtype=np.int64)
+        self._steps = np.array([link.steps for link in links], dtype=np.int64)
+        self._beta = np.array([network.beta[link.receiver, link.sender] for link in links])
+        self._weight = np.array([network.K[link.receiver, link.sender] for link in links])
+        self._max_steps = np.array([network.own_history_steps(i)[-1] for i in range(N)],
+                                   dtype=np.int64)
+        beta_sum = np.bincount([link.receiver for link in links], self._beta, minlength=N)
+        weight_sum = np.bincount([link.receiver for link in links], self._weight, minlength=N)
+
+        kp, kd, lam = network.kp, network.kd, network.lam
+        amp, omega = p["amplitude"], p["frequency"]
+        if self._local:
+            b = np.broadcast_to(beta_sum[:, None], (N, n))
+            g = weight_sum[:, None] + lam                        # Σ_j K_ij + Λ_i (local 29)
+        else:
+            b = g = np.zeros((N, n))
+        self._bsum_offset = beta_sum[:, None] * p["offset"] if self._local else np.zeros((N, n))
+        # ẍ = −Kp e − Kd ė − Λ ẋ + coupling, e = x + Λ z1 + z2, ė = ẋ + Λ x + e2   (4)-(7)
+        M = np.zeros((N, n, 8, 8))
+        M[..., 0, 1] = 1.0
+        M[..., 1, 0] = -kp - kd * lam + (g - kd) * b
+        M[..., 1, 1] = -kd - lam
+        M[..., 1, 2] = -kp * lam
+        M[..., 1, 3] = -kp
+        M[..., 1, 4] = (g - kd) * b * amp
+        M[..., 1, 6] = g - kd
+        M[..., 1, 7] = 1.0
+        M[..., 2, 0] = 1.0                                        # ż1 = x
+        M[..., 3, 0] = b                                          # ż2 = e2
+        M[..., 3, 4] = b * amp
+        M[..., 3, 6] = 1.0
+        M[..., 4, 5] = omega                                      # ẏ1 = ω y2
+        M[..., 5, 4] = -omega                                     # ẏ2 = −ω y1
+        self._acc = np.ascontiguousarray(M[..., 1, :])
+        E = scipy.linalg.expm(M * h)
+        self._phi = np.ascontiguousarray(E[..., :4, :4])
+        self._phi_y = np.ascontiguousarray(E[..., :4, 4:6])
+        self._gamma = np.ascontiguousarray(E[..., :4, 6:8])
+        self._e2_coef = np.ascontiguousarray(np.stack([b, b * amp], axis=-1))
+
+        sim = scenario.simulation
+        self._log_every = int(round(sim.log_period / h))
+        self._n_steps = int(np.floor(sim.duration / h + 1e-9))
+        self._n_logs = self._n_steps // self._log_every + 1
+        compile_kernel()
+
+    def advance(self):
+        """Runs the kernel: (t, q, v, e2, q̈, diverged_at), arrays (T, N, n)."""
+        net, scenario = self._network, self._scenario
+        N, n, h = net.n_robots, net.n_joints, net.period
+        q_d, qd_dot, _ = desired(scenario, np.zeros(1))
+        s = np.zeros((N, n, 4))
+        s[..., 0] = net.q0 - q_d[0]
+        s[..., 1] = net.v0 - qd_dot[0]
+        depth = int(self._steps.max()) + 1
+        m0 = net.initial_messages()                                  # (N, 2n)
+        q_hist = np.ascontiguousarray(np.broadcast_to(m0[:, :n], (depth, N, n)))
+        e2_hist = np.ascontiguousarray(np.broadcast_to(m0[:, n:], (depth, N, n)))
+        logs = np.empty((4, self._n_logs, N, n))
+        n_logged, diverged_step = run_sampled(
+            self._phi, self._phi_y, self._gamma, self._acc, self._e2_coef,
+            self._ptr, self._sender, self._steps, self._beta, self._weight,
+            self._max_steps, net.lam, self._local, self._bsum_offset, self._traj,
+            _oscillator(scenario, np.arange(self._n_steps + 1) * h), self._n_steps, self._log_every, s, q_hist, e2_hist, logs, DIVERGENCE_RAD)
+        t = np.arange(n_logged) * self._log_every * h
+        diverged_at = None if diverged_step < 0 else diverged_step * h
+        q, v, e2, qdd = (a[:n_logged] for a in logs)
+        return t, q, v, e2, qdd, diverged_at
+
+
+def _oscillator(scenario: Scenario, t: np.ndarray) -> np.ndarray:
+    """y = (sin, cos)(ω t + φ) of the trajectory's sine, (T, n, 2)."""
+    p = trajectory_parameters(scenario)
+    angle = np.outer(t, p["frequency"]) + p["phase"]
+    return np.stack([np.sin(angle), np.cos(angle)], axis=-1)
+
+
+# --- the directly wired network (τ = 0) ------------------------------------
+
+
+class _DirectRun:
+    """τ = 0: per joint, the 4N-state linear system of the whole network,
+    X = (x, ẋ, z1, z2) of every robot, stepped by Φ = expm(A δ) per logging
+    step δ."""
+
+    def __init__(self, scenario: Scenario, network: Network):
+        N, n = network.n_robots, network.n_joints
+        self._scenario, self._network = scenario, network
+        self._delta = scenario.simulation.log_period
+        self._n_logs = _n_samples(scenario, self._delta)
+        L_beta, L_K = laplacian(network.beta), laplacian(network.K)
+        eye, zero = np.eye(N), np.zeros((N, N))
+        self._A = np.empty((n, 4 * N, 4 * N))
+        self._e2 = np.empty((n, N, 4 * N))                  # e2 = Lβ x  (5)
+        for j in range(n):
+            kp, kd, lam = (np.diag(g[:, j]) for g in (network.kp, network.kd, network.lam))
+            # ẍ = −Kp (x + Λ z1 + z2) − Kd (ẋ + Λ x + e2) − Λ ẋ + L_K e2 + Λ e2   (7)
+            acc = [-kp - kd @ lam + (L_K + lam - kd) @ L_beta, -kd - lam, -kp @ lam, -kp]
+            self._A[j] = np.block([[zero, eye, zero, zero], acc,
+                                   [eye, zero, zero, zero], [L_beta, zero, zero, zero]])
+            self._e2[j] = np.hstack([L_beta, zero, zero, zero])
+        self._phi = scipy.linalg.expm(self._A * self._delta)
+
+    def advance(self):
+        """(t, q, v, e2, q̈, diverged_at), arrays (T, N, n)."""
+        net, scenario = self._network, self._scenario
+        N, n, T = net.n_robots, net.n_joints, self._n_logs
+        q_d0, qd_dot0, _ = desired(scenario, np.zeros(1))
+        X = np.empty((T, n, 4 * N))
+        X[0] = np.hstack([(net.q0 - q_d0[0]).T, (net.v0 - qd_dot0[0]).T,
+                          np.zeros((n, 2 * N))])
+        with np.errstate(over="ignore", invalid="ignore"):
+            for k in range(1, T):
+                X[k] = np.matmul(self._phi, X[k - 1][:, :, None])[:, :, 0]
+        t = np.arange(T) * self._delta
+        q_d, qd_dot, qd_ddot = desired(scenario, t)
+        q = X[:, :, :N].transpose(0, 2, 1) + q_d[:, None, :]
+        bad = ~(np.abs(q) <= DIVERGENCE_RAD).all(axis=(1, 2))
+        diverged_at = None
+        if bad.any():
+            last = int(np.argmax(bad))
+            diverged_at = float(t[last])
+            X, t, q, qd_dot, qd_ddot = X[:last + 1], t[:last + 1], q[:last + 1], \
+                qd_dot[:last + 1], qd_ddot[:last + 1]
+        v = X[:, :, N:2 * N].transpose(0, 2, 1) + qd_dot[:, None, :]
+        e2 = np.einsum("jrs,tjs->trj", self._e2, X)
+        qdd = np.einsum("jrs,tjs->trj", self._A[:, N:2 * N, :], X) + qd_ddot[:, None, :]
+        return t, q, v, e2, qdd, diverged_at

@@ -1,0 +1,112 @@
+"""The exact engine's update loop over the sampled network, compiled with
+Numba (cached on disk): one exact period update per (robot, joint) block,
+inputs read from per-sender message histories."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True)
+def _sampled_inputs(k, ptr, sender, steps, beta, weight, max_steps, lam, local,
+                    bsum_offset, q_hist, e2_hist, u):
+    """The held inputs u (N, n, 2) = (u_e, u_c) of period (t_k, t_{k+1}]
+    from the message history (slot m mod depth holds the message of t_m)."""
+    depth = q_hist.shape[0]
+    N, n = lam.shape
+    for i in range(N):
+        for j in range(n):
+            u[i, j, 0] = bsum_offset[i, j]
+            u[i, j, 1] = 0.0
+        for link in range(ptr[i], ptr[i + 1]):
+            src = sender[link]
+            slot = (k - steps[link]) % depth
+            for j in range(n):
+                if local:
+                    u[i, j, 0] -= beta[link] * q_hist[slot, src, j]           # local (28)
+                    u[i, j, 1] -= weight[link] * e2_hist[slot, src, j]        # local (29)
+                else:
+                    u[i, j, 0] += beta[link] * (q_hist[slot, i, j] - q_hist[slot, src, j])  # (28)
+                    u[i, j, 1] += weight[link] * (e2_hist[slot, i, j] - e2_hist[slot, src, j])  # (29)
+        if not local:
+            slot = (k - max_steps[i]) % depth
+            for j in range(n):
+                u[i, j, 1] += lam[i, j] * e2_hist[slot, i, j]                 # Λ_i e2_i(t − τ̄_i) (29)
+
+
+@numba.njit(cache=True)
+def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, beta, weight,
+                 max_steps, lam, local, bsum_offset, traj, oscillator, n_steps, log_every,
+                 s, q_hist, e2_hist, logs, divergence):
+    """Advances the sampled network n_steps periods from t = 0.
+
+    s (N, n, 4) the error state, updated in place; q_hist, e2_hist
+    (depth, N, n) the message ring, filled with the initial messages; traj
+    (4, n) offset, amplitude, ω, φ; logs (4, T, N, n) receives q, q̇, e2, q̈ at
+    every log_every-th instant; oscillator (n_steps + 1, n, 2) the
+    trajectory's y = (sin, cos)(ω t_k + φ).  Returns (samples logged, step
+    at which a joint passed `divergence` or −1).
+    """
+    depth = q_hist.shape[0]
+    N, n = lam.shape
+    u = np.empty((N, n, 2))
+    s_next = np.empty(4)
+    # Before t = 0 every delay line outputs the initial message.
+    _sampled_inputs(-1, ptr, sender, steps, beta, weight, max_steps, lam, local,
+                    bsum_offset, q_hist, e2_hist, u)
+    logged = 0
+    for k in range(n_steps + 1):
+        y = oscillator[k]
+        slot = k % depth
+        log = k % log_every == 0
+        diverged = False
+        for i in range(N):
+            for j in range(n):
+                amp, omega = traj[1, j], traj[2, j]
+                q = s[i, j, 0] + traj[0, j] + amp * y[j, 0]
+                e2 = e2_coef[i, j, 0] * s[i, j, 0] + e2_coef[i, j, 1] * y[j, 0] + u[i, j, 0]
+                q_hist[slot, i, j] = q              # message m_i = [q_i(t_k), e2_i(t_k⁻)]
+                e2_hist[slot, i, j] = e2
+                if not abs(q) <= divergence:
+                    diverged = True
+                if log:
+                    logs[0, logged, i, j] = q
+                    logs[1, logged, i, j] = s[i, j, 1] + amp * omega * y[j, 1]
+                    logs[2, logged, i, j] = e2
+                    qdd = -amp * omega * omega * y[j, 0]             # q̈ = q̈_d + ẍ
+                    for c in range(4):
+                        qdd += acc[i, j, c] * s[i, j, c]
+                    for c in range(2):
+                        qdd += acc[i, j, 4 + c] * y[j, c] + acc[i, j, 6 + c] * u[i, j, c]
+                    logs[3, logged, i, j] = qdd
+        if log:
+            logged += 1
+        if diverged:
+            return logged, k
+        if k == n_steps:
+            break
+        _sampled_inputs(k, ptr, sender, steps, beta, weight, max_steps, lam, local,
+                        bsum_offset, q_hist, e2_hist, u)
+        for i in range(N):
+            for j in range(n):
+                for r in range(4):
+                    s_next[r] = (phi[i, j, r, 0] * s[i, j, 0] + phi[i, j, r, 1] * s[i, j, 1]
+                                 + phi[i, j, r, 2] * s[i, j, 2] + phi[i, j, r, 3] * s[i, j, 3]
+                                 + phi_y[i, j, r, 0] * y[j, 0] + phi_y[i, j, r, 1] * y[j, 1]
+                                 + gamma[i, j, r, 0] * u[i, j, 0] + gamma[i, j, r, 1] * u[i, j, 1])
+                for r in range(4):
+                    s[i, j, r] = s_next[r]
+    return logged, -1
+
+
+def compile_kernel() -> None:
+    """Compiles (or loads from Numba's cache) the kernel on a tiny network,
+    so that compilation counts as build time, never as run time."""
+    N, n = 1, 1
+    z = np.zeros
+    run_sampled(z((N, n, 4, 4)), z((N, n, 4, 2)), z((N, n, 4, 2)), z((N, n, 8)),
+                 z((N, n, 2)), np.zeros(N + 1, np.int64), z(0, np.int64), z(0, np.int64),
+                 z(0), z(0), z(N, np.int64), z((N, n)), False, z((N, n)), z((4, n)),
+                 z((1, n, 2)), 0, 1, z((N, n, 4)), z((1, N, n)), z((1, N, n)),
+                 z((4, 1, N, n)), 1e3)
