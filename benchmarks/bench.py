@@ -40,13 +40,12 @@ import os
 import platform
 import statistics
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
-
 import oracles
+
 from drakesync.scenario import Scenario, load_scenario
 from drakesync.scenarios import random_network
 from drakesync.simulate import simulate
@@ -76,7 +75,7 @@ class Run:
     output_s: float | None = None    # exact: torques at the logged samples
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def scenario_for(n_robots: int, duration: float) -> Scenario:
     """The paper scenario for N = 3, else a random network; τ = DELAY_S
     (made once: a 1000-robot scenario takes minutes to validate)."""

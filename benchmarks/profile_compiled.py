@@ -33,7 +33,7 @@ from drakesync.simulate import _simulator_config
 
 
 def ring_scenario(n_robots: int, *, delay: float = 0.5, model: str = "paper",
-                  controller: str = "compiled") -> "Scenario":
+                  controller: str = "compiled") -> Scenario:
     """A ring of n_robots planar 2-link arms, K = 0.4 on each edge."""
     K = np.zeros((n_robots, n_robots))
     for i in range(n_robots):
@@ -52,7 +52,7 @@ def ring_scenario(n_robots: int, *, delay: float = 0.5, model: str = "paper",
     })
 
 
-def network_scenario(n_robots: int, args) -> "Scenario":
+def network_scenario(n_robots: int, args) -> Scenario:
     if n_robots == 3 and args.paper3:
         s = load_scenario(_paper_path())
     elif args.random:

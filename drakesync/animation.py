@@ -31,8 +31,8 @@ from pydrake.systems.framework import DiagramBuilder
 
 from drakesync import arm
 from drakesync.network import robot_name
-from drakesync.scenario import Scenario
 from drakesync.results import Result, atomic_write_text
+from drakesync.scenario import Scenario
 from drakesync.simulate import simulate
 from drakesync.trajectory import desired
 

@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from drakesync import plots
-from drakesync.scenario import Scenario, with_overrides
 from drakesync.results import Result, summary_line
+from drakesync.scenario import Scenario, with_overrides
 from drakesync.simulate import simulate
 
 PAPER_DELAYS = (0.0, 0.5, 1.0)

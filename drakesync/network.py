@@ -107,7 +107,7 @@ class Network:
     links: list[Link]      # every directed link, sorted by (receiver, sender)
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario) -> "Network":
+    def from_scenario(cls, scenario: Scenario) -> Network:
         n_robots, n_joints = scenario.n_robots, scenario.n_joints
         K = np.asarray(scenario.network.weights, dtype=float)
         beta = K if scenario.network.beta is None else np.asarray(scenario.network.beta, dtype=float)

@@ -56,8 +56,8 @@ class RobotConfig:
 
     name: str = ""
     q0: list[float] = field(default_factory=list)
-    v0: typing.Optional[list[float]] = None
-    model: typing.Optional[str] = None
+    v0: list[float] | None = None
+    model: str | None = None
 
 
 @dataclass
@@ -75,7 +75,7 @@ class NetworkConfig:
     (defaults to K)."""
 
     weights: list[list[float]] = field(default_factory=list)
-    beta: typing.Optional[list[list[float]]] = None
+    beta: list[list[float]] | None = None
 
 
 @dataclass
@@ -87,7 +87,7 @@ class Communication:
     delay: float = 0.0
     period: float = 0.01
     model: str = "paper"
-    link_delays: typing.Optional[list[list[float]]] = None
+    link_delays: list[list[float]] | None = None
 
 
 @dataclass

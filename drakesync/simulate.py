@@ -17,6 +17,8 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
 from drakesync.diagram import NetworkDiagram, build_network
+from drakesync.errors import ScenarioError
+from drakesync.exact import check_exact_assumptions, simulate_exact
 from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics
 from drakesync.scenario import Scenario
 
@@ -86,7 +88,6 @@ def simulate(scenario: Scenario, *, progress: bool = False, meshcat=None) -> Res
     """Runs a scenario on the engine it names and returns its Result
     (`meshcat`: a Meshcat that a MeshcatVisualizer in the Diagram draws on)."""
     if scenario.simulation.engine == "exact":
-        from drakesync.exact import simulate_exact
         return simulate_exact(scenario)
     start = time.perf_counter()
     net = build_network(scenario, meshcat=meshcat)
@@ -156,11 +157,21 @@ def _collect(net: NetworkDiagram, simulator: Simulator, diverged_at, *, wall_tim
 
 
 def check_engine_assumptions(scenario: Scenario) -> None:
-    """Refuses `engine: exact` where it is not exact (raised by that engine)."""
+    """Raises RunRefused (one line) where the engine the scenario names
+    cannot run it faithfully."""
     if scenario.simulation.engine == "exact":
-        from drakesync.exact import check_exact_assumptions
         check_exact_assumptions(scenario)
 
 
-__all__ = ["Result", "simulate", "write_result", "compute_metrics", "summary_line",
-           "make_simulator", "check_engine_assumptions"]
+def choose_engine(scenario: Scenario) -> str:
+    """The fastest engine that runs `scenario` faithfully: exact where its
+    assumptions hold, else the Diagram."""
+    try:
+        check_exact_assumptions(scenario)
+    except ScenarioError:
+        return "diagram"
+    return "exact"
+
+
+__all__ = ["simulate", "make_simulator", "check_engine_assumptions", "choose_engine",
+           "on_period_grid"]

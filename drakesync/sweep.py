@@ -55,11 +55,12 @@ import socket
 import sys
 import traceback
 import uuid
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any, Callable, Iterable
+from typing import Any
 
-from drakesync.scenario import ScenarioError, read_raw
 from drakesync.results import atomic_write_text
+from drakesync.scenario import ScenarioError, read_raw
 
 CSV_NAME = "sweep.csv"
 RUNS_DIR = "runs"
@@ -329,6 +330,7 @@ def run_point(task: dict) -> dict:
     try:
         _inject_fault(task)
         import numpy as np
+
         from drakesync.simulate import simulate
         result = simulate(task["scenario"])
         if not task["keep_arrays"]:
@@ -701,7 +703,7 @@ def _numeric(values) -> bool:
     return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
 
 
-def _cell_edges(values: list[float]) -> "np.ndarray":
+def _cell_edges(values: list[float]) -> np.ndarray:
     import numpy as np
     v = np.asarray(values, dtype=float)
     if len(v) == 1:

@@ -15,10 +15,9 @@ import drakesync_fmu_host
 _HERE = Path(__file__).resolve().parent
 _SPEC = drakesync_fmu_host.prepare(_HERE)
 
-from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability  # noqa: E402
-from pythonfmu.enums import Fmi2Status  # noqa: E402
-from pythonfmu import Boolean, Real, String  # noqa: E402
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real, String  # noqa: E402  # noqa: E402
 from pythonfmu.default_experiment import DefaultExperiment  # noqa: E402
+from pythonfmu.enums import Fmi2Status  # noqa: E402
 
 from drakesync import fmu_runtime as rt  # noqa: E402
 

@@ -12,8 +12,7 @@ import drakesync_fmu_host
 _HERE = Path(__file__).resolve().parent
 _SPEC = drakesync_fmu_host.prepare(_HERE)
 
-from pythonfmu3 import Fmi3Causality, Fmi3Slave, Fmi3Status, Fmi3Variability  # noqa: E402
-from pythonfmu3 import Boolean, Float64, String  # noqa: E402
+from pythonfmu3 import Boolean, Float64, Fmi3Causality, Fmi3Slave, Fmi3Status, Fmi3Variability, String  # noqa: E402  # noqa: E402
 from pythonfmu3.default_experiment import DefaultExperiment  # noqa: E402
 
 from drakesync import fmu_runtime as rt  # noqa: E402

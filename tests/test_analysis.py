@@ -13,8 +13,7 @@ import yaml
 
 from drakesync.analysis import lmi, spectral
 from drakesync.analysis.linear_model import DelaySystem, closed_loop
-from drakesync.analysis.report import (
-    analyze, bracket_check, eq45_bounds, format_table, simulated_margin)
+from drakesync.analysis.report import analyze, bracket_check, eq45_bounds, format_table, simulated_margin
 from drakesync.network import Network
 from drakesync.scenario import load_scenario, with_overrides
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from drakesync.scenario import load_scenario
 from drakesync.results import compute_metrics, write_result
+from drakesync.scenario import load_scenario
 from drakesync.simulate import simulate
 
 PAPER = "diagrams/paper.yaml"

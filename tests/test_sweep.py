@@ -21,8 +21,16 @@ from pathlib import Path
 import pytest
 
 from drakesync import cli
-from drakesync.sweep import (FAULT_ENV, RESTART_EVENT, SweepError, dask_client, parse_axes,
-                             parse_axis, read_csv, run_sweep)
+from drakesync.sweep import (
+    FAULT_ENV,
+    RESTART_EVENT,
+    SweepError,
+    dask_client,
+    parse_axes,
+    parse_axis,
+    read_csv,
+    run_sweep,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "diagrams" / "paper.yaml"

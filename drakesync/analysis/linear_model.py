@@ -77,7 +77,7 @@ class DelaySystem:
                              np.zeros_like(self.A0, dtype=complex))
 
     @classmethod
-    def from_dict(cls, mats: dict[int, np.ndarray], *, tau_of_unit: int = 1) -> "DelaySystem":
+    def from_dict(cls, mats: dict[int, np.ndarray], *, tau_of_unit: int = 1) -> DelaySystem:
         """From {multiple: matrix}; multiple 0 is A0, zero matrices are dropped."""
         d = next(iter(mats.values())).shape[0]
         A0 = np.asarray(mats.get(0, np.zeros((d, d))), dtype=float)
