@@ -31,7 +31,7 @@ from drakesync.errors import ScenarioError
 
 DELAY_MODELS = ("paper", "local")
 CONTROLLERS = ("python", "compiled")
-ENGINES = ("diagram", "exact")
+ENGINES = ("diagram", "exact", "native")
 INTEGRATORS = (
     "runge_kutta2",
     "runge_kutta3",

@@ -89,6 +89,9 @@ def simulate(scenario: Scenario, *, progress: bool = False, meshcat=None) -> Res
     (`meshcat`: a Meshcat that a MeshcatVisualizer in the Diagram draws on)."""
     if scenario.simulation.engine == "exact":
         return simulate_exact(scenario)
+    if scenario.simulation.engine == "native":
+        from drakesync.errors import RunRefused
+        raise RunRefused("simulation.engine: native is not built yet; use diagram or exact")
     start = time.perf_counter()
     net = build_network(scenario, meshcat=meshcat)
     simulator = make_simulator(net)
