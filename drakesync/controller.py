@@ -26,14 +26,58 @@ length S (periods) of its incoming links (28)-(29).
 
 from __future__ import annotations
 
-import numpy as np
-from pydrake.systems.framework import BasicVector, LeafSystem
+from typing import Protocol
 
-from drakesync.network import Network, robot_name
+import numpy as np
+from pydrake.systems.framework import BasicVector, InputPort, LeafSystem, OutputPort
+
+from drakesync.network import (
+    DESIRED_SIGNALS,
+    E2_PORT,
+    MESSAGE_PORT,
+    Q_PORT,
+    STATE_PORT,
+    VDOT_DESIRED_PORT,
+    Network,
+    neighbor_port_name,
+    own_history_port_name,
+)
+
+
+class ControllerPorts(Protocol):
+    """The ports the Diagram wires, the same on both controllers."""
+
+    def get_state_input_port(self) -> InputPort: ...
+    def get_desired_input_ports(self) -> tuple[InputPort, InputPort, InputPort]: ...
+    def get_neighbor_input_ports(self, k: int) -> tuple[InputPort, ...]: ...
+    def get_own_history_input_port(self, steps: int) -> InputPort: ...
+    def get_q_output_port(self) -> OutputPort: ...
+    def get_e2_output_port(self) -> OutputPort: ...
+    def get_message_output_port(self) -> OutputPort: ...
+    def get_vdot_desired_output_port(self) -> OutputPort: ...
 
 
 class SyncController(LeafSystem):
-    """Controller of robot `robot_index` (0-based) of `network`."""
+    """Controller of robot `robot_index` (0-based) of `network`.
+
+    .. pydrake_system::
+
+        name: robotK.controller
+        input_ports:
+        - state
+        - q_d
+        - qd_dot
+        - qd_ddot
+        - robotJ.q (direct wiring, one per incoming link)
+        - robotJ.e2 (direct wiring, one per incoming link)
+        - robotJ.message (sampled wiring, one per incoming link)
+        - own_history S (sampled wiring, paper model, one per delay length)
+        output_ports:
+        - q
+        - e2
+        - message
+        - vdot_desired
+    """
 
     def __init__(self, *, network: Network, robot_index: int):
         super().__init__()
@@ -46,26 +90,26 @@ class SyncController(LeafSystem):
         self._beta = np.array([network.beta[i, link.sender] for link in incoming])
         self._K = np.array([network.K[i, link.sender] for link in incoming])
 
-        self._state_port = self.DeclareVectorInputPort("state", 2 * n)
-        self._q_d_port = self.DeclareVectorInputPort("q_d", n)
-        self._qd_dot_port = self.DeclareVectorInputPort("qd_dot", n)
-        self._qd_ddot_port = self.DeclareVectorInputPort("qd_ddot", n)
+        self._state_port = self.DeclareVectorInputPort(STATE_PORT, 2 * n)
+        self._desired_ports = tuple(self.DeclareVectorInputPort(name, n) for name in DESIRED_SIGNALS)
         position_inputs = [self._state_port]
         if self._direct:
             self._neighbor_q_ports = [
-                self.DeclareVectorInputPort(f"{robot_name(link.sender)}.q", n) for link in incoming]
+                self.DeclareVectorInputPort(neighbor_port_name(link.sender, Q_PORT), n)
+                for link in incoming]
             self._neighbor_e2_ports = [
-                self.DeclareVectorInputPort(f"{robot_name(link.sender)}.e2", n) for link in incoming]
+                self.DeclareVectorInputPort(neighbor_port_name(link.sender, E2_PORT), n)
+                for link in incoming]
             position_inputs += self._neighbor_q_ports
         else:
             self._message_ports = [
-                self.DeclareVectorInputPort(f"{robot_name(link.sender)}.message", 2 * n)
+                self.DeclareVectorInputPort(neighbor_port_name(link.sender, MESSAGE_PORT), 2 * n)
                 for link in incoming]
             position_inputs += self._message_ports
             if self._paper:
                 steps = network.own_history_steps(i)
                 self._own_history_ports = {
-                    s: self.DeclareVectorInputPort(f"own_history {s}", 2 * n) for s in steps}
+                    s: self.DeclareVectorInputPort(own_history_port_name(s), 2 * n) for s in steps}
                 # For each neighbour, the own-history line of its delay; and τ̄_i.
                 self._own_for_link = [self._own_history_ports[link.steps] for link in incoming]
                 self._own_for_max = self._own_history_ports[steps[-1]]
@@ -73,14 +117,14 @@ class SyncController(LeafSystem):
 
         self.DeclareContinuousState(2 * n)  # z1, z2
         self._q_port = self.DeclareVectorOutputPort(
-            "q", n, self._calc_q,
+            Q_PORT, n, self._calc_q,
             prerequisites_of_calc={self._state_port.ticket()})
         e2_prerequisites = {port.ticket() for port in position_inputs}
         self._e2_port = self.DeclareVectorOutputPort(
-            "e2", n, self._calc_e2_output, prerequisites_of_calc=e2_prerequisites)
+            E2_PORT, n, self._calc_e2_output, prerequisites_of_calc=e2_prerequisites)
         self._message_port = self.DeclareVectorOutputPort(
-            "message", 2 * n, self._calc_message, prerequisites_of_calc=e2_prerequisites)
-        self._vdot_port = self.DeclareVectorOutputPort("vdot_desired", n, self._calc_vdot)
+            MESSAGE_PORT, 2 * n, self._calc_message, prerequisites_of_calc=e2_prerequisites)
+        self._vdot_port = self.DeclareVectorOutputPort(VDOT_DESIRED_PORT, n, self._calc_vdot)
 
     # Port accessors.
     def get_state_input_port(self):
@@ -88,7 +132,7 @@ class SyncController(LeafSystem):
 
     def get_desired_input_ports(self):
         """(q_d, qd_dot, qd_ddot) input ports."""
-        return self._q_d_port, self._qd_dot_port, self._qd_ddot_port
+        return self._desired_ports
 
     def get_neighbor_input_ports(self, k: int):
         """The k-th incoming link's ports: (q, e2) when wired directly, else
@@ -162,9 +206,7 @@ class SyncController(LeafSystem):
         q, v = x[:n], x[n:]
         z = context.get_continuous_state_vector().CopyToVector()
         z1, z2 = z[:n], z[n:]
-        q_d = self._q_d_port.Eval(context)
-        qd_dot = self._qd_dot_port.Eval(context)
-        qd_ddot = self._qd_ddot_port.Eval(context)
+        q_d, qd_dot, qd_ddot = (port.Eval(context) for port in self._desired_ports)
         e2 = self._e2_port.Eval(context)
         lam = self._lam
         e1 = (q - q_d) + lam * z1                                         # (4)
@@ -176,6 +218,6 @@ class SyncController(LeafSystem):
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         q = self._q(context)
-        q_d = self._q_d_port.Eval(context)
+        q_d = self._desired_ports[0].Eval(context)
         e2 = self._e2_port.Eval(context)
         derivatives.get_mutable_vector().SetFromVector(np.concatenate([q - q_d, e2]))  # ż1, ż2

@@ -40,7 +40,23 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Demultiplexer, LinearSystem, Multiplexer
 
-from drakesync.network import Network, robot_name
+from drakesync.network import (
+    DESIRED_SIGNALS,
+    E2_PORT,
+    MESSAGE_PORT,
+    Q_PORT,
+    STATE_PORT,
+    VDOT_DESIRED_PORT,
+    Network,
+    neighbor_port_name,
+    own_history_port_name,
+)
+
+# A term of a sum over stacked inputs: (input name, first element, n×n gain);
+# the term's value is gain · u[input][first : first + n].  The input name
+# OWN_E2 stands for the robot's own e2 (the e2 terms themselves).
+Term = tuple[str, int, np.ndarray]
+OWN_E2 = E2_PORT
 
 
 class _Stack:
@@ -57,154 +73,211 @@ class _Stack:
         return slice(offset, offset + width)
 
 
-class CompiledSyncController(Diagram):
-    """Controller of robot `robot_index` (0-based) of `network`, made of
-    Drake's C++ systems; ports as `SyncController` (see the module doc)."""
+class _Equations:
+    """Robot i's e2 (5)/(28) and coupling (7)/(29) as `Term`s over the
+    controller's inputs, named as SyncController's ports."""
 
-    def __init__(self, *, network: Network, robot_index: int):
-        super().__init__()
-        i = robot_index
-        n = self._n = network.n_joints
-        direct = self._direct = network.direct
-        paper = network.model == "paper" and not direct
+    def __init__(self, network: Network, i: int):
+        n = self.n = network.n_joints
+        self.direct = network.direct
+        paper = network.model == "paper" and not self.direct
         incoming = network.incoming(i)
-        senders = self._senders = [robot_name(link.sender) for link in incoming]
-        own_steps = self._own_steps = network.own_history_steps(i) if paper else []
-        kp, kd = np.diag(network.kp[i]), np.diag(network.kd[i])
-        lam = np.diag(network.lam[i])
+        self.senders = [link.sender for link in incoming]
+        self.own_steps = network.own_history_steps(i) if paper else []
+        self.kp, self.kd = np.diag(network.kp[i]), np.diag(network.kd[i])
+        self.lam = np.diag(network.lam[i])
         eye = np.eye(n)
-
-        # The exported inputs, named and ordered as SyncController's.
-        inputs = {"state": 2 * n, "q_d": n, "qd_dot": n, "qd_ddot": n}
-        if direct:
-            inputs.update({f"{s}.q": n for s in senders})
-            inputs.update({f"{s}.e2": n for s in senders})
-        else:
-            inputs.update({f"{s}.message": 2 * n for s in senders})
-            inputs.update({f"own_history {s}": 2 * n for s in own_steps})
-        U = _Stack(inputs)
-
-        # e2 and the coupling as terms (input, first element, n×n gain):
-        # e2 = Σ gain · u[input][first : first + n]; the input "e2" stands
-        # for the robot's own e2 (its terms).
-        own = "own_history {}".format
-        e2_terms, coupling_terms = [], []
-        for link, s in zip(incoming, senders):
-            beta, k = network.beta[i, link.sender] * eye, network.K[i, link.sender] * eye
-            if direct:                                                   # (5), (7)
-                e2_terms += [("state", 0, beta), (f"{s}.q", 0, -beta)]
-                coupling_terms += [("e2", 0, k), (f"{s}.e2", 0, -k)]
+        message, own = (lambda j: neighbor_port_name(j, MESSAGE_PORT)), own_history_port_name
+        self.e2_terms: list[Term] = []
+        self.coupling_terms: list[Term] = []
+        for link in incoming:
+            j = link.sender
+            beta, k = network.beta[i, j] * eye, network.K[i, j] * eye
+            if self.direct:                                              # (5), (7)
+                self.e2_terms += [(STATE_PORT, 0, beta), (neighbor_port_name(j, Q_PORT), 0, -beta)]
+                self.coupling_terms += [(OWN_E2, 0, k), (neighbor_port_name(j, E2_PORT), 0, -k)]
             elif paper:                                                  # (28), (29)
-                e2_terms += [(own(link.steps), 0, beta), (f"{s}.message", 0, -beta)]
-                coupling_terms += [(own(link.steps), n, k), (f"{s}.message", n, -k)]
+                self.e2_terms += [(own(link.steps), 0, beta), (message(j), 0, -beta)]
+                self.coupling_terms += [(own(link.steps), n, k), (message(j), n, -k)]
             else:                                                        # local (28), (29)
-                e2_terms += [("state", 0, beta), (f"{s}.message", 0, -beta)]
-                coupling_terms += [("e2", 0, k), (f"{s}.message", n, -k)]
+                self.e2_terms += [(STATE_PORT, 0, beta), (message(j), 0, -beta)]
+                self.coupling_terms += [(OWN_E2, 0, k), (message(j), n, -k)]
         if paper:
-            coupling_terms.append((own(own_steps[-1]), n, lam))         # Λ e2_i(t − τ̄_i)
+            self.coupling_terms.append((own(self.own_steps[-1]), n, self.lam))  # Λ e2_i(t − τ̄_i)
         else:
-            coupling_terms.append(("e2", 0, lam))                        # Λ e2_i
+            self.coupling_terms.append((OWN_E2, 0, self.lam))                   # Λ e2_i
 
-        def add(matrix, rows, stack, terms, left):
-            """matrix[rows] += left · Σ terms (over the columns of `stack`)."""
-            for key, first, gain in terms:
-                if key == "e2":
-                    add(matrix, rows, stack, e2_terms, left @ gain)
-                else:
-                    matrix[rows, stack.columns(key, first, n)] += left @ gain
+    def inputs(self) -> _Stack:
+        """The exported inputs, named and ordered as SyncController's."""
+        n = self.n
+        inputs = {STATE_PORT: 2 * n, **{name: n for name in DESIRED_SIGNALS}}
+        if self.direct:
+            inputs.update({neighbor_port_name(j, Q_PORT): n for j in self.senders})
+            inputs.update({neighbor_port_name(j, E2_PORT): n for j in self.senders})
+        else:
+            inputs.update({neighbor_port_name(j, MESSAGE_PORT): 2 * n for j in self.senders})
+            inputs.update({own_history_port_name(s): 2 * n for s in self.own_steps})
+        return _Stack(inputs)
 
-        # ż1 = q − q_d, ż2 = e2.
-        B = np.zeros((2 * n, U.size))
-        B[:n, U.columns("state", 0, n)] = eye
-        B[:n, U.columns("q_d", 0, n)] = -eye
-        add(B, slice(n, 2 * n), U, e2_terms, eye)
+    def positions(self) -> _Stack:
+        """Direct wiring: the inputs e2 depends on (own state, neighbours' q)."""
+        n = self.n
+        return _Stack({STATE_PORT: 2 * n, **{neighbor_port_name(j, Q_PORT): n for j in self.senders}})
+
+    def add(self, matrix: np.ndarray, rows, stack: _Stack, terms: list[Term], left: np.ndarray):
+        """matrix[rows] += left · Σ terms (over the columns of `stack`)."""
+        for key, first, gain in terms:
+            if key == OWN_E2:
+                self.add(matrix, rows, stack, self.e2_terms, left @ gain)
+            else:
+                matrix[rows, stack.columns(key, first, self.n)] += left @ gain
+
+    def linear_system(self, U: _Stack) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """B, C, D of ż = B u, v̇_des = C z + D u (z = [z1, z2])."""
+        n, eye = self.n, np.eye(self.n)
+        kp, kd, lam = self.kp, self.kd, self.lam
+        q_d, qd_dot, qd_ddot = DESIRED_SIGNALS
+        B = np.zeros((2 * n, U.size))                                    # ż1 = q − q_d, ż2 = e2
+        B[:n, U.columns(STATE_PORT, 0, n)] = eye
+        B[:n, U.columns(q_d, 0, n)] = -eye
+        self.add(B, slice(n, 2 * n), U, self.e2_terms, eye)
         # e = (q − q_d) + Λ z1 + z2 (4), (6);  ė = (v − q̇_d) + Λ (q − q_d) + e2;
         # v̇_des = q̈_d − Kp e − Kd ė − Λ (v − q̇_d) + coupling (7), (29).
         C = np.hstack([-kp @ lam, -kp])
         D = np.zeros((n, U.size))
-        D[:, U.columns("state", 0, n)] = -kp - kd @ lam                  # q
-        D[:, U.columns("state", n, n)] = -kd - lam                       # v
-        D[:, U.columns("q_d", 0, n)] = kp + kd @ lam
-        D[:, U.columns("qd_dot", 0, n)] = kd + lam
-        D[:, U.columns("qd_ddot", 0, n)] = eye
-        add(D, slice(None), U, e2_terms, -kd)                            # − Kd e2 of ė
-        add(D, slice(None), U, coupling_terms, eye)
+        D[:, U.columns(STATE_PORT, 0, n)] = -kp - kd @ lam               # q
+        D[:, U.columns(STATE_PORT, n, n)] = -kd - lam                    # v
+        D[:, U.columns(q_d, 0, n)] = kp + kd @ lam
+        D[:, U.columns(qd_dot, 0, n)] = kd + lam
+        D[:, U.columns(qd_ddot, 0, n)] = eye
+        self.add(D, slice(None), U, self.e2_terms, -kd)                  # − Kd e2 of ė
+        self.add(D, slice(None), U, self.coupling_terms, eye)
+        return B, C, D
+
+    def message_map(self, stack: _Stack) -> np.ndarray:
+        """Y with Y u = [e2, q, e2] (e2, then the message [q, e2])."""
+        n = self.n
+        Y = np.zeros((3 * n, stack.size))
+        self.add(Y, slice(0, n), stack, self.e2_terms, np.eye(n))
+        Y[n:2 * n, stack.columns(STATE_PORT, 0, n)] = np.eye(n)
+        Y[2 * n:] = Y[:n]
+        return Y
+
+
+class CompiledSyncController(Diagram):
+    """Controller of robot `robot_index` (0-based) of `network`, made of
+    Drake's C++ systems; ports as `SyncController` (see the module doc).
+
+    .. pydrake_system::
+
+        name: robotK.controller
+        input_ports:
+        - state
+        - q_d
+        - qd_dot
+        - qd_ddot
+        - robotJ.q (direct wiring, one per incoming link)
+        - robotJ.e2 (direct wiring, one per incoming link)
+        - robotJ.message (sampled wiring, one per incoming link)
+        - own_history S (sampled wiring, paper model, one per delay length)
+        output_ports:
+        - q
+        - e2
+        - message
+        - vdot_desired
+    """
+
+    def __init__(self, *, network: Network, robot_index: int):
+        super().__init__()
+        eq = _Equations(network, robot_index)
+        n = self._n = eq.n
+        self._direct, self._senders, self._own_steps = eq.direct, eq.senders, eq.own_steps
+        U = eq.inputs()
+        B, C, D = eq.linear_system(U)
 
         builder = DiagramBuilder()
-        targets = {name: [] for name in inputs}   # subsystem ports of each input
+        targets = {name: [] for name in U.keys}   # subsystem ports of each input
         q_select = builder.AddNamedSystem("q_select", Demultiplexer([n, n]))
-        targets["state"].append(q_select.get_input_port())
+        targets[STATE_PORT].append(q_select.get_input_port())
         mux = builder.AddNamedSystem("inputs", Multiplexer(U.sizes))
         for index, key in enumerate(U.keys):
             targets[key].append(mux.get_input_port(index))
-        zero = np.zeros((2 * n, 2 * n))
-        if direct:
-            controller = builder.AddNamedSystem("controller", LinearSystem(zero, B, C, D))
-            P = _Stack({"state": 2 * n, **{f"{s}.q": n for s in senders}})
-            positions = builder.AddNamedSystem("positions", Multiplexer(P.sizes))
-            for index, key in enumerate(P.keys):
-                targets[key].append(positions.get_input_port(index))
-            Y = np.zeros((3 * n, P.size))                                # [e2, q, e2]
-            add(Y, slice(0, n), P, e2_terms, eye)
-            Y[n:2 * n, P.columns("state", 0, n)] = eye
-            Y[2 * n:] = Y[:n]
-            e2_gain = builder.AddNamedSystem("e2_gain", LinearSystem(
-                np.zeros((0, 0)), np.zeros((0, P.size)), np.zeros((3 * n, 0)), Y))
-            e2_outputs = builder.AddNamedSystem("e2_outputs", Demultiplexer([n, 2 * n]))
-            builder.Connect(positions.get_output_port(0), e2_gain.get_input_port())
-            builder.Connect(e2_gain.get_output_port(), e2_outputs.get_input_port())
-            vdot_port = controller.get_output_port()
-            e2_port, message_port = e2_outputs.get_output_port(0), e2_outputs.get_output_port(1)
+        if eq.direct:
+            controller, vdot_port, e2_port, message_port = self._add_direct(builder, eq, B, C, D, targets)
         else:
-            Y = np.zeros((3 * n, U.size))                                # [e2, q, e2]
-            add(Y, slice(0, n), U, e2_terms, eye)
-            Y[n:2 * n, U.columns("state", 0, n)] = eye
-            Y[2 * n:] = Y[:n]
-            controller = builder.AddNamedSystem("controller", LinearSystem(
-                zero, B, np.vstack([C, np.zeros((3 * n, 2 * n))]), np.vstack([D, Y])))
-            outputs = builder.AddNamedSystem("outputs", Demultiplexer([n, n, 2 * n]))
-            builder.Connect(controller.get_output_port(), outputs.get_input_port())
-            vdot_port, e2_port, message_port = (outputs.get_output_port(k) for k in range(3))
+            controller, vdot_port, e2_port, message_port = self._add_sampled(builder, eq, U, B, C, D)
         builder.Connect(mux.get_output_port(0), controller.get_input_port())
         for name, ports in targets.items():
             builder.ExportInput(ports[0], name)
             for port in ports[1:]:
                 builder.ConnectInput(name, port)
-        builder.ExportOutput(q_select.get_output_port(0), "q")
-        builder.ExportOutput(e2_port, "e2")
-        builder.ExportOutput(message_port, "message")
-        builder.ExportOutput(vdot_port, "vdot_desired")
+        builder.ExportOutput(q_select.get_output_port(0), Q_PORT)
+        builder.ExportOutput(e2_port, E2_PORT)
+        builder.ExportOutput(message_port, MESSAGE_PORT)
+        builder.ExportOutput(vdot_port, VDOT_DESIRED_PORT)
         builder.BuildInto(self)
+
+    @staticmethod
+    def _add_direct(builder, eq: _Equations, B, C, D, targets):
+        """τ = 0: the LinearSystem (output v̇_des), and e2 on its own path
+        from positions; returns (LinearSystem, v̇_des, e2 and message ports)."""
+        n = eq.n
+        controller = builder.AddNamedSystem(
+            "controller", LinearSystem(np.zeros((2 * n, 2 * n)), B, C, D))
+        P = eq.positions()
+        positions = builder.AddNamedSystem("positions", Multiplexer(P.sizes))
+        for index, key in enumerate(P.keys):
+            targets[key].append(positions.get_input_port(index))
+        e2_gain = builder.AddNamedSystem("e2_gain", LinearSystem(
+            np.zeros((0, 0)), np.zeros((0, P.size)), np.zeros((3 * n, 0)), eq.message_map(P)))
+        e2_outputs = builder.AddNamedSystem("e2_outputs", Demultiplexer([n, 2 * n]))
+        builder.Connect(positions.get_output_port(0), e2_gain.get_input_port())
+        builder.Connect(e2_gain.get_output_port(), e2_outputs.get_input_port())
+        return (controller, controller.get_output_port(), e2_outputs.get_output_port(0),
+                e2_outputs.get_output_port(1))
+
+    @staticmethod
+    def _add_sampled(builder, eq: _Equations, U: _Stack, B, C, D):
+        """τ > 0: one LinearSystem of outputs [v̇_des, e2, q, e2], split;
+        returns (LinearSystem, v̇_des, e2 and message ports)."""
+        n = eq.n
+        controller = builder.AddNamedSystem("controller", LinearSystem(
+            np.zeros((2 * n, 2 * n)), B, np.vstack([C, np.zeros((3 * n, 2 * n))]),
+            np.vstack([D, eq.message_map(U)])))
+        outputs = builder.AddNamedSystem("outputs", Demultiplexer([n, n, 2 * n]))
+        builder.Connect(controller.get_output_port(), outputs.get_input_port())
+        return controller, *(outputs.get_output_port(k) for k in range(3))
 
     # Port accessors (as SyncController's).
     def get_state_input_port(self):
-        return self.GetInputPort("state")
+        return self.GetInputPort(STATE_PORT)
 
     def get_desired_input_ports(self):
         """(q_d, qd_dot, qd_ddot) input ports."""
-        return tuple(self.GetInputPort(name) for name in ("q_d", "qd_dot", "qd_ddot"))
+        return tuple(self.GetInputPort(name) for name in DESIRED_SIGNALS)
 
     def get_neighbor_input_ports(self, k: int):
         """The k-th incoming link's ports: (q, e2) when wired directly, else
         (message,)."""
-        s = self._senders[k]
+        j = self._senders[k]
         if self._direct:
-            return self.GetInputPort(f"{s}.q"), self.GetInputPort(f"{s}.e2")
-        return (self.GetInputPort(f"{s}.message"),)
+            return (self.GetInputPort(neighbor_port_name(j, Q_PORT)),
+                    self.GetInputPort(neighbor_port_name(j, E2_PORT)))
+        return (self.GetInputPort(neighbor_port_name(j, MESSAGE_PORT)),)
 
     def get_own_history_input_port(self, steps: int):
         if steps not in self._own_steps:
             raise KeyError(steps)
-        return self.GetInputPort(f"own_history {steps}")
+        return self.GetInputPort(own_history_port_name(steps))
 
     def get_q_output_port(self):
-        return self.GetOutputPort("q")
+        return self.GetOutputPort(Q_PORT)
 
     def get_e2_output_port(self):
-        return self.GetOutputPort("e2")
+        return self.GetOutputPort(E2_PORT)
 
     def get_message_output_port(self):
-        return self.GetOutputPort("message")
+        return self.GetOutputPort(MESSAGE_PORT)
 
     def get_vdot_desired_output_port(self):
-        return self.GetOutputPort("vdot_desired")
+        return self.GetOutputPort(VDOT_DESIRED_PORT)

@@ -31,7 +31,7 @@ from pydrake.systems.primitives import DiscreteTimeDelay, LogVectorOutput, Multi
 
 from drakesync import arm
 from drakesync.controller import SyncController
-from drakesync.network import Network, link_name, own_history_name, system_name
+from drakesync.network import DESIRED_SIGNALS, Network, link_name, own_history_name, robot_name, system_name
 from drakesync.scenario import Scenario
 from drakesync.trajectory import add_trajectory_source
 
@@ -57,9 +57,8 @@ class NetworkDiagram:
     controllers: list[System]      # SyncController or CompiledSyncController
     inverse_dynamics: list[InverseDynamics]
     delays: dict[str, DelayLine]      # by system name
-    # One sink of [q_1, v_1, e2_1, tau_1, ..., q_N, v_N, e2_N, tau_N, q_d]
-    # (4n per robot, then n; rad, rad/s, rad, N·m, rad) behind the
-    # Multiplexer `signals`; None with logging=False.
+    # One sink of the `SignalLayout` vector behind the Multiplexer
+    # `signals`; None with logging=False.
     log: VectorLogSink | None
     scene_graph: SceneGraph | None
     # Keeps the controllers' arm models alive as long as the Diagram.
@@ -80,12 +79,49 @@ class NetworkDiagram:
             line.system.GetMyMutableContextFromRoot(root_context).SetDiscreteState(
                 np.tile(messages[line.sender], line.steps + 1))
 
+    @property
+    def layout(self) -> SignalLayout:
+        return SignalLayout(self.network.n_robots, self.network.n_joints)
+
     def fix_unconnected_inputs(self, root_context: Context) -> None:
         """Zero external torques on every `robotK.tau_ext` port."""
         for i in range(self.network.n_robots):
             port = self.diagram.GetInputPort(system_name(i, "tau_ext"))
             if not port.HasValue(root_context):
                 port.FixValue(root_context, np.zeros(self.network.n_joints))
+
+
+@dataclasses.dataclass(frozen=True)
+class SignalLayout:
+    """The one definition of the logged and exported `signals` vector.
+
+    Per robot, in robot order, [q (n, rad), v (n, rad/s), e2 (n, rad),
+    tau (n, N·m)]; then q_d (n, rad): size 4nN + n.  `simulate` reads the log
+    sink's samples with `split`, the FMU its outputs with `names`.
+    """
+
+    n_robots: int
+    n_joints: int
+    PER_ROBOT = ("q", "v", "e2", "tau")
+
+    @property
+    def size(self) -> int:
+        return (len(self.PER_ROBOT) * self.n_robots + 1) * self.n_joints
+
+    def names(self) -> list[str]:
+        """Element names, `robot1.q[1]` ... `q_d[n]` (1-based joints)."""
+        n = self.n_joints
+        names = [f"{robot_name(i)}.{signal}[{j + 1}]" for i in range(self.n_robots)
+                 for signal in self.PER_ROBOT for j in range(n)]
+        return names + [f"{DESIRED_SIGNALS[0]}[{j + 1}]" for j in range(n)]
+
+    def split(self, data: np.ndarray) -> dict[str, np.ndarray]:
+        """Samples (T, size) -> q, v, e2, tau (T, N, n) and q_d (T, n)."""
+        N, n = self.n_robots, self.n_joints
+        per_robot = data[:, : len(self.PER_ROBOT) * n * N].reshape(len(data), N, len(self.PER_ROBOT), n)
+        arrays = {signal: per_robot[:, :, k, :] for k, signal in enumerate(self.PER_ROBOT)}
+        arrays[DESIRED_SIGNALS[0]] = data[:, len(self.PER_ROBOT) * n * N:]
+        return arrays
 
 
 def build_network(
@@ -107,51 +143,96 @@ def build_network(
       (implies scene_graph=True).
     external_trajectory: exports input ports `q_d`, `qd_dot`, `qd_ddot`
       instead of adding the sine source (a leader from outside drives it).
-    signals: exports output port `signals`, the logged vector (see
-      `NetworkDiagram.log`), so that a caller reads every signal with one
-      `Eval` (the FMU does, once per step).
+    signals: exports output port `signals` (the `SignalLayout` vector), so
+      that a caller reads every signal with one `Eval` (the FMU does, once
+      per step).
     """
     network = Network.from_scenario(scenario)
-    n, h = network.n_joints, network.period
     builder = DiagramBuilder()
     sg = builder.AddSystem(SceneGraph()) if scene_graph or meshcat is not None else None
+    desired = _add_desired(builder, scenario=scenario, external=external_trajectory)
+    robots = [_add_robot(builder, scenario=scenario, network=network, i=i, scene_graph=sg,
+                         desired=desired) for i in range(network.n_robots)]
+    delays = _add_links(builder, network=network, controllers=[r.controller for r in robots])
+    log = None
+    if logging or signals:
+        mux = _add_signals(builder, robots=robots, desired=desired, n=network.n_joints)
+        if signals:
+            builder.ExportOutput(mux.get_output_port(), "signals")
+        if logging:
+            period = scenario.simulation.log_period if log_period is None else log_period
+            log = LogVectorOutput(mux.get_output_port(), builder, period)
+            log.set_name("log")
+    _export_robot_outputs(builder, robots)
+    if meshcat is not None:
+        MeshcatVisualizer.AddToBuilder(builder, sg, meshcat)
+    diagram = builder.Build()
+    diagram.set_name(scenario.name or "network")
+    return NetworkDiagram(
+        scenario=scenario, network=network, diagram=diagram,
+        plants=[r.plant for r in robots], controllers=[r.controller for r in robots],
+        inverse_dynamics=[r.inverse_dynamics for r in robots], delays=delays,
+        log=log, scene_graph=sg, controller_models=[r.model for r in robots])
 
-    if external_trajectory:
-        desired_ports = None
-    else:
-        source = add_trajectory_source(builder, scenario=scenario)
-        desired_ports = [source.GetOutputPort(name) for name in ("q_d", "qd_dot", "qd_ddot")]
 
-    plants, controllers, inverse_dynamics, models = [], [], [], []
-    for i in range(network.n_robots):
-        plant = arm.add_arm(builder, scenario=scenario, robot_index=i, scene_graph=sg)
-        model_plant, model_context = arm.make_controller_model(scenario=scenario, robot_index=i)
-        controller = builder.AddNamedSystem(
-            system_name(i, "controller"), make_controller(network=network, robot_index=i,
-                                                          scenario=scenario))
-        inv = builder.AddNamedSystem(
-            system_name(i, "inverse_dynamics"),
-            InverseDynamics(model_plant, plant_context=model_context))
-        builder.Connect(plant.get_state_output_port(), controller.get_state_input_port())
-        builder.Connect(plant.get_state_output_port(), inv.get_input_port_estimated_state())
-        builder.Connect(controller.get_vdot_desired_output_port(),
-                        inv.get_input_port_desired_acceleration())
-        builder.Connect(inv.get_output_port_generalized_force(), plant.get_actuation_input_port())
-        builder.ExportInput(plant.get_applied_generalized_force_input_port(),
-                            system_name(i, "tau_ext"))
-        for k, port in enumerate(controller.get_desired_input_ports()):
-            if desired_ports is None:
-                if i == 0:
-                    builder.ExportInput(port, ("q_d", "qd_dot", "qd_ddot")[k])
-                else:
-                    builder.ConnectInput(("q_d", "qd_dot", "qd_ddot")[k], port)
-            else:
-                builder.Connect(desired_ports[k], port)
-        plants.append(plant)
-        controllers.append(controller)
-        inverse_dynamics.append(inv)
-        models.append((model_plant, model_context))
+@dataclasses.dataclass
+class _Robot:
+    """One robot's systems in the builder."""
 
+    plant: MultibodyPlant
+    controller: System
+    inverse_dynamics: InverseDynamics
+    model: tuple          # the controller's (plant, context), kept alive
+
+
+def _add_desired(builder: DiagramBuilder, *, scenario: Scenario, external: bool):
+    """The q_d, q̇_d, q̈_d output ports of the sine source, or None where the
+    Diagram exports them as inputs (`external`)."""
+    if external:
+        return None
+    source = add_trajectory_source(builder, scenario=scenario)
+    return [source.GetOutputPort(name) for name in DESIRED_SIGNALS]
+
+
+def _add_robot(builder: DiagramBuilder, *, scenario: Scenario, network: Network, i: int,
+               scene_graph, desired) -> _Robot:
+    """robotK.plant, robotK.controller and robotK.inverse_dynamics, wired;
+    the plant's applied force exported as `robotK.tau_ext`."""
+    plant = arm.add_arm(builder, scenario=scenario, robot_index=i, scene_graph=scene_graph)
+    model_plant, model_context = arm.make_controller_model(scenario=scenario, robot_index=i)
+    controller = builder.AddNamedSystem(
+        system_name(i, "controller"), make_controller(network=network, robot_index=i, scenario=scenario))
+    inv = builder.AddNamedSystem(
+        system_name(i, "inverse_dynamics"), InverseDynamics(model_plant, plant_context=model_context))
+    builder.Connect(plant.get_state_output_port(), controller.get_state_input_port())
+    builder.Connect(plant.get_state_output_port(), inv.get_input_port_estimated_state())
+    builder.Connect(controller.get_vdot_desired_output_port(), inv.get_input_port_desired_acceleration())
+    builder.Connect(inv.get_output_port_generalized_force(), plant.get_actuation_input_port())
+    builder.ExportInput(plant.get_applied_generalized_force_input_port(), system_name(i, "tau_ext"))
+    for name, port, source in zip(DESIRED_SIGNALS, controller.get_desired_input_ports(),
+                                  desired or [None] * len(DESIRED_SIGNALS)):
+        if source is not None:
+            builder.Connect(source, port)
+        elif i == 0:
+            builder.ExportInput(port, name)
+        else:
+            builder.ConnectInput(name, port)
+    return _Robot(plant, controller, inv, (model_plant, model_context))
+
+
+def _add_delay(builder: DiagramBuilder, name: str, *, source, sink, steps: int, n: int,
+               period: float, sender: int) -> DelayLine:
+    delay = builder.AddNamedSystem(name, DiscreteTimeDelay(
+        update_sec=period, delay_time_steps=steps, vector_size=2 * n))
+    builder.Connect(source, delay.get_input_port())
+    builder.Connect(delay.get_output_port(), sink)
+    return DelayLine(delay, sender, steps)
+
+
+def _add_links(builder: DiagramBuilder, *, network: Network, controllers: list) -> dict[str, DelayLine]:
+    """Every directed link: direct wires when τ = 0 everywhere, else a
+    `link j->i` delay line, and (paper model) the own-history lines."""
+    n, h = network.n_joints, network.period
     delays = {}
     for i, controller in enumerate(controllers):
         for k, link in enumerate(network.incoming(i)):
@@ -161,59 +242,44 @@ def build_network(
                 builder.Connect(sender.get_q_output_port(), ports[0])
                 builder.Connect(sender.get_e2_output_port(), ports[1])
                 continue
-            delay = builder.AddNamedSystem(link_name(link.sender, i), DiscreteTimeDelay(
-                update_sec=h, delay_time_steps=link.steps, vector_size=2 * n))
-            builder.Connect(sender.get_message_output_port(), delay.get_input_port())
-            builder.Connect(delay.get_output_port(), ports[0])
-            delays[delay.get_name()] = DelayLine(delay, link.sender, link.steps)
+            name = link_name(link.sender, i)
+            delays[name] = _add_delay(builder, name, source=sender.get_message_output_port(),
+                                      sink=ports[0], steps=link.steps, n=n, period=h,
+                                      sender=link.sender)
         if not network.direct and network.model == "paper":
             own_steps = network.own_history_steps(i)
-            for steps in own_steps:
-                delay = builder.AddNamedSystem(
-                    own_history_name(i, steps, only=len(own_steps) == 1),
-                    DiscreteTimeDelay(update_sec=h, delay_time_steps=steps, vector_size=2 * n))
-                builder.Connect(controller.get_message_output_port(), delay.get_input_port())
-                builder.Connect(delay.get_output_port(),
-                                controller.get_own_history_input_port(steps))
-                delays[delay.get_name()] = DelayLine(delay, i, steps)
+            for steps in own_steps:                                       # (28), (29)
+                name = own_history_name(i, steps, only=len(own_steps) == 1)
+                delays[name] = _add_delay(builder, name, source=controller.get_message_output_port(),
+                                          sink=controller.get_own_history_input_port(steps),
+                                          steps=steps, n=n, period=h, sender=i)
+    return delays
 
-    log = None
-    if logging or signals:
-        # One Multiplexer (and one sink): a sink per signal costs a publish
-        # event and a context per robot and signal.
-        logged = []
-        for i, plant in enumerate(plants):
-            logged += [plant.get_state_output_port(), controllers[i].get_e2_output_port(),
-                       inverse_dynamics[i].get_output_port_generalized_force()]
-        sizes = [port.size() for port in logged] + [n]
-        mux = builder.AddNamedSystem("signals", Multiplexer(sizes))
-        for k, port in enumerate(logged):
-            builder.Connect(port, mux.get_input_port(k))
-        if desired_ports is None:
-            builder.ConnectInput("q_d", mux.get_input_port(len(logged)))
-        else:
-            builder.Connect(desired_ports[0], mux.get_input_port(len(logged)))
-        if signals:
-            builder.ExportOutput(mux.get_output_port(), "signals")
-        if logging:
-            period = scenario.simulation.log_period if log_period is None else log_period
-            log = LogVectorOutput(mux.get_output_port(), builder, period)
-            log.set_name("log")
 
-    for i in range(network.n_robots):
-        builder.ExportOutput(plants[i].get_state_output_port(), system_name(i, "state"))
-        builder.ExportOutput(controllers[i].get_e2_output_port(), system_name(i, "e2"))
-        builder.ExportOutput(inverse_dynamics[i].get_output_port_generalized_force(),
-                             system_name(i, "tau"))
+def _add_signals(builder: DiagramBuilder, *, robots: list[_Robot], desired, n: int) -> Multiplexer:
+    """The `signals` Multiplexer, in `SignalLayout` order.  One Multiplexer
+    (and one sink): a sink per signal costs a publish event and a context
+    per robot and signal."""
+    logged = []
+    for r in robots:
+        logged += [r.plant.get_state_output_port(), r.controller.get_e2_output_port(),
+                   r.inverse_dynamics.get_output_port_generalized_force()]
+    mux = builder.AddNamedSystem("signals", Multiplexer([port.size() for port in logged] + [n]))
+    for k, port in enumerate(logged):
+        builder.Connect(port, mux.get_input_port(k))
+    if desired is None:
+        builder.ConnectInput(DESIRED_SIGNALS[0], mux.get_input_port(len(logged)))
+    else:
+        builder.Connect(desired[0], mux.get_input_port(len(logged)))
+    return mux
 
-    if meshcat is not None:
-        MeshcatVisualizer.AddToBuilder(builder, sg, meshcat)
-    diagram = builder.Build()
-    diagram.set_name(scenario.name or "network")
-    return NetworkDiagram(
-        scenario=scenario, network=network, diagram=diagram, plants=plants,
-        controllers=controllers, inverse_dynamics=inverse_dynamics, delays=delays,
-        log=log, scene_graph=sg, controller_models=models)
+
+def _export_robot_outputs(builder: DiagramBuilder, robots: list[_Robot]) -> None:
+    """robotK.state, robotK.e2 and robotK.tau as Diagram outputs."""
+    for i, r in enumerate(robots):
+        builder.ExportOutput(r.plant.get_state_output_port(), system_name(i, "state"))
+        builder.ExportOutput(r.controller.get_e2_output_port(), system_name(i, "e2"))
+        builder.ExportOutput(r.inverse_dynamics.get_output_port_generalized_force(), system_name(i, "tau"))
 
 
 def make_controller(*, network: Network, robot_index: int, scenario: Scenario):

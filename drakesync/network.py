@@ -35,6 +35,32 @@ def link_name(sender: int, receiver: int) -> str:
     return f"link {sender + 1}->{receiver + 1}"
 
 
+# The desired trajectory's signals, in this order everywhere (ports of the
+# trajectory source, of every controller, of the FMU's leader inputs):
+# q_d (rad), q̇_d (rad/s), q̈_d (rad/s²), n each.
+DESIRED_SIGNALS = ("q_d", "qd_dot", "qd_ddot")
+
+# The ports every controller declares (SyncController and
+# CompiledSyncController); a neighbour's and the own-history ports are named
+# by the two functions below.
+STATE_PORT = "state"                  # 2n: q, v of the robot
+Q_PORT = "q"                          # n, rad
+E2_PORT = "e2"                        # n, rad (5)/(28)
+MESSAGE_PORT = "message"              # 2n: [q, e2]
+VDOT_DESIRED_PORT = "vdot_desired"    # n, rad/s² (7)
+
+
+def neighbor_port_name(sender: int, signal: str) -> str:
+    """A controller's input for robot `sender`'s `signal` (`q`, `e2` when
+    wired directly, `message` when sampled): `robot2.message`."""
+    return f"{robot_name(sender)}.{signal}"
+
+
+def own_history_port_name(steps: int) -> str:
+    """A controller's input for its own message `steps` periods late."""
+    return f"own_history {steps}"
+
+
 def own_history_name(i: int, steps: int, *, only: bool) -> str:
     """The delay line of robot i's own message (`paper` model): plain
     `robot1.own_history` when the robot has one delay length, else with its

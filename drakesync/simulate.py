@@ -135,27 +135,24 @@ def _joints_diverged(net: NetworkDiagram, context, *, relaxed: bool = False) -> 
 
 def _collect(net: NetworkDiagram, simulator: Simulator, diverged_at, *, wall_time, build_time):
     log = net.log.FindLog(simulator.get_context())
-    n_robots, n = net.network.n_robots, net.network.n_joints
     t = log.sample_times()
-    data = log.data().T                                  # (T, 4nN + n), see NetworkDiagram.log
-    per_robot = data[:, : 4 * n * n_robots].reshape(len(t), n_robots, 4 * n)
-    state, e2, tau = per_robot[:, :, : 2 * n], per_robot[:, :, 2 * n: 3 * n], per_robot[:, :, 3 * n:]
-    q_d = data[:, 4 * n * n_robots:]
-    q = state[:, :, :n]
+    x = net.layout.split(log.data().T)          # (T, N, n) per signal, q_d (T, n)
     if diverged_at is not None:
         # Cut the run at the first sample past the bound (checks are
         # CHECK_PERIOD_S apart; the logs say when it happened).
+        q = x["q"]
         beyond = np.flatnonzero(~np.all(np.isfinite(q), axis=(1, 2))
                                 | (np.max(np.abs(q), axis=(1, 2)) > DIVERGENCE_RAD))
         if len(beyond):
             end = beyond[0] + 1
-            t, state, e2, tau, q_d, q = t[:end], state[:end], e2[:end], tau[:end], q_d[:end], q[:end]
+            t, x = t[:end], {key: value[:end] for key, value in x.items()}
             diverged_at = float(t[-1])
+    q, q_d = x["q"], x["q_d"]
     metrics = compute_metrics(t=t, q=q, q_d=q_d, diverged_at=diverged_at)
     metrics["wall_time_s"] = wall_time
     metrics["build_time_s"] = build_time
     metrics["engine"] = "diagram"
-    return Result(scenario=net.scenario, t=t, q=q, v=state[:, :, n:], e2=e2, tau=tau,
+    return Result(scenario=net.scenario, t=t, q=q, v=x["v"], e2=x["e2"], tau=x["tau"],
                   q_d=q_d, metrics=metrics)
 
 

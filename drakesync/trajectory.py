@@ -20,6 +20,7 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, Sine
 
+from drakesync.network import DESIRED_SIGNALS
 from drakesync.scenario import Scenario, trajectory_vector
 
 
@@ -49,9 +50,10 @@ def add_trajectory_source(builder: DiagramBuilder, *, scenario: Scenario) -> Dia
     adder = inner.AddNamedSystem("add_offset", Adder(2, scenario.n_joints))
     inner.Connect(sine.get_output_port(0), adder.get_input_port(0))
     inner.Connect(offset.get_output_port(), adder.get_input_port(1))
-    inner.ExportOutput(adder.get_output_port(), "q_d")
-    inner.ExportOutput(sine.get_output_port(1), "qd_dot")
-    inner.ExportOutput(sine.get_output_port(2), "qd_ddot")
+    q_d, qd_dot, qd_ddot = DESIRED_SIGNALS
+    inner.ExportOutput(adder.get_output_port(), q_d)
+    inner.ExportOutput(sine.get_output_port(1), qd_dot)
+    inner.ExportOutput(sine.get_output_port(2), qd_ddot)
     source = builder.AddSystem(inner.Build())
     source.set_name("trajectory")
     return source

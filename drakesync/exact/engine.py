@@ -176,7 +176,8 @@ class _SampledRun:
             self._phi, self._phi_y, self._gamma, self._acc, self._e2_coef,
             self._ptr, self._sender, self._steps, self._beta, self._weight,
             self._max_steps, net.lam, self._local, self._bsum_offset, self._traj,
-            _oscillator(scenario, np.arange(self._n_steps + 1) * h), self._n_steps, self._log_every, s, q_hist, e2_hist, logs, DIVERGENCE_RAD)
+            _oscillator(scenario, np.arange(self._n_steps + 1) * h), self._n_steps,
+            self._log_every, s, q_hist, e2_hist, logs, DIVERGENCE_RAD)
         t = np.arange(n_logged) * self._log_every * h
         diverged_at = None if diverged_step < 0 else diverged_step * h
         q, v, e2, qdd = (a[:n_logged] for a in logs)

@@ -36,7 +36,7 @@ def _sampled_inputs(k, ptr, sender, steps, beta, weight, max_steps, lam, local,
 
 
 @numba.njit(cache=True)
-def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, beta, weight,
+def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, beta, weight,  # noqa: C901 (one Numba loop)
                  max_steps, lam, local, bsum_offset, traj, oscillator, n_steps, log_every,
                  s, q_hist, e2_hist, logs, divergence):
     """Advances the sampled network n_steps periods from t = 0.
