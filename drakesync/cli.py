@@ -164,15 +164,22 @@ def cmd_export_fmu(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    """Runs a grid of scenarios on Dask, writes DIR/sweep.csv and pictures."""
-    from drakesync.sweep import parse_axes, run_sweep
-    axes = parse_axes(args.set)
+    """Runs a grid of scenarios on Dask, writes DIR/sweep.csv and pictures.
+    Ctrl-C or SIGTERM: one line (points done; rerunning resumes), exit 130."""
+    from drakesync import errors
+    from drakesync.sweep import SweepInterrupted, parse_axes, run_sweep
     out_dir = Path(args.out or Path("sweeps") / Path(args.scenario).stem)
     restart = {} if args.restart_after is None else {"restart_after": args.restart_after}
-    summary = run_sweep(args.scenario, axes, out_dir, scheduler=args.scheduler,
-                        n_workers=args.workers, **restart,
-                        keep_results=args.keep_results, plots=not args.no_plots,
-                        margin=not args.no_margin)
+    try:
+        summary = run_sweep(args.scenario, parse_axes(args.set), out_dir,
+                            scheduler=args.scheduler, n_workers=args.workers, **restart,
+                            keep_results=args.keep_results, plots=not args.no_plots,
+                            margin=not args.no_margin)
+    except SweepInterrupted as e:
+        print(f"drakesync: {e}", file=sys.stderr)
+        return 130
+    except errors.UsageError as e:      # until main maps drakesync.errors itself
+        raise UsageError(str(e)) from None
     counts = ", ".join(f"{n} {status}" for status, n in sorted(summary.statuses.items()))
     print(f"{summary.total} points ({counts}); wrote {summary.csv_path}")
     return 0
