@@ -143,7 +143,7 @@ def plant_floor(scenario, *, inverse_dynamics: bool, repeats: int) -> tuple[floa
     source = builder.AddSystem(ConstantVectorSource(np.zeros(scenario.n_joints)))
     plants, models = [], []
     for i in range(scenario.n_robots):
-        plant = arm.add_arm(builder, scenario=scenario, robot_index=i, scene_graph=None)
+        plant = arm.add_arm(builder, scenario=scenario, robot_index=i)
         plants.append(plant)
         if inverse_dynamics:
             model_plant, model_context = arm.make_controller_model(scenario=scenario, robot_index=i)

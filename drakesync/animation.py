@@ -1,11 +1,11 @@
 """3-D pictures of a run: a Meshcat recording saved as one HTML file, and
 still frames rendered by headless Chromium.
 
-`record_animation(scenario, html_path)` runs the scenario with Drake's
-`MeshcatVisualizer` in the Diagram (`build_network(..., meshcat=...)`),
-records every visualizer publish (64 frames per simulated second), adds a
-translucent "ghost" arm at every robot's base that moves along the desired
-trajectory q_d(t), and writes `meshcat.StaticHtml()`: one self-contained page
+`record_animation(scenario, html_path)` runs the scenario, then records the
+logged run in Meshcat (64 frames per simulated second: every arm in its
+colour, and a translucent "ghost" arm at every robot's base that moves along
+the desired trajectory q_d(t)) and writes `meshcat.StaticHtml()`: one
+self-contained page
 (scripts and scene inlined, no network needed) with Meshcat's playback
 controls (Open Controls -> Animations).  The Meshcat server listens on
 localhost only and is released when the run is over.
@@ -34,13 +34,13 @@ from drakesync.network import robot_name
 from drakesync.results import Result, atomic_write_text
 from drakesync.scenario import Scenario
 from drakesync.simulate import simulate
+from drakesync.style import robot_color
 from drakesync.trajectory import desired
 
 FRAMES_PER_SECOND = 64.0
 GHOST_RGBA = Rgba(0.15, 0.15, 0.15, 0.25)
-VISUALIZER_PATH = "/drake/visualizer"   # MeshcatVisualizer's default prefix
 GHOST_PATH = "/drake/desired"           # the ghost arms (q_d)
-STILL_PATH = "/drake/robots"            # the arms of a still frame
+ROBOTS_PATH = "/drake/robots"           # the arms (animation and still frames)
 
 
 def start_meshcat() -> Meshcat:
@@ -98,40 +98,55 @@ def set_camera(meshcat: Meshcat, n_robots: int) -> None:
                           target_in_world=np.array([0.0, middle, 0.0]))
 
 
-def add_ghosts(meshcat: Meshcat, kinematics: ArmKinematics, scenario: Scenario,
-               duration: float) -> None:
-    """The ghost arms (q_d at every base) into meshcat's recording, one frame
-    per recorded frame from t = 0 to `duration`."""
-    animation = meshcat.get_mutable_recording()
-    fps = animation.frames_per_second()
-    frames = np.arange(int(np.floor(duration * fps)) + 1)
-    q_d, _, _ = desired(scenario, frames / fps)
-    for i in range(kinematics.n_robots):
-        kinematics.draw(meshcat, GHOST_PATH, i, GHOST_RGBA)
-        paths = kinematics.body_paths(GHOST_PATH, i)
-        for frame, q in zip(frames, q_d):
-            for path, X_WB in zip(paths, kinematics.poses(i, q)):
-                animation.SetTransform(int(frame), path, X_WB)
+def _record_arm(animation, kinematics: ArmKinematics, prefix: str, i: int,
+                q_frames: np.ndarray) -> None:
+    """Robot i's body poses at joints q_frames (F, n), one per frame."""
+    paths = kinematics.body_paths(prefix, i)
+    for frame, q in enumerate(q_frames):
+        for path, X_WB in zip(paths, kinematics.poses(i, q)):
+            animation.SetTransform(frame, path, X_WB)
 
 
-def record_animation(scenario: Scenario, html_path: str | Path, *,
-                     progress: bool = True) -> Result:
-    """Runs `scenario` with a MeshcatVisualizer, writes the recorded run as
-    one self-contained HTML file and returns the run's Result."""
+def write_animation_html(result: Result, html_path: str | Path) -> Path:
+    """The logged run of `result` as one self-contained HTML animation:
+    every arm in its colour at q_i(t), the ghost arms at q_d(t), at
+    FRAMES_PER_SECOND (joints interpolated linearly between samples)."""
     html_path = Path(html_path)
+    scenario = result.scenario
+    kinematics = ArmKinematics(scenario)
     meshcat = start_meshcat()
     try:
         meshcat.StartRecording(frames_per_second=FRAMES_PER_SECOND,
                                set_visualizations_while_recording=False)
-        result = simulate(scenario, progress=progress, meshcat=meshcat)
+        animation = meshcat.get_mutable_recording()
+        t_frames = np.arange(int(np.floor(float(result.t[-1]) * FRAMES_PER_SECOND)) + 1) / FRAMES_PER_SECOND
+        q_d, _, _ = desired(scenario, t_frames)
+        for i in range(scenario.n_robots):
+            q_frames = np.stack([np.interp(t_frames, result.t, result.q[:, i, j])
+                                 for j in range(scenario.n_joints)], axis=1)
+            kinematics.draw(meshcat, ROBOTS_PATH, i, Rgba(*robot_color(i), 1.0))
+            _record_arm(animation, kinematics, ROBOTS_PATH, i, q_frames)
+            kinematics.draw(meshcat, GHOST_PATH, i, GHOST_RGBA)
+            _record_arm(animation, kinematics, GHOST_PATH, i, q_d)
         meshcat.StopRecording()
-        add_ghosts(meshcat, ArmKinematics(scenario), scenario, float(result.t[-1]))
         set_camera(meshcat, scenario.n_robots)
         meshcat.PublishRecording()
         atomic_write_text(html_path, meshcat.StaticHtml())
     finally:
         del meshcat
         gc.collect()
+    return html_path
+
+
+def record_animation(scenario: Scenario, html_path: str | Path, *,
+                     progress: bool = True) -> Result:
+    """Runs `scenario`, writes the run as one self-contained HTML animation
+    and returns its Result.  The animation is drawn from the logged samples
+    after the run, so the numbers are exactly those of a run without it (a
+    visualiser inside the Diagram adds publish events that split the
+    integrator's steps)."""
+    result = simulate(scenario, progress=progress)
+    write_animation_html(result, html_path)
     return result
 
 
@@ -145,7 +160,7 @@ def write_still_html(result: Result, html_path: str | Path, t: float) -> Path:
     meshcat = start_meshcat()
     try:
         for i in range(scenario.n_robots):
-            for prefix, rgba, q in ((STILL_PATH, Rgba(*arm.robot_color(i), 1.0), result.q[k, i]),
+            for prefix, rgba, q in ((ROBOTS_PATH, Rgba(*robot_color(i), 1.0), result.q[k, i]),
                                     (GHOST_PATH, GHOST_RGBA, result.q_d[k])):
                 kinematics.draw(meshcat, prefix, i, rgba)
                 for path, X_WB in zip(kinematics.body_paths(prefix, i), kinematics.poses(i, q)):

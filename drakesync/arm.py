@@ -20,24 +20,13 @@ from pydrake.systems.framework import Context, DiagramBuilder
 
 from drakesync.network import robot_name, system_name
 from drakesync.scenario import Scenario, ScenarioError, model_path
+from drakesync.style import robot_color
 
 DEFAULT_MODEL = Path(__file__).parent / "models" / "planar_2link.urdf"
 
 # Bases are spaced along +y so that the arms (moving in x-z planes) stand
 # side by side in a picture; this does not change the dynamics.
 BASE_SPACING_M = 1.0
-
-# Each robot's colour in pictures (matplotlib's tab10, as in plots.py).
-ROBOT_COLORS = ((0.122, 0.467, 0.706), (1.0, 0.498, 0.055), (0.173, 0.627, 0.173),
-                (0.839, 0.153, 0.157), (0.580, 0.404, 0.741), (0.549, 0.337, 0.294),
-                (0.890, 0.467, 0.761), (0.498, 0.498, 0.498), (0.737, 0.741, 0.133),
-                (0.090, 0.745, 0.812))
-
-
-def robot_color(robot_index: int) -> tuple[float, float, float]:
-    """Robot i's colour (r, g, b in 0..1), cycling through ten."""
-    return ROBOT_COLORS[robot_index % len(ROBOT_COLORS)]
-
 
 def arm_model_file(scenario: Scenario, robot_index: int) -> Path:
     """The model file of a robot (the shipped arm unless the scenario names

@@ -23,7 +23,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from pydrake.geometry import MeshcatVisualizer, SceneGraph
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Context, Diagram, DiagramBuilder, System
@@ -60,7 +59,6 @@ class NetworkDiagram:
     # One sink of the `SignalLayout` vector behind the Multiplexer
     # `signals`; None with logging=False.
     log: VectorLogSink | None
-    scene_graph: SceneGraph | None
     # Keeps the controllers' arm models alive as long as the Diagram.
     controller_models: list
 
@@ -129,18 +127,13 @@ def build_network(
     *,
     log_period: float | None = None,
     logging: bool = True,
-    scene_graph: bool = False,
     external_trajectory: bool = False,
     signals: bool = False,
-    meshcat=None,
 ) -> NetworkDiagram:
     """Builds the scenario's Diagram.
 
     log_period: seconds between logged samples (default
       `simulation.log_period`); `logging=False` adds no log sinks.
-    scene_graph: registers every plant with one SceneGraph (for Meshcat).
-    meshcat: a `Meshcat`; adds a `MeshcatVisualizer` of that SceneGraph
-      (implies scene_graph=True).
     external_trajectory: exports input ports `q_d`, `qd_dot`, `qd_ddot`
       instead of adding the sine source (a leader from outside drives it).
     signals: exports output port `signals` (the `SignalLayout` vector), so
@@ -149,10 +142,9 @@ def build_network(
     """
     network = Network.from_scenario(scenario)
     builder = DiagramBuilder()
-    sg = builder.AddSystem(SceneGraph()) if scene_graph or meshcat is not None else None
     desired = _add_desired(builder, scenario=scenario, external=external_trajectory)
-    robots = [_add_robot(builder, scenario=scenario, network=network, i=i, scene_graph=sg,
-                         desired=desired) for i in range(network.n_robots)]
+    robots = [_add_robot(builder, scenario=scenario, network=network, i=i, desired=desired)
+              for i in range(network.n_robots)]
     delays = _add_links(builder, network=network, controllers=[r.controller for r in robots])
     log = None
     if logging or signals:
@@ -164,15 +156,13 @@ def build_network(
             log = LogVectorOutput(mux.get_output_port(), builder, period)
             log.set_name("log")
     _export_robot_outputs(builder, robots)
-    if meshcat is not None:
-        MeshcatVisualizer.AddToBuilder(builder, sg, meshcat)
     diagram = builder.Build()
     diagram.set_name(scenario.name or "network")
     return NetworkDiagram(
         scenario=scenario, network=network, diagram=diagram,
         plants=[r.plant for r in robots], controllers=[r.controller for r in robots],
         inverse_dynamics=[r.inverse_dynamics for r in robots], delays=delays,
-        log=log, scene_graph=sg, controller_models=[r.model for r in robots])
+        log=log, controller_models=[r.model for r in robots])
 
 
 @dataclasses.dataclass
@@ -195,10 +185,10 @@ def _add_desired(builder: DiagramBuilder, *, scenario: Scenario, external: bool)
 
 
 def _add_robot(builder: DiagramBuilder, *, scenario: Scenario, network: Network, i: int,
-               scene_graph, desired) -> _Robot:
+               desired) -> _Robot:
     """robotK.plant, robotK.controller and robotK.inverse_dynamics, wired;
     the plant's applied force exported as `robotK.tau_ext`."""
-    plant = arm.add_arm(builder, scenario=scenario, robot_index=i, scene_graph=scene_graph)
+    plant = arm.add_arm(builder, scenario=scenario, robot_index=i)
     model_plant, model_context = arm.make_controller_model(scenario=scenario, robot_index=i)
     controller = builder.AddNamedSystem(
         system_name(i, "controller"), make_controller(network=network, robot_index=i, scenario=scenario))

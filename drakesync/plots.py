@@ -21,17 +21,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from drakesync.arm import robot_color  # noqa: E402
 from drakesync.network import robot_name  # noqa: E402
-from drakesync.results import Result, sync_error  # noqa: E402
+from drakesync.results import Result, atomic_write, sync_error  # noqa: E402
+from drakesync.style import DELAY_COLORS, DESIRED_STYLE, DIVERGED_STYLE, PAIR_COLORS, robot_color  # noqa: E402
 
 FIGSIZE = (8.0, 5.0)              # inches: 960 × 600 px at DPI
 COMPARISON_FIGSIZE = (10.0, 7.0)  # inches: 1200 × 840 px at DPI
 DPI = 120
-DESIRED_STYLE = dict(color="k", linestyle="--", linewidth=1.2)
-# Delays and robot pairs get colours no robot has.
-DELAY_COLORS = ("#222222", "#d62728", "#9467bd", "#8c564b", "#17becf")
-PAIR_COLORS = ("#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
 
 
 def figure_pixels(figsize=FIGSIZE) -> tuple[int, int]:
@@ -49,11 +45,13 @@ def delay_label(result: Result) -> str:
 
 
 def save_figure(fig, path: Path) -> Path:
-    """Writes a figure as PNG (DPI dots per inch) and closes it."""
+    """Writes a figure as PNG (DPI dots per inch), complete or not at all,
+    and closes it."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    try:
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=DPI, format="png"))
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -69,8 +67,13 @@ def _error_axes(ax, ylabel: str) -> None:
     ax.grid(True, alpha=0.3)
 
 
-def _finish(fig, axes, path: Path, title: str) -> Path:
-    """Time axis label under the last panel, the title, and save."""
+def _finish(fig, axes, path: Path, title: str, *, diverged_at: float | None = None) -> Path:
+    """Time axis label under the last panel, the divergence time marked
+    where the run diverged, the title, and save."""
+    if diverged_at is not None:
+        for ax in axes:
+            ax.axvline(diverged_at, label=f"diverged at {diverged_at:.2f} s", **DIVERGED_STYLE)
+        axes[0].legend(loc="best", fontsize="small", ncol=2)
     axes[-1].set_xlabel("time t (s)")
     fig.suptitle(title)
     return save_figure(fig, path)
@@ -95,7 +98,7 @@ def plot_joints(result: Result, path: Path, *, title: str | None = None,
         if ylim is not None:
             ax.set_ylim(*ylim)
     return _finish(fig, axes, path, title or f"{result.scenario.name}: joint positions and"
-                   f" q_d ({delay_label(result)})")
+                   f" q_d ({delay_label(result)})", diverged_at=result.metrics.get("diverged_at_s"))
 
 
 def plot_tracking_errors(result: Result, path: Path, *, title: str | None = None) -> Path:
@@ -109,7 +112,7 @@ def plot_tracking_errors(result: Result, path: Path, *, title: str | None = None
         _error_axes(ax, f"joint {k + 1}: q_i − q_d (rad)")
         ax.legend(loc="upper right", fontsize="small")
     return _finish(fig, axes, path, title or f"{result.scenario.name}: tracking (position)"
-                   f" errors ({delay_label(result)})")
+                   f" errors ({delay_label(result)})", diverged_at=result.metrics.get("diverged_at_s"))
 
 
 def plot_sync_errors(result: Result, path: Path, *, title: str | None = None) -> Path:
@@ -126,15 +129,18 @@ def plot_sync_errors(result: Result, path: Path, *, title: str | None = None) ->
         if len(pairs) <= 10:
             ax.legend(loc="upper right", fontsize="small", ncol=2)
     return _finish(fig, axes, path, title or f"{result.scenario.name}: synchronisation"
-                   f" errors ({delay_label(result)})")
+                   f" errors ({delay_label(result)})", diverged_at=result.metrics.get("diverged_at_s"))
 
 
 def plot_result(result: Result, out_dir: str | Path) -> list[Path]:
-    """The three figures of one run, in out_dir."""
+    """The figures of one run, in out_dir: joints, tracking errors, and
+    (with more than one robot) synchronisation errors."""
     out_dir = Path(out_dir)
-    return [plot_joints(result, out_dir / "joints.png"),
-            plot_tracking_errors(result, out_dir / "tracking_errors.png"),
-            plot_sync_errors(result, out_dir / "sync_errors.png")]
+    paths = [plot_joints(result, out_dir / "joints.png"),
+             plot_tracking_errors(result, out_dir / "tracking_errors.png")]
+    if result.q.shape[1] > 1:
+        paths.append(plot_sync_errors(result, out_dir / "sync_errors.png"))
+    return paths
 
 
 def _delay_key(delay, result: Result) -> str:

@@ -84,16 +84,16 @@ def on_period_grid(t: float, period: float) -> float:
     return k * period if abs(t - k * period) <= 1e-9 * period else t
 
 
-def simulate(scenario: Scenario, *, progress: bool = False, meshcat=None) -> Result:
+def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     """Runs a scenario on the engine it names and returns its Result
-    (`meshcat`: a Meshcat that a MeshcatVisualizer in the Diagram draws on)."""
+    (`progress`: a tqdm bar on a terminal for runs longer than 2 s)."""
     if scenario.simulation.engine == "exact":
         return simulate_exact(scenario)
     if scenario.simulation.engine == "native":
         from drakesync.errors import RunRefused
         raise RunRefused("simulation.engine: native is not built yet; use diagram or exact")
     start = time.perf_counter()
-    net = build_network(scenario, meshcat=meshcat)
+    net = build_network(scenario)
     simulator = make_simulator(net)
     build_time = time.perf_counter() - start
     duration = scenario.simulation.duration

@@ -19,10 +19,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drakesync import animation, arm, plots
+from drakesync import animation, plots
 from drakesync.cli import main
 from drakesync.network import Network, link_name, robot_name, system_name
 from drakesync.scenario import load_scenario
+from drakesync.style import robot_color
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "diagrams" / "paper.yaml"
@@ -82,7 +83,7 @@ def test_animation_has_frames_for_every_link(animated):
     tracks = 0
     for i in range(scenario.n_robots):
         for link in ("link1", "link2"):
-            for path in (f"/drake/visualizer/{robot_name(i)}/planar_2link/{link}",
+            for path in (f"{animation.ROBOTS_PATH}/{robot_name(i)}/{link}",
                          f"{animation.GHOST_PATH}/{robot_name(i)}/{link}"):
                 assert path.encode() in recording, path
                 tracks += 2                    # position and quaternion
@@ -92,7 +93,22 @@ def test_animation_has_frames_for_every_link(animated):
     # each robot's links are drawn in its own colour
     objects = b"".join(c for c in commands if b"set_object" in c[:40])
     for i in range(scenario.n_robots):
-        assert f"/drake/visualizer/{robot_name(i)}/planar_2link/link1".encode() in objects
+        assert f"{animation.ROBOTS_PATH}/{robot_name(i)}/link1".encode() in objects
+
+
+def test_animation_leaves_the_run_unchanged(animated, tmp_path):
+    """--animate draws the logged run after it: the numbers are those of
+    the same run without it, to the last bit."""
+    html, _ = animated
+    done = subprocess.run(
+        [sys.executable, "-m", "drakesync.cli", "simulate", str(PAPER), "--delay", "0.5",
+         "--duration", str(ANIMATION_S), "--out", str(tmp_path / "plain"), "--no-plots"],
+        capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    with np.load(html.parent / "run" / "result.npz") as animated_run, \
+            np.load(tmp_path / "plain" / "result.npz") as plain_run:
+        for key in ("t", "q", "v", "tau"):
+            np.testing.assert_array_equal(animated_run[key], plain_run[key])
 
 
 def test_meshcat_listens_on_localhost_only():
@@ -133,7 +149,7 @@ def test_animation_renders_in_headless_chromium(animated, tmp_path):
     # every robot shows up in its own colour (hue within 12°, saturated)
     hsv = matplotlib.colors.rgb_to_hsv(pixels)
     for i in range(load_scenario(PAPER).n_robots):
-        hue = matplotlib.colors.rgb_to_hsv(np.array(arm.robot_color(i)))[0]
+        hue = matplotlib.colors.rgb_to_hsv(np.array(robot_color(i)))[0]
         distance = np.abs((hsv[..., 0] - hue + 0.5) % 1.0 - 0.5)
         count = int(np.sum((distance < 12 / 360) & (hsv[..., 1] > 0.4) & (hsv[..., 2] > 0.2)))
         assert count > 30, f"{robot_name(i)} not visible ({count} pixels)"
