@@ -4,7 +4,7 @@
     python benchmarks/bench.py --short    # N = 3, 10; 2 s; 1 repeat (the test suite)
 
 In one process, for each size (N = 3 is the paper scenario, larger N
-`drakesync.scenarios.random_network(N, seed=1)`; τ = 0.5 s, `paper` model),
+`drakesync.random_networks.random_network(N, seed=1)`; τ = 0.5 s, `paper` model),
 it runs with repeats interleaved:
 
 - `diagram`: the Drake Diagram with the Python controller,
@@ -46,8 +46,8 @@ from pathlib import Path
 import numpy as np
 import oracles
 
+from drakesync.random_networks import random_network
 from drakesync.scenario import Scenario, load_scenario
-from drakesync.scenarios import random_network
 from drakesync.simulate import simulate
 
 HERE = Path(__file__).resolve().parent

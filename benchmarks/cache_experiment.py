@@ -17,8 +17,8 @@ import time
 import numpy as np
 
 from drakesync.diagram import build_network
+from drakesync.random_networks import random_network
 from drakesync.scenario import with_overrides
-from drakesync.scenarios import random_network
 
 
 def _network(n_robots, seed):

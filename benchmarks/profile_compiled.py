@@ -15,7 +15,7 @@ InverseDynamics (desired acceleration a constant), with no controller, no
 delay line and no logging; the derivative cost per robot, and the cost per
 simulated second of RK3 with a fixed 10 ms step (3 evaluations per period,
 the least any RK3 run of the Diagram can take).  Networks are rings (each robot linked
-to its two neighbours, K = 0.4) unless `drakesync.scenarios.random_network`
+to its two neighbours, K = 0.4) unless `drakesync.random_networks.random_network`
 exists and `--random` is given.
 """
 
@@ -56,7 +56,7 @@ def network_scenario(n_robots: int, args) -> Scenario:
     if n_robots == 3 and args.paper3:
         s = load_scenario(_paper_path())
     elif args.random:
-        from drakesync.scenarios import random_network
+        from drakesync.random_networks import random_network
         s = random_network(n_robots, seed=args.seed)
     else:
         s = ring_scenario(n_robots)

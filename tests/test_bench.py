@@ -13,8 +13,8 @@ sys.path.insert(0, str(BENCHMARKS))
 import bench  # noqa: E402
 import oracles  # noqa: E402
 
+from drakesync.random_networks import random_graph, random_network  # noqa: E402
 from drakesync.scenario import load_scenario  # noqa: E402
-from drakesync.scenarios import random_graph, random_network  # noqa: E402
 
 
 def test_short_benchmark_runs_every_engine_and_agrees(tmp_path, capsys):

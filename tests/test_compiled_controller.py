@@ -10,8 +10,8 @@ from drakesync.controller import SyncController
 from drakesync.controller_compiled import CompiledSyncController
 from drakesync.diagram import build_network
 from drakesync.network import Network
+from drakesync.random_networks import random_network
 from drakesync.scenario import load_scenario, with_overrides
-from drakesync.scenarios import random_network
 from drakesync.simulate import simulate
 
 PAPER = Path(__file__).resolve().parents[1] / "diagrams" / "paper.yaml"

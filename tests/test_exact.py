@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from drakesync.exact import check_exact_assumptions, simulate_exact
+from drakesync.random_networks import random_network
 from drakesync.results import write_result
 from drakesync.scenario import ScenarioError, load_scenario, with_overrides
-from drakesync.scenarios import random_network
 from drakesync.simulate import simulate
 
 PAPER = "diagrams/paper.yaml"
