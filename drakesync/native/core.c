@@ -1,0 +1,569 @@
+/* drakesync native engine: the closed loop of a robot network (SPEC.md).
+
+   This text follows a generated part that defines
+     NJ                                   joints per arm
+     arm_terms(m, q, v, s, M, b)          M(q, s) (NJ×NJ, row-major) and
+                                          b(q, v, s) (NJ) of arm model m
+   (drakesync/native/codegen.py prints them from Drake's symbolic plant).
+   Nothing here depends on the network: sizes, gains, links and delays are
+   the run-time tables of ds_tables, so one compiled library serves every
+   network of the same arm models.
+
+   Per robot i the state is x_i = (q, q̇, z1, z2), NJ each, and
+
+     e1 = (q − q_d) + Λ z1                                      (4)
+     e  = e1 + z2,   ė = (q̇ − q̇_d) + Λ (q − q_d) + e2           (6)
+     v̇_des = q̈_d − Kp e − Kd ė − Λ (q̇ − q̇_d) + coupling          (7)
+     τ  = M(q, s_i) v̇_des + b(q, q̇, s_i)      controller model   (7)
+     M(q, 1) q̈ = τ + τ_ext − b(q, q̇, 1)       the arm             (1)
+     ż1 = q − q_d,   ż2 = e2
+
+   with e2 and the coupling of (5)/(28) and (7)/(29):
+     direct (every delay 0): e2_i = Σ β_ij (q_i − q_j),
+        coupling = Σ K_ij (e2_i − e2_j) + Λ e2_i, all current;
+     paper: e2_i = Σ β_ij [q_i − q_j](t_{k−S_ij}),
+        coupling = Σ K_ij [e2_i − e2_j](t_{k−S_ij}) + Λ e2_i(t_{k−S̄_i});
+     local: e2_i = Σ β_ij q_i − Σ β_ij q_j(t_{k−S_ij}),
+        coupling = (Σ K_ij + Λ) e2_i − Σ K_ij e2_j(t_{k−S_ij}).
+   Sampling (SPEC.md): at t_k = k h robot i's message [q_i(t_k), e2_i(t_k⁻)]
+   enters slot k mod depth of its ring; a link of S periods delivers the
+   message of t_{k−S} on (t_k, t_{k+1}]; before t = 0 every slot holds the
+   initial message.  The held inputs of a period are summed once per period
+   (ds_sim.held); inside a period only each robot's own state moves.
+
+   Integration: an explicit Runge-Kutta method with a whole number of steps
+   per period, restarted at every period boundary (the inputs jump there).
+
+   Interface for drivers (Python through ctypes, an FMU): ds_create copies
+   the tables, ds_step_to advances to a time with an external torque held,
+   ds_outputs writes the signals at the current time (values before the
+   update of a boundary, as Drake's loggers see them), ds_get_state /
+   ds_set_state copy the whole state (one array of doubles).  No globals. */
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+typedef struct {
+    int n_robots;            /* N */
+    int n_links;             /* L, directed links, sorted by receiver */
+    int depth;               /* messages kept per sender: longest delay + 1 */
+    int substeps;            /* integrator steps per period */
+    int method;              /* 0: RK4, 1: Dormand-Prince 5 (fixed step) */
+    int local;               /* delay model: 1 local, 0 paper */
+    int direct;              /* 1: every delay zero, continuous wiring */
+    double h;                /* communication period, s */
+    double divergence;       /* a joint beyond this (rad) or NaN stops the run */
+    const int *model;        /* (N) arm model of each robot */
+    const double *scale;     /* (N) mass scale of each controller's model */
+    const double *kp;        /* (N, NJ) */
+    const double *kd;        /* (N, NJ) */
+    const double *lam;       /* (N, NJ) Λ */
+    const int *ptr;          /* (N + 1) links into robot i: ptr[i] .. ptr[i + 1] − 1 */
+    const int *sender;       /* (L) */
+    const int *steps;        /* (L) delay in periods */
+    const double *beta;      /* (L) β_ij (5) */
+    const double *weight;    /* (L) K_ij (7) */
+    const int *own_max;      /* (N) S̄_i = max_j S_ij (29) */
+    const double *traj;      /* (4, NJ) offset, amplitude, ω (rad/s), φ (rad) */
+    const double *q0;        /* (N, NJ) rad */
+    const double *v0;        /* (N, NJ) rad/s */
+    const double *m0;        /* (N, 2 NJ) initial messages [q, e2] */
+} ds_tables;
+
+#define X_LEN (4 * NJ)            /* doubles of one robot's state */
+#define HEADER 3                   /* state[0] t, [1] k, [2] sampled at t_k */
+#define MAX_STAGES 7
+
+typedef struct {
+    ds_tables tb;                  /* pointers into tables_mem */
+    void *tables_mem;
+    double *beta_sum;              /* (N) Σ_j β_ij */
+    double *gain_sum;              /* (N) Σ_j K_ij */
+    double *state;                 /* HEADER + x + held + q_hist + e2_hist */
+    long state_len;
+    double *x;                     /* (N, 4, NJ) q, q̇, z1, z2 */
+    double *held;                  /* (N, 2, NJ) the period's inputs (see held_inputs) */
+    double *q_hist;                /* (depth, N, NJ) */
+    double *e2_hist;               /* (depth, N, NJ) */
+    double *stage;                 /* (MAX_STAGES, N, 4, NJ) */
+    double *trial;                 /* (N, 4, NJ) */
+    double *scratch;               /* (N, 4, NJ) */
+    double *e2_now;                /* (N, NJ) direct wiring */
+    double *coupling_now;          /* (N, NJ) direct wiring */
+    double *tau_ext;               /* (N, NJ) N·m */
+} ds_sim;
+
+/* --- Butcher tableaus -------------------------------------------------- */
+
+typedef struct {
+    int stages;
+    double a[MAX_STAGES][MAX_STAGES];
+    double b[MAX_STAGES];
+    double c[MAX_STAGES];
+} tableau;
+
+static const tableau METHODS[2] = {
+    {4, {{0}, {0.5}, {0, 0.5}, {0, 0, 1.0}},
+     {1.0 / 6, 1.0 / 3, 1.0 / 3, 1.0 / 6}, {0, 0.5, 0.5, 1.0}},
+    {6, {{0}, {1.0 / 5}, {3.0 / 40, 9.0 / 40}, {44.0 / 45, -56.0 / 15, 32.0 / 9},
+         {19372.0 / 6561, -25360.0 / 2187, 64448.0 / 6561, -212.0 / 729},
+         {9017.0 / 3168, -355.0 / 33, 46732.0 / 5247, 49.0 / 176, -5103.0 / 18656}},
+     {35.0 / 384, 0, 500.0 / 1113, 125.0 / 192, -2187.0 / 6784, 11.0 / 84},
+     {0, 1.0 / 5, 3.0 / 10, 4.0 / 5, 8.0 / 9, 1.0}},
+};
+
+/* --- small linear algebra ---------------------------------------------- */
+
+/* Solves A x = r in place (r becomes x) for a symmetric positive definite
+   A (NJ×NJ, overwritten by its LDLᵀ factors). */
+static void solve_spd(double *A, double *r)
+{
+    for (int j = 0; j < NJ; j++) {
+        for (int k = 0; k < j; k++)
+            A[j * NJ + j] -= A[j * NJ + k] * A[j * NJ + k] * A[k * NJ + k];
+        for (int i = j + 1; i < NJ; i++) {
+            double sum = A[i * NJ + j];
+            for (int k = 0; k < j; k++)
+                sum -= A[i * NJ + k] * A[j * NJ + k] * A[k * NJ + k];
+            A[i * NJ + j] = sum / A[j * NJ + j];
+        }
+    }
+    for (int i = 0; i < NJ; i++)
+        for (int k = 0; k < i; k++)
+            r[i] -= A[i * NJ + k] * r[k];
+    for (int i = 0; i < NJ; i++)
+        r[i] /= A[i * NJ + i];
+    for (int i = NJ - 1; i >= 0; i--)
+        for (int k = i + 1; k < NJ; k++)
+            r[i] -= A[k * NJ + i] * r[k];
+}
+
+/* --- the closed loop --------------------------------------------------- */
+
+/* q_d, q̇_d, q̈_d at t: d[0..NJ), d[NJ..2NJ), d[2NJ..3NJ). */
+static void desired(const ds_tables *tb, double t, double *d)
+{
+    for (int j = 0; j < NJ; j++) {
+        const double amp = tb->traj[NJ + j], omega = tb->traj[2 * NJ + j];
+        const double angle = omega * t + tb->traj[3 * NJ + j];
+        const double sn = sin(angle), cs = cos(angle);
+        d[j] = tb->traj[j] + amp * sn;
+        d[NJ + j] = amp * omega * cs;
+        d[2 * NJ + j] = -amp * omega * omega * sn;
+    }
+}
+
+/* e2 and coupling of directly wired robots at state x (5), (7). */
+static void direct_signals(ds_sim *S, const double *x)
+{
+    const ds_tables *tb = &S->tb;
+    for (int i = 0; i < tb->n_robots; i++) {
+        double *e2 = S->e2_now + i * NJ;
+        for (int j = 0; j < NJ; j++)
+            e2[j] = 0.0;
+        for (int l = tb->ptr[i]; l < tb->ptr[i + 1]; l++) {
+            const double *qj = x + tb->sender[l] * X_LEN;
+            for (int j = 0; j < NJ; j++)
+                e2[j] += tb->beta[l] * (x[i * X_LEN + j] - qj[j]);             /* (5) */
+        }
+    }
+    for (int i = 0; i < tb->n_robots; i++) {
+        const double *e2 = S->e2_now + i * NJ;
+        double *c = S->coupling_now + i * NJ;
+        for (int j = 0; j < NJ; j++)
+            c[j] = tb->lam[i * NJ + j] * e2[j];
+        for (int l = tb->ptr[i]; l < tb->ptr[i + 1]; l++) {
+            const double *e2j = S->e2_now + tb->sender[l] * NJ;
+            for (int j = 0; j < NJ; j++)
+                c[j] += tb->weight[l] * (e2[j] - e2j[j]);                        /* (7) */
+        }
+    }
+}
+
+/* e2_i and its coupling under sampled wiring, from the held inputs. */
+static void sampled_signals(const ds_sim *S, int i, const double *q, double *e2, double *c)
+{
+    const ds_tables *tb = &S->tb;
+    const double *held = S->held + i * 2 * NJ;
+    for (int j = 0; j < NJ; j++) {
+        if (tb->local) {
+            e2[j] = S->beta_sum[i] * q[j] - held[j];                             /* local (28) */
+            c[j] = (S->gain_sum[i] + tb->lam[i * NJ + j]) * e2[j] - held[NJ + j]; /* local (29) */
+        } else {
+            e2[j] = held[j];                                                     /* (28) */
+            c[j] = held[NJ + j];                                                 /* (29) */
+        }
+    }
+}
+
+/* dx = f(t, x) of the whole network; tau (N, NJ) receives the controllers'
+   torques where not NULL; e2_out (N, NJ) each robot's e2 where not NULL. */
+static void derivative(ds_sim *S, double t, const double *x, double *dx, double *tau,
+                       double *e2_out)
+{
+    const ds_tables *tb = &S->tb;
+    double d[3 * NJ];
+    desired(tb, t, d);
+    if (tb->direct)
+        direct_signals(S, x);
+    for (int i = 0; i < tb->n_robots; i++) {
+        const double *q = x + i * X_LEN, *v = q + NJ, *z1 = q + 2 * NJ, *z2 = q + 3 * NJ;
+        const double *lam = tb->lam + i * NJ, *kp = tb->kp + i * NJ, *kd = tb->kd + i * NJ;
+        double e2[NJ], c[NJ], vdot[NJ], M[NJ * NJ], b[NJ], rhs[NJ];
+        if (tb->direct) {
+            memcpy(e2, S->e2_now + i * NJ, sizeof e2);
+            memcpy(c, S->coupling_now + i * NJ, sizeof c);
+        } else {
+            sampled_signals(S, i, q, e2, c);
+        }
+        for (int j = 0; j < NJ; j++) {
+            const double err = q[j] - d[j];
+            const double e = err + lam[j] * z1[j] + z2[j];                       /* (4), (6) */
+            const double e_dot = (v[j] - d[NJ + j]) + lam[j] * err + e2[j];
+            vdot[j] = d[2 * NJ + j] - kp[j] * e - kd[j] * e_dot
+                      - lam[j] * (v[j] - d[NJ + j]) + c[j];                      /* (7) */
+        }
+        const double s = tb->scale[i];
+        arm_terms(tb->model[i], q, v, s, M, b);
+        for (int r = 0; r < NJ; r++) {
+            double tau_r = b[r];
+            for (int k = 0; k < NJ; k++)
+                tau_r += M[r * NJ + k] * vdot[k];                                /* τ (7) */
+            rhs[r] = tau_r + S->tau_ext[i * NJ + r];
+            if (tau)
+                tau[i * NJ + r] = tau_r;
+        }
+        if (s != 1.0)
+            arm_terms(tb->model[i], q, v, 1.0, M, b);
+        for (int r = 0; r < NJ; r++)
+            rhs[r] -= b[r];
+        solve_spd(M, rhs);                                                        /* q̈ (1) */
+        double *out = dx + i * X_LEN;
+        for (int j = 0; j < NJ; j++) {
+            out[j] = v[j];
+            out[NJ + j] = rhs[j];
+            out[2 * NJ + j] = q[j] - d[j];                                       /* ż1 */
+            out[3 * NJ + j] = e2[j];                                             /* ż2 */
+        }
+        if (e2_out)
+            memcpy(e2_out + i * NJ, e2, sizeof e2);
+    }
+}
+
+static long mod(long a, long m)
+{
+    const long r = a % m;
+    return r < 0 ? r + m : r;
+}
+
+/* What the delay lines deliver on (t_k, t_{k+1}]: held (N, 2, NJ) is
+   (e2, coupling) under `paper`, (Σ β q_j, Σ K e2_j) under `local`. */
+static void held_inputs(ds_sim *S, long k)
+{
+    const ds_tables *tb = &S->tb;
+    const int N = tb->n_robots;
+    for (int i = 0; i < N; i++) {
+        double *held = S->held + i * 2 * NJ;
+        for (int j = 0; j < 2 * NJ; j++)
+            held[j] = 0.0;
+        for (int l = tb->ptr[i]; l < tb->ptr[i + 1]; l++) {
+            const long slot = mod(k - tb->steps[l], tb->depth) * N;
+            const double *qj = S->q_hist + (slot + tb->sender[l]) * NJ;
+            const double *e2j = S->e2_hist + (slot + tb->sender[l]) * NJ;
+            const double *qi = S->q_hist + (slot + i) * NJ;
+            const double *e2i = S->e2_hist + (slot + i) * NJ;
+            for (int j = 0; j < NJ; j++) {
+                if (tb->local) {
+                    held[j] += tb->beta[l] * qj[j];
+                    held[NJ + j] += tb->weight[l] * e2j[j];
+                } else {
+                    held[j] += tb->beta[l] * (qi[j] - qj[j]);                     /* (28) */
+                    held[NJ + j] += tb->weight[l] * (e2i[j] - e2j[j]);            /* (29) */
+                }
+            }
+        }
+        if (!tb->local) {
+            const double *e2i = S->e2_hist + (mod(k - tb->own_max[i], tb->depth) * N + i) * NJ;
+            for (int j = 0; j < NJ; j++)
+                held[NJ + j] += tb->lam[i * NJ + j] * e2i[j];                    /* Λ e2_i(t − τ̄_i) */
+        }
+    }
+}
+
+/* The update at t_k: messages [q_i(t_k), e2_i(t_k⁻)] into the rings, then
+   the held inputs of (t_k, t_{k+1}]. */
+static void sample(ds_sim *S)
+{
+    const ds_tables *tb = &S->tb;
+    const long k = (long)S->state[1];
+    if (!tb->direct) {
+        const long slot = mod(k, tb->depth) * tb->n_robots;
+        for (int i = 0; i < tb->n_robots; i++) {
+            const double *q = S->x + i * X_LEN;
+            double e2[NJ], c[NJ];
+            sampled_signals(S, i, q, e2, c);
+            memcpy(S->q_hist + (slot + i) * NJ, q, sizeof e2);
+            memcpy(S->e2_hist + (slot + i) * NJ, e2, sizeof e2);
+        }
+        held_inputs(S, k);
+    }
+    S->state[2] = 1.0;
+}
+
+/* One explicit Runge-Kutta step of length dt from time t. */
+static void rk_step(ds_sim *S, double t, double dt)
+{
+    const tableau *m = &METHODS[S->tb.method];
+    const long len = (long)S->tb.n_robots * X_LEN;
+    for (int r = 0; r < m->stages; r++) {
+        const double *at = S->x;
+        if (r > 0) {
+            for (long e = 0; e < len; e++) {
+                double sum = 0.0;
+                for (int s = 0; s < r; s++)
+                    sum += m->a[r][s] * S->stage[s * len + e];
+                S->trial[e] = S->x[e] + dt * sum;
+            }
+            at = S->trial;
+        }
+        derivative(S, t + m->c[r] * dt, at, S->stage + r * len, NULL, NULL);
+    }
+    for (long e = 0; e < len; e++) {
+        double sum = 0.0;
+        for (int s = 0; s < m->stages; s++)
+            sum += m->b[s] * S->stage[s * len + e];
+        S->x[e] += dt * sum;
+    }
+}
+
+static int diverged(const ds_sim *S)
+{
+    for (int i = 0; i < S->tb.n_robots; i++)
+        for (int j = 0; j < NJ; j++)
+            if (!(fabs(S->x[i * X_LEN + j]) <= S->tb.divergence))
+                return 1;
+    return 0;
+}
+
+/* --- the driver interface ---------------------------------------------- */
+
+int ds_joints(void) { return NJ; }
+
+/* Puts the network at t = 0: q0, v0, z1 = z2 = 0, every ring slot the
+   initial message, the held inputs of the messages sent before t = 0. */
+void ds_init(ds_sim *S)
+{
+    const ds_tables *tb = &S->tb;
+    const int N = tb->n_robots;
+    S->state[0] = S->state[1] = S->state[2] = 0.0;
+    for (int i = 0; i < N; i++) {
+        double *xi = S->x + i * X_LEN;
+        for (int j = 0; j < NJ; j++) {
+            xi[j] = tb->q0[i * NJ + j];
+            xi[NJ + j] = tb->v0[i * NJ + j];
+            xi[2 * NJ + j] = xi[3 * NJ + j] = 0.0;
+        }
+    }
+    for (int d = 0; d < tb->depth; d++)
+        for (int i = 0; i < N; i++) {
+            memcpy(S->q_hist + (d * N + i) * NJ, tb->m0 + i * 2 * NJ, NJ * sizeof(double));
+            memcpy(S->e2_hist + (d * N + i) * NJ, tb->m0 + i * 2 * NJ + NJ, NJ * sizeof(double));
+        }
+    if (!tb->direct)
+        held_inputs(S, -1);
+    memset(S->tau_ext, 0, (size_t)N * NJ * sizeof(double));
+}
+
+static void *copy_table(char **cursor, const void *src, size_t bytes)
+{
+    void *dst = *cursor;
+    memcpy(dst, src, bytes);
+    *cursor += (bytes + 15) / 16 * 16;
+    return dst;
+}
+
+/* A new simulation of the network `tables` (copied), at t = 0; NULL when
+   memory runs out.  Free with ds_free. */
+ds_sim *ds_create(const ds_tables *tables)
+{
+    const long N = tables->n_robots, L = tables->n_links, D = tables->depth;
+    const size_t I = sizeof(int), F = sizeof(double);
+    const size_t sizes[] = {N * I, N * F, N * NJ * F, N * NJ * F, N * NJ * F, (N + 1) * I,
+                            L * I, L * I, L * F, L * F, N * I, 4 * NJ * F, N * NJ * F,
+                            N * NJ * F, N * 2 * NJ * F};
+    size_t total = 0;
+    for (size_t k = 0; k < sizeof sizes / sizeof sizes[0]; k++)
+        total += (sizes[k] + 15) / 16 * 16;
+    ds_sim *S = calloc(1, sizeof(ds_sim));
+    if (!S)
+        return NULL;
+    S->tables_mem = malloc(total + 16);
+    S->state_len = HEADER + N * X_LEN + N * 2 * NJ + 2 * D * N * NJ;
+    const long scratch = (MAX_STAGES + 2) * N * X_LEN + 3 * N * NJ + 2 * N;
+    S->state = malloc((size_t)(S->state_len + scratch) * F);
+    if (!S->tables_mem || !S->state) {
+        free(S->tables_mem);
+        free(S->state);
+        free(S);
+        return NULL;
+    }
+    char *cursor = S->tables_mem;
+    ds_tables *tb = &S->tb;
+    *tb = *tables;
+    tb->model = copy_table(&cursor, tables->model, sizes[0]);
+    tb->scale = copy_table(&cursor, tables->scale, sizes[1]);
+    tb->kp = copy_table(&cursor, tables->kp, sizes[2]);
+    tb->kd = copy_table(&cursor, tables->kd, sizes[3]);
+    tb->lam = copy_table(&cursor, tables->lam, sizes[4]);
+    tb->ptr = copy_table(&cursor, tables->ptr, sizes[5]);
+    tb->sender = copy_table(&cursor, tables->sender, sizes[6]);
+    tb->steps = copy_table(&cursor, tables->steps, sizes[7]);
+    tb->beta = copy_table(&cursor, tables->beta, sizes[8]);
+    tb->weight = copy_table(&cursor, tables->weight, sizes[9]);
+    tb->own_max = copy_table(&cursor, tables->own_max, sizes[10]);
+    tb->traj = copy_table(&cursor, tables->traj, sizes[11]);
+    tb->q0 = copy_table(&cursor, tables->q0, sizes[12]);
+    tb->v0 = copy_table(&cursor, tables->v0, sizes[13]);
+    tb->m0 = copy_table(&cursor, tables->m0, sizes[14]);
+    S->x = S->state + HEADER;
+    S->held = S->x + N * X_LEN;
+    S->q_hist = S->held + N * 2 * NJ;
+    S->e2_hist = S->q_hist + D * N * NJ;
+    S->stage = S->state + S->state_len;
+    S->trial = S->stage + MAX_STAGES * N * X_LEN;
+    S->scratch = S->trial + N * X_LEN;
+    S->e2_now = S->scratch + N * X_LEN;
+    S->coupling_now = S->e2_now + N * NJ;
+    S->tau_ext = S->coupling_now + N * NJ;
+    S->beta_sum = S->tau_ext + N * NJ;
+    S->gain_sum = S->beta_sum + N;
+    for (int i = 0; i < N; i++) {
+        S->beta_sum[i] = S->gain_sum[i] = 0.0;
+        for (int l = tb->ptr[i]; l < tb->ptr[i + 1]; l++) {
+            S->beta_sum[i] += tb->beta[l];
+            S->gain_sum[i] += tb->weight[l];
+        }
+    }
+    ds_init(S);
+    return S;
+}
+
+void ds_free(ds_sim *S)
+{
+    if (S) {
+        free(S->tables_mem);
+        free(S->state);
+        free(S);
+    }
+}
+
+double ds_time(const ds_sim *S) { return S->state[0]; }
+
+long ds_state_size(const ds_sim *S) { return S->state_len; }
+
+/* The whole state (time, period, rings, held inputs, x) into out. */
+void ds_get_state(const ds_sim *S, double *out)
+{
+    memcpy(out, S->state, (size_t)S->state_len * sizeof(double));
+}
+
+void ds_set_state(ds_sim *S, const double *in)
+{
+    memcpy(S->state, in, (size_t)S->state_len * sizeof(double));
+}
+
+/* Advances to time t_end (s, not before the current time) with tau_ext
+   (N, NJ) N·m (NULL: zero) held on the interval.  Returns 0, 1 when a joint
+   passed the divergence bound (checked at every period boundary and at
+   t_end; the state stays where it was found), −1 for a t_end in the past. */
+int ds_step_to(ds_sim *S, double t_end, const double *tau_ext)
+{
+    const ds_tables *tb = &S->tb;
+    const double h = tb->h, tol = 1e-9 * h, dt_max = h / tb->substeps;
+    const size_t bytes = (size_t)tb->n_robots * NJ * sizeof(double);
+    if (tau_ext)
+        memcpy(S->tau_ext, tau_ext, bytes);
+    else
+        memset(S->tau_ext, 0, bytes);
+    if (t_end < S->state[0] - tol)
+        return -1;
+    while (t_end > S->state[0] + tol) {
+        const double t = S->state[0], t_next = (S->state[1] + 1.0) * h;
+        const int to_boundary = t_end >= t_next - tol;
+        const double end = to_boundary ? t_next : t_end;
+        if (S->state[2] == 0.0)
+            sample(S);
+        long steps = (long)ceil((end - t) / dt_max - 1e-6);
+        if (steps < 1)
+            steps = 1;
+        const double dt = (end - t) / steps;
+        for (long m = 0; m < steps; m++)
+            rk_step(S, t + m * dt, dt);
+        if (to_boundary) {
+            S->state[1] += 1.0;
+            S->state[0] = S->state[1] * h;
+            S->state[2] = 0.0;
+        } else {
+            S->state[0] = end;
+        }
+        if (diverged(S))
+            return 1;
+    }
+    return 0;
+}
+
+/* The signals at the current time, (N, NJ) each (any may be NULL): q, q̇,
+   e2 and the controllers' torques τ (without τ_ext). */
+void ds_outputs(ds_sim *S, double *q, double *v, double *e2, double *tau)
+{
+    const int N = S->tb.n_robots;
+    for (int i = 0; i < N; i++) {
+        if (q)
+            memcpy(q + i * NJ, S->x + i * X_LEN, NJ * sizeof(double));
+        if (v)
+            memcpy(v + i * NJ, S->x + i * X_LEN + NJ, NJ * sizeof(double));
+    }
+    if (e2 || tau)
+        derivative(S, S->state[0], S->x, S->scratch, tau, e2);
+}
+
+/* Runs to the logging instants log_t (n_logs, ascending, s), writing the
+   signals of each into q, v, e2, tau (n_logs, N, NJ).  tau_ext (n_tau, N,
+   NJ) is held per period (row k on (t_k, t_{k+1}], the last row after
+   n_tau periods); NULL or n_tau = 0: zero.  *n_logged receives the samples
+   written; returns 0, or 1 when a joint passed the bound (the last sample
+   written is the first logging instant at or after that), −1 for log
+   instants out of order. */
+int ds_run(ds_sim *S, long n_logs, const double *log_t, long n_tau, const double *tau_ext,
+           double *q, double *v, double *e2, double *tau, long *n_logged)
+{
+    const long block = (long)S->tb.n_robots * NJ;
+    const double tol = 1e-9 * S->tb.h;
+    int diverged_before = 0;
+    *n_logged = 0;
+    for (long m = 0; m < n_logs; m++) {
+        while (log_t[m] > S->state[0] + tol) {
+            const double t_next = (S->state[1] + 1.0) * S->tb.h;
+            const double end = log_t[m] < t_next ? log_t[m] : t_next;
+            const long row = (long)S->state[1] < n_tau ? (long)S->state[1] : n_tau - 1;
+            const int status = ds_step_to(S, end, (tau_ext && n_tau > 0) ? tau_ext + row * block
+                                                                        : NULL);
+            if (status < 0)
+                return status;
+            diverged_before |= status;
+        }
+        ds_outputs(S, q + m * block, v + m * block, e2 + m * block, tau + m * block);
+        *n_logged = m + 1;
+        /* As the Diagram's runs: cut at the first logged sample past the bound. */
+        if (diverged_before)
+            return 1;
+    }
+    return 0;
+}
+
+/* M(q, s) and b(q, v, s) of arm model m (for tests against Drake). */
+void ds_arm_terms(int m, const double *q, const double *v, double s, double *M, double *b)
+{
+    arm_terms(m, q, v, s, M, b);
+}
