@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import math
 import os
 import signal
@@ -21,10 +22,10 @@ from pathlib import Path
 import pytest
 
 from drakesync import cli
+from drakesync.errors import UsageError
 from drakesync.sweep import (
-    FAULT_ENV,
     RESTART_EVENT,
-    SweepError,
+    Fault,
     dask_client,
     parse_axes,
     parse_axis,
@@ -75,7 +76,7 @@ def test_axis_values():
     assert parse_axis("communication.model=paper,local").values == ("paper", "local")
     weights = parse_axis("network.weights=[[0,1],[1,0]],[[0,2],[2,0]]").values
     assert weights == ([[0, 1], [1, 0]], [[0, 2], [2, 0]])
-    with pytest.raises(SweepError, match="given twice"):
+    with pytest.raises(UsageError, match="given twice"):
         parse_axes(["gains.lambda=1", "gains.lambda=2"])
 
 
@@ -149,22 +150,22 @@ def external_scheduler():
         yield address
 
 
-def test_local_cluster_and_scheduler_agree(tmp_path, client, external_scheduler, capsys):
+def test_local_cluster_and_scheduler_agree(tmp_path, client, external_scheduler, capsys,
+                                          caplog):
     """The same 2×2 sweep on a LocalCluster (the one `dask_client` makes
     without --scheduler) and, through the command line, on a `dask
     scheduler` with two `dask worker` processes started here."""
     grid = ["communication.delay=0,0.5", "gains.lambda=1,2", "simulation.duration=5"]
     local, remote = tmp_path / "local", tmp_path / "remote"
-    run_sweep(PAPER, parse_axes(grid), local, client=client, plots=False,
-              echo=lambda line: None)
+    run_sweep(PAPER, parse_axes(grid), local, client=client, plots=False)
     command = ["sweep", str(PAPER), "--out", str(remote), "--no-margin",
                "--scheduler", external_scheduler, "--restart-after", "1"]
     for item in grid:
         command += ["--set", item]
+    caplog.set_level(logging.INFO, logger="drakesync.sweep")
     assert cli.main(command) == 0
-    out = capsys.readouterr().out
-    assert f"running on {external_scheduler} (2 workers)" in out
-    assert "4 points" in out
+    assert f"running on {external_scheduler} (2 workers)" in caplog.text
+    assert "4 points" in capsys.readouterr().out
     a, b = _by_point(read_csv(local / "sweep.csv")), _by_point(read_csv(remote / "sweep.csv"))
     assert len(a) == 4
     _same_physics(a, b)
@@ -216,15 +217,14 @@ def test_resume_runs_only_missing_points(tmp_path, client):
     assert 1 <= len(done) < 6
     assert len(read_csv(out / "sweep.csv")) == len(done)
 
-    summary = run_sweep(PAPER, parse_axes(grid), out, client=client, plots=False,
-                        echo=lambda line: None)
+    summary = run_sweep(PAPER, parse_axes(grid), out, client=client, plots=False)
     assert (summary.total, summary.skipped, summary.ran) == (6, len(done), 6 - len(done))
     for name, mtime in done.items():
         assert (out / "runs" / name / "metrics.json").stat().st_mtime_ns == mtime
     rows = read_csv(out / "sweep.csv")
     assert len(rows) == 6 and all(r["engine"] == "diagram" for r in rows)
     # A third run has nothing left to do and starts no cluster.
-    again = run_sweep(PAPER, parse_axes(grid), out, plots=False, echo=lambda line: None)
+    again = run_sweep(PAPER, parse_axes(grid), out, plots=False)
     assert (again.skipped, again.ran) == (6, 0)
     _same_physics(_by_point(rows), _by_point(read_csv(out / "sweep.csv")))
 
@@ -233,13 +233,12 @@ def test_resume_runs_only_missing_points(tmp_path, client):
 # Statuses: diverged is a result; a raising run and a dying worker are failures
 
 
-def test_diverged_and_failed_points(tmp_path, client, monkeypatch):
+def test_diverged_and_failed_points(tmp_path, client):
     # τ = 1.5 s with Λ = 0.5 is past the exact delay margin (about 0.91 s):
     # the network diverges within the 30 s.
-    monkeypatch.setenv(FAULT_ENV, "raise:communication.delay=1;exit:communication.delay=0.25")
+    faults = [Fault("raise", "communication.delay", 1), Fault("exit", "communication.delay", 0.25)]
     axes = parse_axes(["communication.delay=0.25,0.5,1,1.5", "gains.lambda=0.5"])
-    summary = run_sweep(PAPER, axes, tmp_path / "s", client=client, plots=True,
-                        echo=lambda line: None)
+    summary = run_sweep(PAPER, axes, tmp_path / "s", client=client, plots=True, faults=faults)
     rows = {float(r["communication.delay"]): r for r in read_csv(tmp_path / "s" / "sweep.csv")}
     assert len(rows) == 4
     assert rows[0.5]["status"] in ("converged", "bounded") and rows[0.5]["error"] == ""
@@ -256,14 +255,12 @@ def test_diverged_and_failed_points(tmp_path, client, monkeypatch):
     assert (tmp_path / "s" / "sync_error.png").stat().st_size > 0
 
     # A failed point is not complete: the next run retries it (and only it).
-    monkeypatch.delenv(FAULT_ENV)
-    again = run_sweep(PAPER, axes, tmp_path / "s", client=client, plots=False,
-                      echo=lambda line: None)
+    again = run_sweep(PAPER, axes, tmp_path / "s", client=client, plots=False)
     assert (again.skipped, again.ran) == (2, 2)
     assert "failed" not in again.statuses
 
 
-def test_model_that_fails_to_build_is_failed(tmp_path, capsys):
+def test_model_that_fails_to_build_is_failed(tmp_path, caplog):
     """A legit run-time error: the model file exists (so the scenario is
     valid) but Drake cannot parse it.  Through the command line on its own
     local cluster (one worker), with --keep-results."""
@@ -275,9 +272,10 @@ def test_model_that_fails_to_build_is_failed(tmp_path, capsys):
     assert text.count("broken.urdf") == 3
     (tmp_path / "broken.yaml").write_text(text)
     out = tmp_path / "s"
+    caplog.set_level(logging.INFO, logger="drakesync.sweep")
     assert cli.main(["sweep", str(tmp_path / "broken.yaml"), "--set", "communication.delay=0.5",
                      "--out", str(out), "--workers", "1", "--keep-results"]) == 0
-    assert "running on a local Dask cluster (1 workers)" in capsys.readouterr().out
+    assert "running on a local Dask cluster (1 workers)" in caplog.text
     (row,) = read_csv(out / "sweep.csv")
     assert row["status"] == "failed" and row["engine"] == "diagram"
     assert row["error"] and "\n" not in row["error"]

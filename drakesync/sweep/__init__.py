@@ -1,0 +1,26 @@
+"""Parameter sweeps on Dask: `run_sweep(scenario_path, axes, out_dir, ...)`.
+
+A sweep is the full grid of one or more axes (`--set PATH=VALUES`, any
+scenario key path; `grid`).  Every grid point is loaded and validated on the
+client before anything is submitted.  Points then run on Dask (`cluster`): a
+`LocalCluster` of worker processes (one per core, one thread each) or an
+existing cluster (a scheduler address), each point in `worker.run_point`,
+on the engine `drakesync.simulate.choose_engine` picks unless the scenario
+names one.  The client records every point as it completes (`store`:
+metrics.json, failed.json, sweep.csv; resume) and draws the pictures
+(`pictures`).  A script that runs a sweep on a local cluster must do so
+under `if __name__ == "__main__":`.
+"""
+
+from drakesync.sweep.cluster import dashboard_link, dask_client
+from drakesync.sweep.grid import Axis, Point, format_value, make_grid, parse_axes, parse_axis, point_name
+from drakesync.sweep.pictures import cell_edges, plot_sweep
+from drakesync.sweep.runner import DEFAULT_RESTART_AFTER, SweepInterrupted, SweepSummary, run_sweep
+from drakesync.sweep.store import CSV_NAME, RUNS_DIR, read_csv
+from drakesync.sweep.worker import KEY_PREFIX, RESTART_EVENT, Fault, RestartAfterRuns, run_point
+
+__all__ = ["Axis", "Point", "Fault", "SweepSummary", "SweepInterrupted", "parse_axis",
+           "parse_axes", "make_grid", "point_name", "format_value", "run_point", "run_sweep",
+           "dask_client", "dashboard_link", "read_csv", "plot_sweep", "cell_edges",
+           "RestartAfterRuns", "CSV_NAME", "RUNS_DIR", "KEY_PREFIX", "RESTART_EVENT",
+           "DEFAULT_RESTART_AFTER"]

@@ -1,0 +1,143 @@
+"""Where a sweep runs: a Dask Client on a LocalCluster of worker processes,
+or on an existing scheduler.
+
+The local cluster runs one point per worker process at a time (one thread
+each, worker saturation 1.0), so that a worker that dies takes no other
+point with it, and retries a point whose worker died once
+(LOCAL_ALLOWED_FAILURES).  Its worker processes are spawned: each imports
+the caller's main script again, which must therefore keep the sweep under
+`if __name__ == "__main__":` (checked before the cluster starts).
+"""
+
+from __future__ import annotations
+
+import ast
+import contextlib
+import logging
+import os
+import sys
+from pathlib import Path
+
+import dask
+from distributed import Client, LocalCluster
+
+from drakesync.errors import UsageError
+
+LOCAL_ALLOWED_FAILURES = 1      # a point whose worker dies runs at most twice
+CONNECT_TIMEOUT = "20s"
+
+
+def _is_main_test(test: ast.expr) -> bool:
+    """`__name__ == "__main__"` (either way round)."""
+    if not (isinstance(test, ast.Compare) and len(test.ops) == 1
+            and isinstance(test.ops[0], ast.Eq)):
+        return False
+    sides = {ast.dump(test.left), ast.dump(test.comparators[0])}
+    return sides == {ast.dump(ast.Name(id="__name__", ctx=ast.Load())),
+                     ast.dump(ast.Constant(value="__main__"))}
+
+
+def _guarded(body: list[ast.stmt], line: int) -> bool:
+    """Whether `line` lies in the body of an `if __name__ == "__main__":`
+    among the statements `body` (at any depth)."""
+    for stmt in body:
+        if not stmt.lineno <= line <= stmt.end_lineno:
+            continue
+        if isinstance(stmt, ast.If) and _is_main_test(stmt.test) \
+                and any(s.lineno <= line <= s.end_lineno for s in stmt.body):
+            return True
+        children = [s for field in ("body", "orelse", "finalbody") for s in getattr(stmt, field, [])]
+        children += [s for handler in getattr(stmt, "handlers", []) for s in handler.body]
+        return _guarded(children, line)
+    return False
+
+
+def check_main_guarded() -> None:
+    """UsageError where the main script is running a sweep from its top level
+    outside `if __name__ == "__main__":`: every spawned worker process would
+    import the script and start the sweep again."""
+    if dask.config.get("distributed.worker.multiprocessing-method") == "fork":
+        return
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if not path:        # interactive, python -c: nothing for a worker to re-import
+        return
+    frame = sys._getframe(1)
+    while frame is not None and not (frame.f_globals is vars(main)
+                                     and frame.f_code.co_name == "<module>"):
+        frame = frame.f_back
+    if frame is None:
+        return
+    try:
+        tree = ast.parse(Path(path).read_text(), filename=path)
+    except (OSError, SyntaxError, ValueError):
+        return
+    if not _guarded(tree.body, frame.f_lineno):
+        raise UsageError(
+            f"{Path(path).name}, line {frame.f_lineno}: a sweep on a local cluster must run under"
+            ' `if __name__ == "__main__":` (its worker processes import this script again'
+            " and would start the sweep once more each)")
+
+
+def _has_bokeh() -> bool:
+    try:
+        import bokeh  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def default_workers() -> int:
+    """One worker process per core this process may use."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, *, n_workers: int | None = None,
+                dashboard: bool = True):
+    """A Dask Client: connected to `scheduler`, or to a LocalCluster of
+    `n_workers` processes (default one per core), one thread each, that is
+    shut down on exit.  `dashboard`: serve the local cluster's dashboard (on
+    a free port)."""
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT)
+        except (OSError, TimeoutError, ValueError) as e:
+            message = " ".join(str(e).split())
+            raise UsageError(f"--scheduler {scheduler}: cannot connect ({message})") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    check_main_guarded()
+    with dask.config.set({"distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES,
+                          "distributed.scheduler.worker-saturation": 1.0}):
+        cluster = LocalCluster(
+            n_workers=n_workers or default_workers(), threads_per_worker=1, processes=True,
+            dashboard_address=":0" if dashboard else None,  # a free port: no clash
+            silence_logs=logging.ERROR)
+    try:
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+def dashboard_link(client: Client, *, local: bool) -> str | None:
+    """The Dask dashboard's address where the scheduler serves one (the
+    HTTP server is always there; the dashboard only where Bokeh is)."""
+    if local and not _has_bokeh():
+        return None
+    try:
+        services = client.scheduler_info().get("services", {})
+        if not local and "dashboard" in services:
+            services = services if client.run_on_scheduler(_has_bokeh) else {}
+    except Exception:
+        return None
+    return client.dashboard_link if "dashboard" in services else None

@@ -1,0 +1,250 @@
+"""A sweep's pictures: a heat map of the final synchronisation error over
+two swept keys (DIR/sync_error_heatmap.png) or a line plot over one
+(DIR/sync_error.png), with the exact delay margin τ* over it where one key
+is `communication.delay` (cached in DIR/margins.json).
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.colors import LogNorm  # noqa: E402
+
+from drakesync.analysis.margins import MarginCache, zero_delay  # noqa: E402
+from drakesync.plots import save_figure  # noqa: E402
+from drakesync.sweep.grid import Axis, Point, format_value, scenario_digest, value_key  # noqa: E402
+
+logger = logging.getLogger(__name__)
+
+DELAY = "communication.delay"
+HEATMAP_NAME = "sync_error_heatmap.png"
+LINE_NAME = "sync_error.png"
+MARGINS_NAME = "margins.json"
+NOT_A_RESULT = ("failed", "missing")
+# Units of the swept keys that have one (axis labels).
+UNITS = {"communication.delay": "s", "communication.period": "s", "gains.lambda": "1/s",
+         "gains.kp": "1/s²", "gains.kd": "1/s", "simulation.duration": "s",
+         "trajectory.amplitude": "rad", "trajectory.frequency": "rad/s"}
+MARK_STYLES = {"diverged": dict(marker="x", color="red", s=60, label="diverged"),
+               "failed": dict(marker="s", facecolors="none", edgecolors="black", s=60,
+                              label="failed"),
+               "missing": dict(marker=".", color="black", s=20, label="not run")}
+MARGIN_LABEL = "exact delay margin τ* (linearised)"
+
+
+def _axis_label(path: str) -> str:
+    return f"{path} ({UNITS[path]})" if path in UNITS else path
+
+
+def _numeric(values) -> bool:
+    return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+
+
+def cell_edges(values: list[float], *, floor: float | None = None) -> np.ndarray:
+    """Edges (len(values) + 1) of cells centred on sorted `values`: halfway
+    between neighbours, the outer ones as far out as the inner, none below
+    `floor`."""
+    v = np.asarray(values, dtype=float)
+    if len(v) == 1:
+        edges = np.array([v[0] - 0.5, v[0] + 0.5])
+    else:
+        mid = 0.5 * (v[1:] + v[:-1])
+        edges = np.concatenate([[v[0] - (mid[0] - v[0])], mid, [v[-1] + (v[-1] - mid[-1])]])
+    return edges if floor is None else np.maximum(edges, floor)
+
+
+def _positions(axis: Axis):
+    """(order of the values, plot coordinates in that order, cell edges,
+    tick labels or None): numeric axes at their values (cells not below 0
+    where no value is: a delay axis does not run below zero), others at
+    indices."""
+    if _numeric(axis.values):
+        order = np.argsort([float(v) for v in axis.values])
+        values = [float(axis.values[k]) for k in order]
+        return order, values, cell_edges(values, floor=0.0 if values[0] >= 0 else None), None
+    order = np.arange(len(axis.values))
+    indices = [float(k) for k in order]
+    return order, indices, cell_edges(indices), [format_value(v) for v in axis.values]
+
+
+def _status(docs: dict, point: Point) -> str:
+    return docs.get(point.index, {}).get("status", "missing")
+
+
+def _final(docs: dict, point: Point, key: str) -> float:
+    """A point's final error (rad), NaN where it has none."""
+    if _status(docs, point) in NOT_A_RESULT:
+        return np.nan
+    return float(docs[point.index].get(key) or np.nan)
+
+
+def _margins(cache: MarginCache | None, points: list[Point], other: str | None) -> dict | None:
+    """τ* per value of the `other` swept key (keys: `value_key`; one entry
+    keyed None without other key); None where there is no curve to draw."""
+    if cache is None:
+        return None
+    if any(p.scenario.communication.link_delays is not None for p in points):
+        logger.info("note: no delay margin curve (per-link delays are set)")
+        return None
+    scenarios = {}
+    for point in points:
+        key = None if other is None else value_key(point.values[other])
+        if key not in scenarios:
+            base = zero_delay(point.scenario)
+            scenarios[key] = (scenario_digest(base), base)
+    try:
+        return cache.margins(scenarios)
+    except Exception as e:
+        logger.warning("no delay margin curve (%s: %s)", type(e).__name__, " ".join(str(e).split()))
+        return None
+
+
+def plot_sweep(points: list[Point], docs: dict, axes: list[Axis], out_dir: Path, *,
+               margin: bool = True) -> list[Path]:
+    """A heat map (two swept axes) or a line plot (one) of the final
+    synchronisation error, from the points' metrics documents `docs` (by
+    point index); nothing for more axes.  Returns the PNGs written."""
+    swept = [a for a in axes if len(a.values) > 1]
+    if len(swept) not in (1, 2):
+        if len(swept) > 2:
+            logger.info("note: no picture for a %d-parameter sweep (one or two only)", len(swept))
+        return []
+    cache = MarginCache(out_dir / MARGINS_NAME) if margin else None
+    if len(swept) == 2:
+        path = _plot_heatmap(points, docs, swept, out_dir / HEATMAP_NAME, cache)
+    else:
+        path = _plot_line(points, docs, swept[0], out_dir / LINE_NAME, cache)
+    logger.info("wrote %s", path)
+    return [path]
+
+
+def _cells(points, docs, ax_x: Axis, ax_y: Axis, xs, ys, ox, oy):
+    """The (rows, columns) final synchronisation errors and the positions of
+    the points marked diverged, failed or not run."""
+    col = {value_key(ax_x.values[k]): c for c, k in enumerate(ox)}
+    row = {value_key(ax_y.values[k]): r for r, k in enumerate(oy)}
+    z = np.full((len(ys), len(xs)), np.nan)
+    marks = {status: [] for status in MARK_STYLES}
+    for p in points:
+        r, c = row[value_key(p.values[ax_y.path])], col[value_key(p.values[ax_x.path])]
+        status, value = _status(docs, p), _final(docs, p, "final_sync_error")
+        if status in marks:
+            marks[status].append((xs[c], ys[r]))
+        elif np.isfinite(value):
+            z[r, c] = value if np.isnan(z[r, c]) else max(z[r, c], value)
+    return z, marks
+
+
+def _draw_cells(fig, ax, xe, ye, z) -> None:
+    positive = z[np.isfinite(z) & (z > 0)]
+    if not positive.size:
+        ax.pcolormesh(xe, ye, np.ma.masked_all(z.shape), shading="flat")
+        return
+    lo, hi = positive.min(), positive.max()
+    hi = hi if hi > lo else lo * 10
+    masked = np.ma.masked_invalid(np.where(np.isfinite(z) & (z <= 0), lo, z))
+    cmap = plt.get_cmap("viridis").copy()
+    cmap.set_bad("0.85")
+    mesh = ax.pcolormesh(xe, ye, masked, norm=LogNorm(lo, hi), cmap=cmap, shading="flat")
+    fig.colorbar(mesh, ax=ax, label="final synchronisation error (rad, log scale)")
+
+
+def _draw_margin_curve(ax, points, ax_x: Axis, ax_y: Axis, cache) -> None:
+    """τ* over the other key, where one of the two keys is a numeric delay."""
+    if DELAY not in (ax_x.path, ax_y.path):
+        return
+    delay_horizontal = ax_x.path == DELAY
+    other = ax_y if delay_horizontal else ax_x
+    if not _numeric((ax_x if delay_horizontal else ax_y).values):
+        return
+    margins = _margins(cache, points, other.path)
+    if not margins:
+        return
+    order, positions, _, _ = _positions(other)
+    curve = [(positions[k], margins.get(value_key(other.values[idx])))
+             for k, idx in enumerate(order)]
+    curve = [(o, tau) for o, tau in curve if tau is not None]
+    if not curve:
+        return
+    if _numeric(other.values):
+        o, tau = zip(*curve)
+        xy = (tau, o) if delay_horizontal else (o, tau)
+        ax.plot(*xy, "w--", lw=2, marker="o", ms=4, label=MARGIN_LABEL, zorder=4)
+        return
+    for k, (o, tau) in enumerate(curve):
+        segment = ([tau, tau], [o - 0.5, o + 0.5])
+        xy = segment if delay_horizontal else segment[::-1]
+        ax.plot(*xy, "w--", lw=2, label=MARGIN_LABEL if k == 0 else None, zorder=4)
+
+
+def _plot_heatmap(points, docs, swept, path: Path, cache) -> Path:
+    ax_x, ax_y = swept
+    ox, xs, xe, xlabels = _positions(ax_x)
+    oy, ys, ye, ylabels = _positions(ax_y)
+    z, marks = _cells(points, docs, ax_x, ax_y, xs, ys, ox, oy)
+    fig, ax = plt.subplots(figsize=(8.0, 5.5))
+    _draw_cells(fig, ax, xe, ye, z)
+    for status, style in MARK_STYLES.items():
+        if marks[status]:
+            ax.scatter(*zip(*marks[status]), zorder=3, **style)
+    ax.set_xlim(xe[0], xe[-1])
+    ax.set_ylim(ye[0], ye[-1])
+    _draw_margin_curve(ax, points, ax_x, ax_y, cache)
+    ax.set_xlabel(_axis_label(ax_x.path))
+    ax.set_ylabel(_axis_label(ax_y.path))
+    if xlabels is not None:
+        ax.set_xticks(xs, xlabels)
+    if ylabels is not None:
+        ax.set_yticks(ys, ylabels)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper right", fontsize="small", framealpha=0.8)
+    ax.set_title("final synchronisation error over the sweep")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def _plot_line(points, docs, axis: Axis, path: Path, cache) -> Path:
+    order, xs, _, labels = _positions(axis)
+    first = {}
+    for p in points:
+        first.setdefault(value_key(p.values[axis.path]), p)
+    line = [first[value_key(axis.values[idx])] for idx in order]
+    status = [_status(docs, p) for p in line]
+    sync = np.array([_final(docs, p, "final_sync_error") for p in line])
+    track = np.array([_final(docs, p, "final_tracking_error") for p in line])
+    fig, ax = plt.subplots(figsize=(8.0, 4.5))
+    ax.plot(xs, np.where(sync > 0, sync, np.nan), "o-", label="final synchronisation error")
+    ax.plot(xs, np.where(track > 0, track, np.nan), "s--", alpha=0.7,
+            label="final tracking error")
+    div = [k for k, st in enumerate(status) if st == "diverged"]
+    if div:
+        ax.scatter([xs[k] for k in div], [sync[k] if np.isfinite(sync[k]) and sync[k] > 0
+                                          else np.nanmax(sync) for k in div],
+                   marker="x", color="red", s=80, zorder=3, label="diverged")
+    failed = [k for k, st in enumerate(status) if st == "failed"]
+    for k in failed:
+        ax.axvline(xs[k], color="black", ls=":", lw=1)
+    if failed:
+        ax.plot([], [], "k:", label="failed")
+    if np.any(np.isfinite(sync) & (sync > 0)):
+        ax.set_yscale("log")
+    if axis.path == DELAY and _numeric(axis.values):
+        found = _margins(cache, points[:1], None)
+        tau = found.get(None) if found else None
+        if tau is not None:
+            ax.axvline(tau, color="red", ls="--", label=f"exact delay margin τ* = {tau:.3g} s")
+    ax.set_xlabel(_axis_label(axis.path))
+    ax.set_ylabel("error (rad)")
+    if labels is not None:
+        ax.set_xticks(xs, labels)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="small")
+    ax.set_title("final errors over the sweep")
+    fig.tight_layout()
+    return save_figure(fig, path)

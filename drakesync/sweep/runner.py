@@ -1,0 +1,229 @@
+"""`run_sweep`: validate the grid, check the output folder, run the points
+not yet complete on Dask and record each as it completes.
+
+A worker that dies mid-run has its point rescheduled by Dask up to
+`distributed.scheduler.allowed-failures` times (1 on the local cluster; an
+external scheduler uses its own setting, default 3), then the point is
+recorded as `failed` with the reason.  Ctrl-C or SIGTERM stops the sweep at
+once with `SweepInterrupted`: every point completed so far is recorded, and
+running the sweep again resumes it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import signal
+import sys
+import threading
+import uuid
+from collections.abc import Iterable
+from pathlib import Path
+
+from distributed import Client, KilledWorker, as_completed
+from tqdm import tqdm
+
+from drakesync.errors import UsageError
+from drakesync.sweep.cluster import dashboard_link, dask_client
+from drakesync.sweep.grid import Axis, Point, make_grid
+from drakesync.sweep.pictures import plot_sweep
+from drakesync.sweep.store import (
+    CSV_NAME,
+    RUNS_DIR,
+    check_writable,
+    completed_metrics,
+    csv_row,
+    record_failure,
+    record_result,
+    write_csv,
+)
+from drakesync.sweep.worker import KEY_PREFIX, Fault, IgnoreInterrupts, RestartAfterRuns, Task, run_point
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_RESTART_AFTER = 20
+RESTART_WAIT_S = 60     # a restarting local worker's time to come back at the end
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM stopped a sweep; the message (one line) says how
+    many points are recorded and that running the sweep again resumes it."""
+
+
+@dataclasses.dataclass
+class SweepSummary:
+    """What a sweep did: points in the grid, already complete (skipped), run
+    now, and counts by status; `pictures` the PNGs written."""
+
+    out_dir: Path
+    total: int
+    skipped: int
+    ran: int
+    statuses: dict
+    csv_path: Path
+    pictures: list
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM raises KeyboardInterrupt while the sweep runs (in the main
+    thread; elsewhere signals cannot be handled)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+
+
+def run_sweep(scenario_path: str | Path, axes: list[Axis], out_dir: str | Path, *,
+              scheduler: str | None = None, client: Client | None = None,
+              n_workers: int | None = None, restart_after: int = DEFAULT_RESTART_AFTER,
+              keep_results: bool = False, plots: bool = True, margin: bool = True,
+              progress: bool = True, faults: Iterable[Fault] = ()) -> SweepSummary:
+    """Validates the grid and the output folder, runs the points not yet
+    complete on Dask, writes the files (`drakesync.sweep.store`) and the
+    pictures, and returns a summary.  `client`: an existing Dask Client
+    (then `scheduler` and `n_workers` are ignored).  `margin`: draw the exact
+    delay margin over the picture (computed on the client, seconds per
+    value, cached in DIR/margins.json).  `progress`: a tqdm bar over the
+    points (on a terminal).  `faults`: errors to inject (tests).  Raises
+    SweepInterrupted on Ctrl-C or SIGTERM."""
+    if restart_after < 1:
+        raise UsageError(f"--restart-after {restart_after}: must be at least 1")
+    if n_workers is not None and n_workers < 1:
+        raise UsageError(f"--workers {n_workers}: must be at least 1")
+    points = make_grid(scenario_path, axes)
+    out_dir = Path(out_dir)
+    check_writable(out_dir)
+    runs = out_dir / RUNS_DIR
+    docs: dict[int, dict] = {}
+    for point in points:
+        doc = completed_metrics(runs / point.name, point, keep_results=keep_results)
+        if doc is not None:
+            docs[point.index] = doc
+    todo = [p for p in points if p.index not in docs]
+    skipped = len(docs)
+    logger.info("sweep: %d points, %d already complete, %d to run", len(points), skipped, len(todo))
+    csv_path = out_dir / CSV_NAME
+    finished = interrupted = False
+    try:
+        with _terminate_as_interrupt():
+            if todo:
+                _run_on_dask(todo, docs, runs, scheduler=scheduler, client=client,
+                             n_workers=n_workers, restart_after=restart_after,
+                             keep_results=keep_results, progress=progress, faults=tuple(faults))
+        finished = True
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        rows = [csv_row(p, docs[p.index], axes) for p in points if p.index in docs]
+        if finished or rows:      # not for a sweep that could not start at all
+            write_csv(csv_path, rows, axes)
+    if interrupted:
+        raise SweepInterrupted(f"interrupted: {len(rows)} of {len(points)} points done"
+                               f" (in {csv_path}); run the same sweep again to resume")
+    statuses: dict[str, int] = {}
+    for row in rows:
+        statuses[row["status"]] = statuses.get(row["status"], 0) + 1
+    pictures = plot_sweep(points, docs, axes, out_dir, margin=margin) if plots else []
+    return SweepSummary(out_dir=out_dir, total=len(points), skipped=skipped, ran=len(todo),
+                        statuses=statuses, csv_path=csv_path, pictures=pictures)
+
+
+def _run_on_dask(todo: list[Point], docs: dict, runs: Path, *, scheduler: str | None,
+                 client: Client | None, n_workers: int | None, **options) -> None:
+    """Runs `todo` on `client`, or on a client of `scheduler` or of a local
+    cluster started (and shut down) here."""
+    with contextlib.ExitStack() as stack:
+        local = client is None and not scheduler
+        if client is None:
+            where = scheduler or "a local Dask cluster"
+            client = stack.enter_context(dask_client(scheduler, n_workers=n_workers))
+        else:
+            where = "the given Dask client"
+        if local:
+            client.register_plugin(IgnoreInterrupts(), name=IgnoreInterrupts.name)
+        link = dashboard_link(client, local=local)
+        workers = len(client.scheduler_info().get("workers", {}))
+        logger.info("running on %s (%d workers)%s", where, workers,
+                    f"; dashboard: {link}" if link else "")
+        if not workers:
+            logger.info("note: the scheduler has no workers yet; the points wait for them")
+        _run_points(client, todo, docs, runs, local=local, **options)
+
+
+def _run_points(client: Client, todo: list[Point], docs: dict, runs: Path, *,
+                keep_results: bool, restart_after: int, faults: tuple[Fault, ...],
+                progress: bool, local: bool) -> None:
+    """Submits `todo`, records each point as it completes (in `docs` and
+    its folder)."""
+    n_workers = len(client.scheduler_info().get("workers", {}))
+    restarting = n_workers > 0 and len(todo) > n_workers
+    if restarting:
+        client.register_plugin(RestartAfterRuns(restart_after), name=RestartAfterRuns.name)
+    token = uuid.uuid4().hex[:8]
+    futures = {}
+    finished = False
+    try:
+        for point in todo:
+            task = Task(scenario=point.scenario, values=point.values, name=point.name,
+                        digest=point.digest, keep_arrays=keep_results, faults=faults)
+            future = client.submit(run_point, task, key=f"{KEY_PREFIX}{token}-{point.name}",
+                                   pure=False, retries=0)
+            futures[future] = point
+        with tqdm(total=len(todo), unit="point", desc="sweep", file=sys.stderr,
+                  disable=None if progress else True) as bar:
+            for future in as_completed(list(futures)):
+                point = futures.pop(future)
+                docs[point.index] = _record(future, point, runs / point.name,
+                                            keep_results=keep_results)
+                if restarting and len(futures) < n_workers:
+                    # The last points are running: a restart now gains nothing.
+                    _unregister(client)
+                    restarting = False
+                future.release()
+                bar.update(1)
+        finished = True
+    finally:
+        if futures:
+            client.cancel(list(futures))
+        if restarting:
+            _unregister(client)
+        if local and finished:
+            # Let a worker that is restarting come back before the cluster
+            # closes (else its nanny logs a spurious death).  Not after an
+            # interrupt: then the cluster closes at once.
+            with contextlib.suppress(Exception):
+                client.wait_for_workers(n_workers, timeout=RESTART_WAIT_S)
+
+
+def _record(future, point: Point, run_dir: Path, *, keep_results: bool) -> dict:
+    """Writes a completed future's point (result or failure); its document."""
+    try:
+        out = future.result()
+    except Exception as e:
+        return record_failure(run_dir, point, _failure_reason(e))
+    if "error" in out:
+        return record_failure(run_dir, point, out["error"], out.get("traceback", ""))
+    return record_result(run_dir, out["result"], keep_results=keep_results)
+
+
+def _unregister(client: Client) -> None:
+    with contextlib.suppress(Exception):
+        client.unregister_worker_plugin(RestartAfterRuns.name)
+
+
+def _failure_reason(error: BaseException) -> str:
+    message = " ".join(str(error).split())
+    if isinstance(error, KilledWorker):
+        return ("the worker running this point died (the point was retried and its worker"
+                f" died again): {message}")
+    return f"{type(error).__name__}: {message}"
