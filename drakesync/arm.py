@@ -43,6 +43,11 @@ def robots_by_model(scenario: Scenario) -> dict[str, list[int]]:
     return groups
 
 
+def _model_key(scenario: Scenario, robot_index: int) -> str:
+    """`<scenario file>: robots[i].model`, what a model file's errors start with."""
+    return f"{scenario.source or scenario.name}: robots[{robot_index}].model"
+
+
 def _parse_arm(plant: MultibodyPlant, model_file: Path, *, base_position, where: str,
                prefix: str | None = None):
     try:
@@ -80,7 +85,7 @@ def add_arm(
     (n, N·m), `applied_generalized_force` input (n, external torque).
     """
     model_file = arm_model_file(scenario, robot_index)
-    where = f"robots[{robot_index}].model"
+    where = _model_key(scenario, robot_index)
     plant = builder.AddSystem(MultibodyPlant(time_step=0.0))
     plant.set_name(system_name(robot_index, "plant"))
     if scene_graph is not None:
@@ -114,7 +119,7 @@ def make_controller_model(
     any Diagram) and a context whose masses are scaled by
     `controller_model.mass_scale`."""
     model_file = arm_model_file(scenario, robot_index)
-    where = f"robots[{robot_index}].model"
+    where = _model_key(scenario, robot_index)
     plant = MultibodyPlant(time_step=0.0)
     _parse_arm(plant, model_file, base_position=np.zeros(3), where=where)
     _check_joints(plant, scenario.n_joints, where=where, model_file=model_file)

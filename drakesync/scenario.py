@@ -1,51 +1,100 @@
 """Scenario files: the dataclasses, loading with `yaml_load_typed`, validation.
 
 A scenario is read once, at the door: `load_scenario(path, overrides=...)`
-checks every field against the schema below (naming the file and the key path
-of anything wrong), then loads it with `pydrake.common.yaml.yaml_load_typed`,
-then checks the values (shapes N and n, signs, symmetry, delays that are whole
-multiples of the communication period).  Anything wrong raises
-`ScenarioError` with a one-line message; nothing past this module has to
-doubt a `Scenario`.
+reads the file (refusing a key given twice in one mapping, with both line
+numbers: YAML itself keeps the later one without a word), checks every field
+against the schema below (naming the file and the key path of anything
+wrong), loads it with `pydrake.common.yaml.yaml_load_typed`, then checks the
+values section by section (`validate`: shapes N and n, signs, symmetry, delays
+that are whole multiples of the communication period, a `name` that is a
+plain file name).  Anything wrong raises `ScenarioError` with a one-line
+message; nothing past this module has to doubt a `Scenario`.  Values that are
+legal but probably not meant (a delay or a period longer than the run, a
+`link_delays` entry where there is no link, a duration off the log grid) give
+one-line `warnings.warn`s.
 
 Key paths are fixed because other tools address them
 (`--set communication.delay=0.5`).  Gains (`gains.kp`, `gains.kd`,
 `gains.lambda`) accept one number (all robots and joints), a list of N numbers
 (per robot) or N lists of n numbers (per robot and joint); the loaded
 `Scenario` holds them as given, `gain_matrix()` turns them into (N, n) arrays.
+
+The choices (`communication.model`, `simulation.controller`,
+`simulation.engine`) are the `StrEnum`s `DelayModel`, `ControllerKind` and
+`Engine`; a `Scenario` holds the plain strings of the file (a member compares
+equal to its string: `scenario.communication.model == DelayModel.PAPER`).
+`simulation.integrator.scheme` is one of Drake's `GetIntegrationSchemes()`
+except the ones in `UNUSABLE_SCHEMES` (refused with the reason).
+
+A uniform delay override (`communication.delay` through `apply_overrides`:
+`--delay`, `--compare-delays`, a delay sweep) is refused on a scenario with
+`communication.link_delays`, which set every link's delay themselves.
 """
 
 
 import copy
 import dataclasses
+import enum
 import math
 import types
 import typing
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
+import yaml
+from pydrake.common.yaml import yaml_dump, yaml_load_typed
+from pydrake.systems.analysis import GetIntegrationSchemes
 
 from drakesync.errors import ScenarioError
 
-DELAY_MODELS = ("paper", "local")
-CONTROLLERS = ("python", "compiled")
-ENGINES = ("diagram", "exact", "native")
-INTEGRATORS = (
-    "runge_kutta2",
-    "runge_kutta3",
-    "runge_kutta5",
-    "radau3",
-    "implicit_euler",
-    "semi_explicit_euler",
-    "bogacki_shampine3",
-    "velocity_implicit_euler",
-)
+
+class DelayModel(enum.StrEnum):
+    """`communication.model`: which own state a robot compares with a
+    neighbour's delayed message (SPEC.md)."""
+
+    PAPER = "paper"    # its own message as delayed as the neighbour's (28)-(29)
+    LOCAL = "local"    # its current state
+
+
+class ControllerKind(enum.StrEnum):
+    """`simulation.controller`: the readable `LeafSystem` or the one built
+    from Drake's C++ systems (same ports, same numbers)."""
+
+    PYTHON = "python"
+    COMPILED = "compiled"
+
+
+class Engine(enum.StrEnum):
+    """`simulation.engine`: Drake's Simulator on the Diagram, the exact
+    sampled-data engine, or the generated C core."""
+
+    DIAGRAM = "diagram"
+    EXACT = "exact"
+    NATIVE = "native"
+
+
+# Drake's integration schemes that cannot integrate a network's Diagram, and why.
+UNUSABLE_SCHEMES = {
+    "velocity_implicit_euler": (
+        "Drake's VelocityImplicitEulerIntegrator reads the whole state vector as (q, v, z) in"
+        " that order, but a Diagram of several arms and controllers stores it subsystem by"
+        " subsystem, so it integrates other equations (27 rad tracking error on paper.yaml"
+        " at t = 3 s, at any step size); use implicit_euler (the same method on the full state)"),
+    "cenic": (
+        "Drake's CENIC integrator needs the Diagram's one MultibodyPlant to be named 'plant',"
+        " and a network has one plant per robot; use implicit_euler or radau3"),
+}
+INTEGRATORS = tuple(s for s in GetIntegrationSchemes() if s not in UNUSABLE_SCHEMES)
 
 # The schema stores every gain as a nested list; `_GAIN_KEYS` are normalised
 # on the way in (one number -> [[x]], N numbers -> [[x1], ..., [xN]]).
 _GAIN_KEYS = ("kp", "kd", "lambda")
+
+
+def _choices(choices) -> str:
+    return ", ".join(choices)
 
 
 @dataclass
@@ -86,7 +135,7 @@ class Communication:
 
     delay: float = 0.0
     period: float = 0.01
-    model: str = "paper"
+    model: str = DelayModel.PAPER.value
     link_delays: list[list[float]] | None = None
 
 
@@ -121,8 +170,8 @@ class Simulation:
     duration: float = 30.0
     log_period: float = 0.01
     integrator: Integrator = field(default_factory=Integrator)
-    controller: str = "compiled"
-    engine: str = "diagram"
+    controller: str = ControllerKind.COMPILED.value
+    engine: str = Engine.DIAGRAM.value
 
 
 @dataclass
@@ -145,6 +194,8 @@ class Scenario:
     controller_model: ControllerModel = field(default_factory=ControllerModel)
     # Where relative model paths are resolved; not a YAML key.
     base_dir: str = field(default=".", metadata={"yaml": False})
+    # The scenario file (or label) that messages about it name; not a YAML key.
+    source: str = field(default="", metadata={"yaml": False})
 
     @property
     def n_robots(self) -> int:
@@ -177,6 +228,13 @@ def _field_types(schema) -> dict[str, typing.Any]:
     }
 
 
+def _optional_of(schema):
+    """`X` for a schema type `X | None`, else None."""
+    if typing.get_origin(schema) in (typing.Union, types.UnionType):
+        return [a for a in typing.get_args(schema) if a is not type(None)][0]
+    return None
+
+
 def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
@@ -191,50 +249,54 @@ def _as_number(value):
     return value
 
 
+def _show(value, limit: int = 60) -> str:
+    """`repr(value)`, cut to `limit` characters (one line)."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _conform(value, schema, path: str):
     """Checks raw YAML data against a schema type, raising ScenarioError with
     the key path of the first mismatch; returns the data with numbers written
     as text (`1e-4`) turned into numbers."""
-    where = path or "the file"
-    origin = typing.get_origin(schema)
-    if origin in (typing.Union, types.UnionType):
-        options = [a for a in typing.get_args(schema) if a is not type(None)]
-        if value is None:
-            return None
-        return _conform(value, options[0], path)
+    optional = _optional_of(schema)
+    if optional is not None:
+        return None if value is None else _conform(value, optional, path)
     if dataclasses.is_dataclass(schema):
-        if not isinstance(value, dict):
-            raise ScenarioError(f"{where}: expected a mapping of keys, got {value!r}")
-        known = _field_types(schema)
-        for key in value:
-            if key not in known:
-                raise ScenarioError(
-                    f"{path + '.' if path else ''}{key}: unknown key"
-                    f" (known here: {', '.join(known)})"
-                )
-        return {key: _conform(item, known[key], f"{path + '.' if path else ''}{key}")
-                for key, item in value.items()}
-    if origin is list:
+        return _conform_mapping(value, schema, path)
+    if typing.get_origin(schema) is list:
         (item_schema,) = typing.get_args(schema)
         if not isinstance(value, list):
-            raise ScenarioError(f"{where}: expected a list, got {value!r}")
+            raise ScenarioError(f"{path or 'the file'}: expected a list, got {_show(value)}")
         return [_conform(item, item_schema, f"{path}[{k}]") for k, item in enumerate(value)]
+    return _conform_scalar(value, schema, path or "the file")
+
+
+def _conform_mapping(value, schema, path: str) -> dict:
+    if not isinstance(value, dict):
+        raise ScenarioError(f"{path or 'the file'}: expected a mapping of keys, got {_show(value)}")
+    known = _field_types(schema)
+    prefix = f"{path}." if path else ""
+    for key in value:
+        if key not in known:
+            raise ScenarioError(f"{prefix}{key}: unknown key (known here: {', '.join(known)})")
+    return {key: _conform(item, known[key], f"{prefix}{key}") for key, item in value.items()}
+
+
+def _conform_scalar(value, schema, where: str):
     if schema is float:
         value = _as_number(value)
         if not _is_number(value):
-            raise ScenarioError(f"{where}: expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise ScenarioError(f"{where}: must be finite, got {value!r}")
+            raise ScenarioError(f"{where}: expected a number, got {_show(value)}")
+        if not math.isfinite(min(float("inf"), value)):     # (an int past float range is inf)
+            raise ScenarioError(f"{where}: must be finite, got {_show(value)}")
         return value
-    if schema is bool:
-        if not isinstance(value, bool):
-            raise ScenarioError(f"{where}: expected true or false, got {value!r}")
-        return value
-    if schema is str:
-        if not isinstance(value, str):
-            raise ScenarioError(f"{where}: expected text, got {value!r}")
-        return value
-    raise AssertionError(f"schema type {schema} at {path} is not handled")
+    expected = {bool: (bool, "true or false"), str: (str, "text")}.get(schema)
+    if expected is None:
+        raise AssertionError(f"schema type {schema} at {where} is not handled")
+    if not isinstance(value, expected[0]):
+        raise ScenarioError(f"{where}: expected {expected[1]}, got {_show(value)}")
+    return value
 
 
 def _normalise_gain(value, path: str):
@@ -249,7 +311,7 @@ def _normalise_gain(value, path: str):
         return value
     raise ScenarioError(
         f"{path}: expected a number, a list of N numbers or N lists of n"
-        f" numbers, got {value!r}"
+        f" numbers, got {_show(value)}"
     )
 
 
@@ -269,21 +331,25 @@ def _normalise(raw: dict) -> dict:
     return raw
 
 
-def _get_path(raw: dict, path: str):
-    node = raw
-    for part in path.split("."):
-        if not isinstance(node, dict) or part not in node:
-            raise KeyError(path)
-        node = node[part]
-    return node
+def _check_required(raw: dict) -> None:
+    """Every key of `_REQUIRED` is present, under sections that are mappings."""
+    for path, hint in _REQUIRED.items():
+        node, schema, walked = raw, Scenario, []
+        for part in path.split("."):
+            if not isinstance(node, dict):
+                keys = ", ".join(_field_types(schema))
+                raise ScenarioError(f"{'.'.join(walked)}: expected a mapping with {keys},"
+                                    f" got {_show(node)}")
+            if part not in node:
+                raise ScenarioError(f"{path}: missing key ({hint})")
+            node, schema = node[part], _field_types(schema)[part]
+            walked.append(part)
 
 
 def _known_paths(schema, prefix="") -> list[str]:
     paths = []
     for key, sub in _field_types(schema).items():
-        origin = typing.get_origin(sub)
-        if origin in (typing.Union, types.UnionType):
-            sub = [a for a in typing.get_args(sub) if a is not type(None)][0]
+        sub = _optional_of(sub) or sub
         path = f"{prefix}{key}"
         if dataclasses.is_dataclass(sub):
             paths += _known_paths(sub, f"{path}.")
@@ -299,7 +365,11 @@ def known_paths() -> list[str]:
 
 def apply_overrides(raw: dict, overrides: dict[str, typing.Any]) -> dict:
     """Sets `overrides` (key path -> YAML value) in a copy of raw scenario
-    data.  Unknown paths raise ScenarioError."""
+    data.  Unknown paths, data that is not a mapping where a path goes
+    through, and a uniform `communication.delay` on a scenario with
+    `communication.link_delays` raise ScenarioError."""
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"expected a mapping of keys at the top level, got {_show(raw)}")
     raw = copy.deepcopy(raw)
     valid = known_paths()
     for path, value in overrides.items():
@@ -310,9 +380,19 @@ def apply_overrides(raw: dict, overrides: dict[str, typing.Any]) -> dict:
             )
         *parents, leaf = path.split(".")
         node = raw
-        for part in parents:
-            node = node.setdefault(part, {})
+        for depth, part in enumerate(parents):
+            if node.get(part) is None:
+                node[part] = {}
+            node = node[part]
+            if not isinstance(node, dict):
+                raise ScenarioError(f"{'.'.join(parents[:depth + 1])}: expected a mapping of keys,"
+                                    f" got {_show(node)} (setting {path})")
         node[leaf] = value
+    if "communication.delay" in overrides and raw["communication"].get("link_delays") is not None:
+        raise ScenarioError(
+            "communication.delay: a uniform delay (--delay, --compare-delays, a delay sweep) does"
+            " not apply to a scenario with communication.link_delays, which set every link's delay;"
+            " change link_delays instead, or drop them with --set communication.link_delays=null")
     return raw
 
 
@@ -323,11 +403,10 @@ def _build(schema, data):
                                             typing.get_type_hints(schema).values())}
         return schema(**{name: _build(types_[name], data[_yaml_key(name)])
                          for name in types_ if _yaml_key(name) in data})
-    origin = typing.get_origin(schema)
-    if origin in (typing.Union, types.UnionType):
-        options = [a for a in typing.get_args(schema) if a is not type(None)]
-        return None if data is None else _build(options[0], data)
-    if origin is list:
+    optional = _optional_of(schema)
+    if optional is not None:
+        return None if data is None else _build(optional, data)
+    if typing.get_origin(schema) is list:
         (item_schema,) = typing.get_args(schema)
         return [_build(item_schema, item) for item in data]
     return float(data) if schema is float else data
@@ -353,36 +432,66 @@ def scenario_from_dict(
     raw: dict, *, origin: str = "<scenario>", base_dir: str = ".", via_yaml: bool = False
 ) -> Scenario:
     """Builds and validates a Scenario from raw YAML data (a dict);
-    `via_yaml` loads it with `yaml_load_typed` (as scenario files are)."""
+    `via_yaml` loads it with `yaml_load_typed` (as scenario files are).
+    `origin` (the file, or a label) starts every message and becomes
+    `Scenario.source`."""
     try:
         if not isinstance(raw, dict):
-            raise ScenarioError("expected a mapping of keys at the top level")
-        for path, hint in _REQUIRED.items():
-            try:
-                _get_path(raw, path)
-            except KeyError:
-                raise ScenarioError(f"{path}: missing key ({hint})") from None
+            raise ScenarioError(f"expected a mapping of keys at the top level, got {_show(raw)}")
+        _check_required(raw)
         scenario = _typed(raw, via_yaml=via_yaml)
         if not scenario.name:
             scenario.name = Path(origin).stem
         scenario.base_dir = str(base_dir)
+        scenario.source = str(origin)
         validate(scenario)
     except ScenarioError as e:
         raise ScenarioError(f"{origin}: {e}") from None
     return scenario
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """PyYAML's SafeLoader (as `pydrake.common.yaml.yaml_load` uses) that
+    refuses a key given twice in one mapping instead of keeping the later."""
+
+    def construct_mapping(self, node, deep=False):
+        first_line = {}
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node, deep=True)
+            line = key_node.start_mark.line + 1
+            try:
+                seen = first_line.setdefault(key, line)
+            except TypeError:           # an unhashable key: SafeLoader's own error follows
+                continue
+            if seen != line:
+                raise ScenarioError(f"line {line}: duplicate key '{key}' (first at line {seen});"
+                                    " YAML would silently keep the later one: remove one")
+        return super().construct_mapping(node, deep=deep)
+
+
 def read_raw(path: str | Path) -> dict:
-    """The raw YAML data of a scenario file (ScenarioError for a missing
-    file or a YAML syntax error)."""
+    """The raw YAML data of a scenario file: ScenarioError for a missing
+    file, a directory, a YAML syntax error or a duplicate key.  Top-level
+    keys starting with `_` (YAML anchors, templates) are dropped, as
+    `pydrake.common.yaml.yaml_load` does."""
     path = Path(path)
+    if path.is_dir():
+        raise ScenarioError(f"{path}: is a directory, not a scenario file (give a .yaml file)")
     if not path.is_file():
         raise ScenarioError(f"{path}: no such scenario file")
     try:
-        raw = yaml_load(filename=str(path))
-    except Exception as e:  # yaml-cpp / PyYAML syntax errors
+        raw = yaml.load(path.read_text(encoding="utf-8"), Loader=_UniqueKeyLoader)
+    except ScenarioError as e:
+        raise ScenarioError(f"{path}: {e}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ScenarioError(f"{path}: cannot read the file: {e}") from None
+    except yaml.YAMLError as e:
         message = " ".join(str(e).split())
         raise ScenarioError(f"{path}: YAML syntax error: {message}") from None
+    if isinstance(raw, dict):
+        raw = {k: v for k, v in raw.items() if not (isinstance(k, str) and k.startswith("_"))}
     return raw if raw is not None else {}
 
 
@@ -404,6 +513,7 @@ def scenario_to_dict(scenario: Scenario) -> dict:
     """The scenario as YAML-ready data (the file's key names)."""
     data = dataclasses.asdict(scenario)
     data.pop("base_dir")
+    data.pop("source")
     data["gains"]["lambda"] = data["gains"].pop("lam")
     return data
 
@@ -431,8 +541,99 @@ def model_path(scenario: Scenario, robot_index: int) -> Path | None:
     return None if model is None else Path(scenario.base_dir) / model
 
 
+def is_multiple(value, period: float):
+    """True where `value` (a number or an array) is a whole number of
+    periods (to 1e-9 relative)."""
+    value = np.asarray(value, dtype=float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        steps = np.round(value / period)
+        return np.abs(steps * period - value) <= 1e-9 * np.maximum(1.0, np.abs(value))
+
+
+# Validation, one function per section.
+
 def _fail(path: str, what: str):
     raise ScenarioError(f"{path}: {what}")
+
+
+def _warn(scenario: Scenario, path: str, what: str) -> None:
+    warnings.warn(f"{scenario.source}: {path}: {what}", stacklevel=3)
+
+
+def validate(scenario: Scenario) -> None:
+    """Checks values section by section (ScenarioError), then warns about
+    legal values that are probably not meant."""
+    _check_name(scenario.name)
+    _check_robots(scenario)
+    n_robots, n_joints = scenario.n_robots, scenario.n_joints
+    _check_gains(scenario.gains, n_robots, n_joints)
+    _check_network(scenario.network, n_robots)
+    _check_communication(scenario.communication, n_robots)
+    _check_trajectory(scenario.trajectory, n_joints)
+    _check_simulation(scenario.simulation)
+    _check_controller_model(scenario.controller_model)
+    _warn_timing(scenario)
+
+
+def _check_name(name: str) -> None:
+    """The name becomes a folder and file name (`results/<name>/`)."""
+    if not name.strip():
+        _fail("name", "must not be empty (it names the result folder)")
+    if any(c in name for c in "/\\") or name in (".", "..") or any(ord(c) < 32 for c in name):
+        _fail("name", f"{_show(name)} must be a plain file name (no '/', '\\', control"
+              " characters, '.' or '..'): it names the result folder")
+
+
+def _is_file(path: Path) -> bool:
+    try:
+        return path.is_file()
+    except (OSError, ValueError):       # a name too long, a NUL character
+        return False
+
+
+def _check_robots(scenario: Scenario) -> None:
+    robots = scenario.robots
+    if not robots:
+        _fail("robots", "at least one robot is needed")
+    if not robots[0].q0:
+        _fail("robots[0].q0", "needs one initial angle per joint")
+    names = set()
+    for k, robot in enumerate(robots):
+        _check_robot(scenario, k, names)
+        names.add(robot.name)
+
+
+def _check_robot(scenario: Scenario, k: int, names: set[str]) -> None:
+    robot, n_joints = scenario.robots[k], scenario.n_joints
+    if not robot.name:
+        _fail(f"robots[{k}].name", "missing key (a name for the robot)")
+    if robot.name in names:
+        _fail(f"robots[{k}].name", f"'{robot.name}' is used twice")
+    if len(robot.q0) != n_joints:
+        _fail(f"robots[{k}].q0", f"has {len(robot.q0)} angles, robot 1 has {n_joints}"
+              " (every robot needs the same number of joints)")
+    if robot.v0 is not None and len(robot.v0) != n_joints:
+        _fail(f"robots[{k}].v0", f"must have {n_joints} numbers")
+    if robot.model is not None and not _is_file(model_path(scenario, k)):
+        _fail(f"robots[{k}].model", f"no such model file {_show(robot.model)}"
+              f" (paths are relative to the scenario file)")
+
+
+def _check_gains(gains: Gains, n_robots: int, n_joints: int) -> None:
+    for key, symbol in (("kp", "Kp"), ("kd", "Kd"), ("lam", "Λ")):
+        path = f"gains.{_yaml_key(key)}"
+        value = getattr(gains, key)
+        rows = len(value)
+        widths = {len(row) for row in value}
+        if rows == 1 and widths == {1}:
+            pass
+        elif rows != n_robots:
+            _fail(path, f"has {rows} entries, expected one number, {n_robots} numbers"
+                  f" (one per robot) or {n_robots} lists of {n_joints}")
+        elif widths not in ({1}, {n_joints}):
+            _fail(path, f"each robot's list must have {n_joints} numbers (one per joint)")
+        if np.any(gain_matrix(value, n_robots, n_joints) <= 0):
+            _fail(path, f"{symbol} must be positive")
 
 
 def _check_matrix(path: str, value, n: int) -> np.ndarray:
@@ -453,97 +654,98 @@ def _check_weights(path: str, value, n: int) -> np.ndarray:
     return m
 
 
-def is_multiple(value, period: float):
-    """True where `value` (a number or an array) is a whole number of
-    periods (to 1e-9 relative)."""
-    value = np.asarray(value, dtype=float)
-    return np.abs(np.round(value / period) * period - value) <= 1e-9 * np.maximum(1.0, np.abs(value))
+def _check_network(network: NetworkConfig, n_robots: int) -> None:
+    _check_weights("network.weights", network.weights, n_robots)
+    if network.beta is not None:
+        _check_weights("network.beta", network.beta, n_robots)
 
 
-def validate(scenario: Scenario) -> None:
-    """Checks values: sizes, signs, symmetry, delays (ScenarioError)."""
-    robots = scenario.robots
-    if not robots:
-        _fail("robots", "at least one robot is needed")
-    n_robots = len(robots)
-    n_joints = len(robots[0].q0)
-    if n_joints == 0:
-        _fail("robots[0].q0", "needs one initial angle per joint")
-    names = set()
-    for k, robot in enumerate(robots):
-        if not robot.name:
-            _fail(f"robots[{k}].name", "missing key (a name for the robot)")
-        if robot.name in names:
-            _fail(f"robots[{k}].name", f"'{robot.name}' is used twice")
-        names.add(robot.name)
-        if len(robot.q0) != n_joints:
-            _fail(f"robots[{k}].q0", f"has {len(robot.q0)} angles, robot 1 has {n_joints}"
-                  " (every robot needs the same number of joints)")
-        if robot.v0 is not None and len(robot.v0) != n_joints:
-            _fail(f"robots[{k}].v0", f"must have {n_joints} numbers")
-        if robot.model is not None and not model_path(scenario, k).is_file():
-            _fail(f"robots[{k}].model", f"no such model file '{robot.model}'"
-                  f" (paths are relative to the scenario file)")
-    for key in ("kp", "kd", "lam"):
-        path = f"gains.{_yaml_key(key)}"
-        value = getattr(scenario.gains, key)
-        rows = len(value)
-        widths = {len(row) for row in value}
-        if rows == 1 and widths == {1}:
-            pass
-        elif rows != n_robots:
-            _fail(path, f"has {rows} entries, expected one number, {n_robots} numbers"
-                  f" (one per robot) or {n_robots} lists of {n_joints}")
-        elif widths not in ({1}, {n_joints}):
-            _fail(path, f"each robot's list must have {n_joints} numbers (one per joint)")
-        m = gain_matrix(value, n_robots, n_joints)
-        if key == "kp" and np.any(m <= 0):
-            _fail(path, "Kp must be positive")
-        if key in ("kd", "lam") and np.any(m <= 0):
-            _fail(path, f"{'Kd' if key == 'kd' else 'Λ'} must be positive")
-    _check_weights("network.weights", scenario.network.weights, n_robots)
-    if scenario.network.beta is not None:
-        _check_weights("network.beta", scenario.network.beta, n_robots)
-    comm = scenario.communication
+def _check_communication(comm: Communication, n_robots: int) -> None:
     if comm.period <= 0:
         _fail("communication.period", f"must be positive, got {comm.period}")
-    if comm.model not in DELAY_MODELS:
-        _fail("communication.model", f"unknown delay model '{comm.model}'"
-              f" (use one of: {', '.join(DELAY_MODELS)})")
+    if comm.model not in tuple(DelayModel):
+        _fail("communication.model", f"unknown delay model {_show(comm.model)}"
+              f" (use one of: {_choices(DelayModel)})")
     if comm.delay < 0:
         _fail("communication.delay", f"must be non-negative, got {comm.delay}")
     if not is_multiple(comm.delay, comm.period):
         _fail("communication.delay", f"{comm.delay} s is not a whole number of"
               f" communication periods h = {comm.period} s")
     if comm.link_delays is not None:
-        d = _check_matrix("communication.link_delays", comm.link_delays, n_robots)
-        for i, j in np.argwhere(d < 0)[:1]:
-            _fail(f"communication.link_delays[{i}][{j}]", f"must be non-negative, got {d[i, j]}")
-        for i, j in np.argwhere(~is_multiple(d, comm.period))[:1]:
-            _fail(f"communication.link_delays[{i}][{j}]", f"{d[i, j]} s is not a whole"
-                  f" number of communication periods h = {comm.period} s")
+        _check_link_delays(comm, n_robots)
+
+
+def _check_link_delays(comm: Communication, n_robots: int) -> None:
+    d = _check_matrix("communication.link_delays", comm.link_delays, n_robots)
+    for i, j in np.argwhere(d < 0)[:1]:
+        _fail(f"communication.link_delays[{i}][{j}]", f"must be non-negative, got {d[i, j]}")
+    for i, j in np.argwhere(~is_multiple(d, comm.period))[:1]:
+        _fail(f"communication.link_delays[{i}][{j}]", f"{d[i, j]} s is not a whole"
+              f" number of communication periods h = {comm.period} s")
+
+
+def _check_trajectory(trajectory: Trajectory, n_joints: int) -> None:
     for key in ("amplitude", "frequency", "phase", "offset"):
-        value = getattr(scenario.trajectory, key)
-        if len(value) not in (1, n_joints):
+        if len(getattr(trajectory, key)) not in (1, n_joints):
             _fail(f"trajectory.{key}", f"must be one number or {n_joints} numbers (one per joint)")
-    sim = scenario.simulation
+
+
+def _check_simulation(sim: Simulation) -> None:
     if sim.duration <= 0:
         _fail("simulation.duration", f"must be positive, got {sim.duration}")
     if sim.log_period <= 0:
         _fail("simulation.log_period", f"must be positive, got {sim.log_period}")
-    if sim.controller not in CONTROLLERS:
-        _fail("simulation.controller", f"unknown controller '{sim.controller}'"
-              f" (use one of: {', '.join(CONTROLLERS)})")
-    if sim.engine not in ENGINES:
-        _fail("simulation.engine", f"unknown engine '{sim.engine}'"
-              f" (use one of: {', '.join(ENGINES)})")
-    integ = sim.integrator
+    if sim.log_period >= sim.duration:
+        _fail("simulation.log_period", f"{sim.log_period} s is not shorter than"
+              f" simulation.duration = {sim.duration} s (a run needs samples after t = 0)")
+    if sim.controller not in tuple(ControllerKind):
+        _fail("simulation.controller", f"unknown controller {_show(sim.controller)}"
+              f" (use one of: {_choices(ControllerKind)})")
+    if sim.engine not in tuple(Engine):
+        _fail("simulation.engine", f"unknown engine {_show(sim.engine)}"
+              f" (use one of: {_choices(Engine)})")
+    _check_integrator(sim.integrator)
+
+
+def _check_integrator(integ: Integrator) -> None:
+    if integ.scheme in UNUSABLE_SCHEMES:
+        _fail("simulation.integrator.scheme", f"{integ.scheme} cannot be used here:"
+              f" {UNUSABLE_SCHEMES[integ.scheme]}")
     if integ.scheme not in INTEGRATORS:
-        _fail("simulation.integrator.scheme", f"unknown scheme '{integ.scheme}'"
-              f" (use one of: {', '.join(INTEGRATORS)})")
+        _fail("simulation.integrator.scheme", f"unknown scheme {_show(integ.scheme)}"
+              f" (use one of: {_choices(INTEGRATORS)})")
     if integ.accuracy <= 0:
         _fail("simulation.integrator.accuracy", "must be positive")
     if integ.max_step <= 0:
         _fail("simulation.integrator.max_step", "must be positive")
-    if scenario.controller_model.mass_scale <= 0:
+
+
+def _check_controller_model(model: ControllerModel) -> None:
+    if model.mass_scale <= 0:
         _fail("controller_model.mass_scale", "must be positive")
+
+
+def _warn_timing(scenario: Scenario) -> None:
+    """Warnings for a valid scenario: delays and periods past the end of the
+    run, `link_delays` entries where no link is, a duration off the log grid."""
+    comm, sim = scenario.communication, scenario.simulation
+    delays = np.asarray(comm.link_delays if comm.link_delays is not None else comm.delay, float)
+    if np.max(delays) > sim.duration:
+        path = "communication.link_delays" if comm.link_delays is not None else "communication.delay"
+        _warn(scenario, path, f"a delay of {np.max(delays):g} s is longer than the run"
+              f" (simulation.duration = {sim.duration:g} s): that message never arrives")
+    if comm.period > sim.duration:
+        _warn(scenario, "communication.period", f"{comm.period:g} s is longer than the run"
+              f" (simulation.duration = {sim.duration:g} s): no message is sent after t = 0")
+    if comm.link_delays is not None:
+        linked = np.asarray(scenario.network.weights, float) > 0
+        if scenario.network.beta is not None:
+            linked |= np.asarray(scenario.network.beta, float) > 0
+        for i, j in np.argwhere((delays != 0) & ~linked)[:1]:
+            where = "on the diagonal" if i == j else f"but robots {i + 1} and {j + 1} are not linked"
+            _warn(scenario, f"communication.link_delays[{i}][{j}]",
+                  f"{delays[i, j]:g} s is ignored: it is {where}")
+    if not is_multiple(sim.duration, sim.log_period):
+        last = math.floor(sim.duration / sim.log_period + 1e-9) * sim.log_period
+        _warn(scenario, "simulation.duration", f"{sim.duration:g} s is not a whole number of"
+              f" log periods ({sim.log_period:g} s): the last sample is at {last:g} s")
