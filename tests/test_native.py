@@ -1,0 +1,243 @@
+"""The native engine: generated dynamics against MultibodyPlant, runs against
+the Diagram integrated tightly and against the exact engine, the C core's
+stepping and state copy, the build cache and the missing compiler.
+
+The issue asks for agreement over 30 s; the Diagram at RK5 accuracy 1e-10
+costs about 0.5 s of wall time per simulated second for 3 arms, so these
+runs cover DIAGRAM_S seconds (the transient, where the engines' errors grow:
+the native engine's difference to the Diagram stops growing once the robots
+converge).  docs/native.md gives the 30 s figures.
+"""
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.multibody.tree import BodyIndex, MultibodyForces
+
+from drakesync import arm
+from drakesync.diagram import build_network
+from drakesync.errors import RunRefused
+from drakesync.native import Simulation, engine, program, simulate_native
+from drakesync.random_networks import random_network
+from drakesync.scenario import load_scenario, scenario_from_dict, scenario_to_dict
+from drakesync.simulate import make_simulator, simulate
+
+ROOT = Path(__file__).resolve().parent.parent
+DIAGRAMS = ROOT / "diagrams"
+MODELS = Path(__file__).resolve().parent / "models"
+DIAGRAM_S = 4.0
+TIGHT = {"simulation.integrator.scheme": "runge_kutta5", "simulation.integrator.accuracy": 1e-10,
+         "simulation.integrator.max_step": 0.01, "simulation.integrator.error_control": True}
+DIAGRAM_TOL_RAD = 1e-7
+EXACT_TOL_RAD = 1e-8
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory, monkeypatch):
+    """Every test builds into one fresh cache of this session."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.getbasetemp() / "xdg-cache"))
+
+
+def _paper(name="paper.yaml", **overrides):
+    return load_scenario(DIAGRAMS / name, overrides={"simulation.duration": DIAGRAM_S, **overrides})
+
+
+def _with_models(scenario, models: list[str | None], q0=None):
+    """The scenario with robots' model files (None: the shipped arm),
+    relative to tests/models, and optionally other initial joints."""
+    raw = scenario_to_dict(scenario)
+    for k, robot in enumerate(raw["robots"]):
+        robot["model"] = models[k]
+        if q0 is not None:
+            robot["q0"] = q0[k]
+    return scenario_from_dict(raw, origin=scenario.name, base_dir=str(MODELS))
+
+
+def _max_diff(a, b) -> float:
+    assert a.q.shape == b.q.shape
+    return float(np.max(np.abs(a.q - b.q)))
+
+
+# --- the generated dynamics --------------------------------------------------
+
+
+@pytest.mark.parametrize("model", [None, "damped_3joint.urdf", "planar_2link_heavy.urdf"])
+def test_generated_terms_match_multibody_plant(model):
+    n = 3 if model == "damped_3joint.urdf" else 2
+    scenario = _with_models(_paper(), [model] * 3, q0=[[0.1] * n] * 3)
+    lib = program(scenario).library
+    plant, _ = arm.make_controller_model(scenario=scenario, robot_index=0)
+    context = plant.CreateDefaultContext()
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q, v = rng.uniform(-3, 3, n), rng.uniform(-5, 5, n)
+        scale = rng.uniform(0.5, 2.0)
+        for index in range(1, plant.num_bodies()):
+            body = plant.get_body(BodyIndex(index))
+            body.SetMass(context, scale * body.default_mass())
+        plant.SetPositions(context, q)
+        plant.SetVelocities(context, v)
+        forces = MultibodyForces(plant)
+        plant.CalcForceElementsContribution(context, forces)
+        M_ref = plant.CalcMassMatrix(context)
+        b_ref = plant.CalcInverseDynamics(context, np.zeros(n), forces)
+        M, b = np.empty(n * n), np.empty(n)
+        lib.ds_arm_terms(0, *(engine._out(a) for a in (q, v)), scale, engine._out(M), engine._out(b))
+        np.testing.assert_allclose(M.reshape(n, n), M_ref, rtol=1e-12, atol=1e-12 * np.abs(M_ref).max())
+        np.testing.assert_allclose(b, b_ref, rtol=1e-12, atol=1e-12 * np.abs(b_ref).max())
+
+
+# --- against the Diagram -------------------------------------------------------
+
+
+def _diagram(scenario):
+    return simulate(load_like(scenario, engine="diagram"))
+
+
+def load_like(scenario, **simulation):
+    """The scenario with `simulation` fields replaced."""
+    return dataclasses.replace(scenario, simulation=dataclasses.replace(scenario.simulation,
+                                                                         **simulation))
+
+
+@pytest.mark.parametrize("name, delay", [("paper.yaml", 0.0), ("paper.yaml", 0.5), ("paper.yaml", 1.0),
+                                         ("paper_local.yaml", 0.0), ("paper_local.yaml", 0.5),
+                                         ("paper_local.yaml", 1.0)])
+def test_paper_scenario_agrees_with_the_diagram(name, delay):
+    scenario = _paper(name, **TIGHT, **{"communication.delay": delay})
+    native = simulate_native(scenario)
+    reference = _diagram(scenario)
+    assert native.metrics["engine"] == "native"
+    assert _max_diff(native, reference) < DIAGRAM_TOL_RAD
+    for key in ("v", "e2"):
+        assert np.max(np.abs(getattr(native, key) - getattr(reference, key))) < 1e-5
+    np.testing.assert_allclose(native.tau, reference.tau, atol=1e-3 * np.abs(reference.tau).max())
+    np.testing.assert_array_equal(native.t, reference.t)
+
+
+@pytest.mark.parametrize("case", ["ring5", "mass_scale", "damped_3joint", "mixed_models",
+                                  "random10_link_delays"])
+def test_other_networks_agree_with_the_diagram(case):
+    if case == "ring5":
+        scenario = load_scenario(DIAGRAMS / "ring5.yaml", overrides={"simulation.duration": 2.0, **TIGHT})
+    elif case == "mass_scale":
+        scenario = _paper(**TIGHT, **{"controller_model.mass_scale": 1.3})
+    elif case == "damped_3joint":
+        scenario = _with_models(_paper(**TIGHT), ["damped_3joint.urdf"] * 3,
+                                q0=[[1.0, 0.5, -0.5], [-1.0, 0.2, 0.8], [0.5, -0.6, 1.2]])
+    elif case == "mixed_models":
+        scenario = _with_models(_paper(**TIGHT), [None, "planar_2link_heavy.urdf", None])
+    else:
+        raw = scenario_to_dict(random_network(10, 4, delay=0.3, per_link_delays=True, duration=1.0))
+        raw["simulation"]["integrator"].update(scheme="runge_kutta5", accuracy=1e-10)
+        scenario = scenario_from_dict(raw, origin="random10")
+    native = simulate_native(scenario)
+    assert native.status != "diverged"
+    assert _max_diff(native, _diagram(scenario)) < DIAGRAM_TOL_RAD
+
+
+def _diagram_with_torque_step(scenario, *, at: float, torque: np.ndarray):
+    """The Diagram with tau_ext = 0 until `at` (s), then `torque` (N, n)."""
+    net = build_network(scenario)
+    simulator = make_simulator(net)
+    simulator.Initialize()
+    simulator.AdvanceTo(at)
+    for i in range(scenario.n_robots):
+        net.diagram.GetInputPort(f"robot{i + 1}.tau_ext").FixValue(
+            simulator.get_mutable_context(), torque[i])
+    simulator.AdvanceTo(scenario.simulation.duration)
+    return net.layout.split(net.log.FindLog(simulator.get_context()).data().T)["q"]
+
+
+def test_external_torque_step_agrees_with_the_diagram():
+    scenario = _paper(**TIGHT, **{"controller_model.mass_scale": 1.3})
+    at, torque = 1.5, np.array([[3.0, -2.0], [0.0, 5.0], [-4.0, 1.0]])
+    reference = _diagram_with_torque_step(scenario, at=at, torque=torque)
+    native = simulate_native(scenario, tau_ext=lambda t: torque * (t >= at - 1e-12))
+    free = simulate_native(scenario)
+    assert np.max(np.abs(native.q - free.q)) > 1e-2          # the torque moves the arms
+    assert np.max(np.abs(native.q - reference)) < DIAGRAM_TOL_RAD
+
+
+# --- against the exact engine --------------------------------------------------
+
+
+@pytest.mark.parametrize("name, delay", [("paper.yaml", 0.0), ("paper.yaml", 0.5),
+                                         ("paper_local.yaml", 1.0)])
+def test_agrees_with_the_exact_engine(name, delay):
+    scenario = load_scenario(DIAGRAMS / name, overrides={"communication.delay": delay})
+    native = simulate_native(scenario)
+    exact = simulate(load_like(scenario, engine="exact"))
+    assert _max_diff(native, exact) < EXACT_TOL_RAD
+    assert native.status == exact.status != "diverged"
+
+
+# --- the C core ----------------------------------------------------------------
+
+
+def test_step_to_and_state_copy_reproduce_one_run():
+    scenario = _paper(**{"controller_model.mass_scale": 1.2, "simulation.duration": 1.0})
+    prog = program(scenario)
+    whole = Simulation(prog, scenario)
+    (q_run, *_), diverged = whole.run(engine.log_times(scenario))
+    assert not diverged
+    pieces = Simulation(prog, scenario)
+    for t in (0.25, 0.5):                     # on the period grid: the same steps
+        assert pieces.step_to(t) == 0
+    saved = pieces.get_state()
+    pieces.step_to(1.0)
+    end = pieces.outputs()["q"]
+    np.testing.assert_array_equal(end, q_run[-1])
+    split = Simulation(prog, scenario)
+    split.step_to(0.123)                      # off the grid: one period in two steps
+    split.step_to(1.0)
+    np.testing.assert_allclose(split.outputs()["q"], end, rtol=0, atol=1e-9)
+    pieces.set_state(saved)
+    assert pieces.time == 0.5
+    pieces.step_to(1.0)
+    np.testing.assert_array_equal(pieces.outputs()["q"], end)
+    pushed = Simulation(prog, scenario)
+    pushed.step_to(1.0, tau_ext=np.ones((3, 2)))
+    assert np.max(np.abs(pushed.outputs()["q"] - end)) > 1e-3
+    with pytest.raises(ValueError):
+        pushed.step_to(0.5)
+
+
+def test_divergence_stops_the_run():
+    strong = [[0, 8, 5], [8, 0, 2], [5, 2, 0]]          # ten times the paper's K
+    scenario = _paper(**{"network.weights": strong, "simulation.duration": 30.0})
+    result = simulate_native(scenario)
+    assert result.status == "diverged"
+    assert result.metrics["diverged_at_s"] == result.t[-1] < 10.0
+    assert np.max(np.abs(result.q[-1])) > 1e3 or not np.all(np.isfinite(result.q[-1]))
+    assert np.max(np.abs(result.q[-2])) <= 1e3
+
+
+def test_log_period_off_the_period_grid():
+    scenario = _paper(**TIGHT, **{"simulation.log_period": 0.015, "controller_model.mass_scale": 0.8})
+    native = simulate_native(scenario)
+    assert len(native.t) == int(DIAGRAM_S / 0.015) + 1
+    assert _max_diff(native, _diagram(scenario)) < DIAGRAM_TOL_RAD
+
+
+# --- build ---------------------------------------------------------------------
+
+
+def test_build_is_cached_across_network_sizes(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    first = program(_paper())
+    assert not first.cache_hit and first.path.parent == tmp_path / "drakesync" / "native"
+    again = program(random_network(20, 2))
+    assert again.cache_hit and again.path == first.path
+    assert again.generate_s < 0.2
+    assert str(tmp_path) not in first.source
+
+
+def test_no_compiler_is_refused_in_one_line(monkeypatch):
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    with pytest.raises(RunRefused) as error:
+        simulate_native(_paper())
+    message = str(error.value)
+    assert "\n" not in message and "engine: diagram" in message and "exact" in message
