@@ -1,13 +1,13 @@
 """3-D pictures of a run: a Meshcat recording saved as one HTML file, and
 still frames rendered by headless Chromium.
 
-`record_animation(scenario, html_path)` runs the scenario, then records the
-logged run in Meshcat (64 frames per simulated second: every arm in its
-colour, and a translucent "ghost" arm at every robot's base that moves along
-the desired trajectory q_d(t)) and writes `meshcat.StaticHtml()`: one
-self-contained page
-(scripts and scene inlined, no network needed) with Meshcat's playback
-controls (Open Controls -> Animations).  The Meshcat server listens on
+`write_animation_html(result, html_path)` records a run's logged samples in
+Meshcat after the run, so that drawing never changes the physics (64 frames
+per simulated second: every arm in its colour, and a translucent "ghost" arm
+at every robot's base that moves along the desired trajectory q_d(t)), and
+writes `meshcat.StaticHtml()`: one self-contained page (scripts and scene
+inlined, no network needed) with Meshcat's playback controls (Open Controls
+-> Animations).  The Meshcat server listens on
 localhost only and is released when the run is over.
 
 `write_still_html(result, path, t)` poses the same scene at one instant of a
@@ -33,7 +33,6 @@ from drakesync import arm
 from drakesync.network import robot_name
 from drakesync.results import Result, atomic_write_text
 from drakesync.scenario import Scenario
-from drakesync.simulate import simulate
 from drakesync.style import robot_color
 from drakesync.trajectory import desired
 
@@ -136,18 +135,6 @@ def write_animation_html(result: Result, html_path: str | Path) -> Path:
         del meshcat
         gc.collect()
     return html_path
-
-
-def record_animation(scenario: Scenario, html_path: str | Path, *,
-                     progress: bool = True) -> Result:
-    """Runs `scenario`, writes the run as one self-contained HTML animation
-    and returns its Result.  The animation is drawn from the logged samples
-    after the run, so the numbers are exactly those of a run without it (a
-    visualiser inside the Diagram adds publish events that split the
-    integrator's steps)."""
-    result = simulate(scenario, progress=progress)
-    write_animation_html(result, html_path)
-    return result
 
 
 def write_still_html(result: Result, html_path: str | Path, t: float) -> Path:

@@ -1,25 +1,61 @@
 """The `drakesync` command line: one function per command.
 
-A user mistake (`ScenarioError`, a bad option value) prints one line,
-`drakesync: error: <file>: <key path>: <what is wrong>`, and exits 2; a
-completed run exits 0 whatever its status.
+A user mistake (`ScenarioError`, a bad option value, an output place that
+cannot be written) prints one line, `drakesync: error: <file>: <key path>:
+<what is wrong>`, and exits 2; `EXIT_STATUS` maps every error of
+`drakesync.errors` to its exit status, in this one place.  A completed run
+exits 0 whatever its status.  Ctrl-C exits 130 and SIGTERM 143, with one
+line and no traceback; files being written are removed, never left half
+written.  Messages go through `logging` (`-q`: errors only, `-v`: debug).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import logging
+import signal
 import sys
+import tempfile
 import warnings
+from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-from drakesync.scenario import ScenarioError
+from drakesync.errors import DrakesyncError, ExportError, RunRefused, ScenarioError, UsageError
 
-EXIT_USAGE = 2
+log = logging.getLogger("drakesync")
+
+# Exit statuses, most specific class first.
+EXIT_STATUS = ((RunRefused, 2), (ScenarioError, 2), (UsageError, 2), (ExportError, 1))
+EXIT_INTERRUPTED = 130      # Ctrl-C (128 + SIGINT)
+EXIT_TERMINATED = 143       # SIGTERM (128 + SIGTERM)
 
 
-class UsageError(Exception):
-    """A bad command-line value (one line, exit 2)."""
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is so that cleanup runs as for
+    Ctrl-C."""
+
+
+def check_output_place(path: str | Path, *, option: str, folder: bool) -> Path:
+    """Raises UsageError (one line naming `option`, the path and the reason)
+    unless `path` can be written: a folder (`folder=True`) or a file, whose
+    missing parents can be created.  Checked before any work starts."""
+    path = Path(path)
+    if folder and path.exists() and not path.is_dir():
+        raise UsageError(f"{option} {path}: is a file, not a folder")
+    if not folder and path.is_dir():
+        raise UsageError(f"{option} {path}: is a folder; give a file name")
+    probe = (path if folder else path.parent).absolute()
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise UsageError(f"{option} {path}: cannot create it: {probe} is a file, not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as e:
+        raise UsageError(f"{option} {path}: cannot write in {probe}: {e.strerror.lower()}") from None
+    return path
 
 
 def _parse_value(text: str):
@@ -72,57 +108,60 @@ def cmd_simulate(args) -> int:
     """Runs a scenario, writes result.npz, metrics.json and plots."""
     scenario = _load(args)
     delays = _parse_delays(args.compare_delays) if args.compare_delays else None
-    out_dir = Path(args.out or Path("results") / scenario.name)
+    out_dir = check_output_place(args.out or Path("results") / scenario.name, option="--out", folder=True)
+    if args.animate:
+        check_output_place(args.animate, option="--animate", folder=False)
     scenarios = {None: scenario}
     if delays:
         scenarios = {d: _load(args, **{"communication.delay": d}) for d in delays}
     from drakesync import plots
-    from drakesync.results import summary_line, write_result
+    from drakesync.results import replaced_folder, summary_line, write_result
     from drakesync.simulate import check_engine_assumptions, simulate
     for s in scenarios.values():
         check_engine_assumptions(s)
-    if args.animate and (delays or scenario.simulation.engine != "diagram"):
-        raise UsageError("--animate records one run of the Diagram engine; leave out"
-                         " --compare-delays and --engine exact")
+    if args.animate and delays:
+        raise UsageError("--animate records one run; leave out --compare-delays")
     from drakesync.network import Network
     Network.from_scenario(scenario).warn_if_disconnected()
-    results = {}
-    for delay, s in scenarios.items():
-        if args.animate:
-            from drakesync.animation import record_animation
-            result = record_animation(s, args.animate, progress=True)
-            print(f"wrote {args.animate} (open it in a browser; Open Controls -> Animations)")
-        else:
+    with replaced_folder(out_dir) as staging:
+        results = {}
+        for delay, s in scenarios.items():
             result = simulate(s, progress=True)
-        run_dir = out_dir if delay is None else out_dir / f"delay_{delay:g}"
-        write_result(result, run_dir)
-        if not args.no_plots:
-            plots.plot_result(result, run_dir)
-        results[delay] = result
-        print(summary_line(result) if delay is None else f"τ = {delay:g} s: {summary_line(result)}")
+            if args.animate:
+                from drakesync.animation import write_animation_html
+                write_animation_html(result, args.animate)
+                print(f"wrote {args.animate} (open it in a browser; Open Controls -> Animations)")
+            run_dir = staging if delay is None else staging / f"delay_{delay:g}"
+            write_result(result, run_dir)
+            if not args.no_plots:
+                plots.plot_result(result, run_dir)
+            results[delay] = result
+            print(summary_line(result) if delay is None else f"τ = {delay:g} s: {summary_line(result)}")
+        if delays and not args.no_plots:
+            plots.plot_compare_delays(results, staging / "sync_errors_compare.png")
     if delays and not args.no_plots:
-        path = plots.plot_compare_delays(results, out_dir / "sync_errors_compare.png")
-        print(f"wrote {path}")
+        print(f"wrote {out_dir / 'sync_errors_compare.png'}")
     print(f"results in {out_dir}/")
     return 0
 
 
 def cmd_diagram(args) -> int:
-    """Writes the Diagram's Graphviz text DIR/<scenario>.dot."""
-    from drakesync.diagram import build_network
-    scenario = _load(args)
-    net = build_network(scenario)
-    out_dir = Path(args.out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / f"{scenario.name}.dot"
-    path.write_text(net.diagram.GetGraphvizString(max_depth=args.depth))
-    print(f"wrote {path}")
+    """Writes the Diagram's Graphviz text DIR/<scenario>.dot (and SVG, PNG)."""
+    from drakesync.diagram import build_network, graphviz_text
     from drakesync.plots import GRAPHVIZ_HINT, render_dot
+    from drakesync.results import atomic_write_text
+    if args.depth < 0:
+        raise UsageError(f"--depth {args.depth}: give a nesting depth of 0 or more")
+    scenario = _load(args)
+    out_dir = check_output_place(args.out, option="--out", folder=True)
+    path = out_dir / f"{scenario.name}.dot"
+    atomic_write_text(path, graphviz_text(build_network(scenario), max_depth=args.depth))
+    print(f"wrote {path}")
     pictures = render_dot(path)
     for picture in pictures or []:
         print(f"wrote {picture}")
     if pictures is None:
-        print(GRAPHVIZ_HINT)
+        log.warning(GRAPHVIZ_HINT)
     return 0
 
 
@@ -130,6 +169,7 @@ def cmd_figures(args) -> int:
     """Writes the README's figures (paper figures 4-11 and a 3-D still)."""
     from drakesync.figures import QUICK_DURATION_S, make_figures
     scenario = _load(args)
+    check_output_place(args.out, option="--out", folder=True)
     duration = QUICK_DURATION_S if args.quick else None
     paths = make_figures(scenario, args.out, duration=duration, scene=not args.no_scene)
     for path in paths:
@@ -185,21 +225,44 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def _scenario_arguments(parser: argparse.ArgumentParser, *, run_options: bool = True) -> None:
+def _scenario_arguments(parser: argparse.ArgumentParser, *, run_options: bool = True,
+                        duration: bool = True) -> None:
     parser.add_argument("scenario", help="scenario YAML file")
     parser.add_argument("--set", action="append", metavar="PATH=VALUE",
                         help="override a scenario key, e.g. --set gains.lambda=1 (repeatable)")
     if run_options:
         parser.add_argument("--delay", type=float, help="communication.delay (s) on every link")
-        parser.add_argument("--duration", type=float, help="simulation.duration (s)")
+        if duration:
+            parser.add_argument("--duration", type=float, help="simulation.duration (s)")
         parser.add_argument("--model", choices=["paper", "local"], help="communication.model")
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: `drakesync simulate: error: ...`,
+    with where to look for the usage, exit 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _version() -> str:
+    try:
+        return version("drakesync")
+    except PackageNotFoundError:        # run from a source tree without installing
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="drakesync",
         description="Delayed synchronisation of robot manipulator networks on Drake.")
-    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    parser.add_argument("--version", action="version", version=f"drakesync {_version()}")
+    verbosity = parser.add_mutually_exclusive_group()
+    verbosity.add_argument("-q", "--quiet", action="store_true", help="print errors only")
+    verbosity.add_argument("-v", "--verbose", action="store_true", help="print debug messages too")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                     parser_class=_Parser)
+    parser.set_defaults(commands=commands.choices)
 
     p = commands.add_parser("simulate", help="run a scenario")
     _scenario_arguments(p)
@@ -215,7 +278,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_simulate)
 
     p = commands.add_parser("diagram", help="write the Diagram's Graphviz picture")
-    _scenario_arguments(p)
+    _scenario_arguments(p, duration=False)
     p.add_argument("--out", default="diagrams", help="output folder (default diagrams/)")
     p.add_argument("--depth", type=int, default=1, help="Graphviz nesting depth (default 1)")
     p.set_defaults(func=cmd_diagram)
@@ -271,23 +334,60 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _one_line_warnings(message, category, filename, lineno, file=None, line=None):
-    print(f"drakesync: warning: {message}", file=sys.stderr)
+class _OneLineFormatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        message = " ".join(record.getMessage().split())
+        if record.levelno == logging.INFO:
+            return f"drakesync: {message}"
+        return f"drakesync: {record.levelname.lower()}: {message}"
+
+
+def _configure_logging(args) -> None:
+    """One line per message on stderr: `drakesync: warning: ...`; Python
+    warnings from library code go the same way."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(_OneLineFormatter())
+    root = logging.getLogger()
+    root.handlers[:] = [handler]
+    root.setLevel(logging.ERROR if args.quiet else logging.DEBUG if args.verbose else logging.INFO)
+    logging.getLogger("drake").setLevel(logging.WARNING)  # solver chatter (Clarabel)
+    for noisy in ("distributed", "numba", "matplotlib", "PIL", "asyncio", "tornado", "bokeh", "fsspec"):
+        logging.getLogger(noisy).setLevel(max(logging.WARNING, root.level))
+    warnings.showwarning = _one_line_warning
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None):
+    log.warning(str(message))
+
+
+def _exit_status(error: DrakesyncError) -> int:
+    return next(status for kind, status in EXIT_STATUS if isinstance(error, kind))
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated()
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    warnings.showwarning = _one_line_warnings
-    logging.getLogger("drake").setLevel(logging.WARNING)  # solver chatter (Clarabel)
+    args, extra = build_parser().parse_known_args(argv)
+    if extra:       # name the command whose options these are not
+        args.commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
+    _configure_logging(args)
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         return args.func(args)
-    except (ScenarioError, UsageError) as e:
-        print(f"drakesync: error: {e}", file=sys.stderr)
-        return EXIT_USAGE
+    except DrakesyncError as e:
+        log.error(str(e))
+        return _exit_status(e)
+    except Terminated:
+        print("drakesync: terminated", file=sys.stderr)
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
         print("drakesync: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    finally:
+        with contextlib.suppress(ValueError):     # not the main thread
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

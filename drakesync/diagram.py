@@ -21,6 +21,8 @@ delay-line contents into a context.
 from __future__ import annotations
 
 import dataclasses
+import itertools
+import re
 
 import numpy as np
 from pydrake.multibody.plant import MultibodyPlant
@@ -120,6 +122,29 @@ class SignalLayout:
         arrays = {signal: per_robot[:, :, k, :] for k, signal in enumerate(self.PER_ROBOT)}
         arrays[DESIRED_SIGNALS[0]] = data[:, len(self.PER_ROBOT) * n * N:]
         return arrays
+
+
+# System ids in Drake's Graphviz text: `digraph _61`, `cluster61diagram`,
+# `clusters61in`, node `s6` (ids count every System made in the process).
+_GRAPHVIZ_ID = re.compile(r"(?<![A-Za-z0-9_])(digraph _|clusters|cluster|s)(\d+)")
+
+
+def graphviz_text(net: NetworkDiagram, *, max_depth: int) -> str:
+    """The Diagram's Graphviz text with its system ids renumbered in order
+    of appearance and each run of edges sorted (Drake emits them in memory
+    order), so that the same scenario always gives the same file."""
+    text = net.diagram.GetGraphvizString(max_depth=max_depth)
+    ids: dict[str, str] = {}
+
+    def renumber(match: re.Match) -> str:
+        return match.group(1) + ids.setdefault(match.group(2), str(len(ids) + 1))
+
+    lines = _GRAPHVIZ_ID.sub(renumber, text).split("\n")
+    out: list[str] = []
+    for is_edge, group in itertools.groupby(lines, key=lambda line: " -> " in line):
+        run = list(group)
+        out += sorted(run) if is_edge else run
+    return "\n".join(out)
 
 
 def build_network(

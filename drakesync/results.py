@@ -8,14 +8,18 @@ either complete or absent.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import os
+import shutil
 import tempfile
+import uuid
 from pathlib import Path
 
 import numpy as np
 
+from drakesync.errors import UsageError
 from drakesync.scenario import Scenario, scenario_to_dict
 
 DIVERGENCE_RAD = 1e3      # a joint beyond this (or NaN) means diverged
@@ -91,15 +95,69 @@ def atomic_write(path: Path, write) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
     os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a result file is a normal file
+    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; a result file is a normal file
     try:
         write(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _umask() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return umask
+
+
+# What a result folder may hold: the files drakesync writes there.
+_RESULT_FILES = ("result.npz", "metrics.json", "*.png", "delay_*", "analysis")
+
+
+def _is_result_folder(folder: Path) -> bool:
+    return all(any(entry.match(pattern) for pattern in _RESULT_FILES) for entry in folder.iterdir())
+
+
+@contextlib.contextmanager
+def replaced_folder(out_dir: str | Path):
+    """Yields a new empty folder beside `out_dir`; when the block completes
+    it takes the place of `out_dir` as a whole (an earlier run's files do not
+    survive beside the new ones, and two runs writing to the same place
+    never mix: the last to finish wins).  On any failure or interrupt the new
+    folder is removed and `out_dir` is left as it was.  An existing
+    `out_dir` that holds other files than a run's is refused (UsageError)."""
+    out_dir = Path(out_dir)
+    if out_dir.is_dir() and not _is_result_folder(out_dir):
+        raise UsageError(f"{out_dir}: holds files that are not a drakesync run's; give a new or"
+                         " empty folder (or a result folder to replace)")
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}."))
+    try:
+        yield staging
+        os.chmod(staging, 0o777 & ~_umask())    # mkdtemp makes 0700
+        _swap_into_place(staging, out_dir)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+
+
+def _swap_into_place(staging: Path, out_dir: Path) -> None:
+    """Renames `staging` to `out_dir`, moving an existing `out_dir` aside
+    first and removing it after (retried where another run swaps too)."""
+    for _ in range(10):
+        old = out_dir.with_name(f".{out_dir.name}.old-{uuid.uuid4().hex[:8]}")
+        with contextlib.suppress(FileNotFoundError):
+            os.rename(out_dir, old)
+        try:
+            os.rename(staging, out_dir)
+        except OSError:                 # another run put its folder there first
+            shutil.rmtree(old, ignore_errors=True)
+            continue
+        if (old / "analysis").is_dir() and not (out_dir / "analysis").exists():
+            os.rename(old / "analysis", out_dir / "analysis")   # `analyze` writes there
+        shutil.rmtree(old, ignore_errors=True)
+        return
+    raise OSError(f"{out_dir}: could not put the new results in place")
 
 
 def atomic_write_text(path: Path, text: str) -> None:

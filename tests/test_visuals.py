@@ -162,9 +162,21 @@ def test_animate_refuses_several_runs(tmp_path, capsys):
     assert "--animate" in capsys.readouterr().err
 
 
+def test_diagram_text_is_the_same_on_every_build(tmp_path, capsys):
+    """System ids differ between builds in one process; the written text
+    does not."""
+    texts = []
+    for k in range(2):
+        assert main(["diagram", str(PAPER), "--out", str(tmp_path / str(k))]) == 0
+        texts.append((tmp_path / str(k) / "paper.dot").read_text())
+    assert texts[0] == texts[1]
+    assert re.search(r"digraph _1 ", texts[0])
+
+
 def test_diagram_dot_names_every_system_and_link(tmp_path, capsys):
     assert main(["diagram", str(PAPER), "--out", str(tmp_path)]) == 0
-    output = capsys.readouterr().out
+    captured = capsys.readouterr()
+    output = captured.out
     dot = html_lib.unescape((tmp_path / "paper.dot").read_text())
     scenario = load_scenario(PAPER)
     network = Network.from_scenario(scenario)
@@ -176,7 +188,7 @@ def test_diagram_dot_names_every_system_and_link(tmp_path, capsys):
     assert dot.count("name=link ") == 6        # every pair of the paper is linked
     import shutil
     if shutil.which("dot") is None:
-        assert "apt-get install graphviz" in output
+        assert "apt-get install graphviz" in captured.err
         return
     svg, png = tmp_path / "paper.svg", tmp_path / "paper.png"
     assert f"wrote {svg}" in output and f"wrote {png}" in output
@@ -194,7 +206,7 @@ def test_diagram_without_graphviz_says_how_to_install(tmp_path, capsys, monkeypa
     import shutil
     monkeypatch.setattr(shutil, "which", lambda name, *a, **k: None)
     assert main(["diagram", str(PAPER), "--out", str(tmp_path)]) == 0
-    assert "apt-get install graphviz" in capsys.readouterr().out
+    assert "apt-get install graphviz" in capsys.readouterr().err
     assert (tmp_path / "paper.dot").is_file() and not (tmp_path / "paper.svg").exists()
 
 
