@@ -19,6 +19,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from drakesync.diagram import NetworkDiagram, build_network
 from drakesync.errors import ScenarioError
 from drakesync.exact import check_exact_assumptions, simulate_exact
+from drakesync.native import check_native_assumptions, simulate_native
 from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics
 from drakesync.scenario import Scenario
 
@@ -90,8 +91,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     if scenario.simulation.engine == "exact":
         return simulate_exact(scenario)
     if scenario.simulation.engine == "native":
-        from drakesync.errors import RunRefused
-        raise RunRefused("simulation.engine: native is not built yet; use diagram or exact")
+        return simulate_native(scenario)
     start = time.perf_counter()
     net = build_network(scenario)
     simulator = make_simulator(net)
@@ -161,16 +161,21 @@ def check_engine_assumptions(scenario: Scenario) -> None:
     cannot run it faithfully."""
     if scenario.simulation.engine == "exact":
         check_exact_assumptions(scenario)
+    elif scenario.simulation.engine == "native":
+        check_native_assumptions(scenario)
 
 
 def choose_engine(scenario: Scenario) -> str:
     """The fastest engine that runs `scenario` faithfully: exact where its
-    assumptions hold, else the Diagram."""
-    try:
-        check_exact_assumptions(scenario)
-    except ScenarioError:
-        return "diagram"
-    return "exact"
+    assumptions hold, else native where a C compiler exists, else the
+    Diagram."""
+    for engine, check in (("exact", check_exact_assumptions), ("native", check_native_assumptions)):
+        try:
+            check(scenario)
+        except ScenarioError:
+            continue
+        return engine
+    return "diagram"
 
 
 __all__ = ["simulate", "make_simulator", "check_engine_assumptions", "choose_engine",

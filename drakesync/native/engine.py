@@ -274,9 +274,12 @@ def torque_schedule(scenario: Scenario, tau_ext: TauExt) -> np.ndarray | None:
 
 def check_native_assumptions(scenario: Scenario) -> None:
     """RunRefused (one line) where the native engine cannot run `scenario`:
-    no C compiler.  (Model error, damping, external torques and any logging
-    period are all within its equations.)"""
+    no C compiler; ScenarioError where an arm model does not load.  (Model
+    error, joint damping, external torques and any logging period are all
+    within its equations.)"""
     build.require_compiler()
+    for index in arm.robots_by_model(scenario).values():
+        arm.make_controller_model(scenario=scenario, robot_index=index[0])
 
 
 def simulate_native(scenario: Scenario, *, tau_ext: TauExt = None, method: str = DEFAULT_METHOD,
