@@ -165,6 +165,19 @@ def cmd_diagram(args) -> int:
     return 0
 
 
+def cmd_native_source(args) -> int:
+    """Writes the native engine's generated C source DIR/<scenario>_native.c."""
+    from drakesync.native import build, engine
+    from drakesync.results import atomic_write_text
+    scenario = _load(args)
+    out_dir = check_output_place(args.out, option="-o", folder=True)
+    source, _, _ = engine.generate_source(scenario, cache=build.cache_dir())
+    path = out_dir / f"{scenario.name}_native.c"
+    atomic_write_text(path, source)
+    print(f"wrote {path}")
+    return 0
+
+
 def cmd_figures(args) -> int:
     """Writes the README's figures (paper figures 4-11 and a 3-D still)."""
     from drakesync.figures import QUICK_DURATION_S, make_figures
@@ -266,7 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = commands.add_parser("simulate", help="run a scenario")
     _scenario_arguments(p)
-    p.add_argument("--engine", choices=["diagram", "exact"], help="simulation.engine")
+    p.add_argument("--engine", choices=["diagram", "exact", "native"], help="simulation.engine")
     p.add_argument("--controller", choices=["python", "compiled"], help="simulation.controller")
     p.add_argument("--out", help="output folder (default results/<scenario name>/)")
     p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
@@ -282,6 +295,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="diagrams", help="output folder (default diagrams/)")
     p.add_argument("--depth", type=int, default=1, help="Graphviz nesting depth (default 1)")
     p.set_defaults(func=cmd_diagram)
+
+    p = commands.add_parser("native-source", help="write the native engine's generated C source")
+    _scenario_arguments(p, run_options=False)
+    p.add_argument("-o", "--out", default=".", help="output folder (default .)")
+    p.set_defaults(func=cmd_native_source)
 
     p = commands.add_parser("figures", help="write the README's figures (paper figs. 4-11)")
     p.add_argument("scenario", nargs="?", default="diagrams/paper.yaml",
