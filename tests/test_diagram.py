@@ -1,5 +1,7 @@
 """The Diagram's structure and the controller's formulas, checked by hand."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -9,8 +11,9 @@ from drakesync.network import Network, laplacian
 from drakesync.scenario import load_scenario
 from drakesync.simulate import make_simulator
 
-PAPER = "diagrams/paper.yaml"
-RING = "diagrams/ring5.yaml"
+DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
+PAPER = DIAGRAMS / "paper.yaml"
+RING = DIAGRAMS / "ring5.yaml"
 
 
 def _names(net):

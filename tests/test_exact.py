@@ -7,6 +7,7 @@ minute.
 """
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,7 +18,8 @@ from drakesync.results import write_result
 from drakesync.scenario import ScenarioError, load_scenario, with_overrides
 from drakesync.simulate import simulate
 
-PAPER = "diagrams/paper.yaml"
+DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
+PAPER = DIAGRAMS / "paper.yaml"
 AGREEMENT_RAD = 1e-6            # the issue's bound on |Δq|
 REFERENCE = {
     "simulation.integrator.scheme": "runge_kutta5",

@@ -2,6 +2,7 @@
 metrics and result files."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,7 +12,8 @@ from drakesync.results import compute_metrics, write_result
 from drakesync.scenario import load_scenario
 from drakesync.simulate import simulate
 
-PAPER = "diagrams/paper.yaml"
+DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
+PAPER = DIAGRAMS / "paper.yaml"
 
 # The default arm (SPEC.md): uniform rods, m = 1 kg, l = 1 m.
 M1 = M2 = 1.0
