@@ -194,7 +194,8 @@ def cmd_analyze(args) -> int:
     """Prints the stability table; writes DIR/analysis.json and plots."""
     scenario = _load(args)
     from drakesync.analysis.report import analyze, format_table
-    out_dir = Path(args.out or Path("results") / scenario.name / "analysis")
+    out_dir = check_output_place(args.out or Path("results") / scenario.name / "analysis",
+                                 option="--out", folder=True)
     models = (args.model,) if args.model else ("paper", "local")
     report = analyze(scenario, models=models, out_dir=out_dir,
                      simulate_margin=not args.no_simulate, progress=sys.stderr.isatty())
@@ -219,9 +220,9 @@ def cmd_export_fmu(args) -> int:
 def cmd_sweep(args) -> int:
     """Runs a grid of scenarios on Dask, writes DIR/sweep.csv and pictures.
     Ctrl-C or SIGTERM: one line (points done; rerunning resumes), exit 130."""
-    from drakesync import errors
     from drakesync.sweep import SweepInterrupted, parse_axes, run_sweep
-    out_dir = Path(args.out or Path("sweeps") / Path(args.scenario).stem)
+    out_dir = check_output_place(args.out or Path("sweeps") / Path(args.scenario).stem,
+                                 option="--out", folder=True)
     restart = {} if args.restart_after is None else {"restart_after": args.restart_after}
     try:
         summary = run_sweep(args.scenario, parse_axes(args.set), out_dir,
@@ -230,9 +231,7 @@ def cmd_sweep(args) -> int:
                             margin=not args.no_margin)
     except SweepInterrupted as e:
         print(f"drakesync: {e}", file=sys.stderr)
-        return 130
-    except errors.UsageError as e:      # until main maps drakesync.errors itself
-        raise UsageError(str(e)) from None
+        return EXIT_INTERRUPTED
     counts = ", ".join(f"{n} {status}" for status, n in sorted(summary.statuses.items()))
     print(f"{summary.total} points ({counts}); wrote {summary.csv_path}")
     return 0
