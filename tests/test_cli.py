@@ -1,0 +1,135 @@
+"""The command line's promises: one-line errors with exit 2 for places that
+cannot be written (checked before any work), options of another command,
+bad values; a run's folder holds one run; SIGTERM and Ctrl-C leave nothing
+half-written."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from drakesync.cli import main
+from drakesync.results import compute_metrics
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = str(ROOT / "diagrams" / "paper.yaml")
+SHORT = ["--duration", "1"]
+
+
+def _one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+@pytest.fixture
+def a_file(tmp_path) -> Path:
+    path = tmp_path / "plain.txt"
+    path.write_text("not a folder\n")
+    return path
+
+
+OUTPUT_OPTIONS = {
+    "simulate --out": lambda place: ["simulate", PAPER, *SHORT, "--out", place],
+    "simulate --animate": lambda place: ["simulate", PAPER, *SHORT, "--animate", place + "/a.html"],
+    "diagram --out": lambda place: ["diagram", PAPER, "--out", place],
+    "analyze --out": lambda place: ["analyze", PAPER, "--out", place],
+    "figures --out": lambda place: ["figures", PAPER, "--quick", "--out", place],
+    "sweep --out": lambda place: ["sweep", PAPER, "--set", "communication.delay=0,0.5", "--out", place],
+    "export-fmu -o": lambda place: ["export-fmu", PAPER, "-o", place + "/x.fmu"],
+}
+
+
+@pytest.mark.parametrize("command", list(OUTPUT_OPTIONS))
+@pytest.mark.parametrize("where", ["inside a file", "/proc"])
+def test_unwritable_output_place_is_one_line_before_any_work(command, where, a_file, capsys):
+    place = str(a_file / "sub") if where == "inside a file" else "/proc/drakesync-test"
+    start = time.perf_counter()
+    assert main(OUTPUT_OPTIONS[command](place)) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith("drakesync: error:") and command.split()[1] in line
+    assert (str(a_file) if where == "inside a file" else "/proc") in line
+    assert time.perf_counter() - start < 10            # refused before the work
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["analyze", PAPER, "--delay", "1"], "drakesync analyze: error: unrecognized arguments: --delay"),
+    (["diagram", PAPER, "--duration", "1"], "drakesync diagram: error: unrecognized arguments"),
+    (["diagram", PAPER, "--depth", "-1"], "--depth -1: give a nesting depth of 0 or more"),
+    (["simulate", PAPER, "--compare-delays", "a,b"], "--compare-delays a,b: expected numbers"),
+    (["simulate", PAPER, "--compare-delays", "0,1", "--animate", "x.html"], "--animate records one run"),
+])
+def test_bad_options_are_one_line(argv, words, capsys):
+    try:
+        status = main(argv)
+    except SystemExit as e:              # argparse's own errors
+        status = e.code
+    assert status == 2
+    assert words in _one_line(capsys.readouterr().err)
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as done:
+        main(["--version"])
+    assert done.value.code == 0
+    assert capsys.readouterr().out.startswith("drakesync ")
+
+
+def test_result_folder_holds_one_run(tmp_path, capsys):
+    """--compare-delays into a folder that held a single run: the earlier
+    run's files are gone, only the new delay_* folders remain."""
+    out = tmp_path / "run"
+    assert main(["simulate", PAPER, *SHORT, "--out", str(out), "--no-plots"]) == 0
+    assert (out / "result.npz").is_file()
+    assert main(["simulate", PAPER, *SHORT, "--compare-delays", "0,0.5", "--out", str(out),
+                 "--no-plots"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["delay_0", "delay_0.5"]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_folder_with_other_files_is_refused(tmp_path, capsys):
+    (tmp_path / "thesis.tex").write_text("mine\n")
+    assert main(["simulate", PAPER, *SHORT, "--out", str(tmp_path), "--no-plots"]) == 2
+    assert "holds files that are not a drakesync run's" in _one_line(capsys.readouterr().err)
+    assert (tmp_path / "thesis.tex").read_text() == "mine\n"
+
+
+def _cli(*argv) -> list[str]:
+    return [sys.executable, "-m", "drakesync.cli", *argv]
+
+
+def test_two_runs_into_one_folder_never_mix(tmp_path):
+    """Two simulate processes writing to the same --out: the folder holds
+    one of the runs whole (its metrics are those of its samples)."""
+    out = tmp_path / "run"
+    procs = [subprocess.Popen(_cli("simulate", PAPER, "--duration", "1", "--delay", delay,
+                                   "--out", str(out)), stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for delay in ("0", "0.5")]
+    for proc in procs:
+        assert proc.wait(timeout=300) == 0, proc.stderr.read()
+    doc = json.loads((out / "metrics.json").read_text())
+    with np.load(out / "result.npz") as data:
+        again = compute_metrics(t=data["t"], q=data["q"], q_d=data["q_d"], diverged_at=None)
+    assert again["final_sync_error"] == doc["final_sync_error"]
+    assert {p.name for p in out.iterdir()} == {"result.npz", "metrics.json", "joints.png",
+                                               "tracking_errors.png", "sync_errors.png"}
+    assert not [p for p in tmp_path.iterdir() if p.name != "run"]
+
+
+@pytest.mark.parametrize("signum, status, word", [(signal.SIGTERM, 143, "terminated"),
+                                                  (signal.SIGINT, 130, "interrupted")])
+def test_signal_mid_run_leaves_nothing_half_written(tmp_path, signum, status, word):
+    out = tmp_path / "run"
+    proc = subprocess.Popen(_cli("simulate", PAPER, "--duration", "200", "--out", str(out)),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6)                     # past start-up, inside the run
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == status, err
+    assert _one_line(err) == f"drakesync: {word}"
+    assert list(tmp_path.iterdir()) == []           # no folder, no hidden temporary file
