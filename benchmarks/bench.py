@@ -309,8 +309,13 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--repeats", type=int, default=None)
     parser.add_argument("--budget", type=float, default=60.0,
                         help="skip an engine whose estimated run exceeds this (s)")
-    parser.add_argument("--out", type=Path, default=HERE, help="folder for results.json, cost.png")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="folder for results.json, cost.png (default: benchmarks/ for a full"
+                             " run, the ignored results/bench-short/ for --short: the short run"
+                             " never rewrites the tracked reference)")
     args = parser.parse_args(argv)
+    if args.out is None:
+        args.out = HERE.parent / "results" / "bench-short" if args.short else HERE
     sizes, duration = (SHORT_SIZES, 2.0) if args.short else (SIZES, 30.0)
     repeats = args.repeats or (1 if args.short else 3)
     document = benchmark(sizes=sizes, duration=duration, repeats=repeats, budget=args.budget)
