@@ -98,6 +98,7 @@ def test_refused_where_not_exact(overrides, words):
     with pytest.raises(ScenarioError, match=words) as error:
         check_exact_assumptions(scenario)
     assert "\n" not in str(error.value)
+    assert str(error.value).startswith(f"{PAPER}: ")          # names the scenario file
     with pytest.raises(ScenarioError, match=words):
         simulate(scenario)
 

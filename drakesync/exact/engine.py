@@ -28,15 +28,16 @@ def check_exact_assumptions(scenario: Scenario) -> None:
 
 
 def _check(scenario: Scenario, network: Network) -> None:
+    where = scenario.source or scenario.name           # the scenario file
     if scenario.controller_model.mass_scale != 1.0:
         raise RunRefused(
-            "simulation.engine: exact needs the controller's model equal to the arm"
+            f"{where}: simulation.engine: exact needs the controller's model equal to the arm"
             f" (controller_model.mass_scale is {scenario.controller_model.mass_scale});"
             " use engine: diagram to study model error")
     sim, h = scenario.simulation, network.period
     if not network.direct and not is_multiple(sim.log_period, h):
         raise RunRefused(
-            f"simulation.log_period: engine exact logs at the communication instants;"
+            f"{where}: simulation.log_period: engine exact logs at the communication instants;"
             f" {sim.log_period} s is not a whole number of periods h = {h} s")
     for index in arm.robots_by_model(scenario).values():
         plant, _ = arm.make_controller_model(scenario=scenario, robot_index=index[0])
@@ -44,7 +45,7 @@ def _check(scenario: Scenario, network: Network) -> None:
             joint = plant.get_joint(JointIndex(k))
             if np.any(joint.default_damping_vector() != 0):
                 raise RunRefused(
-                    f"robots[{index[0]}].model: joint '{joint.name()}' has damping, which the"
+                    f"{where}: robots[{index[0]}].model: joint '{joint.name()}' has damping, which the"
                     " controller's inverse dynamics does not cancel; use engine: diagram")
 
 

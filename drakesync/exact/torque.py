@@ -35,7 +35,8 @@ class TorqueModel:
             symbolic.CalcForceElementsContribution(context, forces)
             tau = symbolic.CalcInverseDynamics(context, a, forces)
             self._groups.append((np.array(index), _numpy_function(
-                list(tau), [*q, *v, *a], where=f"robots[{index[0]}].model")))
+                list(tau), [*q, *v, *a],
+                where=f"{scenario.source or scenario.name}: robots[{index[0]}].model")))
 
     def __call__(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """τ (T, N, n) N·m at samples q, q̇, q̈ (T, N, n)."""
