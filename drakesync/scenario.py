@@ -249,6 +249,13 @@ def _as_number(value):
     return value
 
 
+def _is_finite(value) -> bool:
+    try:
+        return math.isfinite(value)
+    except OverflowError:           # an int past the float range
+        return False
+
+
 def _show(value, limit: int = 60) -> str:
     """`repr(value)`, cut to `limit` characters (one line)."""
     text = repr(value)
@@ -288,7 +295,7 @@ def _conform_scalar(value, schema, where: str):
         value = _as_number(value)
         if not _is_number(value):
             raise ScenarioError(f"{where}: expected a number, got {_show(value)}")
-        if not math.isfinite(min(float("inf"), value)):     # (an int past float range is inf)
+        if not _is_finite(value):
             raise ScenarioError(f"{where}: must be finite, got {_show(value)}")
         return value
     expected = {bool: (bool, "true or false"), str: (str, "text")}.get(schema)
@@ -696,8 +703,8 @@ def _check_simulation(sim: Simulation) -> None:
     if sim.log_period <= 0:
         _fail("simulation.log_period", f"must be positive, got {sim.log_period}")
     if sim.log_period >= sim.duration:
-        _fail("simulation.log_period", f"{sim.log_period} s is not shorter than"
-              f" simulation.duration = {sim.duration} s (a run needs samples after t = 0)")
+        _fail("simulation.log_period", f"{sim.log_period:g} s is not shorter than"
+              f" simulation.duration = {sim.duration:g} s (a run needs samples after t = 0)")
     if sim.controller not in tuple(ControllerKind):
         _fail("simulation.controller", f"unknown controller {_show(sim.controller)}"
               f" (use one of: {_choices(ControllerKind)})")
@@ -742,9 +749,8 @@ def _warn_timing(scenario: Scenario) -> None:
         if scenario.network.beta is not None:
             linked |= np.asarray(scenario.network.beta, float) > 0
         for i, j in np.argwhere((delays != 0) & ~linked)[:1]:
-            where = "on the diagonal" if i == j else f"but robots {i + 1} and {j + 1} are not linked"
-            _warn(scenario, f"communication.link_delays[{i}][{j}]",
-                  f"{delays[i, j]:g} s is ignored: it is {where}")
+            why = "it is on the diagonal" if i == j else f"robots {i + 1} and {j + 1} are not linked"
+            _warn(scenario, f"communication.link_delays[{i}][{j}]", f"{delays[i, j]:g} s is ignored: {why}")
     if not is_multiple(sim.duration, sim.log_period):
         last = math.floor(sim.duration / sim.log_period + 1e-9) * sim.log_period
         _warn(scenario, "simulation.duration", f"{sim.duration:g} s is not a whole number of"
