@@ -1,0 +1,108 @@
+"""Memory and run-length limits estimated from a scenario (drakesync.limits)."""
+
+import re
+from pathlib import Path
+
+import pytest
+
+from drakesync.errors import RunRefused, UsageError
+from drakesync.limits import (
+    DEFAULT_MEMORY_LIMIT_BYTES,
+    MAX_STEPS_ENV,
+    MEMORY_LIMIT_ENV,
+    check_limits,
+    check_memory,
+    check_run_length,
+    estimate_memory,
+    format_size,
+    parse_size,
+)
+from drakesync.scenario import load_scenario
+
+DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
+
+
+@pytest.fixture(autouse=True)
+def default_limits(monkeypatch):
+    monkeypatch.delenv(MEMORY_LIMIT_ENV, raising=False)
+    monkeypatch.delenv(MAX_STEPS_ENV, raising=False)
+
+
+def _paper(**overrides):
+    return load_scenario(DIAGRAMS / "paper.yaml", overrides=overrides)
+
+
+def test_paper_estimate_counts_every_delay_line_and_sample():
+    e = estimate_memory(_paper())
+    # 6 links + 3 own-history lines, 50 steps each: 9 · 51 · 2n doubles (n = 2).
+    assert e.delay_line_bytes == 9 * 51 * 4 * 8
+    # 30 s / 0.01 s + 1 samples of 4nN + n = 26 signals.
+    assert (e.samples, e.log_bytes) == (3001, 3001 * 26 * 8)
+    assert e.min_steps == 3000
+    assert e.peak_bytes == 6 * e.delay_line_bytes + 2 * e.log_bytes
+    assert check_limits(_paper()) == e
+
+
+def test_local_model_and_zero_delay_have_fewer_lines():
+    assert estimate_memory(_paper(**{"communication.model": "local"})).delay_line_bytes == 6 * 51 * 4 * 8
+    e = estimate_memory(_paper(**{"communication.delay": 0.0}))
+    assert e.delay_line_bytes == 0 and e.min_steps == 3000        # max_step 0.01 s
+
+
+def test_ring5_link_delays_give_their_own_lengths():
+    s = load_scenario(DIAGRAMS / "ring5.yaml")
+    lines = [10, 40, 20, 30, 30, 25, 15, 50, 35, 45]        # link steps, then own histories
+    own = [[20, 35], [10, 30], [30, 15], [25, 45], [40, 50]]
+    doubles = sum((k + 1) * 4 for k in lines) + sum((k + 1) * 4 for steps in own for k in steps)
+    assert estimate_memory(s).delay_line_bytes == doubles * 8
+
+
+@pytest.mark.filterwarnings("ignore:.*longer than the run")
+def test_huge_delay_is_refused_with_the_estimate_and_the_override(monkeypatch):
+    s = _paper(**{"communication.delay": 100000})
+    with pytest.raises(RunRefused) as info:
+        check_memory(s)
+    message = str(info.value)
+    assert "\n" not in message
+    assert re.match(r".*paper\.yaml: the run would need about 16\.1 GiB of memory \(delay lines 2\.68 GiB"
+                    r" of state, logs 610 KiB for 3001 samples\), past the limit of 4 GiB; .*"
+                    r"set DRAKESYNC_MEMORY_LIMIT \(e\.g\. 16GiB\) to allow it$", message), message
+    monkeypatch.setenv(MEMORY_LIMIT_ENV, "20GiB")
+    assert check_memory(s).peak_bytes > DEFAULT_MEMORY_LIMIT_BYTES
+    assert check_memory(s, limit_bytes=17 * 2**30).delay_line_bytes == 9 * 10_000_001 * 4 * 8
+
+
+def test_tiny_log_period_is_refused_for_memory_and_length():
+    s = _paper(**{"simulation.log_period": 1e-6})
+    with pytest.raises(RunRefused, match=r"logs 5\.81 GiB for 30000001 samples"):
+        check_memory(s)
+    with pytest.raises(RunRefused, match=r"at least 3e\+07 integrator steps"):
+        check_run_length(s)
+
+
+def test_tiny_period_is_refused_for_its_length(monkeypatch):
+    s = _paper(**{"communication.period": 1e-7})
+    with pytest.raises(RunRefused) as info:
+        check_run_length(s)
+    assert re.search(r"paper\.yaml: the run takes at least 3e\+08 integrator steps .* past the limit of"
+                     r" 1e\+07; .* set DRAKESYNC_MAX_STEPS to allow it$", str(info.value))
+    monkeypatch.setenv(MAX_STEPS_ENV, "1e9")
+    assert check_run_length(s).min_steps == 300_000_000
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("4294967296", 2**32), ("4GiB", 2**32), ("4.5 GB", 4_500_000_000), ("512mib", 2**29), ("1e9", 10**9),
+])
+def test_parse_size(text, expected):
+    assert parse_size(text) == expected
+
+
+@pytest.mark.parametrize("text", ["lots", "4 parsecs", "", "-1GB"])
+def test_bad_limit_is_a_usage_error(text, monkeypatch):
+    monkeypatch.setenv(MEMORY_LIMIT_ENV, text)
+    with pytest.raises(UsageError, match=rf"^{MEMORY_LIMIT_ENV}=.*: expected bytes or a size such as 16GiB$"):
+        check_memory(_paper())
+
+
+def test_format_size():
+    assert [format_size(b) for b in (800, 12 * 2**10, 1.5 * 2**30)] == ["800 B", "12 KiB", "1.5 GiB"]
