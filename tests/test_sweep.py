@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import logging
 import math
 import os
 import signal
@@ -26,15 +25,20 @@ from drakesync.errors import UsageError
 from drakesync.sweep import (
     RESTART_EVENT,
     Fault,
+    cell_edges,
     dask_client,
+    make_grid,
     parse_axes,
     parse_axis,
+    pictures,
+    plot_sweep,
     read_csv,
     run_sweep,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "diagrams" / "paper.yaml"
+RING5 = ROOT / "diagrams" / "ring5.yaml"
 BIN = Path(sys.executable).parent
 PHYSICS = ("status", "final_tracking_error", "final_sync_error", "settling_time_s",
            "diverged_at_s")
@@ -150,8 +154,7 @@ def external_scheduler():
         yield address
 
 
-def test_local_cluster_and_scheduler_agree(tmp_path, client, external_scheduler, capsys,
-                                          caplog):
+def test_local_cluster_and_scheduler_agree(tmp_path, client, external_scheduler, capsys):
     """The same 2×2 sweep on a LocalCluster (the one `dask_client` makes
     without --scheduler) and, through the command line, on a `dask
     scheduler` with two `dask worker` processes started here."""
@@ -162,10 +165,10 @@ def test_local_cluster_and_scheduler_agree(tmp_path, client, external_scheduler,
                "--scheduler", external_scheduler, "--restart-after", "1"]
     for item in grid:
         command += ["--set", item]
-    caplog.set_level(logging.INFO, logger="drakesync.sweep")
     assert cli.main(command) == 0
-    assert f"running on {external_scheduler} (2 workers)" in caplog.text
-    assert "4 points" in capsys.readouterr().out
+    out, err = capsys.readouterr()
+    assert f"running on {external_scheduler} (2 workers)" in err
+    assert "4 points" in out
     a, b = _by_point(read_csv(local / "sweep.csv")), _by_point(read_csv(remote / "sweep.csv"))
     assert len(a) == 4
     _same_physics(a, b)
@@ -260,7 +263,7 @@ def test_diverged_and_failed_points(tmp_path, client):
     assert "failed" not in again.statuses
 
 
-def test_model_that_fails_to_build_is_failed(tmp_path, caplog):
+def test_model_that_fails_to_build_is_failed(tmp_path, capsys):
     """A legit run-time error: the model file exists (so the scenario is
     valid) but Drake cannot parse it.  Through the command line on its own
     local cluster (one worker), with --keep-results."""
@@ -272,12 +275,133 @@ def test_model_that_fails_to_build_is_failed(tmp_path, caplog):
     assert text.count("broken.urdf") == 3
     (tmp_path / "broken.yaml").write_text(text)
     out = tmp_path / "s"
-    caplog.set_level(logging.INFO, logger="drakesync.sweep")
     assert cli.main(["sweep", str(tmp_path / "broken.yaml"), "--set", "communication.delay=0.5",
                      "--out", str(out), "--workers", "1", "--keep-results"]) == 0
-    assert "running on a local Dask cluster (1 workers)" in caplog.text
+    assert "running on a local Dask cluster (1 workers)" in capsys.readouterr().err
     (row,) = read_csv(out / "sweep.csv")
     assert row["status"] == "failed" and row["engine"] == "diagram"
     assert row["error"] and "\n" not in row["error"]
     assert (out / "runs" / row["point"] / "failed.json").is_file()
     assert not (out / "runs" / row["point"] / "metrics.json").exists()
+
+
+# ---------------------------------------------------------------------------
+# Hardening (issue 12): refused before anything runs; Ctrl-C and SIGTERM
+
+
+def _one_error_line(err: str) -> str:
+    assert err.count("\n") == 1 and err.startswith("drakesync: error: "), err
+    return err
+
+
+def test_uniform_delay_sweep_of_link_delays_is_refused(tmp_path, capsys):
+    """ring5 sets every link's delay: a delay sweep over it would give
+    identical runs under different labels."""
+    out = tmp_path / "ring"
+    assert cli.main(["sweep", str(RING5), "--set", "communication.delay=0,1",
+                     "--out", str(out)]) == 2
+    err = _one_error_line(capsys.readouterr().err)
+    assert "link_delays" in err and "communication.delay" in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("where", ["inside a file", "/proc"])
+def test_output_place_that_cannot_be_written(tmp_path, capsys, where):
+    (tmp_path / "file").write_text("")
+    out = tmp_path / "file" / "sweep" if where == "inside a file" else Path("/proc/drakesync-sweep")
+    assert cli.main(["sweep", str(PAPER), "--set", "communication.delay=0,0.5",
+                     "--out", str(out)]) == 2
+    assert str(out) in _one_error_line(capsys.readouterr().err)
+    # From Python too, before a cluster starts.
+    with pytest.raises(UsageError, match="cannot write"):
+        run_sweep(PAPER, parse_axes(["communication.delay=0,0.5"]), out)
+
+
+def test_heatmap_delay_axis_starts_at_zero(tmp_path, monkeypatch):
+    assert list(cell_edges([0.0, 0.5, 1.0], floor=0.0)) == [0.0, 0.25, 0.75, 1.25]
+    assert list(cell_edges([-1.0, 1.0])) == [-2.0, 0.0, 2.0]
+    axes = parse_axes(["communication.delay=0,0.25,0.5", "gains.lambda=1,2"])
+    points = make_grid(PAPER, axes)
+    docs = {p.index: {"status": "converged", "final_sync_error": 1e-4 * (1 + p.index)}
+            for p in points}
+    figures = []
+    monkeypatch.setattr(pictures, "save_figure", lambda fig, path: figures.append(fig) or path)
+    plot_sweep(points, docs, axes, tmp_path, margin=False)
+    (fig,) = figures
+    assert fig.axes[0].get_xlim() == (0.0, 0.625)
+    assert fig.axes[0].get_ylim() == (0.5, 2.5)
+
+
+README_SNIPPET = """\
+from drakesync.sweep import parse_axes, run_sweep
+summary = run_sweep({scenario!r},
+                    parse_axes(["communication.delay=0:1.5:0.25", "gains.lambda=1,2"]),
+                    "sweeps/paper", n_workers=4)   # or scheduler=..., or client=...
+print(summary.statuses, summary.csv_path)
+"""
+
+
+def test_unguarded_sweep_script_is_refused(tmp_path):
+    """The README's snippet saved as a script without the __main__ guard:
+    one error saying what to do, before any cluster (whose spawned workers
+    would run the script again) starts."""
+    script = tmp_path / "sweep_script.py"
+    script.write_text(README_SNIPPET.format(scenario=str(PAPER)))
+    proc = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 1
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("drakesync.errors.UsageError: sweep_script.py, line 2:")
+    assert 'if __name__ == "__main__":' in last
+    assert proc.stderr.count("drakesync.errors.UsageError:") == 1 and proc.stdout == ""
+    assert not (tmp_path / "sweeps").exists()
+
+
+def test_guarded_sweep_script_passes_the_check(tmp_path):
+    script = tmp_path / "guarded.py"
+    script.write_text("from drakesync.sweep.cluster import check_main_guarded\n\n\n"
+                      "def main():\n    check_main_guarded()\n    print('ok')\n\n\n"
+                      "if __name__ == '__main__':\n    main()\n")
+    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                          timeout=120)
+    assert (proc.returncode, proc.stdout) == (0, "ok\n"), proc.stderr
+
+
+@pytest.mark.parametrize("signum, group", [
+    (signal.SIGINT, True),      # Ctrl-C on a terminal: every process of the group
+    (signal.SIGTERM, False),
+])
+def test_interrupt_ends_the_sweep_at_once(tmp_path, signum, group):
+    """A local cluster sweep stopped after its first point: exit within 5 s,
+    one line (points done, rerunning resumes), no traceback."""
+    out = tmp_path / "s"
+    command = [str(BIN / "drakesync"), *([] if group else ["-q"]), "sweep", str(PAPER),
+               "--out", str(out), "--workers", "1", "--no-plots",
+               "--set", "simulation.engine=diagram", "--set", "simulation.duration=3",
+               "--set", "communication.delay=0,0.5,1"]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 180
+        while not list(out.glob("runs/*/metrics.json")):
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "no point completed"
+            time.sleep(0.05)
+        sent = time.monotonic()
+        os.killpg(proc.pid, signum) if group else proc.send_signal(signum)
+        stdout, stderr = proc.communicate(timeout=60)
+        elapsed = time.monotonic() - sent
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert elapsed < 5.0
+    assert "Traceback" not in stderr and stdout == ""
+    lines = stderr.splitlines()
+    assert all(line.startswith("drakesync: ") for line in lines), stderr
+    if not group:
+        assert len(lines) == 1, stderr      # -q: that line only
+    assert lines[-1].startswith("drakesync: interrupted: ")
+    assert "of 3 points done" in lines[-1] and "again to resume" in lines[-1]
+    assert len(read_csv(out / "sweep.csv")) >= 1

@@ -12,6 +12,7 @@ the caller's main script again, which must therefore keep the sweep under
 from __future__ import annotations
 
 import ast
+import asyncio
 import contextlib
 import logging
 import os
@@ -25,6 +26,8 @@ from drakesync.errors import UsageError
 
 LOCAL_ALLOWED_FAILURES = 1      # a point whose worker dies runs at most twice
 CONNECT_TIMEOUT = "20s"
+DASK_LOG_LEVEL = logging.ERROR  # of Dask's own loggers while a local cluster runs here
+INTERRUPT_CLOSE_S = 0.5         # a worker's time to stop after Ctrl-C before it is killed
 
 
 def _is_main_test(test: ast.expr) -> bool:
@@ -95,6 +98,25 @@ def default_workers() -> int:
 
 
 @contextlib.contextmanager
+def _quiet_dask():
+    """Dask's scheduler and nannies run in this process: their chatter
+    (workers starting, restarting, closing) stays out of the user's log,
+    their errors do not."""
+    dask_logger = logging.getLogger("distributed")
+    previous = dask_logger.level
+    dask_logger.setLevel(max(previous, DASK_LOG_LEVEL))
+    try:
+        yield
+    finally:
+        dask_logger.setLevel(previous)
+
+
+async def _close_workers_now(cluster: LocalCluster) -> None:
+    await asyncio.gather(*(nanny.close(timeout=INTERRUPT_CLOSE_S)
+                           for nanny in list(cluster.workers.values())), return_exceptions=True)
+
+
+@contextlib.contextmanager
 def dask_client(scheduler: str | None = None, *, n_workers: int | None = None,
                 dashboard: bool = True):
     """A Dask Client: connected to `scheduler`, or to a LocalCluster of
@@ -113,20 +135,22 @@ def dask_client(scheduler: str | None = None, *, n_workers: int | None = None,
             client.close()
         return
     check_main_guarded()
-    with dask.config.set({"distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES,
-                          "distributed.scheduler.worker-saturation": 1.0}):
-        cluster = LocalCluster(
-            n_workers=n_workers or default_workers(), threads_per_worker=1, processes=True,
-            dashboard_address=":0" if dashboard else None,  # a free port: no clash
-            silence_logs=logging.ERROR)
-    try:
-        client = Client(cluster)
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(_quiet_dask())
+        with dask.config.set({"distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES,
+                              "distributed.scheduler.worker-saturation": 1.0}):
+            cluster = stack.enter_context(LocalCluster(
+                n_workers=n_workers or default_workers(), threads_per_worker=1, processes=True,
+                dashboard_address=":0" if dashboard else None,  # a free port: no clash
+                silence_logs=DASK_LOG_LEVEL))
+        client = stack.enter_context(Client(cluster))
         try:
             yield client
-        finally:
-            client.close()
-    finally:
-        cluster.close()
+        except KeyboardInterrupt:
+            # A worker in the middle of a point would finish it first (Drake
+            # does not stop mid-run): stop every worker now.
+            cluster.sync(_close_workers_now, cluster)
+            raise
 
 
 def dashboard_link(client: Client, *, local: bool) -> str | None:

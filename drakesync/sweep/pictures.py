@@ -149,8 +149,7 @@ def _draw_cells(fig, ax, xe, ye, z) -> None:
     lo, hi = positive.min(), positive.max()
     hi = hi if hi > lo else lo * 10
     masked = np.ma.masked_invalid(np.where(np.isfinite(z) & (z <= 0), lo, z))
-    cmap = plt.get_cmap("viridis").copy()
-    cmap.set_bad("0.85")
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.85")
     mesh = ax.pcolormesh(xe, ye, masked, norm=LogNorm(lo, hi), cmap=cmap, shading="flat")
     fig.colorbar(mesh, ax=ax, label="final synchronisation error (rad, log scale)")
 

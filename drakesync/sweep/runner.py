@@ -25,7 +25,7 @@ from distributed import Client, KilledWorker, as_completed
 from tqdm import tqdm
 
 from drakesync.errors import UsageError
-from drakesync.sweep.cluster import dashboard_link, dask_client
+from drakesync.sweep.cluster import check_main_guarded, dashboard_link, dask_client
 from drakesync.sweep.grid import Axis, Point, make_grid
 from drakesync.sweep.pictures import plot_sweep
 from drakesync.sweep.store import (
@@ -67,9 +67,11 @@ class SweepSummary:
 
 @contextlib.contextmanager
 def _terminate_as_interrupt():
-    """SIGTERM raises KeyboardInterrupt while the sweep runs (in the main
-    thread; elsewhere signals cannot be handled)."""
-    if threading.current_thread() is not threading.main_thread():
+    """SIGTERM raises KeyboardInterrupt while the sweep runs, where nothing
+    else handles SIGTERM (the command line does) and in the main thread
+    (elsewhere signals cannot be handled)."""
+    if threading.current_thread() is not threading.main_thread() \
+            or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL:
         yield
         return
 
@@ -80,7 +82,7 @@ def _terminate_as_interrupt():
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+        signal.signal(signal.SIGTERM, previous)
 
 
 def run_sweep(scenario_path: str | Path, axes: list[Axis], out_dir: str | Path, *,
@@ -100,6 +102,8 @@ def run_sweep(scenario_path: str | Path, axes: list[Axis], out_dir: str | Path, 
         raise UsageError(f"--restart-after {restart_after}: must be at least 1")
     if n_workers is not None and n_workers < 1:
         raise UsageError(f"--workers {n_workers}: must be at least 1")
+    if client is None and not scheduler:
+        check_main_guarded()
     points = make_grid(scenario_path, axes)
     out_dir = Path(out_dir)
     check_writable(out_dir)
