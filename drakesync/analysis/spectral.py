@@ -11,27 +11,36 @@ which a root reaches the imaginary axis):
    TRACE-DDE and of DDE-BIFTOOL's `eigAD`), each refined by Newton on
    det Δ(s) (step −1/tr(Δ⁻¹Δ')); the margin is the first sign change of the
    rightmost real part on a grid of delays, refined by bisection.
-2. `crossings`: every imaginary-axis root at any delay, found algebraically.
-   On s = iω put z = e^{−iωu}, |z| = 1: iω is an eigenvalue of
-   M(z) = A0 + Σ A_m z^m, and −iω one of M(1/z) (the matrices are real), so
-   the Kronecker sum M(z) ⊕ M(1/z) is singular.  Times z^m_max this is a
-   matrix polynomial in z whose unit-circle zeros are all crossings
-   (Chen, Gu & Nett, Automatica 31, 1995; Jarlebring, PhD thesis, 2008).
-   Each is refined by Newton on Δ(iω; u) = 0 in (ω, u).  When none exists
-   and the delay-free system is stable, the system is stable for every
-   delay: this is a finite algebraic certificate, not a scan.
+2. `crossings`: every imaginary-axis root at any delay, found on the unit
+   circle.  On s = iω put z = e^{−iωu}, |z| = 1: iω is an eigenvalue of
+   M(z) = A0 + Σ A_m z^m (Chen, Gu & Nett, Automatica 31, 1995).  So the
+   crossings are the points θ ∈ [0, 2π) where an eigenvalue of the d×d
+   matrix M(e^{−iθ}) has real part 0 (θ ∈ [π, 2π] holds the conjugates).
+   θ ∈ [0, π] is bisected until each interval is either certified free of
+   such points by a Gershgorin bound in M's eigenvector basis
+   (`_circle_eigen`) or shorter than LEAF_RAD; each leaf's eigenvalue
+   nearest the axis is refined by Newton on Δ(iω; u) = 0 in (ω, u).  When
+   none exists and the delay-free system is stable, the system is stable
+   for every delay: a certificate, not a scan of delays.  (The algebraic
+   form of the same test, the Kronecker sum M(z) ⊕ M(1/z) as a matrix
+   polynomial of degree 2m in z, needs the eigenvalues of a 2m·d² square
+   companion matrix: 9000 for the ring5 scenario, hours; the bisection
+   needs a few hundred d×d eigen-decompositions.)
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 
 from drakesync.analysis.linear_model import DelaySystem
 
-UNIT_CIRCLE_TOL = 1e-3     # |ẑ| − 1 accepted before Newton refinement
+INITIAL_INTERVALS = 64     # first partition of θ ∈ [0, π] in the crossing search
+LEAF_RAD = 1e-7            # θ-width (rad) below which an uncertified interval is a seed
+MAX_OPEN = 200_000         # uncertified intervals at one level before the search gives up
 AXIS_TOL = 1e-9            # |Re s| of a refined crossing
 
 
@@ -148,39 +157,53 @@ class Crossing:
     period: float   # the family repeats every `period` seconds of τ
 
 
-def _polynomial_coefficients(system: DelaySystem) -> list[np.ndarray]:
-    """C_p, p = 0..2m: z^m (M(z) ⊗ I + I ⊗ M(1/z)) = Σ_p C_p z^p."""
-    d, m = system.dim, system.max_mult
-    I = np.eye(d)
-    C = [np.zeros((d * d, d * d)) for _ in range(2 * m + 1)]
-    for a, A in [(0, system.A0), *zip(system.mults, system.mats)]:
-        C[m + a] += np.kron(A, I)
-        C[m - a] += np.kron(I, A)
-    return C
+def _circle_eigen(system: DelaySystem, thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues of M(e^{−iθ}) for each θ (rad; shape (t,)) and each
+    one's certified half-width (rad): no eigenvalue of M(e^{−iθ'}) is on
+    the imaginary axis for |θ' − θ| < radius.  Shapes (t, d) and (t,).
+
+    With M(e^{−iθ}) = V Λ V⁻¹, V⁻¹ M(e^{−iθ'}) V = Λ + Σ_m (e^{−imθ'} − e^{−imθ}) V⁻¹A_mV,
+    and |e^{−imθ'} − e^{−imθ}| ≤ m |θ' − θ|: by Gershgorin, every eigenvalue
+    at θ' lies in a disc around some λ_k of radius |θ' − θ| L_k, with
+    L_k = Σ_m m Σ_j |(V⁻¹A_mV)_kj|.  The discs miss the axis while
+    |θ' − θ| < min_k |Re λ_k| / L_k (times a safety factor for rounding)."""
+    mults = np.asarray(system.mults, dtype=float)
+    mats = np.asarray(system.mats)
+    M = system.A0 + np.einsum("tp,pij->tij", np.exp(-1j * np.outer(thetas, mults)), mats)
+    ev, V = np.linalg.eig(M)
+    with np.errstate(all="ignore"):
+        T = np.linalg.inv(V)[:, None] @ mats[None] @ V[:, None]           # (t, p, d, d)
+        L = np.einsum("tpkj,p->tk", np.abs(T), mults)
+        radius = 0.99 * np.min(np.abs(ev.real) / L, axis=1)
+    return ev, np.nan_to_num(radius, nan=0.0)
 
 
-def _unit_circle_zeros(C: list[np.ndarray]) -> np.ndarray:
-    """Zeros z of det Σ_p C_p z^p with | |z| − 1 | < UNIT_CIRCLE_TOL.
-
-    The leading coefficient is singular here (A_m touches few rows), so the
-    polynomial is rewritten in w = 1/(z − σ) (σ off the unit circle): its
-    coefficients are P^{(r)}(σ)/r!, leading one P(σ), invertible for a
-    generic σ; then a block companion matrix gives the zeros."""
-    deg, n = len(C) - 1, C[0].shape[0]
-    sigma = 0.31 + 0.17j
-    # B_r = P^{(r)}(σ)/r! = Σ_p C_p binom(p, r) σ^{p−r}
-    B = [sum((math.comb(p, r) * sigma ** (p - r) * C[p] for p in range(r, deg + 1)),
-             np.zeros((n, n), dtype=complex)) for r in range(deg + 1)]
-    # w^deg B_0 + w^{deg−1} B_1 + ... + B_deg = 0
-    lead = np.linalg.inv(B[0])
-    comp = np.zeros((deg * n, deg * n), dtype=complex)
-    for r in range(1, deg + 1):
-        comp[:n, (r - 1) * n: r * n] = -lead @ B[r]
-    comp[n:, : (deg - 1) * n] = np.eye((deg - 1) * n)
-    w = np.linalg.eigvals(comp)
-    w = w[np.abs(w) > 1e-12]
-    z = sigma + 1.0 / w
-    return z[np.abs(np.abs(z) - 1.0) < UNIT_CIRCLE_TOL]
+def _crossing_seeds(system: DelaySystem) -> list[tuple[complex, complex]]:
+    """(z, λ) pairs with |z| = 1 and λ an eigenvalue of M(z) within LEAF_RAD
+    of the imaginary axis's crossing points: the intervals of θ ∈ [0, π]
+    (z = e^{−iθ}; [π, 2π] holds the conjugates) that `_circle_eigen` cannot
+    certify, bisected down to LEAF_RAD; every crossing lies in one."""
+    intervals = np.linspace(0.0, np.pi, INITIAL_INTERVALS + 1)
+    lo, hi = intervals[:-1], intervals[1:]
+    seeds = []
+    while lo.size:
+        mid = 0.5 * (lo + hi)
+        ev, radius = _circle_eigen(system, mid)
+        open_ = 0.5 * (hi - lo) >= radius
+        leaf = open_ & (hi - lo <= LEAF_RAD)
+        for k in np.flatnonzero(leaf):
+            nearest = np.argmin(np.abs(ev[k].real))
+            seeds.append((np.exp(-1j * mid[k]), ev[k, nearest]))
+        split = open_ & ~leaf
+        lo, hi = np.concatenate([lo[split], mid[split]]), np.concatenate([mid[split], hi[split]])
+        if lo.size > MAX_OPEN:   # eigenvectors too ill-conditioned for the bound to certify
+            warnings.warn(f"crossing search: {lo.size} intervals of θ not certified; their"
+                          " midpoints are used as seeds, so a crossing may be missed", stacklevel=3)
+            ev, _ = _circle_eigen(system, 0.5 * (lo + hi))
+            seeds += [(np.exp(-0.5j * (a + b)), e[np.argmin(np.abs(e.real))])
+                      for a, b, e in zip(lo, hi, ev)]
+            break
+    return seeds
 
 
 def _refine_crossing(system: DelaySystem, omega: float, u: float) -> tuple[float, float, bool]:
@@ -213,6 +236,30 @@ def _refine_crossing(system: DelaySystem, omega: float, u: float) -> tuple[float
     return omega, u, abs(step[0]) < 1e-9 and abs(step[1]) < 1e-9
 
 
+def _crossing_from(system: DelaySystem, z: complex, lam: complex, scale: float) -> Crossing | None:
+    """The crossing near an eigenvalue λ ≈ iω of M(z), |z| = 1, refined by
+    Newton (None when λ is not near a crossing with ω > 0)."""
+    if abs(lam.imag) < 1e-9 * scale:
+        return None
+    omega, zz = (lam.imag, z) if lam.imag > 0 else (-lam.imag, np.conj(z))
+    theta = (-np.angle(zz)) % (2 * np.pi)      # z = e^{−iωu}
+    u0 = theta / omega
+    if u0 <= 1e-12:
+        u0 += 2 * np.pi / omega
+    omega_r, u_r, ok = _refine_crossing(system, omega, u0)
+    if not ok or omega_r <= 0:
+        return None
+    period = 2 * np.pi / omega_r
+    u_r = u_r % period
+    if u_r <= 1e-12:
+        u_r += period
+    tau = u_r * system.tau_of_unit
+    s_min = np.linalg.svd(characteristic_matrix(system, 1j * omega_r, tau), compute_uv=False)[-1]
+    if s_min > 1e-7 * scale:
+        return None
+    return Crossing(tau=tau, omega=omega_r, period=period * system.tau_of_unit)
+
+
 def crossings(system: DelaySystem) -> list[Crossing]:
     """Every imaginary-axis crossing (ω > 0), each with the smallest
     positive delay of its family, sorted by delay."""
@@ -220,31 +267,11 @@ def crossings(system: DelaySystem) -> list[Crossing]:
         return []
     result: list[Crossing] = []
     scale = 1.0 + np.linalg.norm(system.A0, 2) + sum(np.linalg.norm(A, 2) for A in system.mats)
-    for z in _unit_circle_zeros(_polynomial_coefficients(system)):
-        z = z / abs(z)
-        for lam in np.linalg.eigvals(system.matrix_polynomial(z)):
-            if abs(lam.real) > 1e-3 * scale or abs(lam.imag) < 1e-9 * scale:
-                continue
-            omega, zz = (lam.imag, z) if lam.imag > 0 else (-lam.imag, np.conj(z))
-            theta = (-np.angle(zz)) % (2 * np.pi)      # z = e^{−iωu}
-            u0 = theta / omega
-            if u0 <= 1e-12:
-                u0 += 2 * np.pi / omega
-            omega_r, u_r, ok = _refine_crossing(system, omega, u0)
-            if not ok or omega_r <= 0:
-                continue
-            period = 2 * np.pi / omega_r
-            u_r = u_r % period
-            if u_r <= 1e-12:
-                u_r += period
-            tau = u_r * system.tau_of_unit
-            s_check = np.linalg.svd(characteristic_matrix(system, 1j * omega_r, tau),
-                                    compute_uv=False)[-1]
-            if s_check > 1e-7 * scale:
-                continue
-            if all(abs(c.tau - tau) > 1e-9 or abs(c.omega - omega_r) > 1e-7 for c in result):
-                result.append(Crossing(tau=tau, omega=omega_r,
-                                       period=period * system.tau_of_unit))
+    for z, lam in _crossing_seeds(system):
+        found = _crossing_from(system, z, lam, scale)
+        if found and all(abs(c.tau - found.tau) > 1e-9 or abs(c.omega - found.omega) > 1e-7
+                         for c in result):
+            result.append(found)
     return sorted(result, key=lambda c: c.tau)
 
 
