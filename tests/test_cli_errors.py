@@ -138,3 +138,62 @@ def test_disconnected_graph_warns_and_runs(tmp_path):
     assert process.returncode == 0, process.stderr
     assert "disconnected" in process.stderr and "cannot synchronise" in process.stderr
     assert (tmp_path / "out" / "metrics.json").is_file()
+
+
+# The scenario loader's refusals (issue 12), through the command line: one
+# table of (scenario file text or None for a directory, options, words).
+RING5_TEXT = (ROOT / "diagrams" / "ring5.yaml").read_text()
+PAPER_TEXT = (ROOT / "diagrams" / "paper.yaml").read_text()
+LOADER_CASES = {
+    "directory": (None, [], ["is a directory, not a scenario file"]),
+    "gains not a mapping": (PAPER_TEXT, ["--set", "gains=5"],
+                            ["gains: expected a mapping with kp, kd, lambda"]),
+    "absolute name": (PAPER_TEXT, ["--set", "name=/abs/path"], ["name: '/abs/path'", "plain file name"]),
+    "name outside results": (PAPER_TEXT.replace("name: paper", "name: ../../x"), [],
+                             ["name: '../../x'", "plain file name"]),
+    "top level a list": ("- 1\n- 2\n", ["--duration", "0.2"],
+                         ["expected a mapping of keys at the top level"]),
+    "duplicate key": (PAPER_TEXT + "gains:\n  kp: 1\n  kd: 1\n", [],
+                      ["duplicate key 'gains'", "first at line"]),
+    "delay with link_delays": (RING5_TEXT, ["--delay", "1"],
+                               ["communication.delay: a uniform delay", "link_delays"]),
+    "compare-delays with link_delays": (RING5_TEXT, ["--compare-delays", "0,1"],
+                                        ["communication.delay: a uniform delay"]),
+    "velocity implicit euler": (PAPER_TEXT, ["--set", "simulation.integrator.scheme=velocity_implicit_euler"],
+                                ["velocity_implicit_euler cannot be used here", "implicit_euler"]),
+    "log period past the run": (PAPER_TEXT, ["--duration", "0.2", "--set", "simulation.log_period=0.5"],
+                                ["simulation.log_period: 0.5 s is not shorter than simulation.duration"]),
+}
+
+
+@pytest.fixture(scope="module")
+def loader_outcomes(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("loader") / "work"
+    tmp.mkdir()
+    running = {}
+    for case, (text, options, _) in LOADER_CASES.items():
+        path = tmp / f"{case.replace(' ', '_')}.yaml"
+        if text is None:
+            path.mkdir()
+        else:
+            path.write_text(text)
+        running[case] = subprocess.Popen(
+            DRAKESYNC + ["simulate", str(path), "--no-plots"] + options,
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp,
+            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    results = {}
+    for case, process in running.items():
+        stdout, stderr = process.communicate(timeout=300)
+        results[case] = (process.returncode, stdout, stderr)
+    assert not (tmp / "results").exists() and not (tmp.parent.parent / "x").exists()
+    return results
+
+
+@pytest.mark.parametrize("case", list(LOADER_CASES))
+def test_loader_refusal_exits_2_with_one_line(case, loader_outcomes):
+    code, stdout, stderr = loader_outcomes[case]
+    assert code == 2, stderr
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in stderr, stderr
+    for word in LOADER_CASES[case][2]:
+        assert word in lines[0], lines[0]
