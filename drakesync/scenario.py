@@ -526,9 +526,14 @@ def scenario_to_dict(scenario: Scenario) -> dict:
 
 
 def with_overrides(scenario: Scenario, overrides: dict[str, typing.Any]) -> Scenario:
-    """A validated copy of `scenario` with key paths overridden."""
-    raw = apply_overrides(scenario_to_dict(scenario), overrides)
-    return scenario_from_dict(raw, origin=scenario.name, base_dir=scenario.base_dir)
+    """A validated copy of `scenario` with key paths overridden (messages
+    name the scenario's file)."""
+    origin = scenario.source or scenario.name
+    try:
+        raw = apply_overrides(scenario_to_dict(scenario), overrides)
+    except ScenarioError as e:
+        raise ScenarioError(f"{origin}: {e}") from None
+    return scenario_from_dict(raw, origin=origin, base_dir=scenario.base_dir)
 
 
 def gain_matrix(value: list[list[float]], n_robots: int, n_joints: int) -> np.ndarray:

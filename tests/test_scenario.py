@@ -99,8 +99,11 @@ def test_with_overrides_returns_a_validated_copy():
     t = with_overrides(s, {"communication.model": "local", "gains.lambda": 1.5})
     assert (t.communication.model, t.gains.lam) == ("local", [[1.5]])
     assert (s.communication.model, s.gains.lam) == ("paper", [[2.0]])
-    with pytest.raises(ScenarioError, match=r"^paper: communication\.delay: must be non-negative"):
+    with pytest.raises(ScenarioError, match=rf"^{re.escape(str(PAPER_YAML))}: communication\.delay: must"):
         with_overrides(s, {"communication.delay": -1})
+    with pytest.raises(ScenarioError, match=rf"^{re.escape(str(PAPER_YAML))}: gains\.kpp: unknown key path"):
+        with_overrides(s, {"gains.kpp": 1})
+    assert with_overrides(t, {"gains.kp": 3}).source == str(PAPER_YAML)
 
 
 def test_scenario_to_dict_round_trips_through_yaml():
