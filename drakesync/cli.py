@@ -16,14 +16,16 @@ import contextlib
 import logging
 import signal
 import sys
-import tempfile
 import warnings
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 from drakesync.errors import DrakesyncError, ExportError, RunRefused, ScenarioError, UsageError
+from drakesync.results import check_output_place
+from drakesync.scenario import ControllerKind, DelayModel, Engine
 
 log = logging.getLogger("drakesync")
+_MODELS = [str(m) for m in DelayModel]
 
 # Exit statuses, most specific class first.
 EXIT_STATUS = ((RunRefused, 2), (ScenarioError, 2), (UsageError, 2), (ExportError, 1))
@@ -34,28 +36,6 @@ EXIT_TERMINATED = 143       # SIGTERM (128 + SIGTERM)
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where the program is so that cleanup runs as for
     Ctrl-C."""
-
-
-def check_output_place(path: str | Path, *, option: str, folder: bool) -> Path:
-    """Raises UsageError (one line naming `option`, the path and the reason)
-    unless `path` can be written: a folder (`folder=True`) or a file, whose
-    missing parents can be created.  Checked before any work starts."""
-    path = Path(path)
-    if folder and path.exists() and not path.is_dir():
-        raise UsageError(f"{option} {path}: is a file, not a folder")
-    if not folder and path.is_dir():
-        raise UsageError(f"{option} {path}: is a folder; give a file name")
-    probe = (path if folder else path.parent).absolute()
-    while not probe.exists():
-        probe = probe.parent
-    if not probe.is_dir():
-        raise UsageError(f"{option} {path}: cannot create it: {probe} is a file, not a folder")
-    try:
-        with tempfile.TemporaryFile(dir=probe):
-            pass
-    except OSError as e:
-        raise UsageError(f"{option} {path}: cannot write in {probe}: {e.strerror.lower()}") from None
-    return path
 
 
 def _parse_value(text: str):
@@ -108,17 +88,17 @@ def cmd_simulate(args) -> int:
     """Runs a scenario, writes result.npz, metrics.json and plots."""
     scenario = _load(args)
     delays = _parse_delays(args.compare_delays) if args.compare_delays else None
-    out_dir = check_output_place(args.out or Path("results") / scenario.name, option="--out", folder=True)
+    out_dir = check_output_place(args.out or Path("results") / scenario.name, label="--out", folder=True)
     if args.animate:
-        check_output_place(args.animate, option="--animate", folder=False)
+        check_output_place(args.animate, label="--animate", folder=False)
     scenarios = {None: scenario}
     if delays:
         scenarios = {d: _load(args, **{"communication.delay": d}) for d in delays}
     from drakesync import plots
     from drakesync.results import replaced_folder, summary_line, write_result
-    from drakesync.simulate import check_engine_assumptions, simulate
+    from drakesync.simulate import check_runnable, simulate
     for s in scenarios.values():
-        check_engine_assumptions(s)
+        check_runnable(s)
     if args.animate and delays:
         raise UsageError("--animate records one run; leave out --compare-delays")
     from drakesync.network import Network
@@ -153,7 +133,7 @@ def cmd_diagram(args) -> int:
     if args.depth < 0:
         raise UsageError(f"--depth {args.depth}: give a nesting depth of 0 or more")
     scenario = _load(args)
-    out_dir = check_output_place(args.out, option="--out", folder=True)
+    out_dir = check_output_place(args.out, label="--out", folder=True)
     path = out_dir / f"{scenario.name}.dot"
     atomic_write_text(path, graphviz_text(build_network(scenario), max_depth=args.depth))
     print(f"wrote {path}")
@@ -170,7 +150,7 @@ def cmd_native_source(args) -> int:
     from drakesync.native import build, engine
     from drakesync.results import atomic_write_text
     scenario = _load(args)
-    out_dir = check_output_place(args.out, option="-o", folder=True)
+    out_dir = check_output_place(args.out, label="-o", folder=True)
     source, _, _ = engine.generate_source(scenario, cache=build.cache_dir())
     path = out_dir / f"{scenario.name}_native.c"
     atomic_write_text(path, source)
@@ -182,7 +162,7 @@ def cmd_figures(args) -> int:
     """Writes the README's figures (paper figures 4-11 and a 3-D still)."""
     from drakesync.figures import QUICK_DURATION_S, make_figures
     scenario = _load(args)
-    check_output_place(args.out, option="--out", folder=True)
+    check_output_place(args.out, label="--out", folder=True)
     duration = QUICK_DURATION_S if args.quick else None
     paths = make_figures(scenario, args.out, duration=duration, scene=not args.no_scene)
     for path in paths:
@@ -195,10 +175,9 @@ def cmd_analyze(args) -> int:
     scenario = _load(args)
     from drakesync.analysis.report import analyze, format_table
     out_dir = check_output_place(args.out or Path("results") / scenario.name / "analysis",
-                                 option="--out", folder=True)
+                                 label="--out", folder=True)
     models = (args.model,) if args.model else ("paper", "local")
-    report = analyze(scenario, models=models, out_dir=out_dir,
-                     simulate_margin=not args.no_simulate, progress=sys.stderr.isatty())
+    report = analyze(scenario, models=models, out_dir=out_dir, simulate_margin=not args.no_simulate)
     print(format_table(report))
     print(f"wrote {out_dir / 'analysis.json'} and plots in {out_dir}/")
     return 0
@@ -206,13 +185,10 @@ def cmd_analyze(args) -> int:
 
 def cmd_export_fmu(args) -> int:
     """Builds the scenario's FMU (FMI 2.0 or 3.0 co-simulation)."""
-    from drakesync.fmu_export import ExportError, export_fmu
+    from drakesync.fmu.export import export_fmu
     output = Path(args.output or f"{Path(args.scenario).stem}{'' if args.fmi == 2 else '3'}.fmu")
-    try:
-        path = export_fmu(args.scenario, output, fmi=args.fmi, overrides=_overrides(args))
-    except ExportError as e:
-        print(f"drakesync: error: {e}", file=sys.stderr)
-        return 1
+    path = export_fmu(args.scenario, output, fmi=args.fmi, overrides=_overrides(args),
+                      python_environment=args.python)
     print(f"wrote {path} (FMI {args.fmi}.0 co-simulation)")
     return 0
 
@@ -222,7 +198,7 @@ def cmd_sweep(args) -> int:
     Ctrl-C or SIGTERM: one line (points done; rerunning resumes), exit 130."""
     from drakesync.sweep import SweepInterrupted, parse_axes, run_sweep
     out_dir = check_output_place(args.out or Path("sweeps") / Path(args.scenario).stem,
-                                 option="--out", folder=True)
+                                 label="--out", folder=True)
     restart = {} if args.restart_after is None else {"restart_after": args.restart_after}
     try:
         summary = run_sweep(args.scenario, parse_axes(args.set), out_dir,
@@ -246,7 +222,7 @@ def _scenario_arguments(parser: argparse.ArgumentParser, *, run_options: bool = 
         parser.add_argument("--delay", type=float, help="communication.delay (s) on every link")
         if duration:
             parser.add_argument("--duration", type=float, help="simulation.duration (s)")
-        parser.add_argument("--model", choices=["paper", "local"], help="communication.model")
+        parser.add_argument("--model", choices=_MODELS, help="communication.model")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -278,8 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = commands.add_parser("simulate", help="run a scenario")
     _scenario_arguments(p)
-    p.add_argument("--engine", choices=["diagram", "exact", "native"], help="simulation.engine")
-    p.add_argument("--controller", choices=["python", "compiled"], help="simulation.controller")
+    p.add_argument("--engine", choices=[str(e) for e in Engine], help="simulation.engine")
+    p.add_argument("--controller", choices=[str(c) for c in ControllerKind], help="simulation.controller")
     p.add_argument("--out", help="output folder (default results/<scenario name>/)")
     p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
     p.add_argument("--compare-delays", metavar="D1,D2,...",
@@ -306,7 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="PATH=VALUE",
                    help="override a scenario key (repeatable)")
     p.add_argument("--duration", type=float, help="simulation.duration (s) of every run")
-    p.add_argument("--model", choices=["paper", "local"], help="communication.model")
+    p.add_argument("--model", choices=_MODELS, help="communication.model")
     p.add_argument("--out", default="docs/figures", help="output folder (default docs/figures)")
     p.add_argument("--quick", action="store_true",
                    help="short runs (2 s) to check the command, not for the README")
@@ -316,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = commands.add_parser("analyze", help="delay margins: the paper's bounds, LMIs, exact")
     _scenario_arguments(p, run_options=False)
-    p.add_argument("--model", choices=["paper", "local"],
+    p.add_argument("--model", choices=_MODELS,
                    help="analyse one delay model (default: both)")
     p.add_argument("--out", help="output folder (default results/<scenario name>/analysis/)")
     p.add_argument("--no-simulate", action="store_true",
@@ -327,6 +303,9 @@ def build_parser() -> argparse.ArgumentParser:
     _scenario_arguments(p, run_options=False)
     p.add_argument("-o", "--output", help="FMU file (default <scenario>.fmu, <scenario>3.fmu for --fmi 3)")
     p.add_argument("--fmi", type=int, choices=[2, 3], default=2, help="FMI version (default 2)")
+    p.add_argument("--python", metavar="ENV",
+                   help="record this Python environment (folder or its python) in the FMU for C masters"
+                        " (default: none; the host sets $DRAKESYNC_FMU_PYTHON)")
     p.set_defaults(func=cmd_export_fmu)
 
     p = commands.add_parser("sweep", help="run a delay × gain grid on Dask (README: Sweeps)")

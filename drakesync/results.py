@@ -104,6 +104,30 @@ def atomic_write(path: Path, write) -> None:
         raise
 
 
+def check_output_place(path: str | Path, *, folder: bool, label: str = "") -> Path:
+    """Raises UsageError (one line naming `label` (an option), the path and
+    the reason) unless `path` can be written: a folder (`folder=True`) or a
+    file, whose missing parents can be created.  Call it before any work
+    starts."""
+    path = Path(path)
+    where = f"{label} {path}" if label else str(path)
+    if folder and path.exists() and not path.is_dir():
+        raise UsageError(f"{where}: is a file, not a folder")
+    if not folder and path.is_dir():
+        raise UsageError(f"{where}: is a folder; give a file name")
+    probe = (path if folder else path.parent).absolute()
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise UsageError(f"{where}: cannot create it: {probe} is a file, not a folder")
+    try:
+        with tempfile.TemporaryFile(dir=probe):
+            pass
+    except OSError as e:
+        raise UsageError(f"{where}: cannot write in {probe}: {e.strerror.lower()}") from None
+    return path
+
+
 def _umask() -> int:
     umask = os.umask(0)
     os.umask(umask)

@@ -19,6 +19,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 from drakesync.diagram import NetworkDiagram, build_network
 from drakesync.errors import ScenarioError
 from drakesync.exact import check_exact_assumptions, simulate_exact
+from drakesync.limits import check_limits
 from drakesync.native import check_native_assumptions, simulate_native
 from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics
 from drakesync.scenario import Scenario
@@ -87,7 +88,9 @@ def on_period_grid(t: float, period: float) -> float:
 
 def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     """Runs a scenario on the engine it names and returns its Result
-    (`progress`: a tqdm bar on a terminal for runs longer than 2 s)."""
+    (`progress`: a tqdm bar on a terminal for runs longer than 2 s).
+    Refuses (RunRefused) a run past the size limits before building it."""
+    check_limits(scenario)
     if scenario.simulation.engine == "exact":
         return simulate_exact(scenario)
     if scenario.simulation.engine == "native":
@@ -165,6 +168,15 @@ def check_engine_assumptions(scenario: Scenario) -> None:
         check_native_assumptions(scenario)
 
 
+def check_runnable(scenario: Scenario) -> None:
+    """Everything to check before running `scenario` (RunRefused, one
+    line): the size limits (`drakesync.limits`) and the named engine's
+    assumptions.  `simulate` checks the limits itself; callers with several
+    runs ahead (compare-delays, sweeps) check every run first."""
+    check_limits(scenario)
+    check_engine_assumptions(scenario)
+
+
 def choose_engine(scenario: Scenario) -> str:
     """The fastest engine that runs `scenario` faithfully: exact where its
     assumptions hold, else native where a C compiler exists, else the
@@ -178,5 +190,5 @@ def choose_engine(scenario: Scenario) -> str:
     return "diagram"
 
 
-__all__ = ["simulate", "make_simulator", "check_engine_assumptions", "choose_engine",
+__all__ = ["simulate", "make_simulator", "check_engine_assumptions", "check_runnable", "choose_engine",
            "on_period_grid"]

@@ -313,7 +313,7 @@ def test_output_place_that_cannot_be_written(tmp_path, capsys, where):
                      "--out", str(out)]) == 2
     assert str(out) in _one_error_line(capsys.readouterr().err)
     # From Python too, before a cluster starts.
-    with pytest.raises(UsageError, match="cannot write"):
+    with pytest.raises(UsageError, match="cannot (write|create)"):
         run_sweep(PAPER, parse_axes(["communication.delay=0,0.5"]), out)
 
 

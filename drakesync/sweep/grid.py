@@ -23,6 +23,7 @@ from typing import Any
 from pydrake.common.yaml import yaml_load
 
 from drakesync.errors import DrakesyncError, ScenarioError, UsageError
+from drakesync.limits import check_limits
 from drakesync.scenario import (
     Scenario,
     apply_overrides,
@@ -30,7 +31,7 @@ from drakesync.scenario import (
     scenario_from_dict,
     scenario_to_dict,
 )
-from drakesync.simulate import check_engine_assumptions, choose_engine
+from drakesync.simulate import check_runnable, choose_engine
 
 MAX_GRID = 100_000          # points in a grid (and values in one range)
 
@@ -194,10 +195,12 @@ class Point:
 
 def _engine(scenario: Scenario, *, explicit: bool) -> str:
     """The engine a point runs on: the scenario's own where it names one
-    (checked), else `choose_engine`'s."""
+    (checked), else `choose_engine`'s; a point past the size limits is
+    refused either way."""
     if explicit:
-        check_engine_assumptions(scenario)
+        check_runnable(scenario)
         return scenario.simulation.engine
+    check_limits(scenario)
     try:
         return choose_engine(scenario)
     except DrakesyncError:

@@ -25,13 +25,13 @@ from distributed import Client, KilledWorker, as_completed
 from tqdm import tqdm
 
 from drakesync.errors import UsageError
+from drakesync.results import check_output_place
 from drakesync.sweep.cluster import check_main_guarded, dashboard_link, dask_client
 from drakesync.sweep.grid import Axis, Point, make_grid
 from drakesync.sweep.pictures import plot_sweep
 from drakesync.sweep.store import (
     CSV_NAME,
     RUNS_DIR,
-    check_writable,
     completed_metrics,
     csv_row,
     record_failure,
@@ -106,7 +106,7 @@ def run_sweep(scenario_path: str | Path, axes: list[Axis], out_dir: str | Path, 
         check_main_guarded()
     points = make_grid(scenario_path, axes)
     out_dir = Path(out_dir)
-    check_writable(out_dir)
+    check_output_place(out_dir, folder=True)
     runs = out_dir / RUNS_DIR
     docs: dict[int, dict] = {}
     for point in points:

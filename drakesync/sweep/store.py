@@ -18,11 +18,8 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
-import tempfile
 from pathlib import Path
 
-from drakesync.errors import UsageError
 from drakesync.results import Result, atomic_write_text, metrics_document, write_result
 from drakesync.sweep.grid import Axis, Point, format_value
 
@@ -31,18 +28,6 @@ RUNS_DIR = "runs"
 METRIC_COLUMNS = ("status", "final_tracking_error", "final_sync_error", "settling_time_s",
                   "diverged_at_s", "wall_time_s")
 MAX_ERROR_CHARS = 500       # of a failed point's reason in the CSV (all of it: failed.json)
-
-
-def check_writable(out_dir: Path) -> None:
-    """Makes `out_dir` and checks that files can be written in it (UsageError
-    naming the folder and why, before any work starts)."""
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(dir=out_dir, prefix=".write-check.")
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as e:
-        raise UsageError(f"{out_dir}: cannot write the sweep there ({e.strerror or e})") from None
 
 
 def completed_metrics(run_dir: Path, point: Point, *, keep_results: bool) -> dict | None:
