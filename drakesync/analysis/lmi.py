@@ -122,6 +122,12 @@ def jensen_lmi_matrix(system: DelaySystem, tau: float, P, *SZ) -> np.ndarray:
     return phi + G.T @ Zsum @ G
 
 
+def jensen_unknowns(system: DelaySystem) -> int:
+    """Scalar unknowns of the Jensen LMI: P, S_1..S_p, Z_1..Z_p, each d(d+1)/2."""
+    d = system.dim
+    return (1 + 2 * len(system.mults)) * d * (d + 1) // 2
+
+
 def jensen_lmi_holds(system: DelaySystem, tau: float) -> bool:
     """True when the Jensen LMI certifies stability at delay τ (s)."""
     d, p = system.dim, len(system.mults)
@@ -176,19 +182,22 @@ def soundness_check(exact_margin: float | None, *, a0: float = SCALAR_SYSTEM[0],
                     a1: float = SCALAR_SYSTEM[1], B0=None, B1=None, tau_cap: float = 50.0) -> dict:
     """Applies (41) to a system with a known exact margin (default the
     scalar x' = a0 x + a1 x(t − τ); or matrices B0, B1) and reports whether
-    it certifies a delay beyond that margin."""
+    it certifies a delay beyond that margin; `system` names the system."""
+    system = ("the matrices B0, B1 given" if B0 is not None else
+              f"x' = {a0:g}·x {'+' if a1 >= 0 else '−'} {abs(a1):g}·x(t − τ)")
     B0 = np.array([[a0]]) if B0 is None else np.asarray(B0, float)
     B1 = np.array([[a1]]) if B1 is None else np.asarray(B1, float)
     bound = printed_bound(B0, B1, tau_cap=tau_cap)
     unsound = bound.tau is not None and exact_margin is not None and bound.tau > exact_margin
     if unsound:
         limit = f"every delay tried up to {bound.tau:g} s" if bound.capped else f"τ up to {bound.tau:.3f} s"
-        why = (f"the printed LMI (41) certifies {limit}, but the system is unstable beyond"
-               f" its exact margin {exact_margin:.4f} s, so (41) is unsound: differentiating the"
+        why = (f"on the test system {system} (not the scenario's), the printed LMI (41) certifies"
+               f" {limit}, but that system is unstable beyond its exact margin {exact_margin:.4f} s,"
+               " so (41) is unsound: differentiating the"
                " functional (38) along ẽ' = Nδ gives MᵀRM − QᵀRQ and τNᵀZN, where (41) has"
                " NᵀRN − QᵀRQ and τMᵀZM; its Z-term then weighs ẽ instead of ẽ' and no"
                " longer pays for the Jensen term −(1/τ)TᵀZT, so ξ ≺ 0 does not imply v̇ < 0")
     else:
-        why = "the printed LMI (41) certified no delay beyond the exact margin on this test"
-    return {"exact_margin": exact_margin, "printed_bound": bound.as_dict(),
+        why = f"on the test system {system}, the printed LMI (41) certified no delay beyond its exact margin"
+    return {"system": system, "exact_margin": exact_margin, "printed_bound": bound.as_dict(),
             "unsound": bool(unsound), "explanation": why}

@@ -4,13 +4,16 @@
   against the delay τ (s), one panel per delay model, with the paper's
   bound (45), the printed LMI (41), the Jensen LMI and the exact margin.
 - `stability_chart.png`: the (Λ, τ) plane for the scenario's other gains:
-  the exact margin τ*(Λ) per delay model (stable below it) and (45).
+  the exact margin τ*(Λ) per delay model, the region below it shaded (stable),
+  the Λ where the loop is stable for every delay hatched over the whole
+  height (no margin line there), and (45).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 
 from drakesync.analysis import spectral
@@ -21,13 +24,7 @@ from drakesync.scenario import Scenario, with_overrides
 
 CHART_LAMBDAS = np.linspace(0.25, 4.0, 16)   # Λ grid of the stability chart, 1/s
 CURVE_POINTS = 40                            # delays per rightmost-root curve
-
-
-def _pyplot():
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    return plt
+CURVE_NODES = 16                             # collocation nodes per rightmost root of a curve
 
 
 def _marks(r: dict) -> list[tuple[str, float | None, str]]:
@@ -38,7 +35,6 @@ def _marks(r: dict) -> list[tuple[str, float | None, str]]:
 
 
 def rightmost_plot(scenario: Scenario, report: dict, path: Path) -> None:
-    plt = _pyplot()
     models = list(report["models"])
     fig, axes = plt.subplots(1, len(models), figsize=(6 * len(models), 4), squeeze=False)
     for ax, model in zip(axes[0], models):
@@ -49,7 +45,7 @@ def rightmost_plot(scenario: Scenario, report: dict, path: Path) -> None:
         tau_end = 2.0 * exact if exact else 5.0
         taus = np.linspace(0.0, tau_end, CURVE_POINTS)
         for group in distinct_joints(systems):
-            alpha = [spectral.spectral_abscissa(systems[group[0]], t) for t in taus]
+            alpha = [spectral.spectral_abscissa(systems[group[0]], t, nodes=CURVE_NODES) for t in taus]
             ax.plot(taus, alpha, label=f"joint {', '.join(str(k + 1) for k in group)}")
         ax.axhline(0.0, color="grey", lw=0.8)
         for k, (name, tau, color) in enumerate(_marks(r)):
@@ -71,27 +67,39 @@ def rightmost_plot(scenario: Scenario, report: dict, path: Path) -> None:
     save_figure(fig, path)
 
 
+def _chart_margins(scenario: Scenario, model: str) -> np.ndarray:
+    """The exact margin τ* (s) at each Λ of CHART_LAMBDAS; NaN where the
+    loop is stable for every delay."""
+    margins = []
+    for lam in CHART_LAMBDAS:
+        s = with_overrides(scenario, {"communication.model": model, "gains.lambda": float(lam)})
+        systems = joint_systems(Network.from_scenario(s), model=model)
+        taus = [spectral.margin_by_crossings(systems[g[0]]).tau for g in distinct_joints(systems)]
+        finite = [t for t in taus if t is not None]
+        margins.append(min(finite) if finite else np.nan)
+    return np.array(margins)
+
+
+def _hatch_every_delay(ax, stable_all: np.ndarray, color, label: str) -> None:
+    """Hatches the Λ cells (half a grid step each side) stable for every delay."""
+    half = 0.5 * (CHART_LAMBDAS[1] - CHART_LAMBDAS[0])
+    for k in np.flatnonzero(stable_all):
+        ax.axvspan(CHART_LAMBDAS[k] - half, CHART_LAMBDAS[k] + half, facecolor="none",
+                   edgecolor=color, hatch="//", lw=0, alpha=0.6, label=label)
+        label = None
+
+
 def stability_chart(scenario: Scenario, report: dict, path: Path) -> None:
-    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    top = 0.0
-    curves = {}
-    for model in report["models"]:
-        margins = []
-        for lam in CHART_LAMBDAS:
-            s = with_overrides(scenario, {"communication.model": model, "gains.lambda": float(lam)})
-            systems = joint_systems(Network.from_scenario(s), model=model)
-            taus = [spectral.margin_by_crossings(systems[g[0]]).tau for g in distinct_joints(systems)]
-            finite = [t for t in taus if t is not None]
-            margins.append(min(finite) if finite else np.nan)
-        curves[model] = np.array(margins)
-        top = max(top, np.nanmax(curves[model], initial=0.0))
+    curves = {model: _chart_margins(scenario, model) for model in report["models"]}
+    top = max((np.nanmax(c) for c in curves.values() if np.isfinite(c).any()), default=0.0)
     top = 1.3 * top if top > 0 else 5.0
     for model, margins in curves.items():
-        shown = np.where(np.isnan(margins), top, margins)
-        line, = ax.plot(CHART_LAMBDAS, shown, marker="o", ms=3,
-                        label=f"exact margin, '{model}' (top: stable for every delay)")
-        ax.fill_between(CHART_LAMBDAS, 0, shown, color=line.get_color(), alpha=0.12)
+        finite = np.isfinite(margins)
+        line, = ax.plot(CHART_LAMBDAS, margins, marker="o", ms=3, label=f"exact margin τ*, '{model}'")
+        ax.fill_between(CHART_LAMBDAS, 0, np.where(finite, margins, 0.0), where=finite,
+                        color=line.get_color(), alpha=0.12, label=f"stable (τ < τ*), '{model}'")
+        _hatch_every_delay(ax, ~finite, line.get_color(), f"stable for every delay, '{model}'")
     net = Network.from_scenario(scenario)
     kappas = [k for k in np.linalg.eigvalsh(net.Kc) if k > 1e-12]
     tau_c = [min((np.arccos(-lam / k) / np.sqrt(k * k - lam * lam) for k in kappas if k > lam),
@@ -100,7 +108,7 @@ def stability_chart(scenario: Scenario, report: dict, path: Path) -> None:
     ax.set_ylim(0, top)
     ax.set_xlabel("Λ [1/s]")
     ax.set_ylabel("delay τ [s]")
-    ax.set_title(f"{report['scenario']}: stable below each curve")
+    ax.set_title(f"{report['scenario']}: stability in the (Λ, τ) plane")
     ax.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path)

@@ -11,16 +11,21 @@ it is a delay:
    default), per joint and per distinct Λ of that joint; `tau` the smallest.
 3. `printed_lmi`: (41) exactly as printed on (36)'s β0, β1 (the same for
    both models: the paper's derivation knows no delay model), largest
-   certified τ; `soundness`: (41) on x' = −0.5x − x(t − τ) (margin 2.418 s).
-4. `jensen_lmi`: the sound Jensen LMI (lmi.py) on the model's closed loop.
+   certified τ; `soundness`: (41) on the test system x' = −0.5x − x(t − τ)
+   (margin 2.418 s), named as such in the report.
+4. `jensen_lmi`: the sound Jensen LMI (lmi.py) on the model's closed loop
+   (`skipped` with the reason where it has over JENSEN_MAX_UNKNOWNS unknowns).
 5. `exact`: the exact margin of the linear closed loop (linear_model.py)
-   by the algebraic crossing set and, independently, by collocation; the
+   by the certified crossing search and, independently, by collocation; the
    crossing frequency ω (rad/s); None where stable for every delay.
 6. `simulated`: a bracket [stable, unstable] of delays (multiples of h) from
    `simulate` runs of the homogeneous loop (q_d held still, so the `local`
    model's forcing q_d(t) − q_d(t − τ) is absent), judged by the growth
    rate of the error over the second half of each run.
 
+`assumptions`: the linear model assumes an exact controller model and
+every margin is for that nominal loop; a scenario's `controller_model.mass_scale`
+≠ 1 or a disconnected graph is recorded there and warned about.
 Joints with identical closed loops are analysed once; a margin is the
 smallest over joints.  `format_table` prints one row per method.
 """
@@ -28,16 +33,22 @@ smallest over joints.  `format_table` prints one row per method.
 from __future__ import annotations
 
 import json
+import logging
 import math
-import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from drakesync.analysis import lmi, spectral
+from drakesync.analysis import lmi, plots, spectral
 from drakesync.analysis.linear_model import DelaySystem, distinct_joints, joint_systems, paper_matrices
-from drakesync.network import Network
+from drakesync.errors import ScenarioError, UsageError
+from drakesync.network import Network, components, robot_name
+from drakesync.results import atomic_write_text
 from drakesync.scenario import Scenario, with_overrides
+from drakesync.simulate import check_engine_assumptions, simulate
+
+logger = logging.getLogger(__name__)
 
 SCALAR_EXACT = spectral.scalar_margin(-lmi.SCALAR_SYSTEM[0], -lmi.SCALAR_SYSTEM[1])
 SIM_DURATION_S = 30.0        # length of a margin run
@@ -45,11 +56,7 @@ SIM_ACCURACY = 1e-4          # integrator accuracy of a margin run
 SIM_WIDTH_S = 0.02           # the simulated bracket's target width
 NO_CROSSING_SCAN_S = 10.0    # collocation scan range where no crossing exists
 LMI_CAP_S = 20.0             # the largest delay an LMI bisection tries
-
-
-def _log(progress: bool, text: str) -> None:
-    if progress:
-        print(f"analyze: {text}", file=sys.stderr, flush=True)
+JENSEN_MAX_UNKNOWNS = 1500   # scalar unknowns of the Jensen LMI beyond which it is not solved
 
 
 def delay_free_conditions(net: Network) -> dict:
@@ -94,9 +101,10 @@ def exact_margin(systems: list[DelaySystem]) -> dict:
             diff = 0.0 if by_crossing.tau == by_colloc.tau else math.inf
         else:
             diff = abs(by_crossing.tau - by_colloc.tau)
+        listed = spectral.crossings(system)[:6] if by_crossing.tau else []
         per_joint.append({"joints": [k + 1 for k in group], "crossings": by_crossing.as_dict(),
                           "collocation": by_colloc.as_dict(), "difference": diff,
-                          "all_crossings": [vars(c) for c in spectral.crossings(system)[:6]]})
+                          "all_crossings": [vars(c) for c in listed]})
     finite = [p for p in per_joint if p["crossings"]["tau"] is not None]
     worst = min(finite, key=lambda p: p["crossings"]["tau"]) if finite else None
     return {
@@ -113,8 +121,6 @@ def margin_engine(scenario: Scenario) -> str:
     """The engine of the margin runs: `exact` (the sampled-data engine, the
     same runs as the Diagram to rounding, far faster) where its assumptions
     hold, else `diagram`."""
-    from drakesync.scenario import ScenarioError
-    from drakesync.simulate import check_engine_assumptions
     try:
         check_engine_assumptions(with_overrides(scenario, {"simulation.engine": "exact"}))
     except (ScenarioError, ImportError):
@@ -127,7 +133,6 @@ def _margin_run(scenario: Scenario, tau: float, *, duration: float, engine: str,
     """One homogeneous run at uniform delay τ (s): the growth rate (1/s) of
     max |q − q_d| over the second half, fitted to its maxima over windows
     of `window` s (at least one oscillation period)."""
-    from drakesync.simulate import simulate
     s = with_overrides(scenario, {"simulation.engine": engine,
         "communication.delay": tau, "communication.link_delays": None,
         "trajectory.amplitude": 0.0, "simulation.duration": duration,
@@ -194,17 +199,34 @@ def bracket_check(sim: dict, exact_tau: float) -> dict:
     return sim
 
 
-def _model_report(scenario: Scenario, model: str, *, simulate_margin: bool, progress: bool,
-                  printed: dict) -> dict:
+def jensen_report(systems: list[DelaySystem], *, guess: float | None) -> dict:
+    """Item 4 over joints: the largest delay the Jensen LMI certifies, or
+    why it was not solved (its unknowns grow as (2p + 1)·d(d+1)/2 for p
+    delays and d states; past JENSEN_MAX_UNKNOWNS one solve takes minutes)."""
+    first = systems[0]
+    unknowns = lmi.jensen_unknowns(first)
+    if unknowns > JENSEN_MAX_UNKNOWNS:
+        return {"tau": None, "capped": False, "per_joint_group": [], "skipped": (
+            f"not solved: {len(first.mults)} delays × {first.dim} states make an LMI of"
+            f" {(len(first.mults) + 1) * first.dim} rows in {unknowns} unknowns"
+            f" (limit {JENSEN_MAX_UNKNOWNS})")}
+    bounds = [lmi.jensen_bound(systems[g[0]], guess=guess, tau_cap=LMI_CAP_S)
+              for g in distinct_joints(systems)]
+    return {"tau": None if any(b.tau is None for b in bounds) else min(b.tau for b in bounds),
+            "capped": any(b.capped for b in bounds),
+            "per_joint_group": [b.as_dict() for b in bounds]}
+
+
+def _model_report(scenario: Scenario, model: str, *, simulate_margin: bool, printed: dict) -> dict:
     s = with_overrides(scenario, {"communication.model": model})
     net = Network.from_scenario(s)
     systems = joint_systems(net, model=model)
-    _log(progress, f"{model}: exact margin")
+    first = systems[0]
+    logger.info(f"analyze: {model} model: exact margin ({first.dim} states,"
+                f" {len(first.mults)} delays, {len(distinct_joints(systems))} distinct joint loops)")
     exact = exact_margin(systems)
-    _log(progress, f"{model}: Jensen LMI")
-    jensen = [lmi.jensen_bound(systems[g[0]], guess=exact["tau"], tau_cap=LMI_CAP_S)
-              for g in distinct_joints(systems)]
-    jensen_tau = (None if any(b.tau is None for b in jensen) else min(b.tau for b in jensen))
+    logger.info(f"analyze: {model} model: Jensen LMI")
+    jensen = jensen_report(systems, guess=exact["tau"])
     tau_s = float(np.max([link.delay for link in net.links], initial=0.0))
     abscissa = max(spectral.spectral_abscissa(systems[g[0]], tau_s)
                    for g in distinct_joints(systems))
@@ -212,15 +234,14 @@ def _model_report(scenario: Scenario, model: str, *, simulate_margin: bool, prog
         "delay_free": delay_free_conditions(net),
         "eq45": eq45_bounds(net),
         "printed_lmi": printed,
-        "jensen_lmi": {"tau": jensen_tau, "capped": any(b.capped for b in jensen),
-                       "per_joint_group": [b.as_dict() for b in jensen]},
+        "jensen_lmi": jensen,
         "exact": exact,
         "scenario_delay": tau_s,
         "scenario_spectral_abscissa": abscissa,
         "stable_at_scenario_delay": bool(abscissa < 0),
     }
     if simulate_margin and exact["tau"] is not None and exact["tau"] > 0:
-        _log(progress, f"{model}: simulated margin")
+        logger.info(f"analyze: {model} model: simulated margin (up to 12 runs of {SIM_DURATION_S:g} s)")
         report["simulated"] = bracket_check(
             simulated_margin(s, guess=exact["tau"], omega=exact["omega"]), exact["tau"])
     elif simulate_margin:
@@ -243,28 +264,47 @@ def printed_lmi_report(scenario: Scenario) -> dict:
             "soundness": lmi.soundness_check(SCALAR_EXACT, tau_cap=LMI_CAP_S)}
 
 
+def assumptions(scenario: Scenario) -> dict:
+    """Where `scenario` departs from what the linear analysis assumes (an
+    exact controller model, so that (7) cancels the arm; a connected graph),
+    each as a note, also given as a warning."""
+    scale = scenario.controller_model.mass_scale
+    net = Network.from_scenario(scenario)
+    comps = components(net.K + net.beta)
+    notes = []
+    if scale != 1.0:
+        notes.append(f"controller_model.mass_scale = {scale:g} is not used by the analysis: it assumes"
+                     " the controller's model is exact (inverse dynamics cancels the arm), so every"
+                     " margin is that of the nominal model (mass_scale = 1); only the simulated"
+                     " bracket runs the scenario's own loop")
+    if len(comps) > 1:
+        names = "; ".join(", ".join(robot_name(i) for i in c) for c in comps)
+        notes.append(f"the network graph is disconnected ({names}): the margins are those of the"
+                     " components' loops, and robots in different components never synchronise")
+    for note in notes:
+        warnings.warn(f"analyze: {note}", stacklevel=3)
+    return {"exact_cancellation": scale == 1.0, "mass_scale": scale,
+            "graph_components": [[robot_name(i) for i in c] for c in comps], "notes": notes}
+
+
 def analyze(scenario: Scenario, *, models=("paper", "local"), out_dir=None,
-            simulate_margin: bool = True, progress: bool = False) -> dict:
+            simulate_margin: bool = True) -> dict:
     """The stability report of `scenario` for each delay model (module
-    doc); writes out_dir/analysis.json and the plots when out_dir is given."""
+    doc); writes out_dir/analysis.json and the plots when out_dir is given.
+    Each stage is logged (INFO) as it starts."""
     for model in models:
         if model not in ("paper", "local"):
-            raise ValueError(f"unknown delay model '{model}' (use paper or local)")
-    _log(progress, "printed LMI (41)")
+            raise UsageError(f"unknown delay model '{model}' (use paper or local)")
+    report = {"scenario": scenario.name, "lambda": Network.from_scenario(scenario).lam.tolist(),
+              "period": scenario.communication.period, "assumptions": assumptions(scenario)}
+    logger.info("analyze: printed LMI (41)")
     printed = printed_lmi_report(scenario)
-    report = {
-        "scenario": scenario.name,
-        "lambda": Network.from_scenario(scenario).lam.tolist(),
-        "period": scenario.communication.period,
-        "models": {m: _model_report(scenario, m, simulate_margin=simulate_margin,
-                                    progress=progress, printed=printed) for m in models},
-    }
+    report["models"] = {m: _model_report(scenario, m, simulate_margin=simulate_margin, printed=printed)
+                        for m in models}
     if out_dir is not None:
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "analysis.json").write_text(json.dumps(_jsonable(report), indent=2) + "\n")
-        from drakesync.analysis import plots
-        _log(progress, "plots")
+        atomic_write_text(out / "analysis.json", json.dumps(_jsonable(report), indent=2) + "\n")
+        logger.info("analyze: plots")
         report["plots"] = plots.write_plots(scenario, report, out)
     return report
 
@@ -305,8 +345,8 @@ def table_rows(report: dict) -> list[tuple[str, list[str]]]:
     row("eq. (45) τ_c [s]", lambda r: _fmt_tau(r["eq45"]["tau"], none="no bound (κ ≤ Λ)"))
     row("printed LMI (41) [s]", lambda r: _fmt_tau(r["printed_lmi"]["tau"],
                                                   capped=r["printed_lmi"]["capped"]))
-    row("Jensen LMI (sound) [s]", lambda r: _fmt_tau(r["jensen_lmi"]["tau"],
-                                                    capped=r["jensen_lmi"]["capped"]))
+    row("Jensen LMI (sound) [s]", lambda r: "not solved (too large)" if "skipped" in r["jensen_lmi"]
+        else _fmt_tau(r["jensen_lmi"]["tau"], capped=r["jensen_lmi"]["capped"]))
     row("exact margin [s]", lambda r: _fmt_tau(r["exact"]["tau"], none="stable for every delay"))
     row("crossing frequency [rad/s]", lambda r: (
         "—" if r["exact"]["omega"] is None else f"{r['exact']['omega']:.4f}"))
@@ -329,7 +369,7 @@ def format_table(report: dict) -> str:
            f" h = {report['period']:g} s)", line(header), line(["-" * w for w in widths])]
     out += [line([name, *cells]) for name, cells in rows]
     first = next(iter(report["models"].values()))
-    out.append("printed LMI soundness check: " + first["printed_lmi"]["soundness"]["explanation"])
+    out.append("printed LMI (41) soundness check: " + first["printed_lmi"]["soundness"]["explanation"])
     return "\n".join(out)
 
 

@@ -39,7 +39,7 @@ import numpy as np
 from drakesync.analysis.linear_model import DelaySystem
 
 INITIAL_INTERVALS = 64     # first partition of θ ∈ [0, π] in the crossing search
-LEAF_RAD = 1e-7            # θ-width (rad) below which an uncertified interval is a seed
+LEAF_RAD = 2e-5            # θ-width (rad) at which an uncertified interval is a leaf
 MAX_OPEN = 200_000         # uncertified intervals at one level before the search gives up
 AXIS_TOL = 1e-9            # |Re s| of a refined crossing
 
@@ -158,51 +158,62 @@ class Crossing:
 
 
 def _circle_eigen(system: DelaySystem, thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Eigenvalues of M(e^{−iθ}) for each θ (rad; shape (t,)) and each
-    one's certified half-width (rad): no eigenvalue of M(e^{−iθ'}) is on
-    the imaginary axis for |θ' − θ| < radius.  Shapes (t, d) and (t,).
+    """Eigenvalues λ_k of M(e^{−iθ}) for each θ (rad; shape (t,)) and how
+    far each is certified off the axis (rad): no eigenvalue of M(e^{−iθ'})
+    near λ_k is on the imaginary axis for |θ' − θ| < reach_k.  Both (t, d).
 
     With M(e^{−iθ}) = V Λ V⁻¹, V⁻¹ M(e^{−iθ'}) V = Λ + Σ_m (e^{−imθ'} − e^{−imθ}) V⁻¹A_mV,
     and |e^{−imθ'} − e^{−imθ}| ≤ m |θ' − θ|: by Gershgorin, every eigenvalue
     at θ' lies in a disc around some λ_k of radius |θ' − θ| L_k, with
-    L_k = Σ_m m Σ_j |(V⁻¹A_mV)_kj|.  The discs miss the axis while
-    |θ' − θ| < min_k |Re λ_k| / L_k (times a safety factor for rounding)."""
+    L_k = Σ_m m Σ_j |(V⁻¹A_mV)_kj|, which misses the axis while
+    |θ' − θ| < reach_k = |Re λ_k| / L_k (times a safety factor for rounding)."""
     mults = np.asarray(system.mults, dtype=float)
     mats = np.asarray(system.mats)
     M = system.A0 + np.einsum("tp,pij->tij", np.exp(-1j * np.outer(thetas, mults)), mats)
     ev, V = np.linalg.eig(M)
     with np.errstate(all="ignore"):
         T = np.linalg.inv(V)[:, None] @ mats[None] @ V[:, None]           # (t, p, d, d)
-        L = np.einsum("tpkj,p->tk", np.abs(T), mults)
-        radius = 0.99 * np.min(np.abs(ev.real) / L, axis=1)
-    return ev, np.nan_to_num(radius, nan=0.0)
+        reach = 0.99 * np.abs(ev.real) / np.einsum("tpkj,p->tk", np.abs(T), mults)
+    return ev, np.nan_to_num(reach, nan=0.0)
+
+
+def _uncertified_leaves(system: DelaySystem) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """Bisects θ ∈ [0, π] (z = e^{−iθ}; [π, 2π] holds the conjugates) until
+    each interval is certified by `_circle_eigen` or at most LEAF_RAD wide:
+    the leaves' midpoints (l,), eigenvalues and reaches (l, d), and their
+    common width (rad).  Every crossing lies in a leaf."""
+    edges = np.linspace(0.0, np.pi, INITIAL_INTERVALS + 1)
+    lo, hi = edges[:-1], edges[1:]
+    width = np.pi / INITIAL_INTERVALS
+    while True:
+        mid = 0.5 * (lo + hi)
+        ev, reach = _circle_eigen(system, mid)
+        open_ = 0.5 * width >= reach.min(axis=1, initial=np.inf)
+        if width <= LEAF_RAD or not open_.any():
+            return mid[open_], ev[open_], reach[open_], width
+        if 2 * open_.sum() > MAX_OPEN:   # eigenvectors too ill-conditioned for the bound
+            warnings.warn(f"crossing search: {open_.sum()} intervals of θ {width:.1e} rad wide not"
+                          " certified; a crossing may be missed", stacklevel=4)
+            return mid[open_], ev[open_], reach[open_], width
+        lo, hi = np.concatenate([lo[open_], mid[open_]]), np.concatenate([mid[open_], hi[open_]])
+        width *= 0.5
 
 
 def _crossing_seeds(system: DelaySystem) -> list[tuple[complex, complex]]:
-    """(z, λ) pairs with |z| = 1 and λ an eigenvalue of M(z) within LEAF_RAD
-    of the imaginary axis's crossing points: the intervals of θ ∈ [0, π]
-    (z = e^{−iθ}; [π, 2π] holds the conjugates) that `_circle_eigen` cannot
-    certify, bisected down to LEAF_RAD; every crossing lies in one."""
-    intervals = np.linspace(0.0, np.pi, INITIAL_INTERVALS + 1)
-    lo, hi = intervals[:-1], intervals[1:]
+    """(z, λ): |z| = 1 and λ an eigenvalue of M(z) near the imaginary axis,
+    one for each eigenvalue whose disc touches the axis at each leaf of
+    `_uncertified_leaves` where the nearest reach is a local minimum along
+    its run of adjacent leaves (one run surrounds each crossing)."""
+    mid, ev, reach, width = _uncertified_leaves(system)
+    order = np.argsort(mid)
+    mid, ev, reach = mid[order], ev[order], reach[order]
+    g = reach.min(axis=1, initial=np.inf)
+    adjacent = np.diff(mid) < 1.5 * width
+    left = np.concatenate([[np.inf], np.where(adjacent, g[:-1], np.inf)])
+    right = np.concatenate([np.where(adjacent, g[1:], np.inf), [np.inf]])
     seeds = []
-    while lo.size:
-        mid = 0.5 * (lo + hi)
-        ev, radius = _circle_eigen(system, mid)
-        open_ = 0.5 * (hi - lo) >= radius
-        leaf = open_ & (hi - lo <= LEAF_RAD)
-        for k in np.flatnonzero(leaf):
-            nearest = np.argmin(np.abs(ev[k].real))
-            seeds.append((np.exp(-1j * mid[k]), ev[k, nearest]))
-        split = open_ & ~leaf
-        lo, hi = np.concatenate([lo[split], mid[split]]), np.concatenate([mid[split], hi[split]])
-        if lo.size > MAX_OPEN:   # eigenvectors too ill-conditioned for the bound to certify
-            warnings.warn(f"crossing search: {lo.size} intervals of θ not certified; their"
-                          " midpoints are used as seeds, so a crossing may be missed", stacklevel=3)
-            ev, _ = _circle_eigen(system, 0.5 * (lo + hi))
-            seeds += [(np.exp(-0.5j * (a + b)), e[np.argmin(np.abs(e.real))])
-                      for a, b, e in zip(lo, hi, ev)]
-            break
+    for k in np.flatnonzero((g <= left) & (g <= right)):
+        seeds += [(np.exp(-1j * mid[k]), lam) for lam in ev[k, reach[k] <= 0.5 * width]]
     return seeds
 
 
