@@ -241,3 +241,16 @@ def test_no_compiler_is_refused_in_one_line(monkeypatch):
         simulate_native(_paper())
     message = str(error.value)
     assert "\n" not in message and "engine: diagram" in message and "exact" in message
+
+
+def test_cancelled_terms_equal_the_full_dynamics():
+    """Where the controller's model is the arm, q̈ = v̇_des + M⁻¹ τ_ext is an
+    identity: the loop that uses it and the loop that evaluates both sides
+    (as the Diagram does) agree to rounding, with and without a torque."""
+    scenario = _paper(**{"simulation.duration": 3.0})
+    push = np.array([[2.0, -1.0], [0.5, 0.0], [0.0, 3.0]])
+    for tau_ext in (None, lambda t: push * (t >= 1.0)):
+        cancelled = simulate_native(scenario, tau_ext=tau_ext)
+        full = simulate_native(scenario, tau_ext=tau_ext, full_dynamics=True)
+        assert _max_diff(cancelled, full) < 1e-12
+        np.testing.assert_allclose(cancelled.tau, full.tau, rtol=0, atol=1e-9)

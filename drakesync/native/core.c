@@ -49,9 +49,10 @@ typedef struct {
     int n_links;             /* L, directed links, sorted by receiver */
     int depth;               /* messages kept per sender: longest delay + 1 */
     int substeps;            /* integrator steps per period */
-    int method;              /* 0: RK4, 1: Dormand-Prince 5 (fixed step) */
+    int method;              /* 0: RK4, 1: Dormand-Prince 5 (fixed step), 2: Butcher RK6 */
     int local;               /* delay model: 1 local, 0 paper */
     int direct;              /* 1: every delay zero, continuous wiring */
+    int cancel;              /* 1: use τ − b = M v̇_des where s_i = 1 (see robot) */
     double h;                /* communication period, s */
     double divergence;       /* a joint beyond this (rad) or NaN stops the run */
     const int *model;        /* (N) arm model of each robot */
@@ -88,10 +89,11 @@ typedef struct {
     double *e2_hist;               /* (depth, N, NJ) */
     double *stage;                 /* (MAX_STAGES, N, 4, NJ) */
     double *trial;                 /* (N, 4, NJ) */
-    double *scratch;               /* (N, 4, NJ) */
     double *e2_now;                /* (N, NJ) direct wiring */
     double *coupling_now;          /* (N, NJ) direct wiring */
     double *tau_ext;               /* (N, NJ) N·m */
+    double desired_t;              /* the time of desired_d (NAN: none) */
+    double desired_d[3 * NJ];      /* q_d, q̇_d, q̈_d at desired_t */
 } ds_sim;
 
 /* --- Butcher tableaus -------------------------------------------------- */
@@ -103,7 +105,7 @@ typedef struct {
     double c[MAX_STAGES];
 } tableau;
 
-static const tableau METHODS[2] = {
+static const tableau METHODS[3] = {
     {4, {{0}, {0.5}, {0, 0.5}, {0, 0, 1.0}},
      {1.0 / 6, 1.0 / 3, 1.0 / 3, 1.0 / 6}, {0, 0.5, 0.5, 1.0}},
     {6, {{0}, {1.0 / 5}, {3.0 / 40, 9.0 / 40}, {44.0 / 45, -56.0 / 15, 32.0 / 9},
@@ -111,6 +113,12 @@ static const tableau METHODS[2] = {
          {9017.0 / 3168, -355.0 / 33, 46732.0 / 5247, 49.0 / 176, -5103.0 / 18656}},
      {35.0 / 384, 0, 500.0 / 1113, 125.0 / 192, -2187.0 / 6784, 11.0 / 84},
      {0, 1.0 / 5, 3.0 / 10, 4.0 / 5, 8.0 / 9, 1.0}},
+    /* Butcher's sixth-order method with seven stages */
+    {7, {{0}, {1.0 / 3}, {0, 2.0 / 3}, {1.0 / 12, 1.0 / 3, -1.0 / 12},
+         {-1.0 / 16, 9.0 / 8, -3.0 / 16, -3.0 / 8}, {0, 9.0 / 8, -3.0 / 8, -3.0 / 4, 1.0 / 2},
+         {9.0 / 44, -9.0 / 11, 63.0 / 44, 18.0 / 11, 0, -16.0 / 11}},
+     {11.0 / 120, 0, 27.0 / 40, 27.0 / 40, -4.0 / 15, -4.0 / 15, 11.0 / 120},
+     {0, 1.0 / 3, 2.0 / 3, 1.0 / 3, 1.0 / 2, 1.0 / 2, 1.0}},
 };
 
 /* --- small linear algebra ---------------------------------------------- */
@@ -182,7 +190,7 @@ static void direct_signals(ds_sim *S, const double *x)
 }
 
 /* e2_i and its coupling under sampled wiring, from the held inputs. */
-static void sampled_signals(const ds_sim *S, int i, const double *q, double *e2, double *c)
+static inline void sampled_signals(const ds_sim *S, int i, const double *q, double *e2, double *c)
 {
     const ds_tables *tb = &S->tb;
     const double *held = S->held + i * 2 * NJ;
@@ -197,55 +205,89 @@ static void sampled_signals(const ds_sim *S, int i, const double *q, double *e2,
     }
 }
 
-/* dx = f(t, x) of the whole network; tau (N, NJ) receives the controllers'
-   torques where not NULL; e2_out (N, NJ) each robot's e2 where not NULL. */
-static void derivative(ds_sim *S, double t, const double *x, double *dx, double *tau,
-                       double *e2_out)
+/* Robot i at its state xi = (q, q̇, z1, z2) with e2 and coupling c and the
+   desired values d (see desired): the rates dxi (where not NULL) and the
+   controller's torque tau_i (where not NULL). */
+static inline void robot(const ds_sim *S, int i, const double *d, const double *xi,
+                         const double *e2, const double *c, double *dxi, double *tau_i)
 {
     const ds_tables *tb = &S->tb;
-    double d[3 * NJ];
-    desired(tb, t, d);
-    if (tb->direct)
-        direct_signals(S, x);
-    for (int i = 0; i < tb->n_robots; i++) {
-        const double *q = x + i * X_LEN, *v = q + NJ, *z1 = q + 2 * NJ, *z2 = q + 3 * NJ;
-        const double *lam = tb->lam + i * NJ, *kp = tb->kp + i * NJ, *kd = tb->kd + i * NJ;
-        double e2[NJ], c[NJ], vdot[NJ], M[NJ * NJ], b[NJ], rhs[NJ];
-        if (tb->direct) {
-            memcpy(e2, S->e2_now + i * NJ, sizeof e2);
-            memcpy(c, S->coupling_now + i * NJ, sizeof c);
-        } else {
-            sampled_signals(S, i, q, e2, c);
-        }
-        for (int j = 0; j < NJ; j++) {
-            const double err = q[j] - d[j];
-            const double e = err + lam[j] * z1[j] + z2[j];                       /* (4), (6) */
-            const double e_dot = (v[j] - d[NJ + j]) + lam[j] * err + e2[j];
-            vdot[j] = d[2 * NJ + j] - kp[j] * e - kd[j] * e_dot
-                      - lam[j] * (v[j] - d[NJ + j]) + c[j];                      /* (7) */
-        }
-        const double s = tb->scale[i];
+    const double *q = xi, *v = xi + NJ, *z1 = xi + 2 * NJ, *z2 = xi + 3 * NJ;
+    const double *lam = tb->lam + i * NJ, *kp = tb->kp + i * NJ, *kd = tb->kd + i * NJ;
+    const double *tau_ext = S->tau_ext + i * NJ;
+    const double s = tb->scale[i];
+    double vdot[NJ], M[NJ * NJ], b[NJ], rhs[NJ];
+    for (int j = 0; j < NJ; j++) {
+        const double err = q[j] - d[j];
+        const double e = err + lam[j] * z1[j] + z2[j];                           /* (4), (6) */
+        const double e_dot = (v[j] - d[NJ + j]) + lam[j] * err + e2[j];
+        vdot[j] = d[2 * NJ + j] - kp[j] * e - kd[j] * e_dot
+                  - lam[j] * (v[j] - d[NJ + j]) + c[j];                          /* (7) */
+    }
+    int pushed = 0;
+    for (int j = 0; j < NJ; j++)
+        pushed |= tau_ext[j] != 0.0;
+    /* With the controller's model equal to the arm (s = 1) and tb->cancel,
+       τ − b = M v̇_des exactly, so q̈ = v̇_des + M⁻¹ τ_ext: the terms are
+       evaluated only for τ and a pushed arm. */
+    const int cancel = tb->cancel && s == 1.0;
+    if (tau_i || !cancel || pushed)
         arm_terms(tb->model[i], q, v, s, M, b);
+    if (tau_i || !cancel)
         for (int r = 0; r < NJ; r++) {
             double tau_r = b[r];
             for (int k = 0; k < NJ; k++)
                 tau_r += M[r * NJ + k] * vdot[k];                                /* τ (7) */
-            rhs[r] = tau_r + S->tau_ext[i * NJ + r];
-            if (tau)
-                tau[i * NJ + r] = tau_r;
+            if (tau_i)
+                tau_i[r] = tau_r;
+            rhs[r] = tau_r + tau_ext[r];
         }
+    if (!dxi)
+        return;
+    if (cancel) {
+        for (int r = 0; r < NJ; r++)
+            rhs[r] = tau_ext[r];
+        if (pushed)
+            solve_spd(M, rhs);                                                    /* M⁻¹ τ_ext */
+        for (int r = 0; r < NJ; r++)
+            rhs[r] += vdot[r];
+    } else {
         if (s != 1.0)
             arm_terms(tb->model[i], q, v, 1.0, M, b);
         for (int r = 0; r < NJ; r++)
             rhs[r] -= b[r];
         solve_spd(M, rhs);                                                        /* q̈ (1) */
-        double *out = dx + i * X_LEN;
-        for (int j = 0; j < NJ; j++) {
-            out[j] = v[j];
-            out[NJ + j] = rhs[j];
-            out[2 * NJ + j] = q[j] - d[j];                                       /* ż1 */
-            out[3 * NJ + j] = e2[j];                                             /* ż2 */
+    }
+    for (int j = 0; j < NJ; j++) {
+        dxi[j] = v[j];
+        dxi[NJ + j] = rhs[j];
+        dxi[2 * NJ + j] = q[j] - d[j];                                           /* ż1 */
+        dxi[3 * NJ + j] = e2[j];                                                 /* ż2 */
+    }
+}
+
+/* dx = f(t, x) of the whole network (dx NULL: none); tau (N, NJ) the
+   controllers' torques and e2_out (N, NJ) each robot's e2, where not NULL. */
+static void derivative(ds_sim *S, double t, const double *x, double *dx, double *tau,
+                       double *e2_out)
+{
+    const ds_tables *tb = &S->tb;
+    if (t != S->desired_t) {
+        desired(tb, t, S->desired_d);
+        S->desired_t = t;
+    }
+    if (tb->direct)
+        direct_signals(S, x);
+    for (int i = 0; i < tb->n_robots; i++) {
+        const double *xi = x + i * X_LEN;
+        double e2[NJ], c[NJ];
+        if (tb->direct) {
+            memcpy(e2, S->e2_now + i * NJ, sizeof e2);
+            memcpy(c, S->coupling_now + i * NJ, sizeof c);
+        } else {
+            sampled_signals(S, i, xi, e2, c);
         }
+        robot(S, i, S->desired_d, xi, e2, c, dx ? dx + i * X_LEN : NULL, tau ? tau + i * NJ : NULL);
         if (e2_out)
             memcpy(e2_out + i * NJ, e2, sizeof e2);
     }
@@ -263,28 +305,34 @@ static void held_inputs(ds_sim *S, long k)
 {
     const ds_tables *tb = &S->tb;
     const int N = tb->n_robots;
+    const long now = mod(k, tb->depth);
     for (int i = 0; i < N; i++) {
         double *held = S->held + i * 2 * NJ;
         for (int j = 0; j < 2 * NJ; j++)
             held[j] = 0.0;
         for (int l = tb->ptr[i]; l < tb->ptr[i + 1]; l++) {
-            const long slot = mod(k - tb->steps[l], tb->depth) * N;
+            long slot = now - tb->steps[l];                 /* (k − S) mod depth, S < depth */
+            slot = (slot < 0 ? slot + tb->depth : slot) * N;
             const double *qj = S->q_hist + (slot + tb->sender[l]) * NJ;
             const double *e2j = S->e2_hist + (slot + tb->sender[l]) * NJ;
             const double *qi = S->q_hist + (slot + i) * NJ;
             const double *e2i = S->e2_hist + (slot + i) * NJ;
-            for (int j = 0; j < NJ; j++) {
-                if (tb->local) {
-                    held[j] += tb->beta[l] * qj[j];
-                    held[NJ + j] += tb->weight[l] * e2j[j];
-                } else {
-                    held[j] += tb->beta[l] * (qi[j] - qj[j]);                     /* (28) */
-                    held[NJ + j] += tb->weight[l] * (e2i[j] - e2j[j]);            /* (29) */
+            const double beta = tb->beta[l], weight = tb->weight[l];
+            if (tb->local)
+                for (int j = 0; j < NJ; j++) {
+                    held[j] += beta * qj[j];
+                    held[NJ + j] += weight * e2j[j];
                 }
-            }
+            else
+                for (int j = 0; j < NJ; j++) {
+                    held[j] += beta * (qi[j] - qj[j]);                            /* (28) */
+                    held[NJ + j] += weight * (e2i[j] - e2j[j]);                   /* (29) */
+                }
         }
         if (!tb->local) {
-            const double *e2i = S->e2_hist + (mod(k - tb->own_max[i], tb->depth) * N + i) * NJ;
+            long slot = now - tb->own_max[i];
+            slot = slot < 0 ? slot + tb->depth : slot;
+            const double *e2i = S->e2_hist + (slot * N + i) * NJ;
             for (int j = 0; j < NJ; j++)
                 held[NJ + j] += tb->lam[i * NJ + j] * e2i[j];                    /* Λ e2_i(t − τ̄_i) */
         }
@@ -311,6 +359,13 @@ static void sample(ds_sim *S)
     S->state[2] = 1.0;
 }
 
+/* out += w · v over n doubles. */
+static void axpy(long n, double w, const double *restrict v, double *restrict out)
+{
+    for (long e = 0; e < n; e++)
+        out[e] += w * v[e];
+}
+
 /* One explicit Runge-Kutta step of length dt from time t. */
 static void rk_step(ds_sim *S, double t, double dt)
 {
@@ -319,22 +374,22 @@ static void rk_step(ds_sim *S, double t, double dt)
     for (int r = 0; r < m->stages; r++) {
         const double *at = S->x;
         if (r > 0) {
-            for (long e = 0; e < len; e++) {
-                double sum = 0.0;
-                for (int s = 0; s < r; s++)
-                    sum += m->a[r][s] * S->stage[s * len + e];
-                S->trial[e] = S->x[e] + dt * sum;
-            }
+            /* trial = x + dt Σ_s a_rs k_s (the first term written, not added) */
+            const double w = dt * m->a[r][0];
+            const double *restrict k0 = S->stage, *restrict x = S->x;
+            double *restrict trial = S->trial;
+            for (long e = 0; e < len; e++)
+                trial[e] = x[e] + w * k0[e];
+            for (int s = 1; s < r; s++)
+                if (m->a[r][s] != 0.0)
+                    axpy(len, dt * m->a[r][s], S->stage + s * len, S->trial);
             at = S->trial;
         }
         derivative(S, t + m->c[r] * dt, at, S->stage + r * len, NULL, NULL);
     }
-    for (long e = 0; e < len; e++) {
-        double sum = 0.0;
-        for (int s = 0; s < m->stages; s++)
-            sum += m->b[s] * S->stage[s * len + e];
-        S->x[e] += dt * sum;
-    }
+    for (int s = 0; s < m->stages; s++)
+        if (m->b[s] != 0.0)
+            axpy(len, dt * m->b[s], S->stage + s * len, S->x);
 }
 
 static int diverged(const ds_sim *S)
@@ -400,7 +455,7 @@ ds_sim *ds_create(const ds_tables *tables)
         return NULL;
     S->tables_mem = malloc(total + 16);
     S->state_len = HEADER + N * X_LEN + N * 2 * NJ + 2 * D * N * NJ;
-    const long scratch = (MAX_STAGES + 2) * N * X_LEN + 3 * N * NJ + 2 * N;
+    const long scratch = (MAX_STAGES + 1) * N * X_LEN + 3 * N * NJ + 2 * N;
     S->state = malloc((size_t)(S->state_len + scratch) * F);
     if (!S->tables_mem || !S->state) {
         free(S->tables_mem);
@@ -432,8 +487,7 @@ ds_sim *ds_create(const ds_tables *tables)
     S->e2_hist = S->q_hist + D * N * NJ;
     S->stage = S->state + S->state_len;
     S->trial = S->stage + MAX_STAGES * N * X_LEN;
-    S->scratch = S->trial + N * X_LEN;
-    S->e2_now = S->scratch + N * X_LEN;
+    S->e2_now = S->trial + N * X_LEN;
     S->coupling_now = S->e2_now + N * NJ;
     S->tau_ext = S->coupling_now + N * NJ;
     S->beta_sum = S->tau_ext + N * NJ;
@@ -445,6 +499,7 @@ ds_sim *ds_create(const ds_tables *tables)
             S->gain_sum[i] += tb->weight[l];
         }
     }
+    S->desired_t = NAN;
     ds_init(S);
     return S;
 }
@@ -525,7 +580,7 @@ void ds_outputs(ds_sim *S, double *q, double *v, double *e2, double *tau)
             memcpy(v + i * NJ, S->x + i * X_LEN + NJ, NJ * sizeof(double));
     }
     if (e2 || tau)
-        derivative(S, S->state[0], S->x, S->scratch, tau, e2);
+        derivative(S, S->state[0], S->x, NULL, tau, e2);
 }
 
 /* Runs to the logging instants log_t (n_logs, ascending, s), writing the

@@ -28,11 +28,14 @@ from drakesync.scenario import Scenario
 from drakesync.trajectory import desired, trajectory_parameters
 
 CORE = Path(__file__).with_name("core.c")
-METHODS = {"rk4": 0, "dopri5": 1}
-# The default integrator: RK4 with DEFAULT_SUBSTEPS steps per communication
-# period (docs/native.md: its error against the tightly integrated Diagram).
-DEFAULT_METHOD = "rk4"
-DEFAULT_SUBSTEPS = 4
+METHODS = {"rk4": 0, "dopri5": 1, "rk6": 2}
+# The default integrator: Butcher's sixth-order Runge-Kutta method (7
+# derivatives a step), DEFAULT_SUBSTEPS steps per communication period: on
+# the paper scenario over 30 s, 9e-9 rad from the Diagram at RK5 accuracy
+# 1e-10, 5e-8 with model error (mass scale 1.3); RK4 needs 4 steps (16
+# derivatives) for as much (docs/native.md).
+DEFAULT_METHOD = "rk6"
+DEFAULT_SUBSTEPS = 1
 
 _int_p = ctypes.POINTER(ctypes.c_int)
 _dbl_p = ctypes.POINTER(ctypes.c_double)
@@ -43,7 +46,7 @@ class Tables(ctypes.Structure):
 
     _fields_ = [("n_robots", ctypes.c_int), ("n_links", ctypes.c_int), ("depth", ctypes.c_int),
                 ("substeps", ctypes.c_int), ("method", ctypes.c_int), ("local", ctypes.c_int),
-                ("direct", ctypes.c_int), ("h", ctypes.c_double), ("divergence", ctypes.c_double),
+                ("direct", ctypes.c_int), ("cancel", ctypes.c_int), ("h", ctypes.c_double), ("divergence", ctypes.c_double),
                 ("model", _int_p), ("scale", _dbl_p), ("kp", _dbl_p), ("kd", _dbl_p),
                 ("lam", _dbl_p), ("ptr", _int_p), ("sender", _int_p), ("steps", _int_p),
                 ("beta", _dbl_p), ("weight", _dbl_p), ("own_max", _int_p), ("traj", _dbl_p),
@@ -139,13 +142,18 @@ def _out(array: np.ndarray | None):
 class Simulation:
     """One simulation of a scenario's network in the C core, at t = 0.
 
-    Arrays are (N, n): joints in rad, torques in N·m.  `method` 'rk4' or
-    'dopri5' (fixed step), `substeps` integrator steps per communication
-    period.
+    Arrays are (N, n): joints in rad, torques in N·m.  `method` 'rk4',
+    'dopri5' (Dormand-Prince 5 at a fixed step) or 'rk6' (Butcher's
+    sixth-order method), `substeps` integrator steps per communication
+    period.  Where a robot's controller model is its arm (mass scale 1) the
+    loop uses τ − b = M v̇_des, so q̈ = v̇_des + M⁻¹ τ_ext, exactly (an
+    algebraic identity; the arm's terms are then evaluated only for τ and
+    external torques); `full_dynamics` evaluates both sides in every
+    derivative as the Diagram does.
     """
 
     def __init__(self, prog: Program, scenario: Scenario, *, method: str = DEFAULT_METHOD,
-                 substeps: int = DEFAULT_SUBSTEPS):
+                 substeps: int = DEFAULT_SUBSTEPS, full_dynamics: bool = False):
         net = Network.from_scenario(scenario)
         self.network = net
         self._lib = prog.library
@@ -174,7 +182,8 @@ class Simulation:
                 arrays[key] = np.zeros(1, dtype=arrays[key].dtype)
         depth = int(arrays["steps"].max()) + 1
         tables = Tables(N, len(links), depth, int(substeps), METHODS[method],
-                        int(net.model == "local"), int(net.direct), net.period, DIVERGENCE_RAD,
+                        int(net.model == "local"), int(net.direct), int(not full_dynamics),
+                        net.period, DIVERGENCE_RAD,
                         *(_ptr(arrays[f], _int_p if arrays[f].dtype == np.int32 else _dbl_p)
                           for f in ("model", "scale", "kp", "kd", "lam", "ptr", "sender",
                                     "steps", "beta", "weight", "own_max", "traj", "q0", "v0",
@@ -283,7 +292,7 @@ def check_native_assumptions(scenario: Scenario) -> None:
 
 
 def simulate_native(scenario: Scenario, *, tau_ext: TauExt = None, method: str = DEFAULT_METHOD,
-                    substeps: int | None = None) -> Result:
+                    substeps: int | None = None, full_dynamics: bool = False) -> Result:
     """Runs `scenario` on the native engine; the same Result and metrics as
     the other engines (`engine: native`).
 
@@ -291,7 +300,7 @@ def simulate_native(scenario: Scenario, *, tau_ext: TauExt = None, method: str =
     per communication period, or a function of the period's start time t_k
     (s) giving (N, n).  substeps: integrator steps per period (default
     DEFAULT_SUBSTEPS, more where `simulation.integrator.max_step` asks for a
-    shorter step).
+    shorter step).  full_dynamics: see `Simulation`.
 
     `build_time_s` is code generation plus compilation (also apart:
     `generate_time_s`, `compile_time_s`, `cache_hit`), `wall_time_s` the
@@ -304,7 +313,8 @@ def simulate_native(scenario: Scenario, *, tau_ext: TauExt = None, method: str =
     prog = program(scenario)
     schedule = torque_schedule(scenario, tau_ext)
     start = time.perf_counter()
-    simulation = Simulation(prog, scenario, method=method, substeps=substeps)
+    simulation = Simulation(prog, scenario, method=method, substeps=substeps,
+                            full_dynamics=full_dynamics)
     t = log_times(scenario)
     (q, v, e2, tau), diverged = simulation.run(t, schedule)
     simulation.close()
@@ -315,5 +325,6 @@ def simulate_native(scenario: Scenario, *, tau_ext: TauExt = None, method: str =
     metrics.update({"wall_time_s": wall, "build_time_s": prog.build_s,
                     "generate_time_s": prog.generate_s, "compile_time_s": prog.compile_s,
                     "cache_hit": prog.cache_hit, "engine": "native",
-                    "integrator": f"{method}, {substeps} steps per period"})
+                    "integrator": f"{method}, {substeps} steps per period"
+                                  + (", full dynamics" if full_dynamics else "")})
     return Result(scenario=scenario, t=t, q=q, v=v, e2=e2, tau=tau, q_d=q_d, metrics=metrics)
