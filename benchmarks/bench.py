@@ -11,6 +11,11 @@ it runs with repeats interleaved:
 - `diagram-compiled`: the same with `simulation.controller: compiled`
   (skipped with a note where that controller is not available),
 - `exact`: the exact sampled-data engine (`simulation.engine: exact`),
+- `native`: the native engine (`simulation.engine: native`) at its default
+  integrator; `native-rk4`: the same C loop with RK4 at one step per period
+  (the Numba oracle's derivative evaluations); `native-full`: the default
+  integrator evaluating the arms' dynamics in every derivative, as a run
+  with model error must,
 - `numpy-rk4`, `numba-rk4`: the oracles of `oracles.py`, fixed-step RK4 at
   the communication period.
 
@@ -46,6 +51,7 @@ from pathlib import Path
 import numpy as np
 import oracles
 
+from drakesync.native import simulate_native
 from drakesync.random_networks import random_network
 from drakesync.scenario import Scenario, load_scenario
 from drakesync.simulate import simulate
@@ -60,8 +66,13 @@ REFERENCE_SUBSTEPS = 16
 DIAGRAM_INTEGRATOR = {"scheme": "runge_kutta5", "error_control": False, "max_step": 0.01}
 # The issue's targets for the exact engine, s per simulated s.
 EXACT_TARGETS = {3: 1e-4, 100: 3e-3, 1000: 3e-2}
+# Issue 14's targets for the native engine at its default accuracy.
+NATIVE_TARGETS = {3: 2e-4, 100: 5e-3, 1000: 1e-1}
+# The native rows: engine name -> simulate_native options.
+NATIVE = {"native": {}, "native-rk4": {"method": "rk4", "substeps": 1},
+          "native-full": {"full_dynamics": True}}
 MEMORY_CHECK = {"n_robots": 1000, "duration": 60.0, "log_period": 0.01, "limit_mb": 2048.0}
-ENGINES = ("diagram", "diagram-compiled", "exact", "numpy-rk4", "numba-rk4")
+ENGINES = ("diagram", "diagram-compiled", "exact", *NATIVE, "numpy-rk4", "numba-rk4")
 
 
 @dataclasses.dataclass
@@ -121,9 +132,14 @@ def run_engine(engine: str, scenario: Scenario) -> Run:
                            integrator=DIAGRAM_INTEGRATOR)
     elif engine == "exact":
         variant = _variant(scenario, engine="exact")
+    elif engine in NATIVE:
+        variant = _variant(scenario, engine="native")
     else:
         return _run_oracle(engine, scenario)
-    result, peak = _measured(lambda: simulate(variant))
+    if engine in NATIVE:
+        result, peak = _measured(lambda: simulate_native(variant, **NATIVE[engine]))
+    else:
+        result, peak = _measured(lambda: simulate(variant))
     m = result.metrics
     if m["status"] == "diverged":
         raise RuntimeError(f"{engine} diverged at t = {m['diverged_at_s']} s")
@@ -248,13 +264,14 @@ def benchmark(*, sizes, duration: float, repeats: int, budget: float) -> dict:
     }
 
 
-def memory_check(scenario: Scenario) -> dict:
-    """The exact engine's peak memory over MEMORY_CHECK's run."""
-    variant = _variant(scenario, engine="exact", duration=MEMORY_CHECK["duration"],
+def memory_check(scenario: Scenario, engine: str = "exact") -> dict:
+    """An engine's peak memory over MEMORY_CHECK's run."""
+    variant = _variant(scenario, engine=engine, duration=MEMORY_CHECK["duration"],
                        log_period=MEMORY_CHECK["log_period"])
     result, peak = _measured(lambda: simulate(variant))
-    return {**MEMORY_CHECK, "peak_mb": peak, "wall_time_s": result.metrics["wall_time_s"],
-            "output_time_s": result.metrics["output_time_s"]}
+    return {**MEMORY_CHECK, "engine": engine, "peak_mb": peak,
+            "wall_time_s": result.metrics["wall_time_s"],
+            "output_time_s": result.metrics.get("output_time_s")}
 
 
 def _fmt(value, spec, empty="—"):
@@ -267,7 +284,8 @@ def table(rows: list[dict]) -> str:
              " | max abs Δq rad | note |",
              "|---:|---|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
-        target = EXACT_TARGETS.get(r["n_robots"]) if r["engine"] == "exact" else None
+        targets = {"exact": EXACT_TARGETS, "native": NATIVE_TARGETS}.get(r["engine"], {})
+        target = targets.get(r["n_robots"])
         note = r["note"] or "; ".join(filter(None, [
             f"target ≤ {target:g}" if target else "",
             f"torques {r['output_s_per_sim_s']:.1e} s per sim s" if "output_s_per_sim_s" in r else ""]))
@@ -321,9 +339,11 @@ def main(argv: list[str] | None = None) -> dict:
     document = benchmark(sizes=sizes, duration=duration, repeats=repeats, budget=args.budget)
     if not args.short:
         print("memory check ...", flush=True)
-        document["memory_check"] = memory_check(scenario_for(MEMORY_CHECK["n_robots"], duration))
-        print(f"memory: exact, N = 1000, 60 s, 10 ms logging: peak"
-              f" {_fmt(document['memory_check']['peak_mb'], '.0f')} MB (limit 2048 MB)")
+        big = scenario_for(MEMORY_CHECK["n_robots"], duration)
+        for key, engine in (("memory_check", "exact"), ("memory_check_native", "native")):
+            document[key] = memory_check(big, engine)
+            print(f"memory: {engine}, N = 1000, 60 s, 10 ms logging: peak"
+                  f" {_fmt(document[key]['peak_mb'], '.0f')} MB (limit 2048 MB)")
     print(table(document["results"]))
     m = document["machine"]
     print(f"machine: {m['cpu']}, {m['cpus']} CPUs, load average {m['load_average']}")
