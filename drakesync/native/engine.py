@@ -46,7 +46,8 @@ class Tables(ctypes.Structure):
 
     _fields_ = [("n_robots", ctypes.c_int), ("n_links", ctypes.c_int), ("depth", ctypes.c_int),
                 ("substeps", ctypes.c_int), ("method", ctypes.c_int), ("local", ctypes.c_int),
-                ("direct", ctypes.c_int), ("cancel", ctypes.c_int), ("h", ctypes.c_double), ("divergence", ctypes.c_double),
+                ("direct", ctypes.c_int), ("cancel", ctypes.c_int), ("h", ctypes.c_double),
+                ("divergence", ctypes.c_double),
                 ("model", _int_p), ("scale", _dbl_p), ("kp", _dbl_p), ("kd", _dbl_p),
                 ("lam", _dbl_p), ("ptr", _int_p), ("sender", _int_p), ("steps", _int_p),
                 ("beta", _dbl_p), ("weight", _dbl_p), ("own_max", _int_p), ("traj", _dbl_p),
@@ -131,6 +132,14 @@ def program(scenario: Scenario, *, cache: Path | None = None) -> Program:
                    cache_hit=hit)
 
 
+def _longest_incoming(n_robots: int, receivers: np.ndarray, steps: list[int]) -> np.ndarray:
+    """(N,) S̄_i = max_j S_ij over robot i's incoming links, 0 without any
+    (as `Network.own_history_steps(i)[-1]`, in one pass over the links)."""
+    longest = np.zeros(n_robots, dtype=np.int32)
+    np.maximum.at(longest, receivers, np.asarray(steps, dtype=np.int32))
+    return longest
+
+
 def _ptr(array: np.ndarray, kind):
     return array.ctypes.data_as(kind)
 
@@ -170,7 +179,7 @@ class Simulation:
             "steps": np.array([link.steps for link in links], dtype=np.int32),
             "beta": np.array([net.beta[link.receiver, link.sender] for link in links]),
             "weight": np.array([net.K[link.receiver, link.sender] for link in links]),
-            "own_max": np.array([net.own_history_steps(i)[-1] for i in range(N)], dtype=np.int32),
+            "own_max": _longest_incoming(N, receivers, [link.steps for link in links]),
             "traj": np.stack([p["offset"], p["amplitude"], p["frequency"], p["phase"]]),
             "q0": net.q0, "v0": net.v0, "m0": net.initial_messages(),
         }
@@ -302,28 +311,32 @@ def simulate_native(scenario: Scenario, *, tau_ext: TauExt = None, method: str =
     DEFAULT_SUBSTEPS, more where `simulation.integrator.max_step` asks for a
     shorter step).  full_dynamics: see `Simulation`.
 
-    `build_time_s` is code generation plus compilation (also apart:
-    `generate_time_s`, `compile_time_s`, `cache_hit`), `wall_time_s` the
-    run (tables, C loop, outputs).
+    `build_time_s` is code generation, compilation and the network's tables
+    (also apart: `generate_time_s`, `compile_time_s`, `cache_hit`,
+    `tables_time_s`: Network, arrays, ds_create); `wall_time_s` the run (the
+    C loop with its logging).
     """
     if substeps is None:
         h = scenario.communication.period
         substeps = max(DEFAULT_SUBSTEPS,
                        int(np.ceil(h / scenario.simulation.integrator.max_step - 1e-9)))
     prog = program(scenario)
-    schedule = torque_schedule(scenario, tau_ext)
     start = time.perf_counter()
     simulation = Simulation(prog, scenario, method=method, substeps=substeps,
                             full_dynamics=full_dynamics)
+    schedule = torque_schedule(scenario, tau_ext)
     t = log_times(scenario)
+    tables_s = time.perf_counter() - start
+    start = time.perf_counter()
     (q, v, e2, tau), diverged = simulation.run(t, schedule)
     simulation.close()
     wall = time.perf_counter() - start
     t = t[: len(q)]
     q_d = desired(scenario, t)[0]
     metrics = compute_metrics(t=t, q=q, q_d=q_d, diverged_at=float(t[-1]) if diverged else None)
-    metrics.update({"wall_time_s": wall, "build_time_s": prog.build_s,
+    metrics.update({"wall_time_s": wall, "build_time_s": prog.build_s + tables_s,
                     "generate_time_s": prog.generate_s, "compile_time_s": prog.compile_s,
+                    "tables_time_s": tables_s,
                     "cache_hit": prog.cache_hit, "engine": "native",
                     "integrator": f"{method}, {substeps} steps per period"
                                   + (", full dynamics" if full_dynamics else "")})
