@@ -11,14 +11,23 @@ import numpy as np
 import pytest
 import yaml
 
-from drakesync.analysis import lmi, spectral
+from drakesync.analysis import lmi, plots, spectral
 from drakesync.analysis.linear_model import DelaySystem, closed_loop
-from drakesync.analysis.report import analyze, bracket_check, eq45_bounds, format_table, simulated_margin
+from drakesync.analysis.report import (
+    analyze,
+    assumptions,
+    bracket_check,
+    eq45_bounds,
+    format_table,
+    simulated_margin,
+)
 from drakesync.network import Network
 from drakesync.scenario import load_scenario, with_overrides
+from drakesync.simulate import simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "diagrams" / "paper.yaml"
+RING5 = ROOT / "diagrams" / "ring5.yaml"
 BENCHMARK = DelaySystem.from_dict({0: np.array([[-2.0, 0.0], [0.0, -0.9]]),
                                    1: np.array([[-1.0, 0.0], [-1.0, -1.0]])})
 BENCHMARK_MARGIN = 6.1725   # literature value (e.g. Gu, Kharitonov & Chen 2003)
@@ -90,7 +99,6 @@ def test_linear_model_matches_exact_engine_decay():
                                         "trajectory.amplitude": 0.0,
                                         "simulation.engine": "exact",
                                         "simulation.duration": 40.0})
-    from drakesync.simulate import simulate
     result = simulate(s)
     err = np.max(np.abs(result.q - result.q_d[:, None, :]), axis=(1, 2))
     t = result.t
@@ -127,10 +135,72 @@ def test_eq45_on_hand_computed_graph():
     assert result["tau"] == pytest.approx(math.acos(-2 / 3) / math.sqrt(5))
 
 
+def ring5_system(model: str, **overrides) -> DelaySystem:
+    s = load_scenario(RING5, overrides={"communication.model": model, **overrides})
+    return closed_loop(Network.from_scenario(s), joint=0)
+
+
+@pytest.mark.parametrize("model", ["paper", "local"])
+def test_ring5_stable_for_every_delay_found_quickly(model, monkeypatch):
+    """ring5 (15 states, delays up to 20 units): the crossing search takes a
+    few hundred 15×15 eigen-decompositions (the Kronecker companion it
+    replaces was 9000 square) and finds no crossing; collocation, an
+    independent method, sees the rightmost root left of the axis."""
+    system = ring5_system(model)
+    evaluated = []
+    circle_eigen = spectral._circle_eigen
+    monkeypatch.setattr(spectral, "_circle_eigen",
+                        lambda s, thetas: evaluated.append(len(thetas)) or circle_eigen(s, thetas))
+    margin = spectral.margin_by_crossings(system)
+    assert margin.stable_without_delay and margin.tau is None
+    assert sum(evaluated) < 2000
+    for tau in (0.5, 2.0, 5.0):
+        assert spectral.spectral_abscissa(system, tau, nodes=16) < -0.05
+
+
+def test_ring5_crossing_agrees_with_collocation():
+    """At Λ = 1 the `paper` loop of ring5 has a margin; collocation's scan
+    finds the same first crossing."""
+    system = ring5_system("paper", **{"gains.lambda": 1.0})
+    by_crossing = spectral.margin_by_crossings(system)
+    assert by_crossing.tau == pytest.approx(3.9805, abs=1e-4)
+    by_colloc = spectral.margin_by_collocation(system, tau_max=1.25 * by_crossing.tau, steps=10)
+    assert by_colloc.tau == pytest.approx(by_crossing.tau, abs=1e-6)
+    assert by_colloc.omega == pytest.approx(by_crossing.omega, abs=1e-6)
+
+
+def test_collocation_generator_keeps_only_delayed_histories():
+    """The generator carries histories of x only (5 of 15 states for ring5):
+    its rightmost roots are those of the full (nodes+1)·d collocation."""
+    system = ring5_system("paper")
+    assert spectral.generator_matrix(system, 2.0, nodes=16).shape == (15 + 16 * 5,) * 2
+    roots = spectral.rightmost_roots(system, 2.0, count=2, nodes=16)
+    assert roots[0].real == pytest.approx(-0.38615, abs=1e-5)
+    assert abs(roots[0].imag) == pytest.approx(1.505, abs=1e-3)
+    residual = np.linalg.svd(spectral.characteristic_matrix(system, roots[0], 2.0), compute_uv=False)
+    assert residual[-1] < 1e-9
+
+
+def test_assumptions_warn_about_mass_scale_and_disconnected_graph():
+    s = load_scenario(PAPER)
+    assert assumptions(s)["notes"] == []
+    with pytest.warns(UserWarning, match="mass_scale = 1.2 is not used"):
+        found = assumptions(with_overrides(s, {"controller_model.mass_scale": 1.2}))
+    assert not found["exact_cancellation"] and found["mass_scale"] == 1.2
+    apart = with_overrides(s, {"network.weights": [[0, 1, 0], [1, 0, 0], [0, 0, 0]]})
+    with pytest.warns(UserWarning, match="disconnected"):
+        found = assumptions(apart)
+    assert found["graph_components"] == [["robot1", "robot2"], ["robot3"]]
+
+
 def test_analyze_writes_report_and_plots(tmp_path, monkeypatch):
-    from drakesync.analysis import plots
     monkeypatch.setattr(plots, "CHART_LAMBDAS", np.array([0.5, 1.0, 3.0]))
     monkeypatch.setattr(plots, "CURVE_POINTS", 8)
+    figures = {}
+    save = plots.save_figure
+    monkeypatch.setattr(plots, "save_figure", lambda fig, path: figures.update({Path(path).name: (
+        [t.get_text() for t in fig.axes[0].get_legend().get_texts()],
+        [list(line.get_ydata()) for line in fig.axes[0].get_lines()])}) or save(fig, path))
     s = load_scenario(PAPER, overrides={"gains.lambda": 1.0})
     report = analyze(s, models=("paper",), out_dir=tmp_path, simulate_margin=False)
     r = report["models"]["paper"]
@@ -142,25 +212,24 @@ def test_analyze_writes_report_and_plots(tmp_path, monkeypatch):
     assert r["stable_at_scenario_delay"]                            # τ = 0.5 s < margin
     saved = json.loads((tmp_path / "analysis.json").read_text())
     assert saved["models"]["paper"]["exact"]["tau"] == pytest.approx(exact)
+    assert saved["assumptions"]["exact_cancellation"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [   # written whole, no temporary left
+        "analysis.json", "rightmost.png", "stability_chart.png"]
     for name in ("rightmost.png", "stability_chart.png"):
         assert (tmp_path / name).stat().st_size > 0
-    assert "exact margin" in format_table(report)
+    table = format_table(report)
+    assert "exact margin" in table
+    assert "test system x' = −0.5·x − 1·x(t − τ) (not the scenario's)" in table.splitlines()[-1]
+    # Λ = 3 is stable for every delay: hatched, and no margin point drawn at the top edge.
+    legend, lines = figures["stability_chart.png"]
+    assert {"stable (τ < τ*), 'paper'", "stable for every delay, 'paper'"} <= set(legend)
+    assert math.isnan(lines[0][2]) and lines[0][1] == pytest.approx(exact)
 
 
-def _has_analyze_command() -> bool:
-    from drakesync.cli import build_parser
-    parser = build_parser()
-    commands = next(a for a in parser._actions if a.dest == "command")
-    return "analyze" in commands.choices
-
-
-@pytest.mark.skipif(not _has_analyze_command(),
-                    reason="drakesync/cli.py has no `analyze` command yet (the lead wires"
-                           " drakesync.analysis.report.analyze into it)")
 @pytest.mark.parametrize("edit, needle", [
     (lambda d: d["communication"].update(model="psychic"), "communication.model"),
     (lambda d: d["gains"].update(kp=-1), "gains.kp"),
-    (lambda d: d["network"].update(weights=[[0, 1, 0], [0, 0, 1], [0, 1, 0]]), "network.weights"),
+    (lambda d: d["network"].update(weights=[[0, 0, 0], [0, 0, 0], [1, 1, 0]]), "no spanning tree"),
     (lambda d: d["communication"].update(delay=0.505), "communication.delay"),
     (None, "no such scenario file"),
 ])

@@ -184,7 +184,7 @@ def soundness_check(exact_margin: float | None, *, a0: float = SCALAR_SYSTEM[0],
     scalar x' = a0 x + a1 x(t − τ); or matrices B0, B1) and reports whether
     it certifies a delay beyond that margin; `system` names the system."""
     system = ("the matrices B0, B1 given" if B0 is not None else
-              f"x' = {a0:g}·x {'+' if a1 >= 0 else '−'} {abs(a1):g}·x(t − τ)")
+              f"x' = {a0:g}·x {'+' if a1 >= 0 else '−'} {abs(a1):g}·x(t − τ)".replace("-", "−"))
     B0 = np.array([[a0]]) if B0 is None else np.asarray(B0, float)
     B1 = np.array([[a1]]) if B1 is None else np.asarray(B1, float)
     bound = printed_bound(B0, B1, tau_cap=tau_cap)

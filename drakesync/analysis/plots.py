@@ -80,12 +80,12 @@ def _chart_margins(scenario: Scenario, model: str) -> np.ndarray:
     return np.array(margins)
 
 
-def _hatch_every_delay(ax, stable_all: np.ndarray, color, label: str) -> None:
+def _hatch_every_delay(ax, stable_all: np.ndarray, *, color, hatch: str, label: str) -> None:
     """Hatches the Λ cells (half a grid step each side) stable for every delay."""
     half = 0.5 * (CHART_LAMBDAS[1] - CHART_LAMBDAS[0])
     for k in np.flatnonzero(stable_all):
         ax.axvspan(CHART_LAMBDAS[k] - half, CHART_LAMBDAS[k] + half, facecolor="none",
-                   edgecolor=color, hatch="//", lw=0, alpha=0.6, label=label)
+                   edgecolor=color, hatch=hatch, lw=0, alpha=0.6, label=label)
         label = None
 
 
@@ -94,12 +94,13 @@ def stability_chart(scenario: Scenario, report: dict, path: Path) -> None:
     curves = {model: _chart_margins(scenario, model) for model in report["models"]}
     top = max((np.nanmax(c) for c in curves.values() if np.isfinite(c).any()), default=0.0)
     top = 1.3 * top if top > 0 else 5.0
-    for model, margins in curves.items():
+    for (model, margins), hatch in zip(curves.items(), ("//", "\\\\")):
         finite = np.isfinite(margins)
         line, = ax.plot(CHART_LAMBDAS, margins, marker="o", ms=3, label=f"exact margin τ*, '{model}'")
         ax.fill_between(CHART_LAMBDAS, 0, np.where(finite, margins, 0.0), where=finite,
                         color=line.get_color(), alpha=0.12, label=f"stable (τ < τ*), '{model}'")
-        _hatch_every_delay(ax, ~finite, line.get_color(), f"stable for every delay, '{model}'")
+        _hatch_every_delay(ax, ~finite, color=line.get_color(), hatch=hatch,
+                           label=f"stable for every delay, '{model}'")
     net = Network.from_scenario(scenario)
     kappas = [k for k in np.linalg.eigvalsh(net.Kc) if k > 1e-12]
     tau_c = [min((np.arccos(-lam / k) / np.sqrt(k * k - lam * lam) for k in kappas if k > lam),

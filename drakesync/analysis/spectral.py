@@ -105,20 +105,27 @@ def _lagrange_row(x: np.ndarray, point: float) -> np.ndarray:
 
 
 def generator_matrix(system: DelaySystem, tau: float, *, nodes: int = 32) -> np.ndarray:
-    """The collocated infinitesimal generator ((nodes+1)·d square): its
-    eigenvalues approximate the rightmost roots at reported delay τ (s)."""
+    """The collocated infinitesimal generator at reported delay τ (s): its
+    eigenvalues approximate the rightmost roots.  Only the c state
+    components that some A_m reads (the positions x in a closed loop) need
+    a history, so the state is X(t) (d) and those components at the nodes
+    θ_1..θ_nodes ∈ [−h_max, 0): (d + nodes·c) square."""
     d = system.dim
     h_max = float(np.max(system.delays(tau))) if system.mults else 0.0
     if h_max <= 0.0:
         return system.total()
+    cols = np.flatnonzero(np.any(np.abs(np.array(system.mats)) > 0, axis=(0, 1)))
     x, Dx = _cheb(nodes)
-    D = (2.0 / h_max) * Dx                      # θ = h_max (x − 1)/2 ∈ [−h_max, 0]
-    G = np.kron(D, np.eye(d))
-    first = np.zeros((d, (nodes + 1) * d))
-    first[:, :d] = system.A0
-    for h, A in zip(system.delays(tau), system.mats):
-        first += np.kron(_lagrange_row(x, 1.0 - 2.0 * h / h_max)[None, :], A)
-    G[:d, :] = first
+    D = (2.0 / h_max) * Dx                      # θ = h_max (x − 1)/2 ∈ [−h_max, 0]; θ_0 = 0
+    I = np.eye(len(cols))
+    G = np.zeros((d + nodes * len(cols),) * 2)
+    G[:d, :d] = system.A0
+    for h, A in zip(system.delays(tau), system.mats):   # Ẋ ∋ A_m X(−h_m), interpolated
+        row = _lagrange_row(x, 1.0 - 2.0 * h / h_max)
+        G[:d, cols] += row[0] * A[:, cols]
+        G[:d, d:] += np.kron(row[None, 1:], A[:, cols])
+    G[d:, cols] = np.kron(D[1:, :1], I)         # φ_j' = Σ_k D_jk φ_k, φ_0 = X[cols]
+    G[d:, d:] = np.kron(D[1:, 1:], I)
     return G
 
 
