@@ -5,9 +5,10 @@ reads the file (refusing a key given twice in one mapping, with both line
 numbers: YAML itself keeps the later one without a word), checks every field
 against the schema below (naming the file and the key path of anything
 wrong), loads it with `pydrake.common.yaml.yaml_load_typed`, then checks the
-values section by section (`validate`: shapes N and n, signs, symmetry, delays
-that are whole multiples of the communication period, a `name` that is a
-plain file name).  Anything wrong raises `ScenarioError` with a one-line
+values section by section (`validate`: shapes N and n, signs, a spanning
+tree for a directed graph, probabilities of loss and jitter, delays that are
+whole multiples of the communication period, a `name` that is a plain file
+name).  Anything wrong raises `ScenarioError` with a one-line
 message; nothing past this module has to doubt a `Scenario`.  Values that are
 legal but probably not meant (a delay or a period longer than the run, a
 `link_delays` entry where there is no link, a duration off the log grid) give
@@ -56,6 +57,15 @@ class DelayModel(enum.StrEnum):
 
     PAPER = "paper"    # its own message as delayed as the neighbour's (28)-(29)
     LOCAL = "local"    # its current state
+
+
+class LossModel(enum.StrEnum):
+    """`communication.loss_model`: independent losses with the probability
+    `communication.loss`, or the two-state burst chain of
+    `communication.gilbert_elliott` (SPEC.md: lost and late messages)."""
+
+    BERNOULLI = "bernoulli"
+    GILBERT_ELLIOTT = "gilbert_elliott"
 
 
 class ControllerKind(enum.StrEnum):
@@ -128,15 +138,44 @@ class NetworkConfig:
 
 
 @dataclass
+class GilbertElliott:
+    """The two-state burst loss chain, per link and message: good -> bad
+    with probability `good_to_bad`, bad -> good with `bad_to_good`; a
+    message is lost with `loss_good` in the good state, `loss_bad` in the
+    bad one (the chain starts in its stationary distribution)."""
+
+    good_to_bad: float = 0.0
+    bad_to_good: float = 1.0
+    loss_good: float = 0.0
+    loss_bad: float = 1.0
+
+
+@dataclass
 class Communication:
     """Delays in seconds.  `link_delays[i][j]` (0-based rows and columns) is
     the delay of link `i+1 -> j+1` (robot i+1's message to robot j+1) and
-    overrides `delay` for that link."""
+    overrides `delay` for that link.
+
+    Lost and late messages (SPEC.md): `loss` the probability that a message
+    is lost, [[p]] for every link or N×N per link (rows and columns as
+    `link_delays`); `loss_model` bernoulli (independent losses) or
+    gilbert_elliott (the burst chain `gilbert_elliott`); `jitter` the
+    probabilities of 0, 1, 2, ... extra periods of delay (a number J in the
+    file becomes J + 1 equal ones); `seed` the realisation; `schedule` a
+    `schedule.npz` file (relative to the scenario file) replayed instead of
+    drawing one.
+    """
 
     delay: float = 0.0
     period: float = 0.01
     model: str = DelayModel.PAPER.value
     link_delays: list[list[float]] | None = None
+    loss: list[list[float]] | None = None
+    loss_model: str = LossModel.BERNOULLI.value
+    gilbert_elliott: GilbertElliott | None = None
+    jitter: list[float] | None = None
+    seed: int = 0
+    schedule: str | None = None
 
 
 @dataclass
@@ -211,7 +250,7 @@ _REQUIRED = {
     "robots": "a list of robots, each with name and q0",
     "gains.kp": "a number, N numbers or N lists of n numbers",
     "gains.kd": "a number, N numbers or N lists of n numbers",
-    "network.weights": "the N×N symmetric coupling matrix K",
+    "network.weights": "the N×N coupling matrix K (K_ij > 0: robot i listens to robot j)",
 }
 
 
@@ -298,6 +337,11 @@ def _conform_scalar(value, schema, where: str):
         if not _is_finite(value):
             raise ScenarioError(f"{where}: must be finite, got {_show(value)}")
         return value
+    if schema is int:
+        value = _as_number(value)
+        if _is_number(value) and _is_finite(value) and value == int(value):
+            return int(value)
+        raise ScenarioError(f"{where}: expected a whole number, got {_show(value)}")
     expected = {bool: (bool, "true or false"), str: (str, "text")}.get(schema)
     if expected is None:
         raise AssertionError(f"schema type {schema} at {where} is not handled")
@@ -322,6 +366,21 @@ def _normalise_gain(value, path: str):
     )
 
 
+MAX_JITTER_PERIODS = 10_000
+
+
+def _uniform_jitter(value) -> list[float]:
+    """`communication.jitter: J` -> J + 1 equal probabilities of 0 ... J
+    extra periods."""
+    value = _as_number(value)
+    if not (_is_number(value) and _is_finite(value) and value == int(value)
+            and 0 <= value <= MAX_JITTER_PERIODS):
+        raise ScenarioError(
+            f"communication.jitter: expected a whole number of periods J (0 ... {MAX_JITTER_PERIODS})"
+            f" or a list of probabilities of 0, 1, ... extra periods, got {_show(value)}")
+    return [1.0 / (int(value) + 1)] * (int(value) + 1)
+
+
 def _normalise(raw: dict) -> dict:
     """Brings the raw YAML data to the schema's shapes (see module doc)."""
     raw = copy.deepcopy(raw)
@@ -330,6 +389,12 @@ def _normalise(raw: dict) -> dict:
         for key in _GAIN_KEYS:
             if key in gains:
                 gains[key] = _normalise_gain(gains[key], f"gains.{key}")
+    communication = raw.get("communication")
+    if isinstance(communication, dict):
+        if _is_number(_as_number(communication.get("loss"))):
+            communication["loss"] = [[_as_number(communication["loss"])]]
+        if "jitter" in communication and not isinstance(communication["jitter"], list | None):
+            communication["jitter"] = _uniform_jitter(communication["jitter"])
     trajectory = raw.get("trajectory")
     if isinstance(trajectory, dict):
         for key, value in trajectory.items():
@@ -541,6 +606,31 @@ def gain_matrix(value: list[list[float]], n_robots: int, n_joints: int) -> np.nd
     return np.broadcast_to(np.asarray(value, dtype=float), (n_robots, n_joints)).copy()
 
 
+def loss_matrix(comm: Communication, n_robots: int) -> np.ndarray:
+    """The Bernoulli loss probability of every directed link as an (N, N)
+    array, row the sender and column the receiver (as `link_delays`);
+    zeros without `communication.loss`."""
+    if comm.loss is None:
+        return np.zeros((n_robots, n_robots))
+    return np.broadcast_to(np.asarray(comm.loss, dtype=float), (n_robots, n_robots)).copy()
+
+
+def jitter_probabilities(comm: Communication) -> np.ndarray:
+    """(J + 1,): the probabilities of 0, 1, ..., J extra periods of delay
+    ([1.0] without `communication.jitter`)."""
+    return np.asarray(comm.jitter if comm.jitter is not None else [1.0], dtype=float)
+
+
+def varying_links(comm: Communication, n_robots: int) -> np.ndarray:
+    """(N, N) bool, row the sender and column the receiver: the links whose
+    arrivals follow a schedule (lossy, jittery, or every link when
+    `communication.schedule` replays a file)."""
+    if comm.schedule is not None or comm.loss_model == LossModel.GILBERT_ELLIOTT \
+            or np.any(jitter_probabilities(comm)[1:] > 0):
+        return np.ones((n_robots, n_robots), dtype=bool)
+    return loss_matrix(comm, n_robots) > 0
+
+
 def trajectory_vector(value: list[float], n_joints: int) -> np.ndarray:
     """A trajectory parameter as an (n,) array."""
     return np.broadcast_to(np.asarray(value, dtype=float), (n_joints,)).copy()
@@ -581,6 +671,7 @@ def validate(scenario: Scenario) -> None:
     _check_gains(scenario.gains, n_robots, n_joints)
     _check_network(scenario.network, n_robots)
     _check_communication(scenario.communication, n_robots)
+    _check_schedule_file(scenario)
     _check_trajectory(scenario.trajectory, n_joints)
     _check_simulation(scenario.simulation)
     _check_controller_model(scenario.controller_model)
@@ -660,16 +751,37 @@ def _check_weights(path: str, value, n: int) -> np.ndarray:
         _fail(path, "weights must be non-negative")
     if np.any(np.diag(m) != 0):
         _fail(path, "the diagonal must be zero (no robot is linked to itself)")
-    if not np.array_equal(m, m.T):
-        i, j = np.argwhere(m != m.T)[0]
-        _fail(path, f"must be symmetric: [{i}][{j}] = {m[i, j]} but [{j}][{i}] = {m[j, i]}")
     return m
 
 
 def _check_network(network: NetworkConfig, n_robots: int) -> None:
-    _check_weights("network.weights", network.weights, n_robots)
-    if network.beta is not None:
-        _check_weights("network.beta", network.beta, n_robots)
+    """Weights ≥ 0 with a zero diagonal; an asymmetric K or β (a directed
+    graph: K_ij > 0, robot i listens to robot j) needs a spanning tree, a
+    robot whose messages reach every robot (a disconnected undirected graph
+    only warns, `Network.warn_if_disconnected`)."""
+    K = _check_weights("network.weights", network.weights, n_robots)
+    beta = K if network.beta is None else _check_weights("network.beta", network.beta, n_robots)
+    if np.array_equal(K, K.T) and np.array_equal(beta, beta.T):
+        return
+    roots = _root_groups((K + beta) > 0)
+    if len(roots) > 1:
+        groups = "; ".join("{" + ", ".join(f"robot{i + 1}" for i in g) + "}" for g in roots)
+        path = "network.weights" if network.beta is None else "network.weights, network.beta"
+        _fail(path, f"the directed graph has no spanning tree (no robot's messages reach every"
+              f" robot): the groups {groups} listen to no robot outside themselves, so they"
+              " cannot synchronise")
+
+
+def _root_groups(listens: np.ndarray) -> list[list[int]]:
+    """The strongly connected groups of robots that listen to no robot
+    outside the group (`listens[i, j]`: robot i receives from robot j); the
+    graph has a spanning tree exactly when there is one such group."""
+    import scipy.sparse.csgraph
+
+    _, label = scipy.sparse.csgraph.connected_components(listens, directed=True, connection="strong")
+    receiver, sender = np.nonzero(listens)
+    fed = set(label[receiver[label[receiver] != label[sender]]].tolist())
+    return sorted((np.flatnonzero(label == g).tolist() for g in set(label.tolist()) - fed), key=min)
 
 
 def _check_communication(comm: Communication, n_robots: int) -> None:
@@ -685,6 +797,56 @@ def _check_communication(comm: Communication, n_robots: int) -> None:
               f" communication periods h = {comm.period} s")
     if comm.link_delays is not None:
         _check_link_delays(comm, n_robots)
+    _check_loss(comm, n_robots)
+    _check_jitter(comm.jitter)
+    if not 0 <= comm.seed < 2**63:
+        _fail("communication.seed", f"must be a whole number in [0, 2^63), got {comm.seed}")
+
+
+def _check_probability(path: str, value: float) -> None:
+    if not 0 <= value <= 1:
+        _fail(path, f"must be a probability in [0, 1], got {value}")
+
+
+def _check_loss(comm: Communication, n_robots: int) -> None:
+    if comm.loss_model not in tuple(LossModel):
+        _fail("communication.loss_model", f"unknown loss model {_show(comm.loss_model)}"
+              f" (use one of: {_choices(LossModel)})")
+    burst = comm.loss_model == LossModel.GILBERT_ELLIOTT
+    if burst and comm.gilbert_elliott is None:
+        _fail("communication.gilbert_elliott", "missing key (loss_model gilbert_elliott needs"
+              " good_to_bad, bad_to_good, loss_good, loss_bad)")
+    if not burst and comm.gilbert_elliott is not None:
+        _fail("communication.gilbert_elliott", "is only read with loss_model: gilbert_elliott"
+              f" (loss_model is {comm.loss_model})")
+    if burst and comm.loss is not None:
+        _fail("communication.loss", "loss_model gilbert_elliott draws the losses from"
+              " communication.gilbert_elliott: leave out communication.loss")
+    if comm.loss is not None:
+        loss = np.asarray(comm.loss, dtype=float) if len(comm.loss) == 1 and len(comm.loss[0]) == 1 \
+            else _check_matrix("communication.loss", comm.loss, n_robots)
+        for i, j in np.argwhere(~((loss >= 0) & (loss <= 1)))[:1]:
+            where = "communication.loss" if loss.shape == (1, 1) else f"communication.loss[{i}][{j}]"
+            _check_probability(where, loss[i, j])
+    if burst:
+        chain = comm.gilbert_elliott
+        for key in ("good_to_bad", "bad_to_good", "loss_good", "loss_bad"):
+            _check_probability(f"communication.gilbert_elliott.{key}", getattr(chain, key))
+        if chain.good_to_bad + chain.bad_to_good == 0:
+            _fail("communication.gilbert_elliott", "good_to_bad and bad_to_good are both 0:"
+                  " the chain never changes state (give one of them > 0)")
+
+
+def _check_jitter(jitter: list[float] | None) -> None:
+    if jitter is None:
+        return
+    p = np.asarray(jitter, dtype=float)
+    if len(p) == 0 or len(p) > MAX_JITTER_PERIODS + 1:
+        _fail("communication.jitter", f"needs 1 to {MAX_JITTER_PERIODS + 1} probabilities"
+              " (of 0, 1, ... extra periods)")
+    if np.any(p < 0) or abs(p.sum() - 1) > 1e-9:
+        _fail("communication.jitter", f"the probabilities of 0, 1, ... extra periods must be"
+              f" ≥ 0 and sum to 1 (they sum to {p.sum():g})")
 
 
 def _check_link_delays(comm: Communication, n_robots: int) -> None:
@@ -694,6 +856,20 @@ def _check_link_delays(comm: Communication, n_robots: int) -> None:
     for i, j in np.argwhere(~is_multiple(d, comm.period))[:1]:
         _fail(f"communication.link_delays[{i}][{j}]", f"{d[i, j]} s is not a whole"
               f" number of communication periods h = {comm.period} s")
+
+
+def schedule_path(scenario: Scenario) -> Path | None:
+    """The replayed `communication.schedule` file, resolved against the
+    scenario's folder (None: drawn from the seed)."""
+    schedule = scenario.communication.schedule
+    return None if schedule is None else Path(scenario.base_dir) / schedule
+
+
+def _check_schedule_file(scenario: Scenario) -> None:
+    path = schedule_path(scenario)
+    if path is not None and not _is_file(path):
+        _fail("communication.schedule", f"no such schedule file {_show(scenario.communication.schedule)}"
+              " (paths are relative to the scenario file)")
 
 
 def _check_trajectory(trajectory: Trajectory, n_joints: int) -> None:
@@ -737,6 +913,20 @@ def _check_controller_model(model: ControllerModel) -> None:
         _fail("controller_model.mass_scale", "must be positive")
 
 
+def _warn_unlinked(scenario: Scenario, key: str, value: np.ndarray) -> None:
+    """A per-link `communication.<key>` entry (row sender, column receiver)
+    set where no link is."""
+    network = scenario.network
+    listens = np.asarray(network.weights, float) > 0
+    if network.beta is not None:
+        listens |= np.asarray(network.beta, float) > 0
+    unit = " s" if key == "link_delays" else ""
+    for i, j in np.argwhere((value != 0) & ~listens.T)[:1]:
+        why = ("it is on the diagonal" if i == j else f"robots {i + 1} and {j + 1} are not linked"
+               if not listens[i, j] else f"robot {j + 1} does not listen to robot {i + 1}")
+        _warn(scenario, f"communication.{key}[{i}][{j}]", f"{value[i, j]:g}{unit} is ignored: {why}")
+
+
 def _warn_timing(scenario: Scenario) -> None:
     """Warnings for a valid scenario: delays and periods past the end of the
     run, `link_delays` entries where no link is, a duration off the log grid."""
@@ -749,13 +939,10 @@ def _warn_timing(scenario: Scenario) -> None:
     if comm.period > sim.duration:
         _warn(scenario, "communication.period", f"{comm.period:g} s is longer than the run"
               f" (simulation.duration = {sim.duration:g} s): no message is sent after t = 0")
-    if comm.link_delays is not None:
-        linked = np.asarray(scenario.network.weights, float) > 0
-        if scenario.network.beta is not None:
-            linked |= np.asarray(scenario.network.beta, float) > 0
-        for i, j in np.argwhere((delays != 0) & ~linked)[:1]:
-            why = "it is on the diagonal" if i == j else f"robots {i + 1} and {j + 1} are not linked"
-            _warn(scenario, f"communication.link_delays[{i}][{j}]", f"{delays[i, j]:g} s is ignored: {why}")
+    for key in ("link_delays", "loss"):
+        value = getattr(comm, key)
+        if value is not None and len(value) == scenario.n_robots:
+            _warn_unlinked(scenario, key, np.asarray(value, float))
     if not is_multiple(sim.duration, sim.log_period):
         last = math.floor(sim.duration / sim.log_period + 1e-9) * sim.log_period
         _warn(scenario, "simulation.duration", f"{sim.duration:g} s is not a whole number of"
