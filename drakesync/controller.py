@@ -21,7 +21,10 @@ declared dependencies break the τ = 0 loop (q needs the robot's own state
 only, e2 needs positions, never another robot's e2).  Sampled wiring carries
 the delayed message [q_j, e2_j] of each link; under the `paper` model the
 robot's own message passes through one `own_history S` line for each delay
-length S (periods) of its incoming links (28)-(29).
+length S (periods) of its incoming links (28)-(29), and where a link follows
+an arrival schedule, through an `own_history robotJ` line as old as the
+message held from robot J and an `own_history oldest` line for the Λ_i e2_i
+term (`Network.own_history`).
 """
 
 from __future__ import annotations
@@ -50,7 +53,7 @@ class ControllerPorts(Protocol):
     def get_state_input_port(self) -> InputPort: ...
     def get_desired_input_ports(self) -> tuple[InputPort, InputPort, InputPort]: ...
     def get_neighbor_input_ports(self, k: int) -> tuple[InputPort, ...]: ...
-    def get_own_history_input_port(self, steps: int) -> InputPort: ...
+    def get_own_history_input_port(self, key: int | str) -> InputPort: ...
     def get_q_output_port(self) -> OutputPort: ...
     def get_e2_output_port(self) -> OutputPort: ...
     def get_message_output_port(self) -> OutputPort: ...
@@ -71,7 +74,7 @@ class SyncController(LeafSystem):
         - robotJ.q (direct wiring, one per incoming link)
         - robotJ.e2 (direct wiring, one per incoming link)
         - robotJ.message (sampled wiring, one per incoming link)
-        - own_history S (sampled wiring, paper model, one per delay length)
+        - own_history S (sampled wiring, paper model, one per delay length or scheduled line)
         output_ports:
         - q
         - e2
@@ -107,12 +110,13 @@ class SyncController(LeafSystem):
                 for link in incoming]
             position_inputs += self._message_ports
             if self._paper:
-                steps = network.own_history_steps(i)
                 self._own_history_ports = {
-                    s: self.DeclareVectorInputPort(own_history_port_name(s), 2 * n) for s in steps}
-                # For each neighbour, the own-history line of its delay; and τ̄_i.
-                self._own_for_link = [self._own_history_ports[link.steps] for link in incoming]
-                self._own_for_max = self._own_history_ports[steps[-1]]
+                    line.key: self.DeclareVectorInputPort(own_history_port_name(line.key), 2 * n)
+                    for line in network.own_history(i)}
+                # For each neighbour, the own-history line like-aged with it; and τ̄_i's.
+                per_link, for_lambda = network.own_history_keys(i)
+                self._own_for_link = [self._own_history_ports[key] for key in per_link]
+                self._own_for_max = self._own_history_ports[for_lambda]
                 position_inputs += list(self._own_history_ports.values())
 
         self.DeclareContinuousState(2 * n)  # z1, z2
@@ -141,8 +145,10 @@ class SyncController(LeafSystem):
             return self._neighbor_q_ports[k], self._neighbor_e2_ports[k]
         return (self._message_ports[k],)
 
-    def get_own_history_input_port(self, steps: int):
-        return self._own_history_ports[steps]
+    def get_own_history_input_port(self, key: int | str):
+        """The own-history line `key` (`OwnHistory.key`: steps S, `robotJ`
+        or `oldest`)."""
+        return self._own_history_ports[key]
 
     def get_q_output_port(self):
         return self._q_port

@@ -83,27 +83,29 @@ class _Equations:
         paper = network.model == "paper" and not self.direct
         incoming = network.incoming(i)
         self.senders = [link.sender for link in incoming]
-        self.own_steps = network.own_history_steps(i) if paper else []
+        self.own_keys = [line.key for line in network.own_history(i)] if paper else []
+        own_for_link, own_for_lambda = network.own_history_keys(i) if paper else ([], None)
         self.kp, self.kd = np.diag(network.kp[i]), np.diag(network.kd[i])
         self.lam = np.diag(network.lam[i])
         eye = np.eye(n)
         message, own = (lambda j: neighbor_port_name(j, MESSAGE_PORT)), own_history_port_name
         self.e2_terms: list[Term] = []
         self.coupling_terms: list[Term] = []
-        for link in incoming:
+        for k_link, link in enumerate(incoming):
             j = link.sender
             beta, k = network.beta[i, j] * eye, network.K[i, j] * eye
             if self.direct:                                              # (5), (7)
                 self.e2_terms += [(STATE_PORT, 0, beta), (neighbor_port_name(j, Q_PORT), 0, -beta)]
                 self.coupling_terms += [(OWN_E2, 0, k), (neighbor_port_name(j, E2_PORT), 0, -k)]
             elif paper:                                                  # (28), (29)
-                self.e2_terms += [(own(link.steps), 0, beta), (message(j), 0, -beta)]
-                self.coupling_terms += [(own(link.steps), n, k), (message(j), n, -k)]
+                own_j = own(own_for_link[k_link])
+                self.e2_terms += [(own_j, 0, beta), (message(j), 0, -beta)]
+                self.coupling_terms += [(own_j, n, k), (message(j), n, -k)]
             else:                                                        # local (28), (29)
                 self.e2_terms += [(STATE_PORT, 0, beta), (message(j), 0, -beta)]
                 self.coupling_terms += [(OWN_E2, 0, k), (message(j), n, -k)]
         if paper:
-            self.coupling_terms.append((own(self.own_steps[-1]), n, self.lam))  # Λ e2_i(t − τ̄_i)
+            self.coupling_terms.append((own(own_for_lambda), n, self.lam))  # Λ e2_i(t − τ̄_i)
         else:
             self.coupling_terms.append((OWN_E2, 0, self.lam))                   # Λ e2_i
 
@@ -116,7 +118,7 @@ class _Equations:
             inputs.update({neighbor_port_name(j, E2_PORT): n for j in self.senders})
         else:
             inputs.update({neighbor_port_name(j, MESSAGE_PORT): 2 * n for j in self.senders})
-            inputs.update({own_history_port_name(s): 2 * n for s in self.own_steps})
+            inputs.update({own_history_port_name(key): 2 * n for key in self.own_keys})
         return _Stack(inputs)
 
     def positions(self) -> _Stack:
@@ -179,7 +181,7 @@ class CompiledSyncController(Diagram):
         - robotJ.q (direct wiring, one per incoming link)
         - robotJ.e2 (direct wiring, one per incoming link)
         - robotJ.message (sampled wiring, one per incoming link)
-        - own_history S (sampled wiring, paper model, one per delay length)
+        - own_history S (sampled wiring, paper model, one per delay length or scheduled line)
         output_ports:
         - q
         - e2
@@ -191,7 +193,7 @@ class CompiledSyncController(Diagram):
         super().__init__()
         eq = _Equations(network, robot_index)
         n = self._n = eq.n
-        self._direct, self._senders, self._own_steps = eq.direct, eq.senders, eq.own_steps
+        self._direct, self._senders, self._own_keys = eq.direct, eq.senders, eq.own_keys
         U = eq.inputs()
         B, C, D = eq.linear_system(U)
 
@@ -265,10 +267,11 @@ class CompiledSyncController(Diagram):
                     self.GetInputPort(neighbor_port_name(j, E2_PORT)))
         return (self.GetInputPort(neighbor_port_name(j, MESSAGE_PORT)),)
 
-    def get_own_history_input_port(self, steps: int):
-        if steps not in self._own_steps:
-            raise KeyError(steps)
-        return self.GetInputPort(own_history_port_name(steps))
+    def get_own_history_input_port(self, key: int | str):
+        """The own-history line `key` (`OwnHistory.key`)."""
+        if key not in self._own_keys:
+            raise KeyError(key)
+        return self.GetInputPort(own_history_port_name(key))
 
     def get_q_output_port(self):
         return self.GetOutputPort(Q_PORT)

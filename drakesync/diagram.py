@@ -11,8 +11,10 @@ For every robot i (shown for robot 1 with a neighbour 2):
                    message ──┘   └── robot1.own_history (paper model)
 
 Every directed link is a `DiscreteTimeDelay` named `link j->i` with
-round(τ/h) steps, filled with the initial messages; when every delay is zero
-the controllers are wired directly (q and e2 ports, no sampling).  Each
+round(τ/h) steps, filled with the initial messages, or, where the link is
+lossy or jittery, a `NetworkLink` that follows the scenario's arrival
+schedule (`drakesync.schedule`); when every delay is zero and no link is
+scheduled the controllers are wired directly (q and e2 ports, no sampling).  Each
 plant's `applied_generalized_force` is exported as `robotK.tau_ext`
 (external torque, N·m); `set_initial_conditions` puts q0, v0 and the initial
 delay-line contents into a context.
@@ -33,18 +35,28 @@ from pydrake.systems.primitives import DiscreteTimeDelay, LogVectorOutput, Multi
 from drakesync import arm
 from drakesync.controller import SyncController
 from drakesync.network import DESIRED_SIGNALS, Network, link_name, own_history_name, robot_name, system_name
+from drakesync.network_link import NetworkLink
 from drakesync.scenario import Scenario
+from drakesync.schedule import Schedule, make_schedule, ring_depth
 from drakesync.trajectory import add_trajectory_source
 
 
 @dataclasses.dataclass
 class DelayLine:
     """A `DiscreteTimeDelay` carrying robot `sender`'s message `steps`
-    periods late."""
+    periods late, or a `NetworkLink` carrying it as the schedule says."""
 
-    system: DiscreteTimeDelay
+    system: DiscreteTimeDelay | NetworkLink
     sender: int
     steps: int
+
+    def fill(self, root_context: Context, message: np.ndarray) -> None:
+        """Every slot of the line holds `message` (sent before t = 0)."""
+        context = self.system.GetMyMutableContextFromRoot(root_context)
+        if isinstance(self.system, NetworkLink):
+            self.system.fill(context, message)
+        else:
+            context.SetDiscreteState(np.tile(message, self.steps + 1))
 
 
 @dataclasses.dataclass
@@ -58,6 +70,7 @@ class NetworkDiagram:
     controllers: list[System]      # SyncController or CompiledSyncController
     inverse_dynamics: list[InverseDynamics]
     delays: dict[str, DelayLine]      # by system name
+    schedule: Schedule | None         # the arrival schedule (None: no link scheduled)
     # One sink of the `SignalLayout` vector behind the Multiplexer
     # `signals`; None with logging=False.
     log: VectorLogSink | None
@@ -76,8 +89,7 @@ class NetworkDiagram:
             controller_context = self.controllers[i].GetMyMutableContextFromRoot(root_context)
             controller_context.SetContinuousState(np.zeros(2 * net.n_joints))
         for line in self.delays.values():
-            line.system.GetMyMutableContextFromRoot(root_context).SetDiscreteState(
-                np.tile(messages[line.sender], line.steps + 1))
+            line.fill(root_context, messages[line.sender])
 
     @property
     def layout(self) -> SignalLayout:
@@ -166,11 +178,13 @@ def build_network(
       per step).
     """
     network = Network.from_scenario(scenario)
+    schedule = make_schedule(scenario, network)
     builder = DiagramBuilder()
     desired = _add_desired(builder, scenario=scenario, external=external_trajectory)
     robots = [_add_robot(builder, scenario=scenario, network=network, i=i, desired=desired)
               for i in range(network.n_robots)]
-    delays = _add_links(builder, network=network, controllers=[r.controller for r in robots])
+    delays = _add_links(builder, network=network, schedule=schedule,
+                        controllers=[r.controller for r in robots])
     log = None
     if logging or signals:
         mux = _add_signals(builder, robots=robots, desired=desired, n=network.n_joints)
@@ -187,7 +201,7 @@ def build_network(
         scenario=scenario, network=network, diagram=diagram,
         plants=[r.plant for r in robots], controllers=[r.controller for r in robots],
         inverse_dynamics=[r.inverse_dynamics for r in robots], delays=delays,
-        log=log, controller_models=[r.model for r in robots])
+        schedule=schedule, log=log, controller_models=[r.model for r in robots])
 
 
 @dataclasses.dataclass
@@ -236,17 +250,24 @@ def _add_robot(builder: DiagramBuilder, *, scenario: Scenario, network: Network,
 
 
 def _add_delay(builder: DiagramBuilder, name: str, *, source, sink, steps: int, n: int,
-               period: float, sender: int) -> DelayLine:
-    delay = builder.AddNamedSystem(name, DiscreteTimeDelay(
-        update_sec=period, delay_time_steps=steps, vector_size=2 * n))
+               period: float, sender: int, held: np.ndarray | None = None) -> DelayLine:
+    """A `DiscreteTimeDelay` of `steps` periods, or a `NetworkLink` that
+    follows `held` (the held send periods, `drakesync.schedule`)."""
+    if held is None:
+        system = DiscreteTimeDelay(update_sec=period, delay_time_steps=steps, vector_size=2 * n)
+    else:
+        system = NetworkLink(held=held, period=period, size=2 * n, depth=ring_depth(held))
+    delay = builder.AddNamedSystem(name, system)
     builder.Connect(source, delay.get_input_port())
     builder.Connect(delay.get_output_port(), sink)
     return DelayLine(delay, sender, steps)
 
 
-def _add_links(builder: DiagramBuilder, *, network: Network, controllers: list) -> dict[str, DelayLine]:
+def _add_links(builder: DiagramBuilder, *, network: Network, schedule: Schedule | None,
+               controllers: list) -> dict[str, DelayLine]:
     """Every directed link: direct wires when τ = 0 everywhere, else a
-    `link j->i` delay line, and (paper model) the own-history lines."""
+    `link j->i` line (a `NetworkLink` where the link is scheduled), and
+    (paper model) the own-history lines."""
     n, h = network.n_joints, network.period
     delays = {}
     for i, controller in enumerate(controllers):
@@ -260,14 +281,16 @@ def _add_links(builder: DiagramBuilder, *, network: Network, controllers: list) 
             name = link_name(link.sender, i)
             delays[name] = _add_delay(builder, name, source=sender.get_message_output_port(),
                                       sink=ports[0], steps=link.steps, n=n, period=h,
-                                      sender=link.sender)
+                                      sender=link.sender,
+                                      held=schedule.column((link,)) if link.scheduled else None)
         if not network.direct and network.model == "paper":
-            own_steps = network.own_history_steps(i)
-            for steps in own_steps:                                       # (28), (29)
-                name = own_history_name(i, steps, only=len(own_steps) == 1)
+            lines = network.own_history(i)
+            for line in lines:                                            # (28), (29)
+                name = own_history_name(i, line.key, only=len(lines) == 1)
                 delays[name] = _add_delay(builder, name, source=controller.get_message_output_port(),
-                                          sink=controller.get_own_history_input_port(steps),
-                                          steps=steps, n=n, period=h, sender=i)
+                                          sink=controller.get_own_history_input_port(line.key),
+                                          steps=line.steps, n=n, period=h, sender=i,
+                                          held=schedule.column(line.follows) if line.follows else None)
     return delays
 
 

@@ -3,7 +3,9 @@
 `Network.from_scenario(scenario)` turns a validated `Scenario` into arrays:
 weights K and β (N×N), the weighted Laplacian Kc (15), the gains as (N, n)
 arrays, the directed links j -> i with their delay in whole communication
-periods, and the initial messages m_i = [q_i0, e2_i0] that fill every delay
+periods (and whether their arrivals follow a schedule: lossy or jittery
+links, `drakesync.schedule`), the own-history lines of the `paper` model, and
+the initial messages m_i = [q_i0, e2_i0] that fill every delay
 line (SPEC.md: constant initial history).
 
 Indices are 0-based in code; every name a user sees is 1-based
@@ -17,7 +19,7 @@ import warnings
 
 import numpy as np
 
-from drakesync.scenario import Scenario, gain_matrix
+from drakesync.scenario import Scenario, gain_matrix, varying_links
 
 
 def robot_name(i: int) -> str:
@@ -56,27 +58,38 @@ def neighbor_port_name(sender: int, signal: str) -> str:
     return f"{robot_name(sender)}.{signal}"
 
 
-def own_history_port_name(steps: int) -> str:
-    """A controller's input for its own message `steps` periods late."""
-    return f"own_history {steps}"
+def own_history_port_name(key: int | str) -> str:
+    """A controller's input for its own message on the line `key`
+    (`OwnHistory.key`): `own_history 50` (50 periods late), `own_history
+    robot2` (as old as the message it holds from robot 2), `own_history
+    oldest`."""
+    return f"own_history {key}"
 
 
-def own_history_name(i: int, steps: int, *, only: bool) -> str:
-    """The delay line of robot i's own message (`paper` model): plain
-    `robot1.own_history` when the robot has one delay length, else with its
-    length in periods."""
-    return system_name(i, "own_history" if only else f"own_history {steps}")
+def own_history_name(i: int, key: int | str, *, only: bool) -> str:
+    """The line of robot i's own message (`paper` model): plain
+    `robot1.own_history` when the robot has one line, else with its key."""
+    return system_name(i, "own_history" if only else f"own_history {key}")
+
+
+# The key of the own-history line that the Λ_i e2_i term of (29) reads on a
+# robot with a scheduled incoming link: its own message as old as the
+# oldest message it holds.
+OLDEST = "oldest"
 
 
 @dataclasses.dataclass(frozen=True)
 class Link:
     """A directed link: robot `sender`'s message reaches robot `receiver`
-    `steps` communication periods late (`delay` = steps·h seconds)."""
+    `steps` communication periods late (`delay` = steps·h seconds), or, when
+    `scheduled`, at least that late, as the arrival schedule says (lost and
+    jittered messages, `drakesync.schedule`)."""
 
     sender: int
     receiver: int
     steps: int
     delay: float
+    scheduled: bool = False
 
     @property
     def name(self) -> str:
@@ -95,7 +108,8 @@ def e2_of(beta: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def components(weights: np.ndarray) -> list[list[int]]:
-    """Connected components of the graph (lists of robot indices)."""
+    """Connected components of the graph, its links taken both ways (lists
+    of robot indices)."""
     n = len(weights)
     seen, result = set(), []
     for start in range(n):
@@ -106,12 +120,28 @@ def components(weights: np.ndarray) -> list[list[int]]:
         while stack:
             i = stack.pop()
             comp.append(i)
-            for j in np.flatnonzero(weights[i]):
+            for j in np.flatnonzero(weights[i] + weights[:, i]):
                 if j not in seen:
                     seen.add(int(j))
                     stack.append(int(j))
         result.append(sorted(comp))
     return result
+
+
+@dataclasses.dataclass(frozen=True)
+class OwnHistory:
+    """One line of a robot's own message under the `paper` model (28)-(29).
+
+    A fixed line (`follows` empty) delays the message `steps` periods, as
+    the fixed links of that length do.  A scheduled line holds the message
+    sent at the oldest of the send times that the links `follows` hold at
+    each period (one link: like-aged with it), so that the robot compares
+    samples of the same send time (SPEC.md).
+    """
+
+    key: int | str                  # steps, a sender's robot name, or OLDEST
+    steps: int
+    follows: tuple[Link, ...] = ()
 
 
 @dataclasses.dataclass
@@ -141,12 +171,14 @@ class Network:
         delays = np.full((n_robots, n_robots), float(comm.delay))
         if comm.link_delays is not None:
             delays = np.asarray(comm.link_delays, dtype=float)
+        scheduled = varying_links(comm, n_robots)
         links = []
         for receiver in range(n_robots):
             for sender in range(n_robots):
                 if sender != receiver and (K[receiver, sender] > 0 or beta[receiver, sender] > 0):
                     steps = int(round(delays[sender, receiver] / comm.period))
-                    links.append(Link(sender, receiver, steps, steps * comm.period))
+                    links.append(Link(sender, receiver, steps, steps * comm.period,
+                                      bool(scheduled[sender, receiver])))
         q0 = np.array([r.q0 for r in scenario.robots], dtype=float)
         v0 = np.array([r.v0 if r.v0 is not None else [0.0] * n_joints for r in scenario.robots])
         gains = scenario.gains
@@ -168,9 +200,14 @@ class Network:
 
     @property
     def direct(self) -> bool:
-        """True when every link has zero delay: direct wires, no sampling,
-        the delay-free controller (7)."""
-        return all(link.steps == 0 for link in self.links)
+        """True when every link has zero delay and no schedule: direct
+        wires, no sampling, the delay-free controller (7)."""
+        return all(link.steps == 0 and not link.scheduled for link in self.links)
+
+    @property
+    def scheduled(self) -> bool:
+        """True when some link's arrivals follow a schedule."""
+        return any(link.scheduled for link in self.links)
 
     def incoming(self, i: int) -> list[Link]:
         """Links into robot i, by sender."""
@@ -186,6 +223,32 @@ class Network:
         is τ̄_i = max_j τ_ij of (29)."""
         steps = sorted({link.steps for link in self.incoming(i)})
         return steps if steps else [0]
+
+    def own_history(self, i: int) -> list[OwnHistory]:
+        """Robot i's own-history lines (`paper` model).  Without scheduled
+        incoming links: one fixed line per distinct delay length
+        (`own_history_steps`).  With them: fixed lines for the fixed links,
+        one line like-aged with each scheduled link (key: the sender's
+        name), and the OLDEST line of the Λ_i e2_i term (29)."""
+        incoming = self.incoming(i)
+        if not any(link.scheduled for link in incoming):
+            return [OwnHistory(steps, steps) for steps in self.own_history_steps(i)]
+        fixed = sorted({link.steps for link in incoming if not link.scheduled})
+        return ([OwnHistory(steps, steps) for steps in fixed]
+                + [OwnHistory(robot_name(link.sender), link.steps, (link,))
+                   for link in incoming if link.scheduled]
+                + [OwnHistory(OLDEST, max(link.steps for link in incoming), tuple(incoming))])
+
+    def own_history_keys(self, i: int) -> tuple[list[int | str], int | str]:
+        """The keys of the own-history lines robot i reads (`paper` model):
+        one per incoming link (in `incoming` order), and the line of the
+        Λ_i e2_i term (29): τ̄_i = max_j τ_ij, or the oldest held send time
+        when a link is scheduled."""
+        incoming = self.incoming(i)
+        keys = [robot_name(link.sender) if link.scheduled else link.steps for link in incoming]
+        if any(link.scheduled for link in incoming):
+            return keys, OLDEST
+        return keys, self.own_history_steps(i)[-1]
 
     def initial_messages(self) -> np.ndarray:
         """(N, 2n): m_i = [q_i0, e2_i0], what every robot sent before t = 0

@@ -16,7 +16,7 @@ FLOORS = {
     "errors": 0, "style": 0,
     "scenario": 1, "random_networks": 1, "scenarios": 1,
     "network": 2, "arm": 2, "trajectory": 2, "schedule": 2,
-    "controller": 3, "controller_compiled": 3, "limits": 3,
+    "controller": 3, "controller_compiled": 3, "limits": 3, "network_link": 3,
     "diagram": 4, "results": 4,
     "simulate": 5, "exact": 5, "native": 5,
     "fmu": 6, "analysis": 6, "plots": 6,
