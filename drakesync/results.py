@@ -1,8 +1,9 @@
 """What every engine returns: `Result`, its metrics, and result files.
 
 A `Result` holds a run's samples as arrays shaped (time, robot, joint) and its
-metrics (`compute_metrics`).  `write_result` writes `result.npz` and
-`metrics.json` under temporary names and renames them, so a result file is
+metrics (`compute_metrics`).  `write_result` writes `result.npz`,
+`metrics.json` and, for a run with lost or late messages, the arrival
+schedule `schedule.npz` (`drakesync.schedule`) under temporary names and renames them, so a result file is
 either complete or absent.
 """
 
@@ -21,6 +22,7 @@ import numpy as np
 
 from drakesync.errors import UsageError
 from drakesync.scenario import Scenario, scenario_to_dict
+from drakesync.schedule import SCHEDULE_FILE, Schedule
 
 DIVERGENCE_RAD = 1e3      # a joint beyond this (or NaN) means diverged
 CONVERGED_RAD = 1e-3      # both final errors below: converged
@@ -33,7 +35,8 @@ class Result:
     """A run's samples (arrays are (time, robot, joint)) and metrics.
 
     t (T,) s; q (T, N, n) rad; v (T, N, n) rad/s; e2 (T, N, n) rad;
-    tau (T, N, n) N·m; q_d (T, n) rad.
+    tau (T, N, n) N·m; q_d (T, n) rad; `schedule` the arrival schedule
+    the run followed (None: no link scheduled).
     """
 
     scenario: Scenario
@@ -44,6 +47,7 @@ class Result:
     tau: np.ndarray
     q_d: np.ndarray
     metrics: dict
+    schedule: Schedule | None = None
 
     @property
     def status(self) -> str:
@@ -195,8 +199,11 @@ def metrics_document(result: Result) -> dict:
 
 
 def write_result(result: Result, out_dir: str | Path, *, arrays: bool = True) -> None:
-    """Writes DIR/result.npz (unless arrays=False) and DIR/metrics.json."""
+    """Writes DIR/result.npz (unless arrays=False), DIR/metrics.json and,
+    where the run followed one, DIR/schedule.npz."""
     out_dir = Path(out_dir)
+    if result.schedule is not None:
+        atomic_write(out_dir / SCHEDULE_FILE, result.schedule.save)
     if arrays:
         def write_npz(tmp):
             with open(tmp, "wb") as f:

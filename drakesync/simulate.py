@@ -17,10 +17,11 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
 from drakesync.diagram import NetworkDiagram, build_network
-from drakesync.errors import ScenarioError
+from drakesync.errors import RunRefused, ScenarioError
 from drakesync.exact import check_exact_assumptions, simulate_exact
 from drakesync.limits import check_limits
 from drakesync.native import check_native_assumptions, simulate_native
+from drakesync.network import Network
 from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics
 from drakesync.scenario import Scenario
 
@@ -94,6 +95,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     if scenario.simulation.engine == "exact":
         return simulate_exact(scenario)
     if scenario.simulation.engine == "native":
+        _check_native(scenario)
         return simulate_native(scenario)
     start = time.perf_counter()
     net = build_network(scenario)
@@ -156,7 +158,7 @@ def _collect(net: NetworkDiagram, simulator: Simulator, diverged_at, *, wall_tim
     metrics["build_time_s"] = build_time
     metrics["engine"] = "diagram"
     return Result(scenario=net.scenario, t=t, q=q, v=x["v"], e2=x["e2"], tau=x["tau"],
-                  q_d=q_d, metrics=metrics)
+                  q_d=q_d, metrics=metrics, schedule=net.schedule)
 
 
 def check_engine_assumptions(scenario: Scenario) -> None:
@@ -165,7 +167,18 @@ def check_engine_assumptions(scenario: Scenario) -> None:
     if scenario.simulation.engine == "exact":
         check_exact_assumptions(scenario)
     elif scenario.simulation.engine == "native":
-        check_native_assumptions(scenario)
+        _check_native(scenario)
+
+
+def _check_native(scenario: Scenario) -> None:
+    """`check_native_assumptions`, and no arrival schedule: the native
+    engine does not read the schedule tables yet."""
+    if Network.from_scenario(scenario).scheduled:
+        raise RunRefused(
+            f"{scenario.source or scenario.name}: simulation.engine: native does not follow arrival"
+            " schedules yet (communication.loss, loss_model, jitter, schedule); use engine: exact or"
+            " diagram")
+    check_native_assumptions(scenario)
 
 
 def check_runnable(scenario: Scenario) -> None:
@@ -181,7 +194,7 @@ def choose_engine(scenario: Scenario) -> str:
     """The fastest engine that runs `scenario` faithfully: exact where its
     assumptions hold, else native where a C compiler exists, else the
     Diagram."""
-    for engine, check in (("exact", check_exact_assumptions), ("native", check_native_assumptions)):
+    for engine, check in (("exact", check_exact_assumptions), ("native", _check_native)):
         try:
             check(scenario)
         except ScenarioError:

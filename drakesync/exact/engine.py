@@ -17,6 +17,7 @@ from drakesync.exact.torque import TorqueModel
 from drakesync.network import Network, laplacian
 from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics
 from drakesync.scenario import Scenario, is_multiple
+from drakesync.schedule import make_schedule, ring_depth
 from drakesync.trajectory import desired, trajectory_parameters
 
 
@@ -82,7 +83,7 @@ def simulate_exact(scenario: Scenario) -> Result:
     metrics["output_time_s"] = output_time
     metrics["engine"] = "exact"
     return Result(scenario=scenario, t=t, q=q, v=v, e2=e2, tau=tau, q_d=q_d,
-                  metrics=metrics)
+                  metrics=metrics, schedule=run.schedule)
 
 
 
@@ -120,6 +121,10 @@ class _SampledRun:
         self._weight = np.array([network.K[link.receiver, link.sender] for link in links])
         self._max_steps = np.array([network.own_history_steps(i)[-1] for i in range(N)],
                                    dtype=np.int64)
+        # Lost and late messages: the held inputs switch as the schedule says.
+        self.schedule = make_schedule(scenario, network)
+        self._held = (np.zeros((0, len(links)), dtype=np.int64) if self.schedule is None
+                      else self.schedule.held)
         beta_sum = np.bincount([link.receiver for link in links], self._beta, minlength=N)
         weight_sum = np.bincount([link.receiver for link in links], self._weight, minlength=N)
 
@@ -168,14 +173,14 @@ class _SampledRun:
         s = np.zeros((N, n, 4))
         s[..., 0] = net.q0 - q_d[0]
         s[..., 1] = net.v0 - qd_dot[0]
-        depth = int(self._steps.max()) + 1
+        depth = max(int(self._steps.max()) + 1, ring_depth(self._held))
         m0 = net.initial_messages()                                  # (N, 2n)
         q_hist = np.ascontiguousarray(np.broadcast_to(m0[:, :n], (depth, N, n)))
         e2_hist = np.ascontiguousarray(np.broadcast_to(m0[:, n:], (depth, N, n)))
         logs = np.empty((4, self._n_logs, N, n))
         n_logged, diverged_step = run_sampled(
             self._phi, self._phi_y, self._gamma, self._acc, self._e2_coef,
-            self._ptr, self._sender, self._steps, self._beta, self._weight,
+            self._ptr, self._sender, self._steps, self._held, self._beta, self._weight,
             self._max_steps, net.lam, self._local, self._bsum_offset, self._traj,
             _oscillator(scenario, np.arange(self._n_steps + 1) * h), self._n_steps,
             self._log_every, s, q_hist, e2_hist, logs, DIVERGENCE_RAD)
@@ -199,6 +204,8 @@ class _DirectRun:
     """τ = 0: per joint, the 4N-state linear system of the whole network,
     X = (x, ẋ, z1, z2) of every robot, stepped by Φ = expm(A δ) per logging
     step δ."""
+
+    schedule = None                 # wired directly: no link is scheduled
 
     def __init__(self, scenario: Scenario, network: Network):
         N, n = network.n_robots, network.n_joints

@@ -1,6 +1,8 @@
 """The exact engine's update loop over the sampled network, compiled with
 Numba (cached on disk): one exact period update per (robot, joint) block,
-inputs read from per-sender message histories."""
+inputs read from per-sender message histories: at the send time k − S of a
+fixed link, or at the one an arrival schedule says (`held`, the switched
+inputs of lost and late messages, `drakesync.schedule`)."""
 
 from __future__ import annotations
 
@@ -9,19 +11,35 @@ import numpy as np
 
 
 @numba.njit(cache=True)
-def _sampled_inputs(k, ptr, sender, steps, beta, weight, max_steps, lam, local,
+def _sent(k, link, steps, held):
+    """The send period of the message link `link` holds on (t_k, t_{k+1}]:
+    k − S, or the schedule's (held has rows when scheduled); −1 (the
+    initial message) before t = 0."""
+    if held.shape[0] == 0:
+        return k - steps[link]
+    return held[k, link] if k >= 0 else -1
+
+
+@numba.njit(cache=True)
+def _sampled_inputs(k, ptr, sender, steps, held, beta, weight, max_steps, lam, local,
                     bsum_offset, q_hist, e2_hist, u):
     """The held inputs u (N, n, 2) = (u_e, u_c) of period (t_k, t_{k+1}]
-    from the message history (slot m mod depth holds the message of t_m)."""
+    from the message history (slot m mod depth holds the message of t_m).
+    With a schedule the Λ_i e2_i term (29) reads the oldest held send time
+    of robot i's links (else k − S̄_i)."""
     depth = q_hist.shape[0]
     N, n = lam.shape
     for i in range(N):
+        oldest = k - max_steps[i]
         for j in range(n):
             u[i, j, 0] = bsum_offset[i, j]
             u[i, j, 1] = 0.0
         for link in range(ptr[i], ptr[i + 1]):
             src = sender[link]
-            slot = (k - steps[link]) % depth
+            sent = _sent(k, link, steps, held)
+            if held.shape[0] > 0 and (link == ptr[i] or sent < oldest):
+                oldest = sent
+            slot = sent % depth
             for j in range(n):
                 if local:
                     u[i, j, 0] -= beta[link] * q_hist[slot, src, j]           # local (28)
@@ -30,18 +48,19 @@ def _sampled_inputs(k, ptr, sender, steps, beta, weight, max_steps, lam, local,
                     u[i, j, 0] += beta[link] * (q_hist[slot, i, j] - q_hist[slot, src, j])  # (28)
                     u[i, j, 1] += weight[link] * (e2_hist[slot, i, j] - e2_hist[slot, src, j])  # (29)
         if not local:
-            slot = (k - max_steps[i]) % depth
+            slot = oldest % depth
             for j in range(n):
                 u[i, j, 1] += lam[i, j] * e2_hist[slot, i, j]                 # Λ_i e2_i(t − τ̄_i) (29)
 
 
 @numba.njit(cache=True)
-def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, beta, weight,  # noqa: C901 (one Numba loop)
+def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, held, beta, weight,  # noqa: C901 (one Numba loop)
                  max_steps, lam, local, bsum_offset, traj, oscillator, n_steps, log_every,
                  s, q_hist, e2_hist, logs, divergence):
     """Advances the sampled network n_steps periods from t = 0.
 
-    s (N, n, 4) the error state, updated in place; q_hist, e2_hist
+    held (n_periods ≥ n_steps, n_links) the schedule's held send periods, or
+    (0, n_links) for fixed links; s (N, n, 4) the error state, updated in place; q_hist, e2_hist
     (depth, N, n) the message ring, filled with the initial messages; traj
     (4, n) offset, amplitude, ω, φ; logs (4, T, N, n) receives q, q̇, e2, q̈ at
     every log_every-th instant; oscillator (n_steps + 1, n, 2) the
@@ -53,7 +72,7 @@ def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, beta, weigh
     u = np.empty((N, n, 2))
     s_next = np.empty(4)
     # Before t = 0 every delay line outputs the initial message.
-    _sampled_inputs(-1, ptr, sender, steps, beta, weight, max_steps, lam, local,
+    _sampled_inputs(-1, ptr, sender, steps, held, beta, weight, max_steps, lam, local,
                     bsum_offset, q_hist, e2_hist, u)
     logged = 0
     for k in range(n_steps + 1):
@@ -86,7 +105,7 @@ def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, beta, weigh
             return logged, k
         if k == n_steps:
             break
-        _sampled_inputs(k, ptr, sender, steps, beta, weight, max_steps, lam, local,
+        _sampled_inputs(k, ptr, sender, steps, held, beta, weight, max_steps, lam, local,
                         bsum_offset, q_hist, e2_hist, u)
         for i in range(N):
             for j in range(n):
@@ -107,6 +126,6 @@ def compile_kernel() -> None:
     z = np.zeros
     run_sampled(z((N, n, 4, 4)), z((N, n, 4, 2)), z((N, n, 4, 2)), z((N, n, 8)),
                  z((N, n, 2)), np.zeros(N + 1, np.int64), z(0, np.int64), z(0, np.int64),
-                 z(0), z(0), z(N, np.int64), z((N, n)), False, z((N, n)), z((4, n)),
+                 z((0, 0), np.int64), z(0), z(0), z(N, np.int64), z((N, n)), False, z((N, n)), z((4, n)),
                  z((1, n, 2)), 0, 1, z((N, n, 4)), z((1, N, n)), z((1, N, n)),
                  z((4, 1, N, n)), 1e3)
