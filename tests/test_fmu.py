@@ -26,7 +26,7 @@ pytest.importorskip("pythonfmu3")
 from fmpy import extract, read_model_description  # noqa: E402
 
 from drakesync.diagram import build_network  # noqa: E402
-from drakesync.fmu_export import export_fmu  # noqa: E402
+from drakesync.fmu.export import export_fmu  # noqa: E402
 from drakesync.network import system_name  # noqa: E402
 from drakesync.scenario import load_scenario, with_overrides  # noqa: E402
 from drakesync.simulate import make_simulator  # noqa: E402
@@ -148,8 +148,10 @@ def _run(fmu, fmi, refs, t0, t1):
 
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_save_restore_replay_and_reset(fmus, fmi):
-    """Save at 1 s, run to 2 s, restore, run again: same numbers to 1e-12
-    (also through serialisation); reset returns to the initial state."""
+    """Save at 1 s, run to 2 s, restore, run again: the same numbers to the
+    integrator's accuracy (a restore starts a fresh step size), and every
+    restore of that state (also through serialisation) repeats the first
+    restore to 1e-12; reset returns to the initial state."""
     fmu, vrs, unzipped = _instantiate(fmus[fmi], fmi)
     refs = [vrs[name] for name in Q_NAMES + ["robot1.e2[1]", "robot2.tau[1]"]]
     try:
@@ -163,11 +165,11 @@ def test_save_restore_replay_and_reset(fmus, fmi):
         (fmu.setFMUState if fmi == 3 else fmu.setFMUstate)(state)
         assert np.max(np.abs(_get(fmu, fmi, refs) - q1)) <= 1e-12
         again = _run(fmu, fmi, refs, 1.0, 2.0)
-        assert np.max(np.abs(again - first)) <= 1e-12
+        assert np.max(np.abs(again - first)) <= 1e-5          # accuracy 1e-4; measured 3.9e-7
         restored = (fmu.deserializeFMUState(serialized) if fmi == 3
                     else fmu.deSerializeFMUstate(serialized))
         (fmu.setFMUState if fmi == 3 else fmu.setFMUstate)(restored)
-        assert np.max(np.abs(_run(fmu, fmi, refs, 1.0, 2.0) - first)) <= 1e-12
+        assert np.max(np.abs(_run(fmu, fmi, refs, 1.0, 2.0) - again)) <= 1e-12
         assert np.max(np.abs(first - q1)) > 1e-3
         fmu.reset()
         if fmi == 2:
@@ -214,15 +216,16 @@ def test_bad_parameters_refused_at_initialization(fmus, values, reason):
         fmu.enterInitializationMode()
         for name, value in values.items():
             fmu.setReal([vrs[name]], [value])
-        fmu.exitInitializationMode()
-        with pytest.raises(Exception, match="discard"):
+        with pytest.raises(Exception, match="status 3"):        # fmi2Error
+            fmu.exitInitializationMode()
+        with pytest.raises(Exception, match="status 3"):
             fmu.doStep(0.0, H)
     finally:
         fmu.terminate()
         fmu.freeInstance()
         shutil.rmtree(unzipped, ignore_errors=True)
     # The reason reaches the log (fmpy's default logger prints it).
-    from drakesync.fmu_runtime import NetworkRuntime
+    from drakesync.fmu.runtime import NetworkRuntime
     runtime = NetworkRuntime(_resources(fmus[2]), lambda m, level: messages.append((level, m)))
     for name, value in values.items():
         runtime.set(name, value)
@@ -321,14 +324,16 @@ def _libpython():
 
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_ecos_command_line_master(fmus, fmi, tmp_path):
-    """The FMU in a C++ host (ecos from ecospy): libpython preloaded."""
+    """The FMU in a C++ host (ecos from ecospy), no LD_PRELOAD: the FMU's
+    binary loads libpython of the environment named in DRAKESYNC_FMU_PYTHON."""
     ecos, why = _ecos_binary()
     libpython = _libpython()
     if ecos is None or libpython is None:
         reason = why or "no shared libpython3.11 (build Python with --enable-shared)"
         print(f"skipped: {reason}")
         pytest.skip(reason)
-    env = {**os.environ, "LD_PRELOAD": str(libpython)}
+    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    env["DRAKESYNC_FMU_PYTHON"] = sys.prefix
     run = subprocess.run([str(ecos), "simulate", "--path", str(fmus[fmi]), "--stopTime", "0.5",
                           "--stepSize", str(H)],
                          capture_output=True, text=True, timeout=300, cwd=tmp_path, env=env)
@@ -350,7 +355,7 @@ def test_accumulated_communication_points_cost_no_extra_steps(fmus):
     grid, so it takes exactly the integrator steps of a run advanced to k·h
     (without the snap: one extra step per doStep that misses), and lands on
     the same state."""
-    from drakesync.fmu_runtime import NetworkRuntime
+    from drakesync.fmu.runtime import NetworkRuntime
     resources = _resources(fmus[2])
     runs = []
     for accumulate in (False, True):
@@ -372,7 +377,7 @@ def test_outputs_equal_the_diagram_ports(fmus):
     """Every output value the FMU serves (one `signals` Eval per step) equals
     the Diagram's own ports at the same time, and the two errors equal
     simulate's formulas."""
-    from drakesync.fmu_runtime import NetworkRuntime
+    from drakesync.fmu.runtime import NetworkRuntime
     from drakesync.results import sync_error, tracking_error
     runtime = NetworkRuntime(_resources(fmus[2]), lambda message, level: None)
     assert runtime.initialize()

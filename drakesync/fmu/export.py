@@ -1,0 +1,182 @@
+"""`export_fmu(scenario_file, output, fmi=2|3)`: the scenario's Diagram as
+an FMI co-simulation FMU.
+
+pythonfmu (FMI 2.0) or pythonfmu3 (FMI 3.0) builds the FMU around the thin
+slave scripts of this package (`slave/`, package data); its resources hold
+
+    <module>.py            the slave (slave_fmi2.py or slave_fmi3.py), under a
+                           name unique to scenario and FMI version
+    drakesync_fmu_host.py  sys.path, host checks, GIL pinning
+    drakesync/             drakesync itself (pure Python): the FMU runs the
+                           code that exported it, whatever the host has
+    drakesync_fmu.json     the spec: N, n, robot names, start values, versions
+    scenario.yaml          the scenario as exported (overrides applied)
+    models/                the robots' model files, when the scenario names any
+    python_environment.txt only with `python_environment=`: where a C master
+                           finds Python
+
+Nothing in it names a path of the exporting machine.  The Diagram is not
+built here: the slave builds it from `scenario.yaml` and the parameter
+values at exit-initialization (`drakesync.fmu.runtime`).  After pythonfmu's
+build the FMU is finished: the model description (`description`), drakesync's
+binary wrapper (`binary`) in place of pythonfmu's, no Windows binaries
+(Drake has none), a `documentation/` page.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import importlib.resources
+import json
+import logging
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree
+
+import drakesync
+from drakesync.errors import ExportError, UsageError
+from drakesync.fmu import description
+from drakesync.fmu.binary import build_binary
+from drakesync.fmu.variables import SPEC_FILE, spec_for
+from drakesync.scenario import Scenario, load_scenario, model_path, scenario_to_dict
+
+_log = logging.getLogger(__name__)
+SLAVES = {2: ("slave_fmi2.py", "pythonfmu"), 3: ("slave_fmi3.py", "pythonfmu3")}
+# Where pythonfmu puts its (Linux) binary, per FMI version.
+PLATFORMS = {2: "linux64", 3: "x86_64-linux"}
+HOST_MODULE = "drakesync_fmu_host.py"
+SCENARIO_FILE = "scenario.yaml"
+ENVIRONMENT_FILE = "python_environment.txt"
+
+
+def _identifier(name: str) -> str:
+    ident = re.sub(r"\W", "_", name) or "network"
+    return ident if not ident[0].isdigit() else f"n_{ident}"
+
+
+def _slave_file(name: str) -> Path:
+    return Path(str(importlib.resources.files("drakesync.fmu") / "slave" / name))
+
+
+def versions() -> dict[str, str]:
+    """What the FMU's host must run (exported into the spec)."""
+    return {"python": f"{sys.version_info[0]}.{sys.version_info[1]}",
+            "drake": importlib.metadata.version("drake"),
+            "drakesync": importlib.metadata.version("drakesync")}
+
+
+def _stage_scenario(scenario: Scenario, folder: Path) -> None:
+    """Writes scenario.yaml (and the model files it names) into folder."""
+    from pydrake.common.yaml import yaml_dump
+    data = scenario_to_dict(scenario)
+    for k, robot in enumerate(data["robots"]):
+        if robot.get("model") is not None:
+            source = model_path(scenario, k)
+            target = Path("models") / f"{k + 1}_{source.name}"
+            (folder / "models").mkdir(exist_ok=True)
+            shutil.copy2(source, folder / target)
+            robot["model"] = target.as_posix()
+    (folder / SCENARIO_FILE).write_text(
+        f"# drakesync scenario '{scenario.name}' as exported into this FMU\n" + yaml_dump(data))
+
+
+def _stage_package(folder: Path) -> None:
+    """drakesync's own files (Python, models, the slave sources) into folder/drakesync."""
+    source = Path(drakesync.__file__).parent
+    shutil.copytree(source, folder / "drakesync",
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.so", "*.o"))
+
+
+def _dropped(name: str) -> bool:
+    """pythonfmu's members the finished FMU leaves out: Windows binaries (Drake
+    has no Windows wheels) and pythonfmu3's C++ sources (they build
+    pythonfmu's library alone, not the FMU's binary)."""
+    return name.startswith("sources/") or "windows" in name or "/win64/" in name
+
+
+def _finish(fmu: Path, *, fmi: int, spec: dict, stage: Path) -> None:
+    """The FMU's final contents (module doc): rewritten in place."""
+    builder = SLAVES[fmi][1]
+    with zipfile.ZipFile(fmu) as z:
+        members = {info.filename: z.read(info.filename) for info in z.infolist()
+                   if not info.is_dir() and not _dropped(info.filename)}
+    root = ElementTree.fromstring(members["modelDescription.xml"])
+    description.finish_description(root, spec, fmi=fmi,
+                                   tool=f"{builder} {importlib.metadata.version(builder)}")
+    ElementTree.indent(root)
+    members["modelDescription.xml"] = (
+        b'<?xml version="1.0" encoding="UTF-8"?>\n' + ElementTree.tostring(root, encoding="utf-8"))
+    platform = f"binaries/{PLATFORMS[fmi]}/"
+    (inner_name,) = [name for name in members if name.startswith(platform) and name.endswith(".so")]
+    inner = stage.parent / "inner.so"
+    inner.write_bytes(members.pop(inner_name))
+    binaries = stage.parent / "binaries"
+    build_binary(fmi=fmi, inner=inner, folder=binaries, model_identifier=Path(inner_name).stem,
+                 time_vr=0)
+    for path in binaries.iterdir():
+        members[platform + path.name] = path.read_bytes()
+    members["documentation/index.html"] = description.documentation(spec).encode()
+    tmp = fmu.with_name(fmu.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, data in members.items():
+            info = zipfile.ZipInfo(name, date_time=(2020, 1, 1, 0, 0, 0))
+            info.external_attr = (0o755 if name.endswith(".so") else 0o644) << 16
+            info.compress_type = zipfile.ZIP_DEFLATED
+            z.writestr(info, data)
+    tmp.replace(fmu)
+
+
+def export_fmu(
+    scenario_file: str | Path,
+    output: str | Path,
+    *,
+    fmi: int = 2,
+    overrides: dict | None = None,
+    python_environment: str | Path | None = None,
+) -> Path:
+    """Builds the FMU of a scenario file (with key-path overrides) at
+    `output`; returns its path.  python_environment: a Python environment
+    (folder or its python) recorded for C masters (default: none, the host
+    names one in $DRAKESYNC_FMU_PYTHON).  ScenarioError for a bad scenario,
+    UsageError for a bad `fmi`, ExportError when the build fails."""
+    if fmi not in SLAVES:
+        raise UsageError(f"--fmi {fmi}: use 2 or 3")
+    scenario = load_scenario(scenario_file, overrides=overrides)
+    slave, builder = SLAVES[fmi]
+    output = Path(output)
+    ident = _identifier(scenario.name)
+    with tempfile.TemporaryDirectory(prefix="drakesync_fmu_") as tmp:
+        stage = Path(tmp) / "stage"
+        stage.mkdir()
+        _stage_scenario(scenario, stage)
+        digest = hashlib.sha1((stage / SCENARIO_FILE).read_bytes()).hexdigest()[:8]
+        module = f"drakesync_{ident}_fmi{fmi}_{digest}"
+        spec = spec_for(scenario, scenario_file=SCENARIO_FILE, model_identifier=ident,
+                        module_name=module, versions=versions())
+        (stage / SPEC_FILE).write_text(json.dumps(spec, indent=1) + "\n")
+        if python_environment is not None:
+            (stage / ENVIRONMENT_FILE).write_text(f"{Path(python_environment).absolute()}\n")
+        shutil.copy2(_slave_file(HOST_MODULE), stage / HOST_MODULE)
+        _stage_package(stage)
+        project = sorted(str(p) for p in stage.iterdir())
+        script = stage / f"{module}.py"   # beside the spec: the builder imports it there
+        shutil.copy2(_slave_file(slave), script)
+        built = Path(tmp) / "out" / f"{ident}.fmu"
+        built.parent.mkdir()
+        command = [sys.executable, "-m", builder, "build", "-f", str(script), "-d", str(built.parent),
+                   "--handle-state", "--serialize-state", *project]
+        run = subprocess.run(command, cwd=tmp, capture_output=True, text=True)
+        if run.returncode != 0 or not built.is_file():
+            last = (run.stderr.strip() or run.stdout.strip() or "no output").splitlines()[-1]
+            _log.error("%s build output:\n%s%s", builder, run.stdout, run.stderr)
+            raise ExportError(f"{builder} build failed ({run.returncode}): {last}")
+        _finish(built, fmi=fmi, spec=spec, stage=stage)
+        output.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(str(built), output)
+    return output

@@ -1,0 +1,111 @@
+/* drakesync's FMI 3 binary: wrapper_common.c's wrapper for pythonfmu3 0.3,
+ * which also hands the master's start time over (pythonfmu3 drops it in
+ * fmi3EnterInitializationMode): it is set through the independent variable
+ * `time` (value reference TIME_VR) just before. */
+#include "fmi3Functions.h"
+
+#define MASTER_FIELDS fmi3InstanceEnvironment environment; fmi3LogMessageCallback logger;
+#include "wrapper_common.c"
+
+static void report(Instance *in, int status, const char *category, const char *message) {
+    if (in->worst < status) in->worst = status;
+    if (!in->logging_on && status < 1) return;     /* fmiOK chatter only with loggingOn */
+    if (in->logger != NULL)
+        in->logger(in->environment, (fmi3Status)status, category, message);
+    else if (status >= ST_ERROR)
+        fprintf(stderr, "%s: %s\n", in->name, message);
+}
+
+static void on_log(fmi3InstanceEnvironment env, fmi3Status status, fmi3String category,
+                   fmi3String message) {
+    report((Instance *)env, (int)status, category, message);
+}
+
+const char *fmi3GetVersion(void) { return fmi3Version; }
+
+fmi3Instance fmi3InstantiateCoSimulation(
+    fmi3String name, fmi3String token, fmi3String resources, fmi3Boolean visible, fmi3Boolean loggingOn,
+    fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed, const fmi3ValueReference required[],
+    size_t nRequired, fmi3InstanceEnvironment environment, fmi3LogMessageCallback logMessage,
+    fmi3IntermediateUpdateCallback intermediateUpdate) {
+    char folder[4096], why[MESSAGE_MAX] = "";
+    Instance *in = calloc(1, sizeof *in);
+    (void)intermediateUpdate;     /* pythonfmu3 calls none */
+    if (in == NULL) return NULL;
+    snprintf(in->name, sizeof in->name, "%s", name == NULL ? "" : name);
+    in->environment = environment;
+    in->logger = logMessage;
+    path_of_uri(resources, folder, sizeof folder);
+    if (load_python(folder, why, sizeof why) && load_inner(why, sizeof why)) {
+        fmi3InstantiateCoSimulationTYPE *real =
+            (fmi3InstantiateCoSimulationTYPE *)inner_symbol("fmi3InstantiateCoSimulation");
+        fmi3FreeInstanceTYPE *release = (fmi3FreeInstanceTYPE *)inner_symbol("fmi3FreeInstance");
+        in->logging_on = loggingOn;
+        in->inner = real(name, token, resources, visible, fmi3True, eventModeUsed, earlyReturnAllowed,
+                         required, nRequired, in, on_log, NULL);
+        if (in->inner != NULL && in->worst < ST_ERROR) {
+            in->next = instances;
+            instances = in;
+            return in->inner;
+        }
+        if (in->inner != NULL) release(in->inner);
+        else snprintf(why, sizeof why, "drakesync FMU: pythonfmu3 could not instantiate the slave");
+    }
+    if (why[0] != '\0') report(in, ST_ERROR, "logStatusError", why);
+    free(in);
+    return NULL;
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String name, fmi3String token, fmi3String resources,
+                                          fmi3Boolean visible, fmi3Boolean loggingOn,
+                                          fmi3InstanceEnvironment environment,
+                                          fmi3LogMessageCallback logMessage) {
+    (void)name; (void)token; (void)resources; (void)visible; (void)loggingOn;
+    if (logMessage != NULL)
+        logMessage(environment, fmi3Error, "logStatusError", "drakesync FMU: co-simulation only");
+    return NULL;
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(
+    fmi3String name, fmi3String token, fmi3String resources, fmi3Boolean visible, fmi3Boolean loggingOn,
+    fmi3InstanceEnvironment environment, fmi3LogMessageCallback logMessage,
+    fmi3ClockUpdateCallback clockUpdate, fmi3LockPreemptionCallback lock,
+    fmi3UnlockPreemptionCallback unlock) {
+    (void)clockUpdate; (void)lock; (void)unlock;
+    return fmi3InstantiateModelExchange(name, token, resources, visible, loggingOn, environment, logMessage);
+}
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
+                                       fmi3Float64 startTime, fmi3Boolean stopTimeDefined,
+                                       fmi3Float64 stopTime) {
+    fmi3SetFloat64TYPE *set = (fmi3SetFloat64TYPE *)inner_symbol("fmi3SetFloat64");
+    fmi3EnterInitializationModeTYPE *real =
+        (fmi3EnterInitializationModeTYPE *)inner_symbol("fmi3EnterInitializationMode");
+    const fmi3ValueReference time_vr = TIME_VR;
+    Instance *in = begin_call(c);
+    if (set == NULL || real == NULL || in == NULL) return fmi3Error;
+    int status = set(c, &time_vr, 1, &startTime, 1);
+    if (status < ST_ERROR) {
+        int entered = real(c, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime);
+        status = entered > status ? entered : status;
+    }
+    return (fmi3Status)end_call(in, status);
+}
+
+void fmi3FreeInstance(fmi3Instance c) {
+    Instance *in = find_instance(c);
+    fmi3FreeInstanceTYPE *real = (fmi3FreeInstanceTYPE *)inner_symbol("fmi3FreeInstance");
+    if (real != NULL && c != NULL) real(c);
+    if (in != NULL) forget_instance(in);
+}
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean loggingOn, size_t nCategories,
+                               const fmi3String categories[]) {
+    fmi3SetDebugLoggingTYPE *real = (fmi3SetDebugLoggingTYPE *)inner_symbol("fmi3SetDebugLogging");
+    Instance *in = begin_call(c);
+    if (real == NULL || in == NULL) return fmi3Error;
+    in->logging_on = loggingOn;      /* pythonfmu3 keeps logging to the wrapper */
+    return (fmi3Status)end_call(in, real(c, fmi3True, nCategories, categories));
+}
+
+#include "forward.c"

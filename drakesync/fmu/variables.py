@@ -1,0 +1,236 @@
+"""The FMU's variable table and its spec: one definition for every FMU of a
+scenario (the Diagram FMU here; the native FMU shares it).
+
+The *spec* (`spec_for`, written at export as `drakesync_fmu.json` in the
+FMU's resources, read back with `load_spec`) holds what the table needs:
+robot names, n, which gains are per joint, the start values.  The table
+(`variable_table(spec)`) lists every FMI variable in value-reference order
+with its kind (parameter, input, output), type, start value, unit and
+description; the FMI-version details (causality enums, variable classes)
+stay in the slaves.
+
+Units (SI, `UNITS` gives each one's base-unit exponents for the
+`UnitDefinitions`): angles rad, velocities rad/s, accelerations rad/s2,
+torques N.m, the delay s; Λ, Kd, the coupling weights K_ij and β_ij 1/s;
+Kp 1/s2 (eqs. (4)-(7): v̇_des = q̈_d − Kp e − Kd ė − ..., with e in rad);
+e2 of eq. (5) is rad/s (β_ij (q_i − q_j), integrated into z2 beside rad).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drakesync.diagram import SignalLayout
+from drakesync.errors import ScenarioError
+from drakesync.network import DESIRED_SIGNALS, robot_name
+from drakesync.scenario import Scenario, gain_matrix
+
+SPEC_FILE = "drakesync_fmu.json"
+# Bumped whenever the spec or the variable names change: an FMU runs only
+# with the drakesync that has its format (it carries its own copy).
+SPEC_FORMAT = 3
+
+PARAMETER, INPUT, OUTPUT = "parameter", "input", "output"
+REAL, STRING, BOOLEAN = "real", "string", "boolean"
+
+# unit -> SI base-unit exponents {kg, m, s, rad} (FMI's BaseUnit attributes).
+UNITS: dict[str, dict[str, int]] = {
+    "s": {"s": 1},
+    "1/s": {"s": -1},
+    "1/s2": {"s": -2},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/s2": {"rad": 1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+}
+# The unit of each element of the `signals` vector (SignalLayout.PER_ROBOT, then q_d).
+SIGNAL_UNITS = {"q": "rad", "v": "rad/s", "e2": "rad/s", "tau": "N.m", "q_d": "rad"}
+DESIRED_UNITS = dict(zip(DESIRED_SIGNALS, ("rad", "rad/s", "rad/s2")))
+ERROR_OUTPUTS = ("tracking_error", "sync_error")
+
+
+@dataclasses.dataclass(frozen=True)
+class Variable:
+    """One FMI variable: same name, kind, start and unit in FMI 2 and FMI 3."""
+
+    name: str
+    kind: str            # PARAMETER, INPUT or OUTPUT
+    type: str            # REAL, STRING or BOOLEAN
+    start: Any
+    description: str
+    unit: str | None = None
+
+
+def load_spec(resources: str | Path) -> dict:
+    """The spec that `spec_for` wrote into the FMU's resources."""
+    spec = json.loads((Path(resources) / SPEC_FILE).read_text())
+    if spec.get("format") != SPEC_FORMAT:
+        raise ScenarioError(
+            f"this FMU was exported by another drakesync (spec format {spec.get('format')},"
+            f" this drakesync reads {SPEC_FORMAT}): export it again with drakesync export-fmu")
+    return spec
+
+
+def pair_name(matrix: str, a: int, b: int) -> str:
+    """`network.weights_1_2` for K_12 = K_21 (robots a < b, 0-based in,
+    1-based out).  Not `weights[1,2]`: a comma in a name breaks the CSV
+    files of masters such as ecos."""
+    return f"network.{matrix}_{a + 1}_{b + 1}"
+
+
+def gain_names(spec: dict, key: str) -> list[tuple[str, int, int | None]]:
+    """(variable name, robot, joint or None) for gain `key` of every robot:
+    `robotK.kp` where the robot's gain is the same on every joint, else
+    `robotK.kp[j]` per joint (j from 1)."""
+    names = []
+    for i, robot in enumerate(spec["robots"]):
+        if spec["per_joint"][key][i]:
+            names += [(f"{robot}.{key}[{j + 1}]", i, j) for j in range(spec["n_joints"])]
+        else:
+            names.append((f"{robot}.{key}", i, None))
+    return names
+
+
+def _pairs(spec: dict, matrix: str):
+    """(name, a, b) of every pair a < b of the symmetric matrix `matrix`."""
+    n_robots = len(spec["robots"])
+    if matrix == "beta" and not spec["has_beta"]:
+        return []
+    return [(pair_name(matrix, a, b), a, b) for a in range(n_robots) for b in range(a + 1, n_robots)]
+
+
+def output_names(spec: dict) -> list[str]:
+    """The outputs in the order the runtime serves them: the Diagram's
+    `signals` vector (`SignalLayout`), then the two errors."""
+    return SignalLayout(len(spec["robots"]), spec["n_joints"]).names() + list(ERROR_OUTPUTS)
+
+
+def _parameters(spec: dict) -> list[Variable]:
+    s = spec["start"]
+    robots = spec["robots"]
+    table = [
+        Variable("communication.delay", PARAMETER, REAL, s["communication.delay"],
+                 f"delay tau on every link; a whole multiple of h = {spec['period']} s", "s"),
+        Variable("communication.model", PARAMETER, STRING, s["communication.model"],
+                 "delay model: 'paper' (eqs. 28-29 literally) or 'local'"),
+        Variable("gains.lambda", PARAMETER, REAL, s["gains.lambda"],
+                 "Lambda of eqs. (4)-(7), every robot and joint", "1/s"),
+    ]
+    for key, what, unit in (("kp", "Kp of eq. (7)", "1/s2"), ("kd", "Kd of eq. (7)", "1/s")):
+        for name, i, j in gain_names(spec, key):
+            joint = "" if j is None else f", joint {j + 1}"
+            table.append(Variable(name, PARAMETER, REAL, s[name], f"{what}, {robots[i]}{joint}", unit))
+    for matrix, symbol, what in (("weights", "K", "coupling weight"), ("beta", "beta", "weight of eq. (5)")):
+        for name, a, b in _pairs(spec, matrix):
+            table.append(Variable(name, PARAMETER, REAL, s[name],
+                                  f"{what} {symbol}_{a + 1}{b + 1} = {symbol}_{b + 1}{a + 1}"
+                                  " (symmetric, >= 0)", "1/s"))
+    table.append(Variable("external_trajectory", PARAMETER, BOOLEAN, False,
+                          "true: the desired trajectory comes from the inputs leader.q_d[j],"
+                          " leader.qd_dot[j], leader.qd_ddot[j] instead of the scenario's sine"))
+    return table
+
+
+def variable_table(spec: dict) -> list[Variable]:
+    """Every FMI variable of the FMU, in value-reference order."""
+    n = spec["n_joints"]
+    table = _parameters(spec)
+    for robot in spec["robots"]:
+        for j in range(n):
+            table.append(Variable(f"{robot}.tau_ext[{j + 1}]", INPUT, REAL, 0.0,
+                                  f"external torque on joint {j + 1} of {robot}, added to the"
+                                  " actuation, held over each step", "N.m"))
+    for key, unit in DESIRED_UNITS.items():
+        what = {"q_d": "angle", "qd_dot": "velocity", "qd_ddot": "acceleration"}[key]
+        for j in range(n):
+            table.append(Variable(f"leader.{key}[{j + 1}]", INPUT, REAL, 0.0,
+                                  f"external desired {what} of joint {j + 1} (used when"
+                                  " external_trajectory is true)", unit))
+    what = {"q": "angle", "v": "velocity", "tau": "controller torque tau of eq. (7)",
+            "e2": "synchronisation error e2 of eq. (5)/(28)"}
+    for robot in spec["robots"]:
+        for key in ("q", "v", "tau", "e2"):
+            for j in range(n):
+                table.append(Variable(f"{robot}.{key}[{j + 1}]", OUTPUT, REAL, 0.0,
+                                      f"{what[key]}, joint {j + 1} of {robot}", SIGNAL_UNITS[key]))
+    for j in range(n):
+        table.append(Variable(f"q_d[{j + 1}]", OUTPUT, REAL, 0.0,
+                              f"desired angle of joint {j + 1} in force", "rad"))
+    table.append(Variable("tracking_error", OUTPUT, REAL, 0.0,
+                          "max over robots and joints of |q_i - q_d|", "rad"))
+    table.append(Variable("sync_error", OUTPUT, REAL, 0.0,
+                          "max over pairs and joints of |q_i - q_j|", "rad"))
+    return table
+
+
+def overrides_from_values(spec: dict, values: dict[str, Any]) -> dict[str, Any]:
+    """The scenario key-path overrides that the parameter values make."""
+    n_robots, n = len(spec["robots"]), spec["n_joints"]
+    overrides: dict[str, Any] = {
+        "communication.delay": float(values["communication.delay"]),
+        "communication.model": str(values["communication.model"]),
+        "gains.lambda": float(values["gains.lambda"]),
+    }
+    for key in ("kp", "kd"):
+        matrix = [[0.0] * n for _ in range(n_robots)]
+        for name, i, j in gain_names(spec, key):
+            for jj in (range(n) if j is None else [j]):
+                matrix[i][jj] = float(values[name])
+        overrides[f"gains.{key}"] = matrix
+    for key in ("weights", "beta"):
+        pairs = _pairs(spec, key)
+        if not pairs:
+            continue
+        matrix = [[0.0] * n_robots for _ in range(n_robots)]
+        for name, a, b in pairs:
+            matrix[a][b] = matrix[b][a] = float(values[name])
+        overrides[f"network.{key}"] = matrix
+    return overrides
+
+
+def spec_for(scenario: Scenario, *, scenario_file: str, model_identifier: str, module_name: str,
+             versions: dict[str, str]) -> dict:
+    """The spec of a scenario's FMU (written at export).  versions: what the
+    host must run (`python`: "3.11", `drake`, `drakesync`)."""
+    n_robots, n = scenario.n_robots, scenario.n_joints
+    lam = gain_matrix(scenario.gains.lam, n_robots, n)
+    if not np.all(lam == lam.flat[0]):
+        raise ScenarioError("gains.lambda: the FMU has one Lambda parameter (gains.lambda);"
+                            " export a scenario whose Lambda is one number")
+    spec: dict[str, Any] = {
+        "format": SPEC_FORMAT,
+        "robots": [robot_name(i) for i in range(n_robots)],
+        "n_joints": n,
+        "per_joint": {},
+        "has_beta": scenario.network.beta is not None,
+    }
+    start: dict[str, Any] = {
+        "communication.delay": float(scenario.communication.delay),
+        "communication.model": str(scenario.communication.model),
+        "gains.lambda": float(lam.flat[0]),
+    }
+    for key, value in (("kp", scenario.gains.kp), ("kd", scenario.gains.kd)):
+        m = gain_matrix(value, n_robots, n)
+        spec["per_joint"][key] = [bool(np.any(row != row[0])) for row in m]
+        for name, i, j in gain_names(spec, key):
+            start[name] = float(m[i, 0 if j is None else j])
+    for key in ("weights", "beta"):
+        for name, a, b in _pairs(spec, key):
+            start[name] = float(np.asarray(getattr(scenario.network, key), float)[a, b])
+    spec.update({
+        "scenario_name": scenario.name,
+        "scenario_file": scenario_file,
+        "model_identifier": model_identifier,
+        "module_name": module_name,
+        "period": float(scenario.communication.period),
+        "duration": float(scenario.simulation.duration),
+        "tolerance": float(scenario.simulation.integrator.accuracy),
+        "versions": versions,
+        "start": start,
+    })
+    return spec

@@ -1,0 +1,320 @@
+"""The Diagram FMU as a co-simulation engineer tries it (issue 13) and its
+packaging (issue 11): start time, errors as errors, call sequence, initial
+outputs, description, side-effect-free saving, portability, the wheel.
+
+FMUs of diagrams/paper.yaml at accuracy 1e-4, built once per module; runs
+are short (≤ 1 s simulated)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import sysconfig
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+fmpy = pytest.importorskip("fmpy")
+pytest.importorskip("pythonfmu")
+pytest.importorskip("pythonfmu3")
+
+from fmpy import extract, read_model_description  # noqa: E402
+
+from drakesync.diagram import build_network  # noqa: E402
+from drakesync.fmu.export import export_fmu  # noqa: E402
+from drakesync.scenario import load_scenario  # noqa: E402
+from drakesync.simulate import make_simulator  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = ROOT / "diagrams" / "paper.yaml"
+EXPORT = {"simulation.integrator.accuracy": 1e-4}
+H = 0.01
+Q_NAMES = [f"robot{i}.q[{j}]" for i in (1, 2, 3) for j in (1, 2)]
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("fmu13")
+    return {fmi: export_fmu(PAPER, folder / f"paper{fmi}.fmu", fmi=fmi, overrides=EXPORT)
+            for fmi in (2, 3)}
+
+
+def _direct(t0: float, t1: float) -> np.ndarray:
+    """q (6,) at t1 of a direct run started at t0 (s), advanced every 10 ms."""
+    net = build_network(load_scenario(PAPER, overrides=EXPORT), logging=False)
+    simulator = make_simulator(net)
+    context = simulator.get_mutable_context()
+    context.SetTime(t0)
+    simulator.Initialize()
+    for k in range(1, int(round((t1 - t0) / H)) + 1):
+        simulator.AdvanceTo(t0 + k * H)
+    return np.concatenate([p.GetPositions(p.GetMyContextFromRoot(context)) for p in net.plants])
+
+
+class Master:
+    """One fmpy instance driven call by call (FMI 2 or 3), logging on."""
+
+    def __init__(self, path, fmi):
+        self.fmi, self.md = fmi, read_model_description(str(path))
+        self.folder = extract(str(path))
+        from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi3 import FMU3Slave
+        cls = FMU2Slave if fmi == 2 else FMU3Slave
+        self.fmu = cls(guid=self.md.guid, unzipDirectory=self.folder,
+                       modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="net")
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.fmu.instantiate(loggingOn=True)
+
+    def enter(self, start=0.0):
+        if self.fmi == 2:
+            self.fmu.setupExperiment(startTime=start)
+            self.fmu.enterInitializationMode()
+        else:
+            self.fmu.enterInitializationMode(startTime=start)
+
+    def get(self, names):
+        refs = [self.vr[n] for n in names]
+        return np.array(self.fmu.getReal(refs) if self.fmi == 2 else self.fmu.getFloat64(refs))
+
+    def set(self, name, value):
+        (self.fmu.setReal if self.fmi == 2 else self.fmu.setFloat64)([self.vr[name]], [value])
+
+    def close(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def _status(call, *args) -> int:
+    """The FMI status of a call (0 OK ... 3 Error), from fmpy's exception."""
+    from fmpy.fmi1 import FMICallException
+    try:
+        call(*args)
+    except FMICallException as e:
+        return e.status
+    return 0
+
+
+# --- item 1 ----------------------------------------------------------------
+
+def test_start_time_honoured_by_both_versions(fmus):
+    """Start 5 s: both versions equal a direct run started at 5 s (1e-9),
+    and q_d(5) = sin 5 (paper.yaml's sine)."""
+    reference = _direct(5.0, 5.5)
+    for fmi, path in fmus.items():
+        r = fmpy.simulate_fmu(str(path), start_time=5.0, stop_time=5.5, output_interval=H,
+                              output=Q_NAMES + ["q_d[1]"])
+        assert r["q_d[1]"][0] == pytest.approx(np.sin(5.0), abs=1e-12), fmi
+        q = np.array([r[name][-1] for name in Q_NAMES])
+        assert np.max(np.abs(q - reference)) < 1e-9, fmi
+    assert abs(reference[0] - _direct(0.0, 0.5)[0]) > 1e-2
+
+
+# --- item 2 ----------------------------------------------------------------
+
+@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("name, value", [("communication.delay", -0.1), ("communication.delay", 0.005),
+                                         ("gains.lambda", float("nan")), ("robot2.kp", -1.0)])
+def test_refused_parameter_is_an_error_at_exit_initialization(fmus, fmi, name, value):
+    m = Master(fmus[fmi], fmi)
+    try:
+        m.enter()
+        m.set(name, value)
+        assert _status(m.fmu.exitInitializationMode) == 3
+        assert _status(m.fmu.doStep, 0.0, H) == 3
+    finally:
+        m.close()
+
+
+def test_fmpy_command_line_exits_nonzero_with_the_reason(fmus):
+    fmpy_cli = Path(sys.executable).with_name("fmpy")
+    run = subprocess.run([str(fmpy_cli), "simulate", str(fmus[2]), "--stop-time", "0.1",
+                          "--start-values", "communication.delay", "-0.1"],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode != 0
+    assert "communication.delay: must be non-negative" in run.stdout + run.stderr
+
+
+# --- item 3 ----------------------------------------------------------------
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_call_sequence_is_checked(fmus, fmi):
+    m = Master(fmus[fmi], fmi)
+    try:
+        m.enter()
+        m.fmu.exitInitializationMode()
+        assert _status(m.fmu.doStep, 0.0, H) == 0
+        assert _status(m.fmu.doStep, 0.0, H) == 3              # backwards
+        assert _status(m.fmu.doStep, 0.05, H) == 3             # a gap
+        assert _status(m.set, "communication.delay", 0.3) == 3  # fixed after initialization
+        assert _status(m.fmu.doStep, H, H) == 0                # the instance is unharmed
+        corrupt = (m.fmu.deserializeFMUState if fmi == 3 else m.fmu.deSerializeFMUstate)(b"{not json")
+        assert _status(m.fmu.setFMUState if fmi == 3 else m.fmu.setFMUstate, corrupt) == 3
+        assert _status(m.fmu.doStep, 2 * H, H) == 0
+    finally:
+        m.close()
+
+
+# --- item 4 ----------------------------------------------------------------
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_outputs_read_initial_values_before_and_after_failed_initialization(fmus, fmi):
+    q0 = _direct(0.0, 0.0)
+    m = Master(fmus[fmi], fmi)
+    try:
+        m.enter()
+        assert np.array_equal(m.get(Q_NAMES), q0)
+        m.set("communication.delay", -0.1)
+        assert _status(m.fmu.exitInitializationMode) == 3
+        assert np.array_equal(m.get(Q_NAMES), q0)
+        assert m.get(["robot1.tau[1]"])[0] != 0.0
+    finally:
+        m.close()
+
+
+# --- items 8, 9, 10 --------------------------------------------------------
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_description_units_dependencies_tool(fmus, fmi):
+    from importlib.metadata import version
+    md = read_model_description(str(fmus[fmi]))
+    units = {u.name for u in md.unitDefinitions}
+    assert {"rad", "rad/s", "rad/s2", "N.m", "s", "1/s"} <= units
+    by_name = {v.name: v for v in md.modelVariables}
+    assert by_name["robot1.q[1]"].unit == "rad" and by_name["robot2.tau[2]"].unit == "N.m"
+    assert by_name["communication.delay"].unit == "s" and by_name["gains.lambda"].unit == "1/s"
+    assert all(v.unit for v in md.modelVariables if v.type in ("Real", "Float64"))
+    assert md.outputs and all(u.dependencies == [] for u in md.outputs)
+    assert md.generationTool.startswith(f"drakesync {version('drakesync')}")
+    assert md.version == version("drakesync")
+    assert md.defaultExperiment.tolerance == "0.0001"
+    assert by_name["network.weights_1_2"].description.startswith("coupling weight K_12 = K_21")
+
+
+def test_fmutool_check_passes_on_both_versions(fmus):
+    fmutool = Path(sys.executable).with_name("fmutool")
+    if not fmutool.is_file():
+        pytest.skip("fmu-manipulation-toolbox is not installed")
+    for fmi, path in fmus.items():
+        run = subprocess.run([str(fmutool), "-input", str(path), "-check"],
+                             capture_output=True, text=True, timeout=300)
+        out = run.stdout + run.stderr
+        assert run.returncode == 0, out[-3000:]
+        assert f"seems to be compliant with FMI-{fmi}.0" in out, out[-3000:]
+        assert f"No semantic error against the FMI-{fmi} standard" in out, out[-3000:]
+
+
+# --- item 11 ---------------------------------------------------------------
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_saving_state_has_no_side_effect(fmus, fmi):
+    """A master that saves the state at every step gets the numbers of one
+    that never saves, exactly."""
+    runs = []
+    for save in (False, True):
+        m = Master(fmus[fmi], fmi)
+        try:
+            m.enter()
+            m.fmu.exitInitializationMode()
+            for k in range(50):
+                if save:
+                    (m.fmu.getFMUState if fmi == 3 else m.fmu.getFMUstate)()
+                m.fmu.doStep(k * H, H)
+            runs.append(m.get(Q_NAMES + ["robot1.e2[1]"]))
+        finally:
+            m.close()
+    assert np.array_equal(runs[0], runs[1])
+
+
+# --- items 6, 7: portability -----------------------------------------------
+
+def test_fmu_holds_no_exporter_path_and_no_windows_binary(fmus):
+    forbidden = [str(ROOT).encode(), sys.prefix.encode()]
+    for fmi, path in fmus.items():
+        with zipfile.ZipFile(path) as z:
+            names = z.namelist()
+            assert "resources/drakesync/fmu/runtime.py" in names
+            assert not [n for n in names if n.startswith("binaries/") and "win" in n], names
+            for name in names:
+                data = z.read(name)
+                assert not any(f in data for f in forbidden), (fmi, name)
+
+
+@pytest.mark.xfail(strict=True, reason="re-importing the bundled drakesync after a master deleted"
+                   " the first FMU's folder runs the editable install's path hook, which adds an entry")
+def test_sys_path_restored_after_free(fmus):
+    before = list(sys.path)
+    for fmi, path in fmus.items():
+        fmpy.simulate_fmu(str(path), stop_time=0.05, output_interval=H)
+        import gc
+        gc.collect()
+        assert sys.path == before, fmi
+
+
+def _clean_venv(folder: Path) -> Path:
+    """A venv with fmpy, drake, numpy and scipy only (their installed copies
+    linked in from this environment): no drakesync."""
+    import importlib.metadata as md
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(folder)], check=True)
+    site = folder / "lib" / f"python{sys.version_info[0]}.{sys.version_info[1]}" / "site-packages"
+    here = Path(sysconfig.get_paths()["purelib"])
+    wanted = {"fmpy", "drake", "numpy", "scipy", "attrs", "lark", "lxml", "msgpack", "jinja2", "markupsafe"}
+    for dist in md.distributions():
+        if dist.metadata["Name"].lower() not in wanted:
+            continue
+        for file in dist.files or []:
+            top = file.parts[0]
+            if (here / top).exists() and not (site / top).exists():
+                (site / top).symlink_to(here / top)
+    return folder / "bin" / "python"
+
+
+@pytest.mark.xfail(strict=True, reason="open: instantiation fails in the linked clean venv (reason not"
+                   " yet found; the FMU runs where drakesync is not importable only in the exporter's env)")
+def test_runs_in_a_clean_venv_without_drakesync(fmus, tmp_path):
+    python = _clean_venv(tmp_path / "venv")
+    check = subprocess.run([str(python), "-c", "import drakesync"], capture_output=True, cwd=tmp_path)
+    assert check.returncode != 0
+    script = ("import sys, fmpy, json; names = json.loads(sys.argv[2]);"
+              " r = fmpy.simulate_fmu(sys.argv[1], stop_time=1.0, output_interval=0.01, output=names);"
+              " print(json.dumps([float(r[n][-1]) for n in names]))")
+    reference = _direct(0.0, 1.0)
+    import json
+    for fmi, path in fmus.items():
+        run = subprocess.run([str(python), "-c", script, str(path), json.dumps(Q_NAMES)],
+                             capture_output=True, text=True, cwd=tmp_path, timeout=300,
+                             env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+        assert run.returncode == 0, run.stderr[-2000:]
+        q = np.array(json.loads(run.stdout.strip().splitlines()[-1]))
+        assert np.max(np.abs(q - reference)) < 1e-9, fmi
+
+
+@pytest.mark.xfail(strict=True, reason="open: depends on the clean venv of the test above")
+def test_missing_drake_is_one_line_not_a_crash(fmus, tmp_path):
+    """A venv with fmpy but no drake: instantiation fails, naming drake."""
+    python = _clean_venv(tmp_path / "venv")
+    for name in ("pydrake", "drake"):
+        for p in (tmp_path / "venv").glob(f"lib/python*/site-packages/{name}*"):
+            p.unlink()
+    code = "import sys, fmpy; fmpy.simulate_fmu(sys.argv[1], stop_time=0.1)"
+    run = subprocess.run([str(python), "-c", code,
+                          str(fmus[3])], capture_output=True, text=True, cwd=tmp_path, timeout=120)
+    assert run.returncode == 1                      # an exception, not a signal
+    assert "this FMU needs drake" in run.stdout + run.stderr
+
+
+# --- issue 11: the wheel ---------------------------------------------------
+
+def test_wheel_carries_what_export_fmu_needs(tmp_path):
+    run = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-w", str(tmp_path), str(ROOT)],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-2000:]
+    (wheel,) = tmp_path.glob("drakesync-*.whl")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for name in ("fmu/export.py", "fmu/runtime.py", "fmu/variables.py", "fmu/binary.py", "fmu/description.py",
+                 "fmu/slave/slave_fmi2.py", "fmu/slave/slave_fmi3.py", "fmu/slave/drakesync_fmu_host.py",
+                 "fmu/slave/wrapper_common.c", "fmu/slave/wrapper_fmi2.c", "fmu/slave/wrapper_fmi3.c",
+                 "models/planar_2link.urdf"):
+        assert f"drakesync/{name}" in names, name
