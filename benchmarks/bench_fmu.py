@@ -51,8 +51,8 @@ def main() -> None:
     import fmpy
     from pydrake.common.yaml import yaml_load
 
-    from drakesync import fmu_runtime
-    from drakesync.fmu_export import export_fmu
+    from drakesync.fmu import runtime as fmu_runtime
+    from drakesync.fmu.export import export_fmu
     from drakesync.scenario import load_scenario
     from drakesync.simulate import simulate
 
@@ -102,8 +102,8 @@ def main() -> None:
             runtime = fmu_runtime.NetworkRuntime(resources, lambda message, level: None)
             runtime.initialize()
             steps = round(args.duration / args.step)
-            runs["loop"].append(cpu(lambda: [runtime.step(k * args.step, args.step)
-                                             for k in range(steps)]))
+            runs["loop"].append(cpu(lambda runtime=runtime, steps=steps: [
+                runtime.step(k * args.step, args.step) for k in range(steps)]))
     m = {key: statistics.median(values) for key, values in runs.items()}
     print(f"scenario {scenario.name}, {args.duration:g} s, controller"
           f" {scenario.simulation.controller}, accuracy {scenario.simulation.integrator.accuracy:g},"

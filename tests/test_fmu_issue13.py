@@ -116,7 +116,8 @@ def test_start_time_honoured_by_both_versions(fmus):
 
 @pytest.mark.parametrize("fmi", [2, 3])
 @pytest.mark.parametrize("name, value", [("communication.delay", -0.1), ("communication.delay", 0.005),
-                                         ("gains.lambda", float("nan")), ("robot2.kp", -1.0)])
+                                         ("gains.lambda", float("nan")), ("robot2.kp", -1.0),
+                                         ("communication.delay", 1e6)])     # item 5: memory estimate
 def test_refused_parameter_is_an_error_at_exit_initialization(fmus, fmi, name, value):
     m = Master(fmus[fmi], fmi)
     try:

@@ -10,7 +10,8 @@ The runtime:
 - at exit-initialization (`initialize`) turns the parameters into key-path
   overrides of the bundled scenario, builds the Scenario (which validates:
   a negative delay, a delay that is not a multiple of h, a non-positive
-  gain, an unknown model are refused there), the Diagram with
+  gain, an unknown model are refused there; so is a run past the CLI's
+  memory estimate, `limits.check_memory`), the Diagram with
   `build_network` and a `Simulator` with `make_simulator`, starting at the
   master's start time;
 - in `step` checks that the master's communication point is the FMU's time,
@@ -44,6 +45,7 @@ from drakesync.fmu.variables import (
     overrides_from_values,
     variable_table,
 )
+from drakesync.limits import check_memory
 from drakesync.network import DESIRED_SIGNALS, system_name
 from drakesync.results import DIVERGENCE_RAD
 from drakesync.scenario import apply_overrides, read_raw, scenario_from_dict
@@ -141,6 +143,7 @@ class NetworkRuntime:
         error message in the log) where a parameter is refused."""
         try:
             scenario = self.scenario()
+            check_memory(scenario)            # the CLI's estimate: RunRefused, a ScenarioError
         except ScenarioError as e:
             return self._fail(f"parameters refused: {e}")
         try:
