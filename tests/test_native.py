@@ -174,6 +174,15 @@ def test_agrees_with_the_exact_engine(name, delay):
     assert native.status == exact.status != "diverged"
 
 
+def test_converges_to_the_exact_engine_at_sixth_order():
+    scenario = load_scenario(DIAGRAMS / "paper.yaml")
+    exact = simulate(load_like(scenario, engine="exact"))
+    errors = [_max_diff(simulate_native(scenario, substeps=m), exact) for m in (1, 2, 4)]
+    assert errors[-1] < 1e-11
+    for coarse, fine in zip(errors, errors[1:]):
+        assert 40 < coarse / fine < 100                       # 2**6 = 64
+
+
 # --- the C core ----------------------------------------------------------------
 
 
