@@ -55,6 +55,7 @@ SIM_DURATION_S = 30.0        # length of a margin run
 SIM_ACCURACY = 1e-4          # integrator accuracy of a margin run
 SIM_WIDTH_S = 0.02           # the simulated bracket's target width
 NO_CROSSING_SCAN_S = 10.0    # collocation scan range where no crossing exists
+COLLOCATION_STEPS = 20       # delays of the collocation scan (then refined by bisection)
 LMI_CAP_S = 20.0             # the largest delay an LMI bisection tries
 JENSEN_MAX_UNKNOWNS = 1500   # scalar unknowns of the Jensen LMI beyond which it is not solved
 
@@ -96,7 +97,7 @@ def exact_margin(systems: list[DelaySystem]) -> dict:
         system = systems[group[0]]
         by_crossing = spectral.margin_by_crossings(system)
         tau_max = 2.0 * by_crossing.tau if by_crossing.tau else NO_CROSSING_SCAN_S
-        by_colloc = spectral.margin_by_collocation(system, tau_max=tau_max)
+        by_colloc = spectral.margin_by_collocation(system, tau_max=tau_max, steps=COLLOCATION_STEPS)
         if by_crossing.tau is None or by_colloc.tau is None:
             diff = 0.0 if by_crossing.tau == by_colloc.tau else math.inf
         else:

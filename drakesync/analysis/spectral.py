@@ -39,7 +39,7 @@ import numpy as np
 from drakesync.analysis.linear_model import DelaySystem
 
 INITIAL_INTERVALS = 64     # first partition of θ ∈ [0, π] in the crossing search
-LEAF_RAD = 2e-5            # θ-width (rad) at which an uncertified interval is a leaf
+LEAF_RAD = 1e-3            # θ-width (rad) at which an uncertified interval is a leaf
 MAX_OPEN = 200_000         # uncertified intervals at one level before the search gives up
 AXIS_TOL = 1e-9            # |Re s| of a refined crossing
 
