@@ -60,8 +60,8 @@ class NetworkLink(LeafSystem):
     def _update(self, context: Context, state) -> EventStatus:
         k = round(context.get_time() / self._period)
         if k >= len(self._held):
-            return EventStatus.Failed(self, f"the arrival schedule ends at period {len(self._held) - 1}"
-                                            f" (t = {context.get_time():g} s)")
+            raise RuntimeError(f"{self.get_name()}: the arrival schedule ends at period"
+                               f" {len(self._held) - 1} (t = {context.get_time():g} s)")
         slot = (k % self._depth) * self._size
         ring = state.get_mutable_vector(self._ring).get_mutable_value()
         ring[slot:slot + self._size] = self._input.Eval(context)
