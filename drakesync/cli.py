@@ -186,7 +186,8 @@ def cmd_analyze(args) -> int:
 def cmd_export_fmu(args) -> int:
     """Builds the scenario's FMU (FMI 2.0 or 3.0 co-simulation)."""
     from drakesync.fmu.export import export_fmu
-    output = Path(args.output or f"{Path(args.scenario).stem}{'' if args.fmi == 2 else '3'}.fmu")
+    default = f"{Path(args.scenario).stem}{'' if args.fmi == 2 else '3'}.fmu"
+    output = check_output_place(args.output or default, folder=False, label="-o")
     path = export_fmu(args.scenario, output, fmi=args.fmi, overrides=_overrides(args),
                       python_environment=args.python)
     print(f"wrote {path} (FMI {args.fmi}.0 co-simulation)")
