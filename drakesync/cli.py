@@ -14,15 +14,22 @@ from __future__ import annotations
 import argparse
 import contextlib
 import logging
+import os
 import signal
 import sys
 import warnings
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-from drakesync.errors import DrakesyncError, ExportError, RunRefused, ScenarioError, UsageError
-from drakesync.results import check_output_place
-from drakesync.scenario import ControllerKind, DelayModel, Engine
+# The analysis's eigenvalue problems and the engines' matrices are small:
+# threaded BLAS only contends with the rest of the work (ring5's analysis:
+# 84 s with threaded OpenBLAS on 2 cores, 43 s with one thread).  Set before
+# NumPy is first imported; a user's own setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from drakesync.errors import DrakesyncError, ExportError, RunRefused, ScenarioError, UsageError  # noqa: E402
+from drakesync.results import check_output_place  # noqa: E402
+from drakesync.scenario import ControllerKind, DelayModel, Engine  # noqa: E402
 
 log = logging.getLogger("drakesync")
 _MODELS = [str(m) for m in DelayModel]
