@@ -18,7 +18,6 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorC
 
 from drakesync.diagram import NetworkDiagram, build_network
 from drakesync.errors import RunRefused, ScenarioError
-from drakesync.exact import check_exact_assumptions, simulate_exact
 from drakesync.limits import check_limits
 from drakesync.native import check_native_assumptions, simulate_native
 from drakesync.network import Network
@@ -26,6 +25,9 @@ from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics
 from drakesync.scenario import Scenario
 
 CHECK_PERIOD_S = 0.1      # simulated time between divergence checks
+# The exact engine (`drakesync.exact`, numba) is imported where it runs: the
+# Diagram FMU runs this module's Diagram engine on hosts that have only drake,
+# numpy and scipy.
 
 
 def _simulator_config(scenario: Scenario) -> SimulatorConfig:
@@ -93,6 +95,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
     Refuses (RunRefused) a run past the size limits before building it."""
     check_limits(scenario)
     if scenario.simulation.engine == "exact":
+        from drakesync.exact import simulate_exact
         return simulate_exact(scenario)
     if scenario.simulation.engine == "native":
         _check_native(scenario)
@@ -165,6 +168,7 @@ def check_engine_assumptions(scenario: Scenario) -> None:
     """Raises RunRefused (one line) where the engine the scenario names
     cannot run it faithfully."""
     if scenario.simulation.engine == "exact":
+        from drakesync.exact import check_exact_assumptions
         check_exact_assumptions(scenario)
     elif scenario.simulation.engine == "native":
         _check_native(scenario)
@@ -194,6 +198,7 @@ def choose_engine(scenario: Scenario) -> str:
     """The fastest engine that runs `scenario` faithfully: exact where its
     assumptions hold, else native where a C compiler exists, else the
     Diagram."""
+    from drakesync.exact import check_exact_assumptions
     for engine, check in (("exact", check_exact_assumptions), ("native", _check_native)):
         try:
             check(scenario)
