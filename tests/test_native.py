@@ -125,7 +125,9 @@ def test_other_networks_agree_with_the_diagram(case):
     elif case == "mass_scale":
         scenario = _paper(**TIGHT, **{"controller_model.mass_scale": 1.3})
     elif case == "damped_3joint":
-        scenario = _with_models(_paper(**TIGHT), ["damped_3joint.urdf"] * 3,
+        # With model error, so that the loop evaluates the spatial arm's terms.
+        scenario = _with_models(_paper(**TIGHT, **{"controller_model.mass_scale": 1.2}),
+                                ["damped_3joint.urdf"] * 3,
                                 q0=[[1.0, 0.5, -0.5], [-1.0, 0.2, 0.8], [0.5, -0.6, 1.2]])
     elif case == "mixed_models":
         scenario = _with_models(_paper(**TIGHT), [None, "planar_2link_heavy.urdf", None])
