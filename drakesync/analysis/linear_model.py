@@ -71,6 +71,12 @@ class DelaySystem:
         """A0 + Σ A_m: the delay-free (τ = 0) system matrix."""
         return self.A0 + sum(self.mats, np.zeros_like(self.A0))
 
+    @property
+    def is_real(self) -> bool:
+        """Real matrices (a whole closed loop); False for a complex mode
+        (`modal_systems`), whose roots are not closed under conjugation."""
+        return not (np.iscomplexobj(self.A0) or any(np.iscomplexobj(A) for A in self.mats))
+
     def matrix_polynomial(self, z: complex) -> np.ndarray:
         """M(z) = A0 + Σ A_m z^m (z = e^{−s u} on the characteristic equation)."""
         return self.A0 + sum((A * z**m for m, A in zip(self.mults, self.mats)),
@@ -78,11 +84,13 @@ class DelaySystem:
 
     @classmethod
     def from_dict(cls, mats: dict[int, np.ndarray], *, tau_of_unit: int = 1) -> DelaySystem:
-        """From {multiple: matrix}; multiple 0 is A0, zero matrices are dropped."""
+        """From {multiple: matrix} (real or complex); multiple 0 is A0, zero
+        matrices are dropped."""
         d = next(iter(mats.values())).shape[0]
-        A0 = np.asarray(mats.get(0, np.zeros((d, d))), dtype=float)
+        dtype = complex if any(np.iscomplexobj(A) for A in mats.values()) else float
+        A0 = np.asarray(mats.get(0, np.zeros((d, d))), dtype=dtype)
         keys = sorted(m for m in mats if m > 0 and np.any(mats[m] != 0))
-        return cls(A0=A0, mults=tuple(keys), mats=tuple(np.asarray(mats[m], float) for m in keys),
+        return cls(A0=A0, mults=tuple(keys), mats=tuple(np.asarray(mats[m], dtype) for m in keys),
                    tau_of_unit=tau_of_unit)
 
 
@@ -195,3 +203,40 @@ def paper_matrices(network: Network, *, joint: int) -> tuple[np.ndarray, np.ndar
     beta0 = np.block([[Z, I], [-kp, -kd + Kc]])                        # (36)
     beta1 = np.block([[Z, Z], [Z, Kc]])                                # (36)
     return beta0, beta1
+
+
+MODAL_TOL = 1e-9   # relative size of a Schur-basis entry below the diagonal that still counts as zero
+
+
+def modal_systems(system: DelaySystem, *, laplacian: np.ndarray) -> list[tuple[complex, DelaySystem]] | None:
+    """The closed loop split into one 3-state mode per eigenvalue κ of the
+    Laplacian (N×N, e.g. Kc (15); complex for a directed graph), or None
+    where it does not split.
+
+    With L = U T U* (complex Schur form, T upper triangular), every N×N
+    block of `system`'s matrices that is a polynomial in L (equal gains on
+    every robot, one delay multiple per term, β = K) becomes upper
+    triangular in the basis U: the loop is then block triangular across
+    modes, and its characteristic roots are those of the modes
+    Ẏ_r = A0_r Y_r + Σ A_m,r Y_r(t − m u), Y_r = (x, ẋ, w) of mode r, whose
+    coefficients are the blocks' diagonal entries (complex where κ_r is).
+    Returns [(κ_r, mode r)]; None where some block is not triangular there.
+    """
+    import scipy.linalg
+
+    N = laplacian.shape[0]
+    T, U = scipy.linalg.schur(np.asarray(laplacian, dtype=complex), output="complex")
+    parts = system.dim // N
+    mats = {0: system.A0} | dict(zip(system.mults, system.mats))
+    diagonal = {}
+    for m, A in mats.items():
+        blocks = A.reshape(parts, N, parts, N).transpose(0, 2, 1, 3)          # (a, b, N, N)
+        Bt = U.conj().T @ blocks @ U
+        scale = 1.0 + np.abs(A).max()
+        if np.abs(np.tril(Bt, -1)).max(initial=0.0) > MODAL_TOL * scale:
+            return None
+        D = np.diagonal(Bt, axis1=2, axis2=3)                                  # (a, b, N)
+        diagonal[m] = np.where(np.abs(D) > MODAL_TOL * scale, D, 0.0)
+    return [(complex(T[r, r]), DelaySystem.from_dict({m: D[:, :, r] for m, D in diagonal.items()},
+                                                      tau_of_unit=system.tau_of_unit))
+            for r in range(N)]

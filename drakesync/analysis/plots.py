@@ -28,10 +28,12 @@ CURVE_NODES = 16                             # collocation nodes per rightmost r
 
 
 def _marks(r: dict) -> list[tuple[str, float | None, str]]:
-    return [("eq. (45)", r["eq45"]["tau"], "tab:orange"),
-            ("printed LMI (41)", r["printed_lmi"]["tau"], "tab:red"),
-            ("Jensen LMI", r["jensen_lmi"]["tau"], "tab:green"),
-            ("exact margin", r["exact"]["tau"], "black")]
+    """(name, delay (s) or None, colour) of each bound drawn; the paper's
+    bounds left out where not applicable (a directed graph)."""
+    marks = [("eq. (45)", r["eq45"], "tab:orange"), ("printed LMI (41)", r["printed_lmi"], "tab:red"),
+             ("Jensen LMI", r["jensen_lmi"], "tab:green"), ("exact margin", r["exact"], "black")]
+    return [(name, entry["tau"], color) for name, entry, color in marks
+            if entry.get("applicable") is not False]
 
 
 def rightmost_plot(scenario: Scenario, report: dict, path: Path) -> None:

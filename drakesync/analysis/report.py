@@ -23,6 +23,14 @@ it is a delay:
    model's forcing q_d(t) − q_d(t − τ) is absent), judged by the growth
    rate of the error over the second half of each run.
 
+On a directed graph (K or β not symmetric, `is_directed`) items 1–3 are
+`not_applicable` (they rest on a symmetric K: (16) and Kd − Kc ≻ 0 on
+the paper's Lyapunov function, (41) on (36)'s symmetric Kc, (45) on real
+Laplacian eigenvalues); Kp > 0 is still checked.  `exact.modal` is the
+exact margin again from the loop split into one mode per (complex)
+Laplacian eigenvalue κ (`linear_model.modal_systems`), where it splits
+(equal gains on every robot, one delay, β = K), beside the whole loop's.
+
 `assumptions`: the linear model assumes an exact controller model and
 every margin is for that nominal loop; a scenario's `controller_model.mass_scale`
 ≠ 1 or a disconnected graph is recorded there and warned about.
@@ -41,7 +49,13 @@ from pathlib import Path
 import numpy as np
 
 from drakesync.analysis import lmi, plots, spectral
-from drakesync.analysis.linear_model import DelaySystem, distinct_joints, joint_systems, paper_matrices
+from drakesync.analysis.linear_model import (
+    DelaySystem,
+    distinct_joints,
+    joint_systems,
+    modal_systems,
+    paper_matrices,
+)
 from drakesync.errors import ScenarioError, UsageError
 from drakesync.network import Network, components, robot_name
 from drakesync.results import atomic_write_text
@@ -60,14 +74,28 @@ LMI_CAP_S = 20.0             # the largest delay an LMI bisection tries
 JENSEN_MAX_UNKNOWNS = 1500   # scalar unknowns of the Jensen LMI beyond which it is not solved
 
 
+def is_directed(net: Network) -> bool:
+    """True when K or β is not symmetric (robot i listens to j, not j to i)."""
+    return not (np.array_equal(net.K, net.K.T) and np.array_equal(net.beta, net.beta.T))
+
+
+def not_applicable(what: str) -> dict:
+    """The entry of a paper condition that assumes a symmetric K."""
+    return {"applicable": False, "tau": None, "capped": False,
+            "reason": f"{what} assumes a symmetric K (an undirected graph); this graph is directed"}
+
+
 def delay_free_conditions(net: Network) -> dict:
-    """Item 1: the delay-free sufficient conditions and their margins."""
+    """Item 1: the delay-free sufficient conditions and their margins
+    (Kd − Kc ≻ 0 and (16) `not_applicable` on a directed graph)."""
+    kp = {"kp_positive": bool(np.min(net.kp) > 0), "kp_margin": float(np.min(net.kp))}
+    if is_directed(net):
+        return kp | not_applicable("Kd − Kc ≻ 0 and (16)")
     Kc = net.Kc                                                            # (15)
     eig = [float(np.min(np.linalg.eigvalsh(np.diag(net.kd[:, k]) - Kc)))
            for k in range(net.n_joints)]
     shortcut = net.kd - 2.0 * net.K.sum(axis=1)[:, None]                   # (16)
-    return {
-        "kp_positive": bool(np.min(net.kp) > 0), "kp_margin": float(np.min(net.kp)),
+    return kp | {
         "kd_minus_kc_positive_definite": bool(min(eig) > 0),
         "kd_minus_kc_margin": min(eig),
         "shortcut_16": bool(np.min(shortcut) > 0), "shortcut_16_margin": float(np.min(shortcut)),
@@ -75,7 +103,10 @@ def delay_free_conditions(net: Network) -> dict:
 
 
 def eq45_bounds(net: Network) -> dict:
-    """Item 2: τ_c of (45) for every non-zero Laplacian eigenvalue κ > Λ."""
+    """Item 2: τ_c of (45) for every non-zero Laplacian eigenvalue κ > Λ
+    (`not_applicable` on a directed graph)."""
+    if is_directed(net):
+        return not_applicable("(45)")
     kappas = np.linalg.eigvalsh(net.Kc)
     kappas = kappas[kappas > 1e-12 * max(1.0, float(np.max(np.abs(kappas))))]
     bounds = []
@@ -90,8 +121,27 @@ def eq45_bounds(net: Network) -> dict:
             "tau": min(values) if values else None}
 
 
-def exact_margin(systems: list[DelaySystem]) -> dict:
-    """Item 5 over joints: both methods, their agreement, the crossing."""
+def modal_margin(system: DelaySystem, *, laplacian: np.ndarray, whole: float | None) -> dict:
+    """The exact margin of `system` as the smallest over its Laplacian
+    modes (`modal_systems`; κ complex on a directed graph), each mode's
+    margin and crossing frequency (signed), and how far it lies from the
+    whole loop's margin `whole` (s); `applicable` False where the loop does
+    not split."""
+    modes = modal_systems(system, laplacian=laplacian)
+    if modes is None:
+        return {"applicable": False, "reason": "the loop does not split into Laplacian modes (unequal"
+                " gains, several delays, or β ≠ K)"}
+    found = [(kappa, spectral.margin_by_crossings(mode)) for kappa, mode in modes]
+    per_mode = [{"kappa": [kappa.real, kappa.imag], "tau": m.tau, "omega": m.omega} for kappa, m in found]
+    finite = [m.tau for _, m in found if m.tau is not None]
+    tau = min(finite) if finite else None
+    diff = (0.0 if tau == whole else math.inf) if tau is None or whole is None else abs(tau - whole)
+    return {"applicable": True, "tau": tau, "per_mode": per_mode, "difference_to_whole_loop": diff}
+
+
+def exact_margin(systems: list[DelaySystem], *, laplacian: np.ndarray | None = None) -> dict:
+    """Item 5 over joints: both methods, their agreement, the crossing, and
+    with `laplacian` (N×N) the margin by Laplacian modes (`modal_margin`)."""
     per_joint = []
     for group in distinct_joints(systems):
         system = systems[group[0]]
@@ -106,6 +156,8 @@ def exact_margin(systems: list[DelaySystem]) -> dict:
         per_joint.append({"joints": [k + 1 for k in group], "crossings": by_crossing.as_dict(),
                           "collocation": by_colloc.as_dict(), "difference": diff,
                           "all_crossings": [vars(c) for c in listed]})
+        if laplacian is not None:
+            per_joint[-1]["modal"] = modal_margin(system, laplacian=laplacian, whole=by_crossing.tau)
     finite = [p for p in per_joint if p["crossings"]["tau"] is not None]
     worst = min(finite, key=lambda p: p["crossings"]["tau"]) if finite else None
     return {
@@ -225,7 +277,7 @@ def _model_report(scenario: Scenario, model: str, *, simulate_margin: bool, prin
     first = systems[0]
     logger.info(f"analyze: {model} model: exact margin ({first.dim} states,"
                 f" {len(first.mults)} delays, {len(distinct_joints(systems))} distinct joint loops)")
-    exact = exact_margin(systems)
+    exact = exact_margin(systems, laplacian=net.Kc)
     logger.info(f"analyze: {model} model: Jensen LMI")
     jensen = jensen_report(systems, guess=exact["tau"])
     tau_s = float(np.max([link.delay for link in net.links], initial=0.0))
@@ -251,8 +303,11 @@ def _model_report(scenario: Scenario, model: str, *, simulate_margin: bool, prin
 
 
 def printed_lmi_report(scenario: Scenario) -> dict:
-    """Item 3: (41) as printed on (36)'s matrices, and its soundness check."""
+    """Item 3: (41) as printed on (36)'s matrices, and its soundness check
+    (`not_applicable` on a directed graph)."""
     net = Network.from_scenario(scenario)
+    if is_directed(net):
+        return not_applicable("(41)")
     groups = {}
     for k in range(net.n_joints):
         B0, B1 = paper_matrices(net, joint=k)
@@ -338,24 +393,38 @@ def table_rows(report: dict) -> list[tuple[str, list[str]]]:
     def row(name, cell):
         rows.append((name, [cell(models[m]) for m in models]))
 
-    row("delay-free: Kp>0, Kd−Kc≻0 (margin)", lambda r: (
-        f"{r['delay_free']['kd_minus_kc_positive_definite'] and r['delay_free']['kp_positive']}"
-        f" ({r['delay_free']['kd_minus_kc_margin']:.3g})"))
-    row("delay-free: Kd_i > 2ΣK_ij (16) (margin)", lambda r: (
-        f"{r['delay_free']['shortcut_16']} ({r['delay_free']['shortcut_16_margin']:.3g})"))
-    row("eq. (45) τ_c [s]", lambda r: _fmt_tau(r["eq45"]["tau"], none="no bound (κ ≤ Λ)"))
-    row("printed LMI (41) [s]", lambda r: _fmt_tau(r["printed_lmi"]["tau"],
-                                                  capped=r["printed_lmi"]["capped"]))
+    row("delay-free: Kp>0, Kd−Kc≻0 (margin)", lambda r: _applicable(r["delay_free"], lambda d: (
+        f"{d['kd_minus_kc_positive_definite'] and d['kp_positive']} ({d['kd_minus_kc_margin']:.3g})")))
+    row("delay-free: Kd_i > 2ΣK_ij (16) (margin)", lambda r: _applicable(r["delay_free"], lambda d: (
+        f"{d['shortcut_16']} ({d['shortcut_16_margin']:.3g})")))
+    row("eq. (45) τ_c [s]", lambda r: _applicable(r["eq45"], lambda d: _fmt_tau(
+        d["tau"], none="no bound (κ ≤ Λ)")))
+    row("printed LMI (41) [s]", lambda r: _applicable(r["printed_lmi"], lambda d: _fmt_tau(
+        d["tau"], capped=d["capped"])))
     row("Jensen LMI (sound) [s]", lambda r: "not solved (too large)" if "skipped" in r["jensen_lmi"]
         else _fmt_tau(r["jensen_lmi"]["tau"], capped=r["jensen_lmi"]["capped"]))
     row("exact margin [s]", lambda r: _fmt_tau(r["exact"]["tau"], none="stable for every delay"))
     row("crossing frequency [rad/s]", lambda r: (
         "—" if r["exact"]["omega"] is None else f"{r['exact']['omega']:.4f}"))
+    if all("modal" in p for m in models for p in models[m]["exact"]["per_joint"]):
+        row("exact margin by Laplacian modes [s]", lambda r: _modal_cell(r["exact"]["per_joint"]))
     if all("simulated" in models[m] for m in models):
         row("simulated bracket [s]", lambda r: (
             "—" if r["simulated"].get("bracket") is None
             else "[{:.2f}, {:.2f}]".format(*r["simulated"]["bracket"])))
     return rows
+
+
+def _applicable(entry: dict, cell) -> str:
+    return "not applicable (directed graph)" if entry.get("applicable") is False else cell(entry)
+
+
+def _modal_cell(per_joint: list[dict]) -> str:
+    modal = [p["modal"] for p in per_joint]
+    if any(not m["applicable"] for m in modal):
+        return "— (loop does not split)"
+    finite = [m["tau"] for m in modal if m["tau"] is not None]
+    return _fmt_tau(min(finite) if finite else None, none="stable for every delay")
 
 
 def format_table(report: dict) -> str:
@@ -369,8 +438,9 @@ def format_table(report: dict) -> str:
     out = [f"stability of {report['scenario']} (Λ = {_lam_text(report['lambda'])},"
            f" h = {report['period']:g} s)", line(header), line(["-" * w for w in widths])]
     out += [line([name, *cells]) for name, cells in rows]
-    first = next(iter(report["models"].values()))
-    out.append("printed LMI (41) soundness check: " + first["printed_lmi"]["soundness"]["explanation"])
+    printed = next(iter(report["models"].values()))["printed_lmi"]
+    out.append("printed LMI (41) soundness check: " + (
+        printed["soundness"]["explanation"] if "soundness" in printed else printed["reason"]))
     return "\n".join(out)
 
 

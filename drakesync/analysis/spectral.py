@@ -26,6 +26,12 @@ which a root reaches the imaginary axis):
    polynomial of degree 2m in z, needs the eigenvalues of a 2m·d² square
    companion matrix: 9000 for the ring5 scenario, hours; the bisection
    needs a few hundred d×d eigen-decompositions.)
+
+Both methods take complex matrices too: a mode of a directed graph's loop
+(`linear_model.modal_systems`, κ a complex Laplacian eigenvalue) has a
+characteristic equation with complex coefficients, whose roots are not
+closed under conjugation.  The crossing search then covers θ ∈ [0, 2π) and
+crossings at ω < 0 (a crossing's ω keeps its sign there).
 """
 
 from __future__ import annotations
@@ -118,7 +124,7 @@ def generator_matrix(system: DelaySystem, tau: float, *, nodes: int = 32) -> np.
     x, Dx = _cheb(nodes)
     D = (2.0 / h_max) * Dx                      # θ = h_max (x − 1)/2 ∈ [−h_max, 0]; θ_0 = 0
     I = np.eye(len(cols))
-    G = np.zeros((d + nodes * len(cols),) * 2)
+    G = np.zeros((d + nodes * len(cols),) * 2, dtype=system.A0.dtype)
     G[:d, :d] = system.A0
     for h, A in zip(system.delays(tau), system.mats):   # Ẋ ∋ A_m X(−h_m), interpolated
         row = _lagrange_row(x, 1.0 - 2.0 * h / h_max)
@@ -156,8 +162,9 @@ def spectral_abscissa(system: DelaySystem, tau: float, *, nodes: int = 32) -> fl
 
 @dataclasses.dataclass
 class Crossing:
-    """A root s = ±iω (ω in rad/s) on the imaginary axis at delay τ (s), the
-    smallest of its family τ + k·period, k = 0, 1, ... (period in s)."""
+    """A root s = iω (ω in rad/s; its conjugate too for a real system, where
+    ω > 0) on the imaginary axis at delay τ (s), the smallest of its family
+    τ + k·period, k = 0, 1, ... (period in s)."""
 
     tau: float
     omega: float
@@ -185,13 +192,16 @@ def _circle_eigen(system: DelaySystem, thetas: np.ndarray) -> tuple[np.ndarray, 
 
 
 def _uncertified_leaves(system: DelaySystem) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """Bisects θ ∈ [0, π] (z = e^{−iθ}; [π, 2π] holds the conjugates) until
+    """Bisects θ ∈ [0, π] (z = e^{−iθ}; [π, 2π] holds the conjugates of a
+    real system; a complex one is bisected on [0, 2π]) until
     each interval is certified by `_circle_eigen` or at most LEAF_RAD wide:
     the leaves' midpoints (l,), eigenvalues and reaches (l, d), and their
     common width (rad).  Every crossing lies in a leaf."""
-    edges = np.linspace(0.0, np.pi, INITIAL_INTERVALS + 1)
+    span = np.pi if system.is_real else 2 * np.pi
+    intervals = INITIAL_INTERVALS if system.is_real else 2 * INITIAL_INTERVALS
+    edges = np.linspace(0.0, span, intervals + 1)
     lo, hi = edges[:-1], edges[1:]
-    width = np.pi / INITIAL_INTERVALS
+    width = span / intervals
     while True:
         mid = 0.5 * (lo + hi)
         ev, reach = _circle_eigen(system, mid)
@@ -256,18 +266,21 @@ def _refine_crossing(system: DelaySystem, omega: float, u: float) -> tuple[float
 
 def _crossing_from(system: DelaySystem, z: complex, lam: complex, scale: float) -> Crossing | None:
     """The crossing near an eigenvalue λ ≈ iω of M(z), |z| = 1, refined by
-    Newton (None when λ is not near a crossing with ω > 0)."""
+    Newton (None when λ is not near a crossing; for a real system one with
+    ω > 0, the conjugate of λ at z̄ standing for λ < 0)."""
     if abs(lam.imag) < 1e-9 * scale:
         return None
-    omega, zz = (lam.imag, z) if lam.imag > 0 else (-lam.imag, np.conj(z))
-    theta = (-np.angle(zz)) % (2 * np.pi)      # z = e^{−iωu}
-    u0 = theta / omega
+    if system.is_real and lam.imag < 0:
+        lam, z = np.conj(lam), np.conj(z)
+    omega = lam.imag
+    theta = (-np.angle(z) * np.sign(omega)) % (2 * np.pi)      # z = e^{−iωu}: |ω| u ≡ θ
+    u0 = theta / abs(omega)
     if u0 <= 1e-12:
-        u0 += 2 * np.pi / omega
+        u0 += 2 * np.pi / abs(omega)
     omega_r, u_r, ok = _refine_crossing(system, omega, u0)
-    if not ok or omega_r <= 0:
+    if not ok or omega_r * omega <= 0:
         return None
-    period = 2 * np.pi / omega_r
+    period = 2 * np.pi / abs(omega_r)
     u_r = u_r % period
     if u_r <= 1e-12:
         u_r += period
@@ -279,8 +292,8 @@ def _crossing_from(system: DelaySystem, z: complex, lam: complex, scale: float) 
 
 
 def crossings(system: DelaySystem) -> list[Crossing]:
-    """Every imaginary-axis crossing (ω > 0), each with the smallest
-    positive delay of its family, sorted by delay."""
+    """Every imaginary-axis crossing (ω > 0 for a real system), each with
+    the smallest positive delay of its family, sorted by delay."""
     if not system.mults:
         return []
     result: list[Crossing] = []
@@ -296,7 +309,8 @@ def crossings(system: DelaySystem) -> list[Crossing]:
 @dataclasses.dataclass
 class Margin:
     """The exact delay margin τ* (s, None: stable for every delay, 0.0:
-    unstable without delay) and its crossing frequency ω (rad/s)."""
+    unstable without delay) and its crossing frequency ω (rad/s; negative
+    only for a complex mode)."""
 
     tau: float | None
     omega: float | None
@@ -360,7 +374,8 @@ def margin_by_collocation(system: DelaySystem, *, tau_max: float, steps: int = 4
         if f(tau) >= 0:
             star = _bisect(f, prev, tau, xtol=xtol)
             roots = rightmost_roots(system, star, count=2, nodes=nodes)
-            return Margin(star, float(abs(roots[0].imag)), True, "collocation")
+            omega = roots[0].imag if not system.is_real else abs(roots[0].imag)
+            return Margin(star, float(omega), True, "collocation")
         prev = tau
     return Margin(None, None, True, "collocation")
 
