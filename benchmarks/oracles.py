@@ -235,7 +235,7 @@ def _held_inputs(k, local, lam, ptr, sender, steps, beta, weight, own_max,
 
 
 @numba.njit(cache=True)
-def _rk4_loop(h, n_steps, log_every, substeps, local, kp, kd, lam, ptr, sender, steps,
+def _rk4_loop(h, n_steps, log_every, substeps, local, kp, kd, lam, ptr, sender, steps,  # noqa: C901 (one Numba loop)
               beta, weight, own_max, q0, v0, m0, traj, depth, logs):
     N, n = kp.shape
     beta_sum = np.zeros(N)

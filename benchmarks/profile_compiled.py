@@ -28,7 +28,7 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
 from drakesync.diagram import build_network
-from drakesync.scenario import load_scenario, scenario_from_dict, with_overrides
+from drakesync.scenario import Scenario, load_scenario, scenario_from_dict, with_overrides
 from drakesync.simulate import _simulator_config
 
 

@@ -172,7 +172,8 @@ BAD_DOCUMENTS = {
     "joint gains": (_set(["gains", "kp"], [[1, 2, 3]] * 3), r"gains\.kp: each robot's list must have 2"),
     "negative lambda": (_set(["gains", "lambda"], -1), r"gains\.lambda: Λ must be positive"),
     "no spanning tree": (_set(["network", "weights"], [[0, 0, 0], [0, 0, 0], [0.5, 0.2, 0]]),
-                         r"network\.weights: the directed graph has no spanning tree.*\{robot1\}; \{robot2\}"),
+                         r"network\.weights: the directed graph has no spanning tree"
+                         r".*\{robot1\}; \{robot2\}"),
     "weights shape": (_set(["network", "weights"], [[0, 1], [1, 0]]), r"network\.weights: must be a 3×3"),
     "delay model": (_set(["communication", "model"], "lagged"),
                     r"communication\.model: unknown delay model 'lagged' \(use one of: paper, local\)"),
