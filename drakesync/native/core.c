@@ -92,8 +92,9 @@ typedef struct {
     double *e2_now;                /* (N, NJ) direct wiring */
     double *coupling_now;          /* (N, NJ) direct wiring */
     double *tau_ext;               /* (N, NJ) N·m */
-    double desired_t;              /* the time of desired_d (NAN: none) */
-    double desired_d[3 * NJ];      /* q_d, q̇_d, q̈_d at desired_t */
+    double turn_dt;                /* the step of turn (NAN: none) */
+    double turn[MAX_STAGES][NJ][2];  /* sin, cos (ω c_r dt) of each stage r and joint */
+    double stage_d[MAX_STAGES][3 * NJ];  /* q_d, q̇_d, q̈_d at each stage's time */
 } ds_sim;
 
 /* --- Butcher tableaus -------------------------------------------------- */
@@ -149,16 +150,22 @@ static void solve_spd(double *A, double *r)
 
 /* --- the closed loop --------------------------------------------------- */
 
+/* q_d, q̇_d, q̈_d of joint j from sn, cs = sin, cos(ω t + φ) into d[j],
+   d[NJ + j], d[2 NJ + j]. */
+static void desired_joint(const ds_tables *tb, int j, double sn, double cs, double *d)
+{
+    const double amp = tb->traj[NJ + j], omega = tb->traj[2 * NJ + j];
+    d[j] = tb->traj[j] + amp * sn;
+    d[NJ + j] = amp * omega * cs;
+    d[2 * NJ + j] = -amp * omega * omega * sn;
+}
+
 /* q_d, q̇_d, q̈_d at t: d[0..NJ), d[NJ..2NJ), d[2NJ..3NJ). */
 static void desired(const ds_tables *tb, double t, double *d)
 {
     for (int j = 0; j < NJ; j++) {
-        const double amp = tb->traj[NJ + j], omega = tb->traj[2 * NJ + j];
-        const double angle = omega * t + tb->traj[3 * NJ + j];
-        const double sn = sin(angle), cs = cos(angle);
-        d[j] = tb->traj[j] + amp * sn;
-        d[NJ + j] = amp * omega * cs;
-        d[2 * NJ + j] = -amp * omega * omega * sn;
+        const double angle = tb->traj[2 * NJ + j] * t + tb->traj[3 * NJ + j];
+        desired_joint(tb, j, sin(angle), cos(angle), d);
     }
 }
 
@@ -266,16 +273,13 @@ static inline void robot(const ds_sim *S, int i, const double *d, const double *
     }
 }
 
-/* dx = f(t, x) of the whole network (dx NULL: none); tau (N, NJ) the
-   controllers' torques and e2_out (N, NJ) each robot's e2, where not NULL. */
-static void derivative(ds_sim *S, double t, const double *x, double *dx, double *tau,
+/* dx = f(t, x) of the whole network (dx NULL: none) with d the desired
+   values at t (see desired); tau (N, NJ) the controllers' torques and
+   e2_out (N, NJ) each robot's e2, where not NULL. */
+static void derivative(ds_sim *S, const double *d, const double *x, double *dx, double *tau,
                        double *e2_out)
 {
     const ds_tables *tb = &S->tb;
-    if (t != S->desired_t) {
-        desired(tb, t, S->desired_d);
-        S->desired_t = t;
-    }
     if (tb->direct)
         direct_signals(S, x);
     for (int i = 0; i < tb->n_robots; i++) {
@@ -287,7 +291,7 @@ static void derivative(ds_sim *S, double t, const double *x, double *dx, double 
         } else {
             sampled_signals(S, i, xi, e2, c);
         }
-        robot(S, i, S->desired_d, xi, e2, c, dx ? dx + i * X_LEN : NULL, tau ? tau + i * NJ : NULL);
+        robot(S, i, d, xi, e2, c, dx ? dx + i * X_LEN : NULL, tau ? tau + i * NJ : NULL);
         if (e2_out)
             memcpy(e2_out + i * NJ, e2, sizeof e2);
     }
@@ -370,7 +374,26 @@ static void axpy(long n, double w, const double *restrict v, double *restrict ou
 static void rk_step(ds_sim *S, double t, double dt)
 {
     const tableau *m = &METHODS[S->tb.method];
-    const long len = (long)S->tb.n_robots * X_LEN;
+    const ds_tables *tb = &S->tb;
+    const long len = (long)tb->n_robots * X_LEN;
+    /* The trajectory at every stage's time by angle addition from its value
+       at t: one sine and cosine per joint and step. */
+    if (dt != S->turn_dt) {
+        for (int r = 0; r < m->stages; r++)
+            for (int j = 0; j < NJ; j++) {
+                S->turn[r][j][0] = sin(tb->traj[2 * NJ + j] * m->c[r] * dt);
+                S->turn[r][j][1] = cos(tb->traj[2 * NJ + j] * m->c[r] * dt);
+            }
+        S->turn_dt = dt;
+    }
+    for (int j = 0; j < NJ; j++) {
+        const double angle = tb->traj[2 * NJ + j] * t + tb->traj[3 * NJ + j];
+        const double sn = sin(angle), cs = cos(angle);
+        for (int r = 0; r < m->stages; r++) {
+            const double sr = S->turn[r][j][0], cr = S->turn[r][j][1];
+            desired_joint(tb, j, sn * cr + cs * sr, cs * cr - sn * sr, S->stage_d[r]);
+        }
+    }
     for (int r = 0; r < m->stages; r++) {
         const double *at = S->x;
         if (r > 0) {
@@ -385,7 +408,7 @@ static void rk_step(ds_sim *S, double t, double dt)
                     axpy(len, dt * m->a[r][s], S->stage + s * len, S->trial);
             at = S->trial;
         }
-        derivative(S, t + m->c[r] * dt, at, S->stage + r * len, NULL, NULL);
+        derivative(S, S->stage_d[r], at, S->stage + r * len, NULL, NULL);
     }
     for (int s = 0; s < m->stages; s++)
         if (m->b[s] != 0.0)
@@ -499,7 +522,7 @@ ds_sim *ds_create(const ds_tables *tables)
             S->gain_sum[i] += tb->weight[l];
         }
     }
-    S->desired_t = NAN;
+    S->turn_dt = NAN;
     ds_init(S);
     return S;
 }
@@ -579,8 +602,11 @@ void ds_outputs(ds_sim *S, double *q, double *v, double *e2, double *tau)
         if (v)
             memcpy(v + i * NJ, S->x + i * X_LEN + NJ, NJ * sizeof(double));
     }
-    if (e2 || tau)
-        derivative(S, S->state[0], S->x, NULL, tau, e2);
+    if (e2 || tau) {
+        double d[3 * NJ];
+        desired(&S->tb, S->state[0], d);
+        derivative(S, d, S->x, NULL, tau, e2);
+    }
 }
 
 /* Runs to the logging instants log_t (n_logs, ascending, s), writing the
