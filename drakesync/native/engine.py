@@ -163,6 +163,7 @@ class Simulation:
 
     def __init__(self, prog: Program, scenario: Scenario, *, method: str = DEFAULT_METHOD,
                  substeps: int = DEFAULT_SUBSTEPS, full_dynamics: bool = False):
+        self._sim = None
         net = Network.from_scenario(scenario)
         self.network = net
         self._lib = prog.library
