@@ -39,6 +39,9 @@ ENVIRONMENT_VARIABLE = "DRAKESYNC_FMU_PYTHON"
 _PINNED_THREADS: set[int] = set()
 _PIN = os.environ.get("DRAKESYNC_FMU_PIN_GIL", "1") not in ("", "0", "false", "no")
 _ADDED: dict[str, int] = {}      # sys.path entry -> instances that need it
+# What the bundled drakesync imports (module -> package): drake (with its own
+# dependency PyYAML), numpy and scipy; nothing else of the exporting machine.
+_NEEDED = {"pydrake": "drake", "numpy": "numpy", "scipy": "scipy", "yaml": "PyYAML (drake's dependency)"}
 
 
 def pin_thread() -> None:
@@ -83,9 +86,9 @@ def _missing(spec: dict) -> str | None:
         return f"this FMU needs Python {want['python']} (the host runs Python {have})"
     hint = (f"; name a Python environment with drake=={want['drake']}, numpy and scipy in"
             f" ${ENVIRONMENT_VARIABLE}")
-    for module in ("pydrake", "numpy", "scipy"):
+    for module, package in _NEEDED.items():
         if importlib.util.find_spec(module) is None:
-            return f"this FMU needs {'drake' if module == 'pydrake' else module}, not found{hint}"
+            return f"this FMU needs {package}, not found{hint}"
     drake = importlib.metadata.version("drake")
     if drake != want["drake"]:
         return f"this FMU needs drake=={want['drake']}, the host has {drake}{hint}"
@@ -161,8 +164,12 @@ class SlaveAdapter:
         if problem is not None:
             self.log(problem, self.STATUS["error"])
             return
-        from drakesync.fmu import description
-        from drakesync.fmu.runtime import NetworkRuntime
+        try:
+            from drakesync.fmu import description
+            from drakesync.fmu.runtime import NetworkRuntime
+        except ImportError as e:      # a module `_missing` does not know of
+            self.log(f"this FMU's drakesync cannot import {e.name or e}: {e}", self.STATUS["error"])
+            return
         log = _logger(self)
         self.runtime = NetworkRuntime(resources, log)
         spec = self.runtime.spec
@@ -175,9 +182,9 @@ class SlaveAdapter:
             tolerance=spec["tolerance"])
 
     def _register_network_variables(self) -> None:
-        from drakesync.fmu.variables import OUTPUT
         if self.runtime is None:
             return
+        from drakesync.fmu.variables import OUTPUT
         runtime = self.runtime
         self._output_vr = {}   # value reference -> index in runtime.output_values()
         kinds, types = self.kinds(), self.types()

@@ -25,6 +25,16 @@ static void on_log(fmi2ComponentEnvironment env, fmi2String name, fmi2Status sta
 const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char *fmi2GetVersion(void) { return fmi2Version; }
 
+/* pythonfmu passes on what the slave's constructor logged only at the next
+ * call: an empty fmi2GetBoolean hands it over now, so that an error logged
+ * there fails the instantiation. */
+static void flush_log(fmi2Component inner) {
+    fmi2GetBooleanTYPE *get = (fmi2GetBooleanTYPE *)inner_symbol("fmi2GetBoolean");
+    const fmi2ValueReference none = 0;
+    fmi2Boolean unused;
+    if (get != NULL && inner != NULL) get(inner, &none, 0, &unused);
+}
+
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String location,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                               fmi2Boolean loggingOn) {
@@ -45,6 +55,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         fmi2FreeInstanceTYPE *release = (fmi2FreeInstanceTYPE *)inner_symbol("fmi2FreeInstance");
         in->logging_on = loggingOn;
         in->inner = real(name, type, guid, location, &in->ours, visible, fmi2True);
+        flush_log(in->inner);
         if (in->inner != NULL && in->worst < ST_ERROR) {
             in->next = instances;
             instances = in;

@@ -23,6 +23,16 @@ static void on_log(fmi3InstanceEnvironment env, fmi3Status status, fmi3String ca
 
 const char *fmi3GetVersion(void) { return fmi3Version; }
 
+/* pythonfmu3 passes on what the slave's constructor logged only at the next
+ * call: an empty fmi3GetBoolean hands it over now, so that an error logged
+ * there fails the instantiation. */
+static void flush_log(fmi3Instance inner) {
+    fmi3GetBooleanTYPE *get = (fmi3GetBooleanTYPE *)inner_symbol("fmi3GetBoolean");
+    const fmi3ValueReference none = 0;
+    fmi3Boolean unused;
+    if (get != NULL && inner != NULL) get(inner, &none, 0, &unused, 0);
+}
+
 fmi3Instance fmi3InstantiateCoSimulation(
     fmi3String name, fmi3String token, fmi3String resources, fmi3Boolean visible, fmi3Boolean loggingOn,
     fmi3Boolean eventModeUsed, fmi3Boolean earlyReturnAllowed, const fmi3ValueReference required[],
@@ -43,6 +53,7 @@ fmi3Instance fmi3InstantiateCoSimulation(
         in->logging_on = loggingOn;
         in->inner = real(name, token, resources, visible, fmi3True, eventModeUsed, earlyReturnAllowed,
                          required, nRequired, in, on_log, NULL);
+        flush_log(in->inner);
         if (in->inner != NULL && in->worst < ST_ERROR) {
             in->next = instances;
             instances = in;

@@ -7,10 +7,11 @@ are short (≤ 1 s simulated)."""
 
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import subprocess
 import sys
-import sysconfig
 import zipfile
 from pathlib import Path
 
@@ -254,56 +255,76 @@ def test_sys_path_restored_after_free(fmus):
         assert sys.path == before, fmi
 
 
-def _clean_venv(folder: Path) -> Path:
-    """A venv with fmpy, drake, numpy and scipy only (their installed copies
-    linked in from this environment): no drakesync."""
-    import importlib.metadata as md
-    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(folder)], check=True)
-    site = folder / "lib" / f"python{sys.version_info[0]}.{sys.version_info[1]}" / "site-packages"
-    here = Path(sysconfig.get_paths()["purelib"])
-    wanted = {"fmpy", "drake", "numpy", "scipy", "attrs", "lark", "lxml", "msgpack", "jinja2", "markupsafe"}
-    for dist in md.distributions():
-        if dist.metadata["Name"].lower() not in wanted:
-            continue
-        for file in dist.files or []:
-            top = file.parts[0]
-            if (here / top).exists() and not (site / top).exists():
-                (site / top).symlink_to(here / top)
-    return folder / "bin" / "python"
+def _pins() -> list[str]:
+    """The packages a host needs, at the exporting environment's versions."""
+    from importlib.metadata import version
+    return [f"{name}=={version(name)}" for name in ("drake", "fmpy", "numpy", "scipy")]
 
 
-@pytest.mark.xfail(strict=True, reason="open: instantiation fails in the linked clean venv (reason not"
-                   " yet found; the FMU runs where drakesync is not importable only in the exporter's env)")
-def test_runs_in_a_clean_venv_without_drakesync(fmus, tmp_path):
-    python = _clean_venv(tmp_path / "venv")
-    check = subprocess.run([str(python), "-c", "import drakesync"], capture_output=True, cwd=tmp_path)
-    assert check.returncode != 0
+@pytest.fixture(scope="session")
+def clean_venv(pytestconfig) -> Path:
+    """A plain venv (no system site-packages) with drake, fmpy, numpy and
+    scipy installed by pip from the project's index, and no drakesync: built
+    once (about 2 min here) into the pytest cache and reused while the pins
+    stay the same.  Skips with pip's last line where it cannot install."""
+    folder = pytestconfig.cache.mkdir("fmu_clean_venv")
+    marker, python = folder / "venv.ok", folder / "venv" / "bin" / "python"
+    pins = " ".join(_pins())
+    if marker.is_file() and marker.read_text() == pins and python.is_file():
+        return python
+    shutil.rmtree(folder / "venv", ignore_errors=True)
+    subprocess.run([sys.executable, "-m", "venv", str(folder / "venv")], check=True)
+    run = subprocess.run([str(python), "-m", "pip", "install", "-q", *pins.split()],
+                         capture_output=True, text=True, timeout=1800)
+    if run.returncode != 0:
+        lines = [line for line in run.stderr.splitlines() if "WARNING" not in line] or ["no output"]
+        pytest.skip(f"cannot install {pins} into a clean venv: {lines[-1]}")
+    marker.write_text(pins)
+    return python
+
+
+def _site_packages(python: Path) -> Path:
+    return next(python.parent.parent.glob("lib/python*/site-packages"))
+
+
+def _in_clean_venv(python: Path, code: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
+    """Runs `code` in the venv of `python` from `cwd`, without PYTHONPATH and
+    the exporter's DRAKESYNC_FMU_PYTHON."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "DRAKESYNC_FMU_PYTHON")}
+    return subprocess.run([str(python), "-c", code, *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=300, env=env)
+
+
+def test_runs_in_a_clean_venv_without_drakesync(fmus, clean_venv, tmp_path):
+    """Both versions in fmpy in the clean venv: the direct run's q at 1 s (1e-9)."""
+    assert _in_clean_venv(clean_venv, "import drakesync", cwd=tmp_path).returncode != 0
     script = ("import sys, fmpy, json; names = json.loads(sys.argv[2]);"
               " r = fmpy.simulate_fmu(sys.argv[1], stop_time=1.0, output_interval=0.01, output=names);"
               " print(json.dumps([float(r[n][-1]) for n in names]))")
     reference = _direct(0.0, 1.0)
-    import json
     for fmi, path in fmus.items():
-        run = subprocess.run([str(python), "-c", script, str(path), json.dumps(Q_NAMES)],
-                             capture_output=True, text=True, cwd=tmp_path, timeout=300,
-                             env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+        run = _in_clean_venv(clean_venv, script, str(path), json.dumps(Q_NAMES), cwd=tmp_path)
         assert run.returncode == 0, run.stderr[-2000:]
         q = np.array(json.loads(run.stdout.strip().splitlines()[-1]))
         assert np.max(np.abs(q - reference)) < 1e-9, fmi
 
 
-@pytest.mark.xfail(strict=True, reason="open: depends on the clean venv of the test above")
-def test_missing_drake_is_one_line_not_a_crash(fmus, tmp_path):
-    """A venv with fmpy but no drake: instantiation fails, naming drake."""
-    python = _clean_venv(tmp_path / "venv")
-    for name in ("pydrake", "drake"):
-        for p in (tmp_path / "venv").glob(f"lib/python*/site-packages/{name}*"):
-            p.unlink()
+def test_missing_drake_is_one_line_not_a_crash(fmus, clean_venv, tmp_path):
+    """The clean venv less drake (its other packages linked in): both
+    versions fail to instantiate with the one line naming drake, as an
+    exception of fmpy, not a signal."""
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    site = _site_packages(venv / "bin" / "python")
+    for entry in _site_packages(clean_venv).iterdir():
+        if not entry.name.lower().startswith(("pydrake", "drake")):
+            (site / entry.name).symlink_to(entry)
     code = "import sys, fmpy; fmpy.simulate_fmu(sys.argv[1], stop_time=0.1)"
-    run = subprocess.run([str(python), "-c", code,
-                          str(fmus[3])], capture_output=True, text=True, cwd=tmp_path, timeout=120)
-    assert run.returncode == 1                      # an exception, not a signal
-    assert "this FMU needs drake" in run.stdout + run.stderr
+    for fmi, path in fmus.items():
+        run = _in_clean_venv(venv / "bin" / "python", code, str(path), cwd=tmp_path)
+        assert run.returncode == 1, (fmi, run.returncode, run.stderr[-2000:])
+        out = run.stdout + run.stderr
+        assert "this FMU needs drake, not found; name a Python environment with drake==1.51.1" in out, out
 
 
 # --- issue 11: the wheel ---------------------------------------------------
