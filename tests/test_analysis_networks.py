@@ -7,11 +7,17 @@ import math
 import numpy as np
 import pytest
 
-from drakesync.analysis import spectral
-from drakesync.analysis.linear_model import DelaySystem, closed_loop, modal_systems
+from drakesync.analysis import lmi, spectral, varying
+from drakesync.analysis.linear_model import (
+    DelaySystem,
+    VaryingDelaySystem,
+    closed_loop,
+    modal_systems,
+    varying_loop,
+)
 from drakesync.analysis.report import _margin_run, analyze, format_table
 from drakesync.network import Network
-from drakesync.scenario import load_scenario
+from drakesync.scenario import load_scenario, with_overrides
 
 # A directed ring 1 <- 2 <- 3 <- 1 (robot i listens to robot i+1), equal gains.
 DIRECTED_RING = {"network.weights": [[0, 2, 0], [0, 0, 2], [2, 0, 0]],
@@ -89,3 +95,68 @@ def test_analyze_reports_paper_conditions_not_applicable_on_directed_graph(paper
     assert table.count("not applicable (directed graph)") == 4
     modal_row = next(line for line in table.splitlines() if line.startswith("exact margin by Laplacian"))
     assert modal_row.split()[-1] == "0.3936"
+
+
+# Two robots, strongly coupled: constant-delay exact margin 0.27666 s at ω = 6.30 rad/s.
+TWO_ROBOTS = {"robots": [{"name": "robot1", "q0": [2.5, 2.5]}, {"name": "robot2", "q0": [-2.0, -2.0]}],
+              "network.weights": [[0, 3.0], [3.0, 0]], "gains.kp": 15, "gains.kd": 20,
+              "gains.lambda": 1.0, "communication.delay": 0.1}
+TWO_ROBOTS_CERTIFIED = 6    # periods beyond the 10 of the link: ages in [0.10, 0.17] s
+
+
+def test_varying_loop_at_constant_ages_is_the_closed_loop(paper_yaml):
+    net = Network.from_scenario(load_scenario(paper_yaml))
+    tau = net.links[0].delay
+    loop = varying_loop(net, joint=0, ages={(link.sender, link.receiver): (tau, tau) for link in net.links})
+    whole = closed_loop(net, joint=0)
+    assert len(loop.mats) == 36          # 6 links, 24 two-hop paths, 6 (oldest, link) paths
+    for m, A in zip(whole.mults, whole.mats):
+        summed = sum(B for B, a in zip(loop.mats, loop.lower) if a == pytest.approx(m * tau))
+        np.testing.assert_allclose(summed, A[:, :3], atol=1e-14)
+        assert not A[:, 3:].any()        # only positions are delayed
+    np.testing.assert_allclose(loop.A0, whole.A0, atol=0)
+
+
+def test_interval_lmi_on_benchmark():
+    """ẋ = A x + A_d x(t − h(t)), the benchmark of test_analysis.py: h(t) ∈ [0, h̄]
+    with ḣ unbounded is certified to h̄ = 1.86 (Park, Ko & Jeong 2011 report 1.86
+    for this LMI's family); a thin interval near τ gives the constant-delay Jensen
+    bound (4.47 s)."""
+    A0, Ad = np.array([[-2.0, 0.0], [0.0, -0.9]]), np.array([[-1.0, 0.0], [-1.0, -1.0]])
+
+    def holds(lo, hi):
+        return lmi.interval_lmi_holds(VaryingDelaySystem(A0=A0, cols=np.arange(2), mats=(Ad,),
+                                                         lower=(lo,), upper=(hi,)))
+    bound = lmi.largest_delay(lambda h: holds(0.0, h), tau_cap=10.0, tol=1e-3)
+    assert bound.tau == pytest.approx(1.8575, abs=2e-3)
+    assert holds(4.4, 4.401) and not holds(4.5, 4.501)
+
+
+def test_varying_delay_certificate_is_sound_on_monte_carlo_runs(paper_yaml):
+    """The certified ages lie below the constant-delay margin, and exact-engine
+    runs whose schedules stay inside them converge (3 seeds, jitter up to the
+    certified extra age)."""
+    s = load_scenario(paper_yaml, overrides=TWO_ROBOTS)
+    margin = spectral.margin_by_crossings(closed_loop(Network.from_scenario(s), joint=0)).tau
+    assert margin == pytest.approx(0.27666, abs=1e-5)
+    assert varying.largest_extra_periods(s) == TWO_ROBOTS_CERTIFIED
+    h = s.communication.period
+    cert = varying.varying_delay_certificate(s, tau_min=0.1, tau_max=0.1 + (TWO_ROBOTS_CERTIFIED + 1) * h)
+    assert cert["holds"] and cert["tau_max"] < margin
+    assert varying.varying_delay_certificate(s, tau_min=0.1, tau_max=0.1 + 2 * margin)["holds"] is False
+    for seed in (1, 2, 3):
+        run = with_overrides(s, {"communication.jitter": TWO_ROBOTS_CERTIFIED, "communication.seed": seed})
+        assert varying.schedule_extra_periods(run) <= TWO_ROBOTS_CERTIFIED
+        result = _margin_run(run, 0.1, duration=20.0, engine="exact", window=2.0)
+        assert result["growth_rate"] < -0.5
+
+
+def test_loss_certificate_counts_the_covered_seeds(paper_yaml):
+    s = load_scenario(paper_yaml, overrides=TWO_ROBOTS | {"communication.jitter": 3,
+                                                          "communication.loss": 0.1})
+    seeds = range(1, 11)
+    cert = varying.loss_certificate(s, seeds=seeds)
+    assert (cert.jitter, cert.extra_periods, cert.burst) == (3, TWO_ROBOTS_CERTIFIED, 3)
+    late = [varying.schedule_extra_periods(with_overrides(s, {"communication.seed": k})) for k in seeds]
+    assert cert.within == pytest.approx(np.mean([x <= TWO_ROBOTS_CERTIFIED for x in late]))
+    assert 0 < cert.within < 1                  # some schedules lose more than 3 in a row

@@ -106,70 +106,119 @@ def _link_multiples(network: Network) -> tuple[dict[tuple[int, int], int], int]:
     return mults, max(mults.values())
 
 
-def _shift(form: dict[int, np.ndarray], by: int) -> dict[int, np.ndarray]:
-    return {m + by: row for m, row in form.items()}
+# A hop of a path: a link (sender, receiver), or (OLDEST_HOP, i): robot i's own
+# message as old as the oldest it holds (the Λ_i e2_i term of (29)).
+OLDEST_HOP = -1
+Hop = tuple[int, int]
+Path = tuple[Hop, ...]     # the hops a term's positions travelled, newest first; () is current
 
 
-def _add(into: dict[int, np.ndarray], form: dict[int, np.ndarray], scale: float) -> None:
-    for m, row in form.items():
-        into[m] = into[m] + scale * row
+def _shift(form: dict[Path, np.ndarray], hop: Hop | None) -> dict[Path, np.ndarray]:
+    """The form read through one more hop (None: read current)."""
+    return dict(form) if hop is None else {(hop, *path): row for path, row in form.items()}
+
+
+def _add(into: dict[Path, np.ndarray], form: dict[Path, np.ndarray], scale: float) -> None:
+    for path, row in form.items():
+        into[path] = into[path] + scale * row
+
+
+def _forms(network: Network, *, joint: int, model: str) -> tuple[list[dict], list[dict]]:
+    """e2_i (28) and coupling_i (29) of every robot, for joint `joint`, as
+    linear forms in the positions x (rows of N), keyed by the path the
+    positions travelled: e2_i(t) = Σ_path E_i[path] · x(t − age(path)).
+    Returns (e2, coupling)."""
+    N = network.n_robots
+    K, beta = network.K, network.beta
+    unit = np.eye(N)
+    zero = lambda: np.zeros(N)  # noqa: E731
+    paper = model == "paper"
+
+    # e2_i = Σ_j β_ij [x_i − x_j(link j->i)], own sample like-aged under `paper` (28)
+    e2 = []
+    for i in range(N):
+        form = defaultdict(zero)
+        for link in network.incoming(i):
+            hop = (link.sender, i)
+            form[(hop,) if paper else ()] += beta[i, link.sender] * unit[i]
+            form[(hop,)] -= beta[i, link.sender] * unit[link.sender]
+        e2.append(form)
+
+    # coupling_i (29): Σ_j K_ij [e2_i(like-aged) − e2_j(link j->i)] + Λ_i e2_i(oldest)
+    coupling = []
+    for i in range(N):
+        form = defaultdict(zero)
+        for link in network.incoming(i):
+            hop = (link.sender, i)
+            _add(form, _shift(e2[i], hop if paper else None), K[i, link.sender])
+            _add(form, _shift(e2[link.sender], hop), -K[i, link.sender])
+        oldest = (OLDEST_HOP, i) if paper and network.incoming(i) else None
+        _add(form, _shift(e2[i], oldest), network.lam[i, joint])
+        coupling.append(form)
+    return e2, coupling
+
+
+def _hop_multiples(network: Network) -> tuple[dict[Hop, int], int]:
+    """Each hop's delay as a multiple of the unit u (an oldest hop: its
+    robot's longest incoming link), and τ/u."""
+    mults, tau_of_unit = _link_multiples(network)
+    for i in range(network.n_robots):
+        mults[(OLDEST_HOP, i)] = max((mults[(link.sender, i)] for link in network.incoming(i)), default=0)
+    return mults, tau_of_unit
+
+
+def _system_blocks(network: Network, *, joint: int, e2: dict[int, np.ndarray],
+                   coupling: dict[int, np.ndarray]) -> dict[int, np.ndarray]:
+    """The (3N, 3N) matrix of X = (x, ẋ, w) for each key of the forms (rows
+    (N, N) per key; key 0 carries the undelayed terms too)."""
+    N = network.n_robots
+    kp, kd, lam = (np.diag(g[:, joint]) for g in (network.kp, network.kd, network.lam))
+    unit = np.eye(N)
+    blocks = {}
+    for m in sorted(set(e2) | set(coupling) | {0}):
+        E = e2.get(m, np.zeros((N, N)))
+        C = coupling.get(m, np.zeros((N, N)))
+        A = np.zeros((3 * N, 3 * N))
+        x, v, w = slice(0, N), slice(N, 2 * N), slice(2 * N, 3 * N)
+        A[v, x] = -kd @ E + C                            # −Kd e2 + coupling (7)
+        A[w, x] = E                                      # ẇ ∋ e2 (ż2 = e2)
+        if m == 0:
+            A[x, v] = unit                               # ẋ
+            A[v, x] += -kp - kd @ lam                    # −Kp x − Kd Λ x
+            A[v, v] = -kd - lam                          # −Kd ẋ − Λ ẋ
+            A[v, w] = -kp                                # −Kp w
+            A[w, x] += lam                               # ẇ ∋ Λ x (ż1 = x)
+        blocks[m] = A
+    return blocks
+
+
+def _path_rows(network: Network, *, joint: int, model: str) -> tuple[dict, dict]:
+    """e2 and coupling of joint `joint` as {path: (N, N) rows}."""
+    e2, coupling = _forms(network, joint=joint, model=model)
+    N = network.n_robots
+    E, C = defaultdict(lambda: np.zeros((N, N))), defaultdict(lambda: np.zeros((N, N)))
+    for i in range(N):
+        for path, row in e2[i].items():
+            E[path][i] += row
+        for path, row in coupling[i].items():
+            C[path][i] += row
+    return E, C
 
 
 def closed_loop(network: Network, *, joint: int, model: str | None = None) -> DelaySystem:
     """The closed loop of joint `joint` (0-based) of every robot, for the
     delay model `model` (default: the network's), as a `DelaySystem` on
-    X = (x, ẋ, w), each block N long."""
+    X = (x, ẋ, w), each block N long: every path's terms at the sum of its
+    hops' delay multiples."""
     model = model or network.model
+    mults, tau_of_unit = _hop_multiples(network)
+    E, C = _path_rows(network, joint=joint, model=model)
     N = network.n_robots
-    K, beta = network.K, network.beta
-    kp, kd, lam = (np.diag(g[:, joint]) for g in (network.kp, network.kd, network.lam))
-    mults, tau_of_unit = _link_multiples(network)
-    unit = np.eye(N)
-    zero = lambda: np.zeros(N)  # noqa: E731
-
-    # e2_i(t) = Σ_m E[i][m] · x(t − m u): one linear form per robot (28)
-    e2 = []
-    for i in range(N):
-        form = defaultdict(zero)
-        for link in network.incoming(i):
-            j, d = link.sender, mults[(link.sender, i)]
-            own = d if model == "paper" else 0
-            form[own] = form[own] + beta[i, j] * unit[i]
-            form[d] = form[d] - beta[i, j] * unit[j]
-        e2.append(form)
-
-    # coupling_i (29): Σ_j K_ij [e2_i(t − a) − e2_j(t − d_ji)] + Λ_i e2_i(t − ā)
-    coupling = []
-    for i in range(N):
-        form = defaultdict(zero)
-        incoming = network.incoming(i)
-        delays = [mults[(link.sender, i)] for link in incoming]
-        for link, d in zip(incoming, delays):
-            j = link.sender
-            own = d if model == "paper" else 0
-            _add(form, _shift(e2[i], own), K[i, j])
-            _add(form, _shift(e2[j], d), -K[i, j])
-        own_max = max(delays, default=0) if model == "paper" else 0
-        _add(form, _shift(e2[i], own_max), lam[i, i])
-        coupling.append(form)
-
-    keys = sorted({m for f in e2 + coupling for m in f} | {0})
-    E = {m: np.array([f[m] if m in f else np.zeros(N) for f in e2]) for m in keys}
-    C = {m: np.array([f[m] if m in f else np.zeros(N) for f in coupling]) for m in keys}
-
-    blocks = {}
-    for m in keys:
-        A = np.zeros((3 * N, 3 * N))
-        x, v, w = slice(0, N), slice(N, 2 * N), slice(2 * N, 3 * N)
-        A[v, x] = -kd @ E[m] + C[m]                     # −Kd e2 + coupling (7)
-        A[w, x] = E[m]                                  # ẇ ∋ e2 (ż2 = e2)
-        if m == 0:
-            A[x, v] = unit                              # ẋ
-            A[v, x] += -kp - kd @ lam                   # −Kp x − Kd Λ x
-            A[v, v] = -kd - lam                         # −Kd ẋ − Λ ẋ
-            A[v, w] = -kp                               # −Kp w
-            A[w, x] += lam                              # ẇ ∋ Λ x (ż1 = x)
-        blocks[m] = A
+    by_mult = {"e2": defaultdict(lambda: np.zeros((N, N))), "c": defaultdict(lambda: np.zeros((N, N)))}
+    for key, rows in (("e2", E), ("c", C)):
+        for path, R in rows.items():
+            by_mult[key][sum(mults[hop] for hop in path)] += R
+    blocks = _system_blocks(network, joint=joint, e2=by_mult["e2"], coupling=by_mult["c"])
     return DelaySystem.from_dict(blocks, tau_of_unit=tau_of_unit)
 
 
@@ -240,3 +289,54 @@ def modal_systems(system: DelaySystem, *, laplacian: np.ndarray) -> list[tuple[c
     return [(complex(T[r, r]), DelaySystem.from_dict({m: D[:, :, r] for m, D in diagonal.items()},
                                                       tau_of_unit=system.tau_of_unit))
             for r in range(N)]
+
+
+@dataclasses.dataclass(frozen=True)
+class VaryingDelaySystem:
+    """Ẋ(t) = A0 X(t) + Σ_k mats[k] y(t − h_k(t)), y = X[cols] (the c
+    delayed components, the positions x), each delay h_k(t) (s) anywhere in
+    [lower[k], upper[k]] at every t, each k a delay function of its own.
+
+    A0 (d, d); cols (c,) int; mats (d, c) each; lower, upper in s.
+    """
+
+    A0: np.ndarray
+    cols: np.ndarray
+    mats: tuple[np.ndarray, ...]
+    lower: tuple[float, ...]
+    upper: tuple[float, ...]
+
+    @property
+    def dim(self) -> int:
+        return self.A0.shape[0]
+
+
+def varying_loop(network: Network, *, joint: int, ages: dict[Hop, tuple[float, float]],
+                 model: str | None = None) -> VaryingDelaySystem:
+    """The closed loop of joint `joint` when the message of each link
+    (sender, receiver) is anywhere from ages[link][0] to ages[link][1]
+    seconds old when used: a term whose positions travelled a path of hops
+    is one delay function, its age in the sum of its hops' intervals (an
+    oldest hop: from the largest lower to the largest upper end of its
+    robot's incoming links).  Terms of one path share their delay function
+    (the like-aged samples of the `paper` model (28)-(29))."""
+    model = model or network.model
+    ages = dict(ages)
+    for i in range(network.n_robots):
+        incoming = [ages[(link.sender, i)] for link in network.incoming(i)]
+        if incoming:
+            ages[(OLDEST_HOP, i)] = (max(a for a, _ in incoming), max(b for _, b in incoming))
+    E, C = _path_rows(network, joint=joint, model=model)
+    N = network.n_robots
+    zero = np.zeros((N, N))
+    A0 = _system_blocks(network, joint=joint, e2={0: E.get((), zero)}, coupling={0: C.get((), zero)})[0]
+    mats, lower, upper = [], [], []
+    for path in sorted((set(E) | set(C)) - {()}):
+        rows = {"e2": {1: E.get(path, zero)}, "coupling": {1: C.get(path, zero)}}
+        A = _system_blocks(network, joint=joint, **rows)[1]
+        if np.any(A):
+            mats.append(A[:, :N])
+            lower.append(sum(ages[hop][0] for hop in path))
+            upper.append(sum(ages[hop][1] for hop in path))
+    return VaryingDelaySystem(A0=A0, cols=np.arange(N), mats=tuple(mats), lower=tuple(lower),
+                              upper=tuple(upper))

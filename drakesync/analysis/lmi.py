@@ -26,6 +26,26 @@ strictly when t* > FEASIBLE_T.  `largest_delay` bisects on τ.
   Systems, 2003); splitting [−h_p, 0] at every delay is the usual extension
   to several delays.  It certifies 4.47 s on the benchmark whose margin is
   6.1725 s.
+- `interval_lmi_values`: interval time-varying delays,
+  Ẋ = A0 X + Σ_k B_k y(t − h_k(t)), y = CX the delayed components, each
+  h_k(t) ∈ [a_k, b_k] (ε_k = b_k − a_k) a function of its own, with no bound
+  on ḣ_k (the sampled, lossy links: ages jump down and grow at slope 1).
+  With 0 = c_0 < c_1 < … < c_m every distinct a_k, b_k (δ_j = c_j − c_{j−1}),
+      V = XᵀPX + Σ_j ∫_{t−c_j}^{t−c_{j−1}} yᵀQ_j y + Σ_j δ_j ∫_{−c_j}^{−c_{j−1}} ∫_{t+θ}^{t} ẏᵀZ_j ẏ
+            + Σ_k ε_k ∫_{−b_k}^{−a_k} ∫_{t+θ}^{t} ẏᵀR_k ẏ,
+  Jensen's inequality on each segment and, on [t − b_k, t − a_k] split at
+  t − h_k(t), the reciprocally convex combination of P. Park, J. W. Ko,
+  C. Jeong, Automatica 47 (2011) 235–238 (Lemma 1): with
+  ζ_k = (y(t−a_k) − y(t−h_k), y(t−h_k) − y(t−b_k)) and W_k = [[R_k, S_k], [S_kᵀ, R_k]] ⪰ 0,
+      ε_k ∫_{t−b_k}^{t−a_k} ẏᵀR_k ẏ ≥ ζ_kᵀ W_k ζ_k  for every h_k(t) ∈ [a_k, b_k].
+  On ξ = (X(t), y(t−c_1), …, y(t−c_m), y(t−h_k(t)) for each varying k),
+  Ẋ = Γξ, ẏ = CΓξ:
+      Φ = ΓᵀPE_X + E_XᵀPΓ + Σ_j (Y_{j−1}ᵀQ_jY_{j−1} − Y_jᵀQ_jY_j − D_jᵀZ_jD_j)
+          + ΓᵀCᵀ(Σ_j δ_j² Z_j + Σ_k ε_k² R_k)CΓ − Σ_k ζ_kᵀW_kζ_k ≺ 0
+  (D_j = Y_{j−1} − Y_j) gives V̇ ≤ −ε|X(t)|² for every such delay: a sound
+  certificate (the standard derivative-free form of that paper's theorem
+  for several interval delays; Fridman 2014, ch. 3 and 7, for the sampled
+  loop seen as a time-varying delay).
 """
 
 from __future__ import annotations
@@ -35,7 +55,7 @@ import dataclasses
 import numpy as np
 from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
-from drakesync.analysis.linear_model import DelaySystem
+from drakesync.analysis.linear_model import DelaySystem, VaryingDelaySystem
 
 FEASIBLE_T = 1e-7          # t* above this: the LMI holds strictly (t* → 0⁺ where it fails)
 SCALAR_SYSTEM = (-0.5, -1.0)   # x' = −0.5 x − x(t − τ) of the soundness check
@@ -56,18 +76,27 @@ def _solve_lmi(phi, sizes: list[int]) -> float:
     symmetric X_k of the given sizes.  Returns t* (−inf if it fails)."""
     bases = [_sym_basis(d) for d in sizes]
     zeros = [np.zeros((d, d)) for d in sizes]
-    dim = phi(*zeros).shape[0]
     sym = lambda A: 0.5 * (A + A.T)  # noqa: E731  (rounding in products like NᵀRN)
+    values = []
+    for k, basis in enumerate(bases):   # Φ is linear: its value on each basis element
+        args = list(zeros)
+        values.append(np.array([sym(phi(*args[:k], E, *args[k + 1:])) for E in basis]))
+    return _solve_on_basis(values, sizes)
+
+
+def _solve_on_basis(values: list[np.ndarray], sizes: list[int], *, tied: tuple[int, ...] = ()) -> float:
+    """max t s.t. −Φ ⪰ tI, X_k ⪰ tI, Σ tr X_k = 1, where Φ = Σ_k Σ_i x_{k,i}
+    values[k][i] (values[k]: (s_k(s_k+1)/2, n, n), Φ on X_k's `_sym_basis`,
+    s_k = sizes[k]); for k in `tied`, X_k (2c square) has equal diagonal
+    c×c blocks (the [[R, S], [Sᵀ, R]] of the reciprocally convex lemma).
+    Returns t* (−inf if it fails)."""
+    bases = [_sym_basis(d) for d in sizes]
+    dim = values[0].shape[1]
     prog = MathematicalProgram()
     t = prog.NewContinuousVariables(1, "t")
     variables = [prog.NewContinuousVariables(len(b), f"X{k}") for k, b in enumerate(bases)]
-    # −Φ − tI ⪰ 0 as an LMI F0 + Σ x_i F_i ⪰ 0 (Φ linear: evaluate on the basis).
-    F = [np.zeros((dim, dim)), -np.eye(dim)]
-    for k, basis in enumerate(bases):
-        for E in basis:
-            args = list(zeros)
-            args[k] = E
-            F.append(-sym(phi(*args)))
+    # −Φ − tI ⪰ 0 as an LMI F0 + Σ x_i F_i ⪰ 0.
+    F = [np.zeros((dim, dim)), -np.eye(dim), *(-np.concatenate(values))]
     prog.AddLinearMatrixInequalityConstraint(F, np.concatenate([t, *variables]))
     trace_row = []
     for k, (basis, xs) in enumerate(zip(bases, variables)):
@@ -75,6 +104,11 @@ def _solve_lmi(phi, sizes: list[int]) -> float:
         Fk = [np.zeros_like(basis[0]), -np.eye(sizes[k])] + basis
         prog.AddLinearMatrixInequalityConstraint(Fk, np.concatenate([t, xs]))
         trace_row += [float(np.trace(E)) for E in basis]
+    for k in tied:
+        c = sizes[k] // 2
+        index = {pair: i for i, pair in enumerate(zip(*np.triu_indices(sizes[k])))}
+        for a, b in zip(*np.triu_indices(c)):
+            prog.AddLinearEqualityConstraint(variables[k][index[a, b]] == variables[k][index[a + c, b + c]])
     prog.AddLinearEqualityConstraint(np.array([trace_row]), [1.0], np.concatenate(variables))
     prog.AddLinearCost([-1.0], t)
     result = ClarabelSolver().Solve(prog)
@@ -201,3 +235,75 @@ def soundness_check(exact_margin: float | None, *, a0: float = SCALAR_SYSTEM[0],
         why = f"on the test system {system}, the printed LMI (41) certified no delay beyond its exact margin"
     return {"system": system, "exact_margin": exact_margin, "printed_bound": bound.as_dict(),
             "unsound": bool(unsound), "explanation": why}
+
+
+def _congruence(L: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """(LᵀXR + RᵀXL)/2 for X on each element of `_sym_basis(p)`; L, R (p, n);
+    returns (p(p+1)/2, n, n)."""
+    p = L.shape[0]
+    O = np.einsum("an,bm->abnm", L, R)
+    S = O + O.transpose(1, 0, 2, 3)
+    S[np.arange(p), np.arange(p)] = O[np.arange(p), np.arange(p)]
+    values = S[np.triu_indices(p)]
+    return 0.5 * (values + values.transpose(0, 2, 1))
+
+
+def interval_lmi_values(system: VaryingDelaySystem) -> tuple[list[np.ndarray], list[int], tuple[int, ...]]:
+    """Φ of the interval time-varying delay LMI (module doc) on the basis of
+    each unknown (P; Q_j, Z_j per segment; W_k per varying delay), their
+    sizes and the tied ones (W_k), for `_solve_on_basis`."""
+    d, c, cols = system.dim, len(system.cols), system.cols
+    points = sorted({0.0, *system.lower, *system.upper})
+    m = len(points) - 1
+    # A varying delay k reads only the components `used[k]` of y (2 of them: one link's robots).
+    used = {k: np.flatnonzero(np.any(A != 0, axis=0)) for k, A in enumerate(system.mats)
+            if system.upper[k] > system.lower[k]}
+    n = d + c * m + sum(len(u) for u in used.values())
+    I = np.eye(n + c)             # ξ and, last, the c rows r of the Schur complement
+    r = I[n:]
+    X = I[:d]
+    Y = [X[cols]] + [I[d + c * j: d + c * (j + 1)] for j in range(m)]            # y(t − c_j)
+    starts = np.cumsum([d + c * m] + [len(u) for u in used.values()])
+    Zv = {k: I[a: a + len(u)] for (k, u), a in zip(used.items(), starts)}        # y_used(t − h_k(t))
+    at = {p: j for j, p in enumerate(points)}
+    G = system.A0 @ X                                                           # Ẋ = Γ ξ
+    for k, A in enumerate(system.mats):
+        G = G + (A[:, used[k]] @ Zv[k] if k in used else A @ Y[at[system.lower[k]]])
+    V = G[cols]                                                                 # ẏ = C Ẋ
+    # ẏᵀUẏ (U = Σ δ_j² Z_j + Σ ε_k² R_k) as its Schur complement [[·, VᵀU], [UV, −U]]: sparse
+    # in the unknowns, where VᵀUV would fill Φ densely for each of them.
+    schur = lambda L, R: 2.0 * _congruence(L, R) - _congruence(L, L)  # noqa: E731  (L = r, R = V)
+    values, sizes = [2.0 * _congruence(X, G)], [d]
+    for j in range(1, m + 1):
+        delta, D = points[j] - points[j - 1], Y[j - 1] - Y[j]
+        values.append(_congruence(Y[j - 1], Y[j - 1]) - _congruence(Y[j], Y[j]))        # Q_j
+        values.append(delta**2 * schur(r, V) - _congruence(D, D))                      # Z_j, Jensen
+        sizes += [c, c]
+    tied = []
+    for k, u in used.items():
+        a, b = at[system.lower[k]], at[system.upper[k]]
+        eps = system.upper[k] - system.lower[k]
+        Gk = np.vstack([Y[a][u] - Zv[k], Zv[k] - Y[b][u]])
+        zero = np.zeros((len(u), n + c))
+        values.append(eps**2 * schur(np.vstack([r[u], zero]), np.vstack([V[u], zero]))
+                      - _congruence(Gk, Gk))                                           # W_k, (RCC)
+        tied.append(len(sizes))
+        sizes.append(2 * len(u))
+    return values, sizes, tuple(tied)
+
+
+def interval_unknowns(system: VaryingDelaySystem) -> int:
+    """Scalar unknowns of the interval LMI: P, Q_j and Z_j per segment, W_k
+    per varying delay (on the u_k components it reads)."""
+    d, c = system.dim, len(system.cols)
+    points = {0.0, *system.lower, *system.upper}
+    used = [int(np.sum(np.any(A != 0, axis=0))) for A, lo, up in zip(system.mats, system.lower, system.upper)
+            if up > lo]
+    return d * (d + 1) // 2 + (len(points) - 1) * c * (c + 1) + sum(u * (2 * u + 1) for u in used)
+
+
+def interval_lmi_holds(system: VaryingDelaySystem) -> bool:
+    """True when the interval LMI certifies `system` for every delay
+    function h_k(t) ∈ [lower[k], upper[k]] (no bound on ḣ_k needed)."""
+    values, sizes, tied = interval_lmi_values(system)
+    return _solve_on_basis(values, sizes, tied=tied) > FEASIBLE_T

@@ -31,6 +31,12 @@ exact margin again from the loop split into one mode per (complex)
 Laplacian eigenvalue κ (`linear_model.modal_systems`), where it splits
 (equal gains on every robot, one delay, β = K), beside the whole loop's.
 
+7. `varying` (scenarios whose links follow a schedule: loss, jitter): the
+   interval LMI (varying.py) for message ages in [S h, (S + E + 1) h] per
+   link: the largest extra age E (periods) it certifies, the longest lost
+   run that leaves beside the jitter J, and the scenario's own schedule's
+   worst extra age (`schedule_extra_periods`), covered or not.
+
 `assumptions`: the linear model assumes an exact controller model and
 every margin is for that nominal loop; a scenario's `controller_model.mass_scale`
 ≠ 1 or a disconnected graph is recorded there and warned about.
@@ -48,7 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drakesync.analysis import lmi, plots, spectral
+from drakesync.analysis import lmi, plots, spectral, varying
 from drakesync.analysis.linear_model import (
     DelaySystem,
     distinct_joints,
@@ -293,6 +299,9 @@ def _model_report(scenario: Scenario, model: str, *, simulate_margin: bool, prin
         "scenario_spectral_abscissa": abscissa,
         "stable_at_scenario_delay": bool(abscissa < 0),
     }
+    if net.scheduled:
+        logger.info(f"analyze: {model} model: interval LMI for the varying message ages")
+        report["varying"] = varying_report(s, model=model)
     if simulate_margin and exact["tau"] is not None and exact["tau"] > 0:
         logger.info(f"analyze: {model} model: simulated margin (up to 12 runs of {SIM_DURATION_S:g} s)")
         report["simulated"] = bracket_check(
@@ -300,6 +309,20 @@ def _model_report(scenario: Scenario, model: str, *, simulate_margin: bool, prin
     elif simulate_margin:
         report["simulated"] = {"bracket": None, "note": "no finite exact margin to bracket"}
     return report
+
+
+def varying_report(scenario: Scenario, *, model: str) -> dict:
+    """Item 7: the interval LMI's largest certified extra age (periods)
+    beside the scenario's jitter and its schedule's worst extra age."""
+    cert = varying.loss_certificate(scenario, seeds=[scenario.communication.seed], model=model)
+    late = varying.schedule_extra_periods(scenario)
+    h = scenario.communication.period
+    delays = [link.delay for link in Network.from_scenario(scenario).links]
+    ages = (None if cert.extra_periods is None
+            else [min(delays), max(delays) + (cert.extra_periods + 1) * h])   # s, over the links
+    return cert.as_dict() | {"period": h, "certified_ages_s": ages, "schedule_extra_periods": late,
+                             "schedule_covered": bool(cert.extra_periods is not None
+                                                      and late <= cert.extra_periods)}
 
 
 def printed_lmi_report(scenario: Scenario) -> dict:
@@ -408,11 +431,23 @@ def table_rows(report: dict) -> list[tuple[str, list[str]]]:
         "—" if r["exact"]["omega"] is None else f"{r['exact']['omega']:.4f}"))
     if all("modal" in p for m in models for p in models[m]["exact"]["per_joint"]):
         row("exact margin by Laplacian modes [s]", lambda r: _modal_cell(r["exact"]["per_joint"]))
+    if all("varying" in models[m] for m in models):
+        row("interval LMI: largest extra age [periods]", lambda r: _varying_cell(r["varying"]))
+        row("schedule's worst extra age [periods]", lambda r: (
+            f"{r['varying']['schedule_extra_periods']}"
+            f" ({'covered' if r['varying']['schedule_covered'] else 'not covered'})"))
     if all("simulated" in models[m] for m in models):
         row("simulated bracket [s]", lambda r: (
             "—" if r["simulated"].get("bracket") is None
             else "[{:.2f}, {:.2f}]".format(*r["simulated"]["bracket"])))
     return rows
+
+
+def _varying_cell(v: dict) -> str:
+    if v["extra_periods"] is None:
+        return "none certified"
+    burst = "" if v["burst"] is None else f", lost run ≤ {v['burst']} beside jitter {v['jitter']}"
+    return f"{v['extra_periods']}{burst}"
 
 
 def _applicable(entry: dict, cell) -> str:

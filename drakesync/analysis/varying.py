@@ -1,0 +1,151 @@
+"""Certificates for time-varying message ages: jitter and packet loss (issue 16).
+
+On the sampled network a receiver holds, throughout (t_k, t_{k+1}], the
+newest message it has (`drakesync.schedule`): sent at t_m, so its age
+t − t_m lies in ((k − m)h, (k − m + 1)h].  A fixed link of S periods has
+k − m = S; jitter of up to J periods adds up to J; a lost run of up to B
+messages ages the held sample by up to B more periods.  So every message is
+used at an age in [S h, (S + J + B + 1) h] (the last h: the sample held over
+a period), and the e2 a message carries was built from messages of the same
+ages: the closed loop is an interval time-varying delay system
+(`linear_model.varying_loop`), which the interval LMI (`lmi.interval_lmi_values`:
+Jensen and the reciprocally convex combination) certifies for every
+realisation at once.
+
+- `varying_delay_certificate(scenario, tau_min=, tau_max=)`: every link's
+  message at any age in [τ_min, τ_max] (s).
+- `extra_age_certificate(scenario, extra_periods=)`: each link's own delay
+  S h plus up to `extra_periods` periods plus the hold.
+- `loss_certificate(scenario, seeds=)`: the longest lost run B the LMI
+  certifies beside the scenario's jitter J, and the share of the seeds whose
+  drawn schedules stay within it (every run of those is certified stable:
+  a lower bound on the Monte Carlo fraction converged, for the sweep summary).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import numpy as np
+
+from drakesync.analysis import lmi
+from drakesync.analysis.linear_model import distinct_joints, joint_systems, varying_loop
+from drakesync.network import Network
+from drakesync.scenario import Scenario, jitter_probabilities, with_overrides
+from drakesync.schedule import make_schedule
+
+logger = logging.getLogger(__name__)
+
+MAX_UNKNOWNS = 2000       # scalar unknowns of the interval LMI beyond which it is not solved
+MAX_BURST_PERIODS = 64    # the longest lost run `loss_certificate` tries
+
+
+def max_jitter_periods(scenario: Scenario) -> int:
+    """J: the largest extra delay (periods) with a non-zero probability."""
+    return int(np.flatnonzero(jitter_probabilities(scenario.communication) > 0)[-1])
+
+
+def _certify(net: Network, ages: dict[tuple[int, int], tuple[float, float]], *, model: str) -> dict:
+    """The interval LMI for each distinct joint loop at these link ages (s)."""
+    groups = distinct_joints(joint_systems(net, model=model))
+    systems = [varying_loop(net, joint=g[0], ages=ages, model=model) for g in groups]
+    unknowns = max(lmi.interval_unknowns(s) for s in systems)
+    if unknowns > MAX_UNKNOWNS:
+        return {"holds": None, "unknowns": unknowns,
+                "skipped": f"not solved: {unknowns} unknowns (limit {MAX_UNKNOWNS})"}
+    holds = [lmi.interval_lmi_holds(s) for s in systems]
+    return {"holds": all(holds), "unknowns": unknowns,
+            "per_joint_group": [{"joints": [k + 1 for k in g], "holds": h} for g, h in zip(groups, holds)]}
+
+
+def varying_delay_certificate(scenario: Scenario, *, tau_min: float, tau_max: float,
+                              model: str | None = None) -> dict:
+    """Whether the interval LMI certifies the scenario's closed loop (delay
+    model `model`, default the scenario's) when every link's message is
+    used at any age in [tau_min, tau_max] (s), changing at will from one
+    moment to the next.  Returns {"holds", "tau_min", "tau_max", "unknowns",
+    "per_joint_group"} ("holds" None and "skipped" past MAX_UNKNOWNS)."""
+    net = Network.from_scenario(scenario)
+    ages = {(link.sender, link.receiver): (float(tau_min), float(tau_max)) for link in net.links}
+    return {"tau_min": float(tau_min), "tau_max": float(tau_max)} | _certify(
+        net, ages, model=model or net.model)
+
+
+def extra_age_certificate(scenario: Scenario, *, extra_periods: int, model: str | None = None) -> dict:
+    """The interval LMI with each link's message at an age in
+    [S h, (S + extra_periods + 1) h] (S its own delay in periods; the + 1:
+    the sample held over a period)."""
+    net = Network.from_scenario(scenario)
+    h = net.period
+    ages = {(link.sender, link.receiver): (link.steps * h, (link.steps + extra_periods + 1) * h)
+            for link in net.links}
+    return {"extra_periods": int(extra_periods), "period": h} | _certify(net, ages, model=model or net.model)
+
+
+def largest_extra_periods(scenario: Scenario, *, model: str | None = None, start: int = 0,
+                          limit: int = MAX_BURST_PERIODS) -> int | None:
+    """The largest E ≤ limit with `extra_age_certificate` holding (the LMI
+    holds on a range of E: doubling from `start`, then bisection); None
+    where not even E = 0 (the held sample alone) is certified."""
+    holds = lambda e: bool(extra_age_certificate(scenario, extra_periods=e, model=model)["holds"])  # noqa: E731
+    lo = start
+    if not holds(lo):
+        if lo == 0 or not holds(0):
+            return None
+        hi, lo = lo, 0
+    else:
+        hi = max(1, 2 * lo)
+        while hi <= limit and holds(hi):
+            lo, hi = hi, 2 * hi
+        if hi > limit:
+            return lo if lo == limit or not holds(limit) else limit
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if holds(mid) else (lo, mid)
+    return lo
+
+
+def schedule_extra_periods(scenario: Scenario) -> int:
+    """The largest number of periods, beyond its own delay, by which any
+    link's held message is late in the scenario's drawn schedule (jitter and
+    lost runs together; 0 without a schedule)."""
+    net = Network.from_scenario(scenario)
+    schedule = make_schedule(scenario, net)
+    if schedule is None:
+        return 0
+    late = np.arange(schedule.n_periods)[:, None] - schedule.held - schedule.steps[None, :]
+    return int(np.max(late[schedule.held >= 0], initial=0))
+
+
+@dataclasses.dataclass
+class LossCertificate:
+    """The longest lost run `burst` (periods; None: none certified) that
+    the interval LMI certifies beside jitter J = `jitter`, as the largest
+    extra age `extra_periods` = J + burst; `within`: the share of `seeds`
+    whose drawn schedules never exceed it (each of those runs certified)."""
+
+    jitter: int
+    extra_periods: int | None
+    burst: int | None
+    seeds: list[int]
+    within: float | None
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def loss_certificate(scenario: Scenario, *, seeds=(), model: str | None = None) -> LossCertificate:
+    """The equivalent time-varying delay of a lossy, jittery network (module
+    doc) and the share of `seeds` (values of `communication.seed`) whose
+    schedules the certificate covers."""
+    J = max_jitter_periods(scenario)
+    extra = largest_extra_periods(scenario, model=model, start=J)
+    seeds = [int(s) for s in seeds]
+    within = None
+    if seeds:
+        lates = [schedule_extra_periods(with_overrides(scenario, {"communication.seed": s})) for s in seeds]
+        within = float(np.mean([extra is not None and late <= extra for late in lates]))
+    burst = None if extra is None or extra < J else extra - J
+    logger.info(f"loss certificate: extra age {extra} periods (jitter {J}), {within} of {len(seeds)} seeds")
+    return LossCertificate(jitter=J, extra_periods=extra, burst=burst, seeds=seeds, within=within)
