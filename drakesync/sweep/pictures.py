@@ -1,7 +1,10 @@
 """A sweep's pictures: a heat map of the final synchronisation error over
 two swept keys (DIR/sync_error_heatmap.png) or a line plot over one
 (DIR/sync_error.png), with the exact delay margin τ* over it where one key
-is `communication.delay` (cached in DIR/margins.json).
+is `communication.delay` (cached in DIR/margins.json).  A Monte Carlo sweep
+(over `communication.seed`) gets the fraction of seeds converged instead
+(`plot_monte_carlo`: DIR/fraction_converged.png, or
+DIR/fraction_converged_heatmap.png over two other keys).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from matplotlib.colors import LogNorm  # noqa: E402
 from drakesync.analysis.margins import MarginCache, zero_delay  # noqa: E402
 from drakesync.plots import save_figure  # noqa: E402
 from drakesync.sweep.grid import Axis, Point, format_value, scenario_digest, value_key  # noqa: E402
+from drakesync.sweep.summary import SEED, GroupStats, other_axes  # noqa: E402
 
 logger = logging.getLogger(__name__)
 
@@ -163,23 +167,31 @@ def _draw_margin_curve(ax, points, ax_x: Axis, ax_y: Axis, cache) -> None:
     if not _numeric((ax_x if delay_horizontal else ax_y).values):
         return
     margins = _margins(cache, points, other.path)
-    if not margins:
-        return
+    if margins:
+        _draw_boundary_curve(ax, margins, other, horizontal=delay_horizontal, label=MARGIN_LABEL)
+
+
+def _draw_boundary_curve(ax, boundary: dict, other: Axis, *, horizontal: bool, label: str,
+                         color: str = "w") -> None:
+    """A boundary (`boundary`: value_key of the `other` key's value -> a
+    coordinate on the other axis of the picture, None: no boundary) drawn
+    over the `other` key: a line where it is numeric, a segment per cell
+    where not; `horizontal`: the boundary's coordinate is x."""
     order, positions, _, _ = _positions(other)
-    curve = [(positions[k], margins.get(value_key(other.values[idx])))
+    curve = [(positions[k], boundary.get(value_key(other.values[idx])))
              for k, idx in enumerate(order)]
-    curve = [(o, tau) for o, tau in curve if tau is not None]
+    curve = [(o, b) for o, b in curve if b is not None]
     if not curve:
         return
     if _numeric(other.values):
-        o, tau = zip(*curve)
-        xy = (tau, o) if delay_horizontal else (o, tau)
-        ax.plot(*xy, "w--", lw=2, marker="o", ms=4, label=MARGIN_LABEL, zorder=4)
+        o, b = zip(*curve)
+        xy = (b, o) if horizontal else (o, b)
+        ax.plot(*xy, "--", color=color, lw=2, marker="o", ms=4, label=label, zorder=4)
         return
-    for k, (o, tau) in enumerate(curve):
-        segment = ([tau, tau], [o - 0.5, o + 0.5])
-        xy = segment if delay_horizontal else segment[::-1]
-        ax.plot(*xy, "w--", lw=2, label=MARGIN_LABEL if k == 0 else None, zorder=4)
+    for k, (o, b) in enumerate(curve):
+        segment = ([b, b], [o - 0.5, o + 0.5])
+        xy = segment if horizontal else segment[::-1]
+        ax.plot(*xy, "--", color=color, lw=2, label=label if k == 0 else None, zorder=4)
 
 
 def _plot_heatmap(points, docs, swept, path: Path, cache) -> Path:
@@ -245,5 +257,172 @@ def _plot_line(points, docs, axis: Axis, path: Path, cache) -> Path:
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize="small")
     ax.set_title("final errors over the sweep")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+# ---------------------------------------------------------------------------
+# Monte Carlo sweeps (over communication.seed): the fraction converged
+
+JITTER = "communication.jitter"
+FRACTION_NAME = "fraction_converged.png"
+FRACTION_HEATMAP_NAME = "fraction_converged_heatmap.png"
+# The analysis has no certificate for time-varying delays or packet loss yet:
+# the pictures draw the constant-delay exact margin and say so.
+BOUNDARY_LABEL = ("longest delay τ + J·h = τ* (constant-delay exact margin, linearised;"
+                  " not a certificate for varying delays or loss)")
+
+
+def _longest_delay_boundary(cache, points: list[Point], key: str, other: str | None) -> dict | None:
+    """Where the longest delay of a message, τ + J·h (uniform jitter 0…J
+    periods of h), reaches the exact constant-delay margin τ*, on the `key`
+    axis (a delay τ (s) or a jitter J (periods)), per value of the `other`
+    key (value_key -> coordinate, None: stable for every delay); None where
+    there is no margin."""
+    margins = _margins(cache, points, other)
+    if not margins:
+        return None
+    first: dict = {}
+    for point in points:
+        first.setdefault(None if other is None else value_key(point.values[other]), point)
+    boundary = {}
+    for k, tau in margins.items():
+        comm = first[k].scenario.communication
+        longest_jitter = len(comm.jitter or [1.0]) - 1
+        if tau is None:
+            boundary[k] = None
+        elif key == DELAY:
+            boundary[k] = tau - longest_jitter * comm.period
+        else:
+            boundary[k] = (tau - comm.delay) / comm.period
+    return boundary
+
+
+def _boundary_key(axis: Axis) -> bool:
+    """Whether the constant-delay margin gives a line on this axis."""
+    return axis.path in (DELAY, JITTER) and _numeric(axis.values)
+
+
+def _runs_text(groups: list[GroupStats]) -> str:
+    runs = sorted({g.runs for g in groups})
+    return f"{runs[0]} seeds" if len(runs) == 1 else f"{runs[0]}–{runs[-1]} seeds"
+
+
+def plot_monte_carlo(points: list[Point], groups: list[GroupStats], axes: list[Axis],
+                     out_dir: Path, *, margin: bool = True) -> list[Path]:
+    """The fraction converged of a Monte Carlo sweep (`groups` from
+    `summary.summarize`) against the one other swept key, with its 95 %
+    Wilson interval (DIR/fraction_converged.png), or as a heat map over two
+    (DIR/fraction_converged_heatmap.png); nothing for none or more.  Where a
+    key is the delay or the jitter, the line where the longest delay
+    reaches the exact constant-delay margin τ* is drawn (`margin`).
+    Returns the PNGs written."""
+    swept = [a for a in other_axes(axes) if len(a.values) > 1]
+    if len(swept) not in (1, 2):
+        logger.info("note: no fraction-converged picture for %d swept keys besides %s"
+                    " (one or two only)", len(swept), SEED)
+        return []
+    cache = MarginCache(out_dir / MARGINS_NAME) if margin else None
+    if len(swept) == 2:
+        path = _plot_fraction_heatmap(points, groups, swept, out_dir / FRACTION_HEATMAP_NAME, cache)
+    else:
+        path = _plot_fraction_line(points, groups, swept[0], out_dir / FRACTION_NAME, cache)
+    logger.info("wrote %s", path)
+    return [path]
+
+
+def _fractions(groups: list[GroupStats], axis: Axis, order) -> np.ndarray:
+    """(len(order), 3): fraction converged and its Wilson interval per value
+    of `axis` in `order` (NaN where a value has no run)."""
+    by_value = {value_key(g.values[axis.path]): g for g in groups}
+    rows = []
+    for idx in order:
+        g = by_value[value_key(axis.values[idx])]
+        rows.append([np.nan if v is None else v
+                     for v in (g.fraction_converged, g.fraction_low, g.fraction_high)])
+    return np.array(rows, dtype=float)
+
+
+def _draw_line_boundary(ax, points, axis: Axis, cache, xs) -> None:
+    if not _boundary_key(axis):
+        if cache is not None:
+            logger.info("note: no certificate line for %s (none for packet loss yet)", axis.path)
+        return
+    found = _longest_delay_boundary(cache, points, axis.path, None) if cache else None
+    if not found:
+        return
+    b = found.get(None)
+    unit = "s" if axis.path == DELAY else "periods"
+    if b is None:
+        ax.plot([], [], " ", label="stable for every constant delay (no finite τ*)")
+    elif min(xs) - 0.5 <= b <= max(xs) + 0.5 or len(xs) == 1:
+        ax.axvline(b, color="red", ls="--", label=f"{BOUNDARY_LABEL}: {b:.3g} {unit}")
+    else:
+        ax.plot([], [], " ", label=f"{BOUNDARY_LABEL}: at {b:.3g} {unit}, off the plot")
+
+
+def _plot_fraction_line(points, groups, axis: Axis, path: Path, cache) -> Path:
+    order, xs, _, labels = _positions(axis)
+    f, low, high = _fractions(groups, axis, order).T
+    fig, ax = plt.subplots(figsize=(8.0, 4.5))
+    ax.errorbar(xs, f, yerr=[f - low, high - f], fmt="o-", capsize=4,
+                label="fraction converged (95 % Wilson interval)")
+    _draw_line_boundary(ax, points, axis, cache, xs)
+    ax.set_ylim(-0.03, 1.03)
+    ax.set_xlabel(_axis_label(axis.path))
+    ax.set_ylabel("fraction of seeds converged")
+    if labels is not None:
+        ax.set_xticks(xs, labels)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize="x-small", loc="lower left")
+    ax.set_title(f"Monte Carlo: fraction converged ({_runs_text(groups)} per point)")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def _fraction_cells(groups, ax_x: Axis, ax_y: Axis, ox, oy) -> np.ndarray:
+    """The (rows, columns) fractions converged (NaN: no run)."""
+    col = {value_key(ax_x.values[k]): c for c, k in enumerate(ox)}
+    row = {value_key(ax_y.values[k]): r for r, k in enumerate(oy)}
+    z = np.full((len(oy), len(ox)), np.nan)
+    for g in groups:
+        if g.fraction_converged is not None:
+            z[row[value_key(g.values[ax_y.path])], col[value_key(g.values[ax_x.path])]] = \
+                g.fraction_converged
+    return z
+
+
+def _plot_fraction_heatmap(points, groups, swept, path: Path, cache) -> Path:
+    ax_x, ax_y = swept
+    ox, xs, xe, xlabels = _positions(ax_x)
+    oy, ys, ye, ylabels = _positions(ax_y)
+    z = _fraction_cells(groups, ax_x, ax_y, ox, oy)
+    fig, ax = plt.subplots(figsize=(8.0, 5.5))
+    cmap = plt.get_cmap("RdYlGn").with_extremes(bad="0.85")
+    mesh = ax.pcolormesh(xe, ye, np.ma.masked_invalid(z), vmin=0.0, vmax=1.0, cmap=cmap,
+                         shading="flat")
+    fig.colorbar(mesh, ax=ax, label="fraction of seeds converged")
+    if z.size <= 150:
+        for (r, c), value in np.ndenumerate(z):
+            if np.isfinite(value):
+                ax.text(xs[c], ys[r], f"{value:.2f}", ha="center", va="center", fontsize=8)
+    ax.set_xlim(xe[0], xe[-1])
+    ax.set_ylim(ye[0], ye[-1])
+    for key_axis, other, horizontal in ((ax_x, ax_y, True), (ax_y, ax_x, False)):
+        if cache is not None and _boundary_key(key_axis):
+            found = _longest_delay_boundary(cache, points, key_axis.path, other.path)
+            if found:
+                _draw_boundary_curve(ax, found, other, horizontal=horizontal,
+                                     label=BOUNDARY_LABEL, color="k")
+            break
+    ax.set_xlabel(_axis_label(ax_x.path))
+    ax.set_ylabel(_axis_label(ax_y.path))
+    if xlabels is not None:
+        ax.set_xticks(xs, xlabels)
+    if ylabels is not None:
+        ax.set_yticks(ys, ylabels)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper right", fontsize="x-small", framealpha=0.8)
+    ax.set_title(f"Monte Carlo: fraction converged ({_runs_text(groups)} per cell)")
     fig.tight_layout()
     return save_figure(fig, path)

@@ -1,5 +1,7 @@
 """`run_sweep`: validate the grid, check the output folder, run the points
-not yet complete on Dask and record each as it completes.
+not yet complete on Dask and record each as it completes.  A sweep over
+`communication.seed` also writes its Monte Carlo summary.csv
+(`drakesync.sweep.summary`) and the fraction-converged picture.
 
 A worker that dies mid-run has its point rescheduled by Dask up to
 `distributed.scheduler.allowed-failures` times (1 on the local cluster; an
@@ -28,7 +30,7 @@ from drakesync.errors import UsageError
 from drakesync.results import check_output_place
 from drakesync.sweep.cluster import check_main_guarded, dashboard_link, dask_client
 from drakesync.sweep.grid import Axis, Point, make_grid
-from drakesync.sweep.pictures import plot_sweep
+from drakesync.sweep.pictures import plot_monte_carlo, plot_sweep
 from drakesync.sweep.store import (
     CSV_NAME,
     RUNS_DIR,
@@ -38,6 +40,7 @@ from drakesync.sweep.store import (
     record_result,
     write_csv,
 )
+from drakesync.sweep.summary import SUMMARY_NAME, is_monte_carlo, summarize, write_summary
 from drakesync.sweep.worker import KEY_PREFIX, Fault, IgnoreInterrupts, RestartAfterRuns, Task, run_point
 
 logger = logging.getLogger(__name__)
@@ -54,7 +57,8 @@ class SweepInterrupted(KeyboardInterrupt):
 @dataclasses.dataclass
 class SweepSummary:
     """What a sweep did: points in the grid, already complete (skipped), run
-    now, and counts by status; `pictures` the PNGs written."""
+    now, and counts by status; `pictures` the PNGs written; `summary_path`
+    the Monte Carlo summary.csv (None: the seed is not swept)."""
 
     out_dir: Path
     total: int
@@ -63,6 +67,7 @@ class SweepSummary:
     statuses: dict
     csv_path: Path
     pictures: list
+    summary_path: Path | None = None
 
 
 @contextlib.contextmanager
@@ -117,6 +122,7 @@ def run_sweep(scenario_path: str | Path, axes: list[Axis], out_dir: str | Path, 
     skipped = len(docs)
     logger.info("sweep: %d points, %d already complete, %d to run", len(points), skipped, len(todo))
     csv_path = out_dir / CSV_NAME
+    summary_path = out_dir / SUMMARY_NAME if is_monte_carlo(axes) else None
     finished = interrupted = False
     try:
         with _terminate_as_interrupt():
@@ -131,15 +137,27 @@ def run_sweep(scenario_path: str | Path, axes: list[Axis], out_dir: str | Path, 
         rows = [csv_row(p, docs[p.index], axes) for p in points if p.index in docs]
         if finished or rows:      # not for a sweep that could not start at all
             write_csv(csv_path, rows, axes)
+            if summary_path is not None:
+                write_summary(summary_path, summarize(points, docs, axes), axes)
+                logger.info("wrote %s", summary_path)
     if interrupted:
         raise SweepInterrupted(f"interrupted: {len(rows)} of {len(points)} points done"
                                f" (in {csv_path}); run the same sweep again to resume")
     statuses: dict[str, int] = {}
     for row in rows:
         statuses[row["status"]] = statuses.get(row["status"], 0) + 1
-    pictures = plot_sweep(points, docs, axes, out_dir, margin=margin) if plots else []
+    pictures = _pictures(points, docs, axes, out_dir, margin=margin) if plots else []
     return SweepSummary(out_dir=out_dir, total=len(points), skipped=skipped, ran=len(todo),
-                        statuses=statuses, csv_path=csv_path, pictures=pictures)
+                        statuses=statuses, csv_path=csv_path, pictures=pictures,
+                        summary_path=summary_path)
+
+
+def _pictures(points: list[Point], docs: dict, axes: list[Axis], out_dir: Path, *,
+              margin: bool) -> list[Path]:
+    """The fraction converged of a Monte Carlo sweep, else the final errors."""
+    if is_monte_carlo(axes):
+        return plot_monte_carlo(points, summarize(points, docs, axes), axes, out_dir, margin=margin)
+    return plot_sweep(points, docs, axes, out_dir, margin=margin)
 
 
 def _run_on_dask(todo: list[Point], docs: dict, runs: Path, *, scheduler: str | None,
