@@ -195,9 +195,12 @@ def cmd_export_fmu(args) -> int:
     from drakesync.fmu.export import export_fmu
     default = f"{Path(args.scenario).stem}{'' if args.fmi == 2 else '3'}.fmu"
     output = check_output_place(args.output or default, folder=False, label="-o")
+    if args.native and args.python:
+        raise UsageError("--python: a native FMU runs no Python; leave out --python or --native")
     path = export_fmu(args.scenario, output, fmi=args.fmi, overrides=_overrides(args),
-                      python_environment=args.python)
-    print(f"wrote {path} (FMI {args.fmi}.0 co-simulation)")
+                      python_environment=args.python, native=args.native)
+    kind = "native C core, no Python on the host" if args.native else "Drake Diagram in Python"
+    print(f"wrote {path} (FMI {args.fmi}.0 co-simulation, {kind})")
     return 0
 
 
@@ -314,6 +317,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--python", metavar="ENV",
                    help="record this Python environment (folder or its python) in the FMU for C masters"
                         " (default: none; the host sets $DRAKESYNC_FMU_PYTHON)")
+    p.add_argument("--native", action="store_true",
+                   help="a self-contained FMU: the native engine's C with FMI glue, binary and sources"
+                        " (needs a C compiler at export; the host needs nothing)")
     p.set_defaults(func=cmd_export_fmu)
 
     p = commands.add_parser("sweep", help="run a delay × gain grid on Dask (README: Sweeps)")

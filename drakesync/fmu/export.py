@@ -139,12 +139,18 @@ def export_fmu(
     fmi: int = 2,
     overrides: dict | None = None,
     python_environment: str | Path | None = None,
+    native: bool = False,
 ) -> Path:
     """Builds the FMU of a scenario file (with key-path overrides) at
     `output`; returns its path.  python_environment: a Python environment
     (folder or its python) recorded for C masters (default: none, the host
-    names one in $DRAKESYNC_FMU_PYTHON).  ScenarioError for a bad scenario,
-    UsageError for a bad `fmi`, ExportError when the build fails."""
+    names one in $DRAKESYNC_FMU_PYTHON).  native: the self-contained FMU of
+    the native C core instead (`drakesync.fmu.native`; no Python on the
+    host).  ScenarioError for a bad scenario, UsageError for a bad `fmi`,
+    ExportError when the build fails."""
+    if native:
+        from drakesync.fmu.native import export_native_fmu
+        return export_native_fmu(scenario_file, output, fmi=fmi, overrides=overrides)
     if fmi not in SLAVES:
         raise UsageError(f"--fmi {fmi}: use 2 or 3")
     scenario = load_scenario(scenario_file, overrides=overrides)

@@ -1,0 +1,866 @@
+/* drakesync's self-contained (native) FMU: what FMI 2 and FMI 3 share.
+
+   One translation unit per FMI version: fmi2_glue.c / fmi3_glue.c define
+   GLUE_VR_BASE (the value reference of the variable table's first entry:
+   0 in FMI 2, 1 in FMI 3 where 0 is `time`) and include this file, which
+   includes
+     network.c     the native engine's C (generated arm models + core.c of
+                   drakesync/native, unchanged): ds_sim, ds_create, ...
+     model_data.h  this scenario's constants and variable table, written at
+                   export by drakesync/fmu/native.py (DS_* names).
+
+   The parameters are read at exit-initialization: validated with the
+   scenario loader's rules and words (and its memory estimate), turned into
+   the core's ds_tables (links, delays in periods, gains, initial messages)
+   and a ds_sim is created.  doStep advances the core to the communication
+   point (ds_step_to stops at every period boundary and at that point).  An
+   FMU state is a copy of the core's state array plus this instance's
+   values; its serialized form carries a magic, the FMU's token hash, sizes
+   and an FNV-1a checksum.  No globals: every instance owns its memory. */
+
+#include <ctype.h>
+#include <errno.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "network.c"
+#include "model_data.h"
+
+enum { ST_OK = 0, ST_WARNING = 1, ST_DISCARD = 2, ST_ERROR = 3 };
+enum { PHASE_INSTANTIATED, PHASE_INIT, PHASE_STEP, PHASE_TERMINATED };
+
+#define MESSAGE_MAX 1024
+#define STRING_MAX 64
+/* A communication point within this of the FMU's time is the FMU's time
+   (relative to max(1, |t|)), as the Diagram FMU's runtime. */
+#define TIME_TOLERANCE 1e-9
+#define DEFAULT_MEMORY_LIMIT (4.0 * 1073741824.0)
+
+/* The version glue's logger: (owner, status, message). */
+typedef void glue_log_fn(void *owner, int status, const char *message);
+
+typedef struct {
+    int phase;
+    double start_time;
+    double time;                      /* the last communication point, s */
+    double values[DS_N_VARS];         /* reals and booleans (0/1) by table index */
+    char model[STRING_MAX];           /* the string parameter communication.model */
+    char failed[MESSAGE_MAX];         /* why stepping is refused ("" where it is not) */
+} glue_values;
+
+typedef struct {
+    glue_values v;
+    ds_sim *sim;                      /* NULL before a successful exit-initialization */
+    int logging_on;
+    glue_log_fn *log;
+    void *owner;
+    int outputs_fresh;                /* v.values' outputs match the parameters (before init) */
+} Instance;
+
+typedef struct {
+    glue_values v;
+    long state_len;                   /* 0: no simulation */
+    double *state;
+} Snapshot;
+
+/* --- messages ------------------------------------------------------------ */
+
+static void say(Instance *in, int status, const char *format, ...)
+    __attribute__((format(printf, 3, 4)));
+
+static void say(Instance *in, int status, const char *format, ...)
+{
+    if (!in->log || (status == ST_OK && !in->logging_on))
+        return;
+    char message[MESSAGE_MAX];
+    va_list args;
+    va_start(args, format);
+    vsnprintf(message, sizeof message, format, args);
+    va_end(args);
+    in->log(in->owner, status, message);
+}
+
+/* Python's repr of a float (the scenario loader's messages show values so):
+   the shortest digits that read back, fixed notation for exponents in
+   [-4, 16) with at least one decimal, else d.ddde±XX. */
+static const char *repr(double x, char *buf, size_t size)
+{
+    if (isnan(x))
+        return "nan";
+    if (isinf(x))
+        return x > 0 ? "inf" : "-inf";
+    char digits[40];
+    int precision = 1;
+    for (; precision < 17; precision++) {
+        snprintf(digits, sizeof digits, "%.*e", precision - 1, x);
+        if (strtod(digits, NULL) == x)
+            break;
+    }
+    snprintf(digits, sizeof digits, "%.*e", precision - 1, x);
+    const int exponent = atoi(strchr(digits, 'e') + 1);
+    if (exponent < -4 || exponent >= 16) {
+        char *e = strchr(digits, 'e');
+        const int sign = exponent < 0;
+        snprintf(buf, size, "%.*se%c%02d", (int)(e - digits) & 31, digits, sign ? '-' : '+',
+                 (sign ? -exponent : exponent) % 1000);
+    } else {
+        int decimals = precision - 1 - exponent;
+        snprintf(buf, size, "%.*f", decimals > 0 ? decimals : 1, x);
+    }
+    return buf;
+}
+
+/* limits.format_size: "1.5 GiB", "320 MiB", "12 KiB", "800 B". */
+static const char *format_size(double bytes, char *buf, size_t size)
+{
+    static const char *const units[] = {"TiB", "GiB", "MiB", "KiB"};
+    for (int k = 0; k < 4; k++) {
+        const double unit = ldexp(1.0, 10 * (4 - k));
+        if (bytes >= unit) {
+            snprintf(buf, size, "%.3g %s", bytes / unit, units[k]);
+            return buf;
+        }
+    }
+    snprintf(buf, size, "%.0f B", bytes);
+    return buf;
+}
+
+/* limits.parse_size of $DRAKESYNC_MEMORY_LIMIT; -1 where it does not parse. */
+static double parse_size(const char *text)
+{
+    static const struct { const char *name; double bytes; } units[] = {
+        {"", 1}, {"b", 1}, {"kb", 1e3}, {"mb", 1e6}, {"gb", 1e9}, {"tb", 1e12},
+        {"kib", 1024.0}, {"mib", 1048576.0}, {"gib", 1073741824.0}, {"tib", 1099511627776.0}};
+    char *end;
+    errno = 0;
+    const double number = strtod(text, &end);
+    if (end == text || errno || number < 0 || !isfinite(number))
+        return -1;
+    while (isspace((unsigned char)*end))
+        end++;
+    char unit[8] = {0};
+    size_t k = 0;
+    for (; isalpha((unsigned char)end[k]) && k < sizeof unit - 1; k++)
+        unit[k] = (char)tolower((unsigned char)end[k]);
+    for (const char *rest = end + k; *rest; rest++)
+        if (!isspace((unsigned char)*rest))
+            return -1;
+    for (size_t u = 0; u < sizeof units / sizeof units[0]; u++)
+        if (strcmp(unit, units[u].name) == 0)
+            return floor(number * units[u].bytes);
+    return -1;
+}
+
+/* --- parameters into the core's tables --------------------------------- */
+
+/* The network a parameter set describes (ds_tables points into it). */
+typedef struct {
+    double K[DS_N_ROBOTS * DS_N_ROBOTS], beta[DS_N_ROBOTS * DS_N_ROBOTS];
+    double kp[DS_N_ROBOTS * NJ], kd[DS_N_ROBOTS * NJ], lam[DS_N_ROBOTS * NJ];
+    double m0[DS_N_ROBOTS * 2 * NJ];
+    int ptr[DS_N_ROBOTS + 1], own_max[DS_N_ROBOTS];
+    int sender[DS_MAX_LINKS], steps[DS_MAX_LINKS];
+    double link_beta[DS_MAX_LINKS], link_weight[DS_MAX_LINKS];
+    int n_links, delay_steps, local;
+} network;
+
+/* The scenario loader's first complaint about a non-finite value among
+   the N×cols matrix m (`path[i][j]: must be finite, got nan`). */
+static int finite_matrix(const char *path, const double *m, int rows, int cols, char *why)
+{
+    char number[40];
+    for (int r = 0; r < rows; r++)
+        for (int c = 0; c < cols; c++)
+            if (!isfinite(m[r * cols + c])) {
+                snprintf(why, MESSAGE_MAX, "%s[%d][%d]: must be finite, got %s", path, r, c,
+                         repr(m[r * cols + c], number, sizeof number));
+                return 0;
+            }
+    return 1;
+}
+
+static int positive(const char *path, const char *symbol, const double *m, int count, char *why)
+{
+    for (int k = 0; k < count; k++)
+        if (m[k] <= 0) {
+            snprintf(why, MESSAGE_MAX, "%s: %s must be positive", path, symbol);
+            return 0;
+        }
+    return 1;
+}
+
+static int non_negative(const char *path, const double *m, char *why)
+{
+    for (int k = 0; k < DS_N_ROBOTS * DS_N_ROBOTS; k++)
+        if (m[k] < 0) {
+            snprintf(why, MESSAGE_MAX, "%s: weights must be non-negative", path);
+            return 0;
+        }
+    return 1;
+}
+
+/* Gains, weights and the delay model from the values (no checks). */
+static void read_values(const glue_values *v, network *net)
+{
+    for (int k = 0; k < DS_N_ROBOTS * NJ; k++) {
+        net->kp[k] = v->values[DS_KP_INDEX[k]];
+        net->kd[k] = v->values[DS_KD_INDEX[k]];
+        net->lam[k] = v->values[DS_INDEX_LAMBDA];
+    }
+    for (int k = 0; k < DS_N_ROBOTS * DS_N_ROBOTS; k++) {
+        net->K[k] = DS_WEIGHT_INDEX[k] < 0 ? 0.0 : v->values[DS_WEIGHT_INDEX[k]];
+        net->beta[k] = DS_BETA_INDEX[k] < 0 ? net->K[k] : v->values[DS_BETA_INDEX[k]];
+    }
+    net->local = strcmp(v->model, "local") == 0;
+}
+
+/* The scenario loader's checks of the parameter values, in its order:
+   finite numbers, positive gains, non-negative weights, the delay model,
+   the delay (non-negative, whole periods); 0 with the reason in why. */
+static int check_values(const glue_values *v, const network *net, char *why)
+{
+    const double delay = v->values[DS_INDEX_DELAY], lam = net->lam[0];
+    char a[40], b[40];
+    if (!finite_matrix("gains.kp", net->kp, DS_N_ROBOTS, NJ, why)
+        || !finite_matrix("gains.kd", net->kd, DS_N_ROBOTS, NJ, why)
+        || !finite_matrix("gains.lambda", &lam, 1, 1, why)
+        || !finite_matrix("network.weights", net->K, DS_N_ROBOTS, DS_N_ROBOTS, why)
+        || (DS_HAS_BETA && !finite_matrix("network.beta", net->beta, DS_N_ROBOTS, DS_N_ROBOTS, why)))
+        return 0;
+    if (!isfinite(delay)) {
+        snprintf(why, MESSAGE_MAX, "communication.delay: must be finite, got %s", repr(delay, a, sizeof a));
+        return 0;
+    }
+    if (!positive("gains.kp", "Kp", net->kp, DS_N_ROBOTS * NJ, why)
+        || !positive("gains.kd", "Kd", net->kd, DS_N_ROBOTS * NJ, why)
+        || !positive("gains.lambda", "\xce\x9b", &lam, 1, why)
+        || !non_negative("network.weights", net->K, why)
+        || (DS_HAS_BETA && !non_negative("network.beta", net->beta, why)))
+        return 0;
+    if (strcmp(v->model, "paper") != 0 && strcmp(v->model, "local") != 0) {
+        snprintf(why, MESSAGE_MAX, "communication.model: unknown delay model '%.57s' (use one of:"
+                 " paper, local)", v->model);
+        return 0;
+    }
+    if (delay < 0) {
+        snprintf(why, MESSAGE_MAX, "communication.delay: must be non-negative, got %s",
+                 repr(delay, a, sizeof a));
+        return 0;
+    }
+    const double steps = nearbyint(delay / DS_PERIOD);   /* numpy's round: half to even */
+    if (!(fabs(steps * DS_PERIOD - delay) <= 1e-9 * fmax(1.0, fabs(delay)))) {
+        snprintf(why, MESSAGE_MAX, "communication.delay: %s s is not a whole number of"
+                 " communication periods h = %s s", repr(delay, a, sizeof a),
+                 repr(DS_PERIOD, b, sizeof b));
+        return 0;
+    }
+    if (v->values[DS_INDEX_EXTERNAL] != 0.0) {
+        snprintf(why, MESSAGE_MAX, "external_trajectory: the native FMU follows the scenario's"
+                 " trajectory (its C core takes no leader input); use the Diagram FMU"
+                 " (drakesync export-fmu without --native) for a leader trajectory");
+        return 0;
+    }
+    return 1;
+}
+
+/* Links, delays in periods and initial messages (Network.from_scenario:
+   a link j -> i where K_ij > 0 or β_ij > 0, every link `steps` periods). */
+static void make_links(network *net, int steps)
+{
+    net->n_links = 0;
+    net->delay_steps = steps;
+    for (int i = 0; i < DS_N_ROBOTS; i++) {
+        net->ptr[i] = net->n_links;
+        net->own_max[i] = 0;
+        for (int j = 0; j < DS_N_ROBOTS; j++) {
+            const int ij = i * DS_N_ROBOTS + j;
+            if (j == i || !(net->K[ij] > 0 || net->beta[ij] > 0))
+                continue;
+            net->sender[net->n_links] = j;
+            net->steps[net->n_links] = steps;
+            net->link_beta[net->n_links] = net->beta[ij];
+            net->link_weight[net->n_links] = net->K[ij];
+            net->own_max[i] = steps;
+            net->n_links++;
+        }
+        for (int k = 0; k < NJ; k++) {                       /* m_i = [q_i0, e2_i0] (5) */
+            double e2 = 0.0;
+            for (int j = 0; j < DS_N_ROBOTS; j++)
+                e2 += net->beta[i * DS_N_ROBOTS + j] * (DS_Q0[i * NJ + k] - DS_Q0[j * NJ + k]);
+            net->m0[i * 2 * NJ + k] = DS_Q0[i * NJ + k];
+            net->m0[i * 2 * NJ + NJ + k] = e2;
+        }
+    }
+    net->ptr[DS_N_ROBOTS] = net->n_links;
+}
+
+/* limits.check_memory: the Diagram run's estimated peak against the limit. */
+static int check_memory(const network *net, char *why)
+{
+    const int direct = net->delay_steps == 0;
+    double lines = 0.0;                              /* Σ (steps + 1) of every delay line */
+    if (!direct) {
+        lines += (double)net->n_links * (net->delay_steps + 1);
+        if (!net->local)                             /* own-history lines: one per robot */
+            for (int i = 0; i < DS_N_ROBOTS; i++)
+                lines += (net->ptr[i + 1] > net->ptr[i] ? net->delay_steps : 0) + 1;
+    }
+    const double delay_bytes = lines * 2 * NJ * 8;
+    const double samples = floor(DS_DURATION / DS_LOG_PERIOD + 1e-9) + 1;
+    const double log_bytes = samples * (4.0 * NJ * DS_N_ROBOTS + NJ) * 8;
+    const double peak = 6 * delay_bytes + 2 * log_bytes;
+    const char *text = getenv("DRAKESYNC_MEMORY_LIMIT");
+    const double limit = text ? parse_size(text) : DEFAULT_MEMORY_LIMIT;
+    if (limit < 0) {
+        snprintf(why, MESSAGE_MAX, "DRAKESYNC_MEMORY_LIMIT=%.40s: expected bytes or a size such as"
+                 " 16GiB", text);
+        return 0;
+    }
+    if (peak > limit) {
+        char p[32], d[32], l[32], m[32];
+        snprintf(why, MESSAGE_MAX, "the run would need about %s of memory (delay lines %s of state,"
+                 " logs %s for %.0f samples), past the limit of %s; shorten the delays or the run,"
+                 " raise simulation.log_period, or set DRAKESYNC_MEMORY_LIMIT (e.g. 16GiB) to allow it",
+                 format_size(peak, p, sizeof p), format_size(delay_bytes, d, sizeof d),
+                 format_size(log_bytes, l, sizeof l), samples, format_size(limit, m, sizeof m));
+        return 0;
+    }
+    return 1;
+}
+
+/* Puts a fresh simulation at start time t0 (s): the period of t0 and its
+   sample taken at t0 where t0 is on the grid.  Through the state array's
+   header (ds_get_state: [0] time, [1] period, [2] sampled at t_k): the core
+   has no call to start elsewhere than t = 0. */
+static void start_at(ds_sim *sim, double t0)
+{
+    if (t0 == 0.0)
+        return;
+    const long size = ds_state_size(sim);
+    double *state = malloc((size_t)size * sizeof(double));
+    if (!state)
+        return;
+    ds_get_state(sim, state);
+    const double k = floor(t0 / DS_PERIOD + 1e-9);
+    const int on_grid = fabs(t0 - k * DS_PERIOD) <= 1e-9 * DS_PERIOD;
+    state[0] = on_grid ? k * DS_PERIOD : t0;
+    state[1] = k;
+    state[2] = on_grid ? 0.0 : 1.0;
+    ds_set_state(sim, state);
+    free(state);
+}
+
+/* A simulation of the values' parameters at their start time; NULL with
+   the reason in why (a refused value, out of memory). */
+static ds_sim *simulation(const glue_values *v, char *why)
+{
+    network net;
+    char detail[MESSAGE_MAX];
+    read_values(v, &net);
+    if (!check_values(v, &net, detail)) {
+        snprintf(why, MESSAGE_MAX, "parameters refused: %.60s: %.900s", DS_SCENARIO, detail);
+        return NULL;
+    }
+    make_links(&net, (int)nearbyint(fmin(v->values[DS_INDEX_DELAY] / DS_PERIOD, 1e9)));
+    if (!check_memory(&net, detail)) {
+        snprintf(why, MESSAGE_MAX, "parameters refused: %.60s: %.900s", DS_SCENARIO, detail);
+        return NULL;
+    }
+    /* ctypes' rule of engine.py: a valid pointer even for no links. */
+    const int L = net.n_links;
+    ds_tables tables = {
+        DS_N_ROBOTS, L, net.delay_steps + 1, DS_SUBSTEPS, DS_METHOD, net.local,
+        L == 0 || net.delay_steps == 0, 1, DS_PERIOD, DS_DIVERGENCE,
+        DS_MODEL, DS_SCALE, net.kp, net.kd, net.lam, net.ptr, net.sender, net.steps,
+        net.link_beta, net.link_weight, net.own_max, DS_TRAJ, DS_Q0, DS_V0, net.m0};
+    ds_sim *sim = ds_create(&tables);
+    if (!sim) {
+        snprintf(why, MESSAGE_MAX, "out of memory for the network of %d robots", DS_N_ROBOTS);
+        return NULL;
+    }
+    start_at(sim, v->start_time);
+    return sim;
+}
+
+/* --- outputs -------------------------------------------------------------- */
+
+/* Every output of sim at its time into values (the variable table's
+   output order: per robot q, v, tau, e2; q_d; tracking and sync errors). */
+static void read_outputs(ds_sim *sim, double *values)
+{
+    double q[DS_N_ROBOTS * NJ], v[DS_N_ROBOTS * NJ], e2[DS_N_ROBOTS * NJ], tau[DS_N_ROBOTS * NJ];
+    double d[3 * NJ];
+    ds_outputs(sim, q, v, e2, tau);
+    desired(&sim->tb, ds_time(sim), d);
+    const double *signal[4] = {q, v, tau, e2};
+    double *out = values + DS_INDEX_OUTPUTS;
+    double tracking = 0.0, sync = 0.0;
+    for (int i = 0; i < DS_N_ROBOTS; i++)
+        for (int s = 0; s < 4; s++)
+            for (int j = 0; j < NJ; j++)
+                *out++ = signal[s][i * NJ + j];
+    for (int j = 0; j < NJ; j++) {
+        double low = q[j], high = q[j];
+        for (int i = 0; i < DS_N_ROBOTS; i++) {
+            const double x = q[i * NJ + j];
+            tracking = fmax(tracking, fabs(x - d[j]));
+            low = fmin(low, x);
+            high = fmax(high, x);
+        }
+        sync = fmax(sync, high - low);
+        *out++ = d[j];
+    }
+    *out++ = tracking;
+    *out = sync;
+}
+
+/* Before a successful initialization the outputs are the initial values of
+   the current parameters, or of the exported ones where those are refused. */
+static void refresh_initial_outputs(Instance *in)
+{
+    if (in->sim || in->outputs_fresh)
+        return;
+    char why[MESSAGE_MAX];
+    ds_sim *sim = simulation(&in->v, why);
+    if (!sim) {
+        glue_values start = in->v;
+        for (int k = 0; k < DS_N_VARS; k++)
+            if (DS_VARIABLES[k].kind == DS_PARAMETER)
+                start.values[k] = DS_VARIABLES[k].start;
+        snprintf(start.model, STRING_MAX, "%s", DS_START_MODEL);
+        sim = simulation(&start, why);
+    }
+    if (sim) {
+        read_outputs(sim, in->v.values);
+        ds_free(sim);
+    }
+    in->outputs_fresh = 1;
+}
+
+/* --- life cycle ----------------------------------------------------------- */
+
+static void start_values(glue_values *v)
+{
+    memset(v, 0, sizeof *v);
+    for (int k = 0; k < DS_N_VARS; k++)
+        v->values[k] = DS_VARIABLES[k].start;
+    snprintf(v->model, STRING_MAX, "%s", DS_START_MODEL);
+}
+
+static Instance *glue_new(const char *token, int logging_on, glue_log_fn *log, void *owner)
+{
+    Instance *in = calloc(1, sizeof(Instance));
+    if (!in)
+        return NULL;
+    in->log = log;
+    in->owner = owner;
+    in->logging_on = logging_on;
+    if (token && strcmp(token, DS_TOKEN) != 0) {
+        say(in, ST_ERROR, "instantiation token %.60s is not this FMU's %s", token, DS_TOKEN);
+        free(in);
+        return NULL;
+    }
+    start_values(&in->v);
+    return in;
+}
+
+static void glue_free(Instance *in)
+{
+    if (in) {
+        ds_free(in->sim);
+        free(in);
+    }
+}
+
+static int glue_reset(Instance *in)
+{
+    ds_free(in->sim);
+    in->sim = NULL;
+    in->outputs_fresh = 0;
+    start_values(&in->v);
+    return ST_OK;
+}
+
+static int glue_setup(Instance *in, double start_time)
+{
+    if (in->v.phase != PHASE_INSTANTIATED && in->v.phase != PHASE_INIT) {
+        say(in, ST_ERROR, "the start time can be set only before exitInitializationMode");
+        return ST_ERROR;
+    }
+    in->v.start_time = in->v.time = start_time;
+    in->outputs_fresh = 0;
+    return ST_OK;
+}
+
+static int glue_enter_init(Instance *in)
+{
+    if (in->v.phase != PHASE_INSTANTIATED) {
+        say(in, ST_ERROR, "enterInitializationMode: only right after instantiation or reset");
+        return ST_ERROR;
+    }
+    in->v.phase = PHASE_INIT;
+    return ST_OK;
+}
+
+static int glue_exit_init(Instance *in)
+{
+    if (in->v.phase != PHASE_INIT) {
+        say(in, ST_ERROR, "exitInitializationMode: not in initialization mode");
+        return ST_ERROR;
+    }
+    in->v.phase = PHASE_STEP;
+    in->sim = simulation(&in->v, in->v.failed);
+    if (!in->sim) {
+        say(in, ST_ERROR, "%s", in->v.failed);
+        return ST_ERROR;
+    }
+    in->v.failed[0] = '\0';
+    read_outputs(in->sim, in->v.values);
+    char a[40];
+    say(in, ST_OK, "%s: native core ready, delay %g s, h = %g s, start %s s", DS_SCENARIO,
+        in->v.values[DS_INDEX_DELAY], DS_PERIOD, repr(in->v.start_time, a, sizeof a));
+    return ST_OK;
+}
+
+static int glue_terminate(Instance *in)
+{
+    in->v.phase = PHASE_TERMINATED;
+    return ST_OK;
+}
+
+/* One doStep from t (s, the FMU's time) by dt (s); *end receives the
+   time reached. */
+static int glue_do_step(Instance *in, double t, double dt, double *end)
+{
+    char a[40], b[40];
+    *end = in->v.time;
+    if (in->v.phase != PHASE_STEP || !in->sim) {
+        if (in->v.failed[0])
+            say(in, ST_ERROR, "cannot step: %s", in->v.failed);
+        else
+            say(in, ST_ERROR, "doStep before exitInitializationMode");
+        return ST_ERROR;
+    }
+    if (in->v.failed[0]) {
+        say(in, ST_ERROR, "cannot step: %s", in->v.failed);
+        return ST_ERROR;
+    }
+    if (fabs(t - in->v.time) > TIME_TOLERANCE * fmax(1.0, fabs(in->v.time))) {
+        say(in, ST_ERROR, "doStep from t = %s s, but the FMU is at t = %s s (restore a saved state"
+            " to go back)", repr(t, a, sizeof a), repr(in->v.time, b, sizeof b));
+        return ST_ERROR;
+    }
+    if (!(dt > 0.0)) {
+        say(in, ST_ERROR, "doStep with communicationStepSize %s: must be > 0", repr(dt, a, sizeof a));
+        return ST_ERROR;
+    }
+    const double *tau = in->v.values + DS_INDEX_TAU_EXT;
+    for (int k = 0; k < DS_N_ROBOTS * NJ; k++)
+        if (!isfinite(tau[k])) {
+            say(in, ST_DISCARD, "doStep from t = %s s: input %s is %s; set a finite torque",
+                repr(t, a, sizeof a), DS_VARIABLES[DS_INDEX_TAU_EXT + k].name, repr(tau[k], b, sizeof b));
+            return ST_DISCARD;
+        }
+    const int diverged = ds_step_to(in->sim, t + dt, tau);
+    in->v.time = t + dt;
+    *end = in->v.time;
+    read_outputs(in->sim, in->v.values);
+    if (diverged) {
+        double largest = 0.0;
+        for (int i = 0; i < DS_N_ROBOTS; i++)
+            for (int j = 0; j < NJ; j++)
+                largest = fmax(largest, fabs(in->v.values[DS_INDEX_OUTPUTS + i * 4 * NJ + j]));
+        snprintf(in->v.failed, MESSAGE_MAX, "diverged at t = %.6g s: a joint angle passed %g rad"
+                 " (max |q| = %.3g)", ds_time(in->sim), DS_DIVERGENCE, largest);
+        say(in, ST_DISCARD, "%s", in->v.failed);
+        return ST_DISCARD;
+    }
+    return ST_OK;
+}
+
+/* --- variables ------------------------------------------------------------ */
+
+/* The table index of value reference vr of `type`, or -1 (logged). */
+static int lookup(Instance *in, unsigned vr, int type, const char *call)
+{
+    const long k = (long)vr - GLUE_VR_BASE;
+    if (k < 0 || k >= DS_N_VARS || DS_VARIABLES[k].type != type) {
+        say(in, ST_ERROR, "%s: no variable of that type has value reference %u", call, vr);
+        return -1;
+    }
+    return (int)k;
+}
+
+/* May variable k be set now?  Parameters are fixed after initialization,
+   outputs never. */
+static int settable(Instance *in, int k)
+{
+    if (DS_VARIABLES[k].kind == DS_OUTPUT) {
+        say(in, ST_ERROR, "%s is an output: it cannot be set", DS_VARIABLES[k].name);
+        return 0;
+    }
+    if (DS_VARIABLES[k].kind == DS_PARAMETER && in->v.phase >= PHASE_STEP) {
+        say(in, ST_ERROR, "%s: a fixed parameter cannot change after initialization",
+            DS_VARIABLES[k].name);
+        return 0;
+    }
+    if (DS_VARIABLES[k].kind == DS_PARAMETER)
+        in->outputs_fresh = 0;
+    return 1;
+}
+
+static int glue_get_real(Instance *in, unsigned vr, double *value)
+{
+    if (GLUE_VR_BASE == 1 && vr == 0) {                   /* FMI 3: time */
+        *value = in->v.time;
+        return ST_OK;
+    }
+    const int k = lookup(in, vr, DS_REAL, "getReal");
+    if (k < 0)
+        return ST_ERROR;
+    if (DS_VARIABLES[k].kind == DS_OUTPUT)
+        refresh_initial_outputs(in);
+    *value = in->v.values[k];
+    return ST_OK;
+}
+
+static int glue_set_real(Instance *in, unsigned vr, double value)
+{
+    const int k = lookup(in, vr, DS_REAL, "setReal");
+    if (k < 0 || !settable(in, k))
+        return ST_ERROR;
+    in->v.values[k] = value;
+    return ST_OK;
+}
+
+static int glue_get_boolean(Instance *in, unsigned vr, int *value)
+{
+    const int k = lookup(in, vr, DS_BOOLEAN, "getBoolean");
+    if (k < 0)
+        return ST_ERROR;
+    *value = in->v.values[k] != 0.0;
+    return ST_OK;
+}
+
+static int glue_set_boolean(Instance *in, unsigned vr, int value)
+{
+    const int k = lookup(in, vr, DS_BOOLEAN, "setBoolean");
+    if (k < 0 || !settable(in, k))
+        return ST_ERROR;
+    in->v.values[k] = value ? 1.0 : 0.0;
+    return ST_OK;
+}
+
+static int glue_get_string(Instance *in, unsigned vr, const char **value)
+{
+    const int k = lookup(in, vr, DS_STRING, "getString");
+    if (k < 0)
+        return ST_ERROR;
+    *value = in->v.model;
+    return ST_OK;
+}
+
+static int glue_set_string(Instance *in, unsigned vr, const char *value)
+{
+    const int k = lookup(in, vr, DS_STRING, "setString");
+    if (k < 0 || !settable(in, k))
+        return ST_ERROR;
+    snprintf(in->v.model, STRING_MAX, "%s", value ? value : "");
+    return ST_OK;
+}
+
+/* --- FMU state ------------------------------------------------------------ */
+
+static void snapshot_free(Snapshot *s)
+{
+    if (s) {
+        free(s->state);
+        free(s);
+    }
+}
+
+/* A copy of the instance (into *slot, reusing it where given). */
+static int glue_get_state(Instance *in, Snapshot **slot)
+{
+    Snapshot *s = *slot ? *slot : calloc(1, sizeof(Snapshot));
+    if (!s)
+        return ST_ERROR;
+    const long len = in->sim ? ds_state_size(in->sim) : 0;
+    if (len != s->state_len) {
+        free(s->state);
+        s->state = len ? malloc((size_t)len * sizeof(double)) : NULL;
+        s->state_len = s->state ? len : 0;
+        if (len && !s->state) {
+            if (!*slot)
+                free(s);
+            say(in, ST_ERROR, "getFMUstate: out of memory");
+            return ST_ERROR;
+        }
+    }
+    refresh_initial_outputs(in);
+    s->v = in->v;
+    if (len)
+        ds_get_state(in->sim, s->state);
+    *slot = s;
+    return ST_OK;
+}
+
+/* 1 where the parameters of a and b are the same. */
+static int same_parameters(const glue_values *a, const glue_values *b)
+{
+    if (strcmp(a->model, b->model) != 0 || a->start_time != b->start_time)
+        return 0;
+    for (int k = 0; k < DS_N_VARS; k++)
+        if (DS_VARIABLES[k].kind == DS_PARAMETER && a->values[k] != b->values[k])
+            return 0;
+    return 1;
+}
+
+static int glue_set_state(Instance *in, const Snapshot *s)
+{
+    if (!s) {
+        say(in, ST_ERROR, "setFMUstate: no state");
+        return ST_ERROR;
+    }
+    if (s->state_len && !(in->sim && same_parameters(&in->v, &s->v))) {
+        char why[MESSAGE_MAX];
+        ds_sim *sim = simulation(&s->v, why);
+        if (!sim) {
+            say(in, ST_ERROR, "setFMUstate: %s", why);
+            return ST_ERROR;
+        }
+        ds_free(in->sim);
+        in->sim = sim;
+    }
+    if (s->state_len && ds_state_size(in->sim) != s->state_len) {
+        say(in, ST_ERROR, "setFMUstate: the state holds %ld numbers, this network %ld",
+            s->state_len, ds_state_size(in->sim));
+        return ST_ERROR;
+    }
+    if (s->state_len) {
+        ds_set_state(in->sim, s->state);
+    } else {
+        ds_free(in->sim);
+        in->sim = NULL;
+    }
+    in->v = s->v;
+    in->outputs_fresh = 1;
+    return ST_OK;
+}
+
+/* Serialized: magic, format, token hash, sizes, the values, the core's
+   state, an FNV-1a checksum of everything before it. */
+#define MAGIC "dsNatFMU"
+#define FORMAT 1u
+
+typedef struct {
+    char magic[8];
+    uint32_t format, n_vars;
+    uint64_t token, values_bytes;
+    int64_t state_len;
+} wire_header;
+
+static uint64_t fnv1a(const unsigned char *bytes, size_t n)
+{
+    uint64_t h = 14695981039346656037ull;
+    for (size_t k = 0; k < n; k++)
+        h = (h ^ bytes[k]) * 1099511628211ull;
+    return h;
+}
+
+static size_t serialized_size(const Snapshot *s)
+{
+    return sizeof(wire_header) + sizeof(glue_values) + (size_t)s->state_len * sizeof(double)
+           + sizeof(uint64_t);
+}
+
+static int glue_serialized_size(const Snapshot *s, size_t *size)
+{
+    if (!s)
+        return ST_ERROR;
+    *size = serialized_size(s);
+    return ST_OK;
+}
+
+static int glue_serialize(Instance *in, const Snapshot *s, unsigned char *out, size_t size)
+{
+    if (!s || size < serialized_size(s)) {
+        say(in, ST_ERROR, "serializeFMUstate: the buffer is smaller than serializedFMUstateSize");
+        return ST_ERROR;
+    }
+    wire_header h = {MAGIC, FORMAT, DS_N_VARS, fnv1a((const unsigned char *)DS_TOKEN, strlen(DS_TOKEN)),
+                     sizeof(glue_values), s->state_len};
+    unsigned char *p = out;
+    memcpy(p, &h, sizeof h);
+    p += sizeof h;
+    memcpy(p, &s->v, sizeof s->v);
+    p += sizeof s->v;
+    if (s->state_len)
+        memcpy(p, s->state, (size_t)s->state_len * sizeof(double));
+    p += (size_t)s->state_len * sizeof(double);
+    const uint64_t sum = fnv1a(out, (size_t)(p - out));
+    memcpy(p, &sum, sizeof sum);
+    return ST_OK;
+}
+
+/* A snapshot from serialized bytes; NULL (logged) for anything that is not
+   a state of this FMU. */
+static Snapshot *glue_deserialize(Instance *in, const unsigned char *bytes, size_t size)
+{
+    wire_header h;
+    const char *problem = NULL;
+    if (!bytes || size < sizeof h + sizeof(glue_values) + sizeof(uint64_t)) {
+        problem = "too short";
+    } else {
+        memcpy(&h, bytes, sizeof h);
+        uint64_t sum;
+        memcpy(&sum, bytes + size - sizeof sum, sizeof sum);
+        if (memcmp(h.magic, MAGIC, 8) != 0 || h.format != FORMAT)
+            problem = "not a drakesync native FMU state";
+        else if (h.n_vars != DS_N_VARS || h.values_bytes != sizeof(glue_values)
+                 || h.token != fnv1a((const unsigned char *)DS_TOKEN, strlen(DS_TOKEN)))
+            problem = "a state of another FMU";
+        else if (h.state_len < 0 || (size_t)h.state_len != (size - sizeof h - sizeof(glue_values)
+                                                             - sizeof sum) / sizeof(double)
+                 || size != sizeof h + sizeof(glue_values) + (size_t)h.state_len * sizeof(double)
+                            + sizeof sum)
+            problem = "its length does not match its header";
+        else if (sum != fnv1a(bytes, size - sizeof sum))
+            problem = "checksum mismatch (corrupt)";
+    }
+    Snapshot *s = problem ? NULL : calloc(1, sizeof(Snapshot));
+    if (s) {
+        memcpy(&s->v, bytes + sizeof h, sizeof s->v);
+        s->state_len = h.state_len;
+        s->state = h.state_len ? malloc((size_t)h.state_len * sizeof(double)) : NULL;
+        if (h.state_len && !s->state) {
+            free(s);
+            s = NULL;
+            problem = "out of memory";
+        } else if (h.state_len) {
+            memcpy(s->state, bytes + sizeof h + sizeof s->v, (size_t)h.state_len * sizeof(double));
+        }
+        if (s && (s->v.phase < PHASE_INSTANTIATED || s->v.phase > PHASE_TERMINATED
+                  || !memchr(s->v.model, 0, STRING_MAX) || !memchr(s->v.failed, 0, MESSAGE_MAX))) {
+            snapshot_free(s);
+            s = NULL;
+            problem = "its fields are out of range";
+        }
+    }
+    if (!s)
+        say(in, ST_ERROR, "deserializeFMUstate: %zu bytes refused: %s", size,
+            problem ? problem : "out of memory");
+    return s;
+}
+
+/* A status function this FMU does not implement. */
+static int glue_unsupported(Instance *in, const char *name)
+{
+    if (in)
+        say(in, ST_ERROR, "%s is not supported by this FMU (co-simulation only)", name);
+    return ST_ERROR;
+}

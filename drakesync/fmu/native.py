@@ -1,0 +1,369 @@
+"""`export_native_fmu(scenario_file, output, fmi=2|3)`: the scenario as a
+self-contained co-simulation FMU, the native engine's C with FMI glue in C.
+
+No Python on the host: the binary (`binaries/linux64/` for FMI 2,
+`binaries/x86_64-linux/` for FMI 3) depends on the C library and libm only,
+`needsExecutionTool="false"`.  The same C is in the FMU as its sources (FMI 2
+`<SourceFiles>`, FMI 3 `sources/buildDescription.xml`), one translation
+unit an importing tool compiles with the FMI headers:
+
+    fmi2_glue.c / fmi3_glue.c     the FMI functions (package data, `c/`)
+    glue_common.c                 parameters, stepping, state (package data)
+    network.c                     the native engine's source for the
+                                  scenario's arm models (`native.engine`)
+    model_data.h                  this scenario: constants and the variable
+                                  table (written here)
+    fmi2_unsupported.c / fmi3_... every other FMI function: logs, Error
+
+The variables are the Diagram FMU's (`variables.variable_table`, same names,
+kinds, units, start values, descriptions and value references), so a master
+swaps one FMU for the other.  The parameters are read at exit-initialization
+by the C glue with the scenario loader's rules and words.  What the native
+FMU refuses at export (one line, ScenarioError): per-link delays, lossy or
+jittery links (its one delay parameter and the core's fixed rings cannot
+carry them); `external_trajectory = true` is refused at exit-initialization
+(the core takes no leader input).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import importlib.resources
+import shutil
+import subprocess
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree
+
+import numpy as np
+
+from drakesync.errors import ExportError, ScenarioError, UsageError
+from drakesync.fmu import binary, description
+from drakesync.fmu.export import _identifier
+from drakesync.fmu.variables import (
+    BOOLEAN,
+    INPUT,
+    OUTPUT,
+    PARAMETER,
+    REAL,
+    STRING,
+    gain_names,
+    pair_name,
+    spec_for,
+    variable_table,
+)
+from drakesync.native import build, engine
+from drakesync.results import DIVERGENCE_RAD
+from drakesync.scenario import Scenario, load_scenario, varying_links
+from drakesync.trajectory import trajectory_parameters
+
+PLATFORMS = {2: "linux64", 3: "x86_64-linux"}
+# The binary's compiler flags (also the source FMU's build description):
+# the native engine's, hidden symbols but the FMI functions.
+CFLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-fvisibility=hidden", "-Wall")
+GLUE_FILES = ("glue_common.c",)
+KINDS = {PARAMETER: "DS_PARAMETER", INPUT: "DS_INPUT", OUTPUT: "DS_OUTPUT"}
+TYPES = {REAL: "DS_REAL", STRING: "DS_STRING", BOOLEAN: "DS_BOOLEAN"}
+
+
+def _c_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _c_array(ctype: str, name: str, values) -> str:
+    items = ", ".join(repr(float(x)) if ctype == "double" else str(int(x)) for x in values)
+    return f"static const {ctype} {name}[] = {{{items}}};\n"
+
+
+def _check_supported(scenario: Scenario) -> None:
+    comm = scenario.communication
+    if comm.link_delays is not None:
+        raise ScenarioError("communication.link_delays: the native FMU has one delay on every link"
+                            " (parameter communication.delay); export it without --native")
+    if np.any(varying_links(comm, scenario.n_robots)):
+        raise ScenarioError("communication: lossy or jittery links are not in the native FMU's"
+                            " core; export it without --native")
+
+
+def _indices(spec: dict, table) -> dict:
+    """Table index of every parameter the glue reads."""
+    index = {v.name: k for k, v in enumerate(table)}
+    n_robots, n = len(spec["robots"]), spec["n_joints"]
+    gains = {}
+    for key in ("kp", "kd"):
+        per_joint = np.zeros((n_robots, n), dtype=int)
+        for name, i, j in gain_names(spec, key):
+            per_joint[i, slice(None) if j is None else j] = index[name]
+        gains[key] = per_joint.ravel()
+    pairs = {}
+    for key in ("weights", "beta"):
+        m = np.full((n_robots, n_robots), -1)
+        if key == "weights" or spec["has_beta"]:
+            for a in range(n_robots):
+                for b in range(a + 1, n_robots):
+                    m[a, b] = m[b, a] = index[pair_name(key, a, b)]
+        pairs[key] = m.ravel()
+    return {"index": index, "gains": gains, "pairs": pairs}
+
+
+def model_data(scenario: Scenario, spec: dict, table, *, token: str, robot_model: np.ndarray) -> str:
+    """The text of model_data.h: the scenario's constants and variable table."""
+    n_robots, n = scenario.n_robots, scenario.n_joints
+    found = _indices(spec, table)
+    index = found["index"]
+    p = trajectory_parameters(scenario)
+    q0 = np.array([r.q0 for r in scenario.robots], dtype=float)
+    v0 = np.array([r.v0 if r.v0 is not None else [0.0] * n for r in scenario.robots], dtype=float)
+    rows = []
+    for v in table:
+        start = 0.0 if v.type == STRING else float(v.start)
+        rows.append(f"    {{{_c_string(v.name)}, {KINDS[v.kind]}, {TYPES[v.type]}, {start!r}}},")
+    outputs = [k for k, v in enumerate(table) if v.kind == OUTPUT]
+    taus = [index[f"{r}.tau_ext[{j + 1}]"] for r in spec["robots"] for j in range(n)]
+    if taus != list(range(taus[0], taus[0] + len(taus))) or outputs != list(range(outputs[0], len(table))):
+        raise ExportError("the variable table's inputs or outputs are not contiguous")
+    sim = scenario.simulation
+    lines = [
+        f"/* Generated by drakesync.fmu.native for scenario '{scenario.name}': do not edit. */",
+        f"#define DS_TOKEN {_c_string(token)}",
+        f"#define DS_SCENARIO {_c_string(scenario.name)}",
+        f"#define DS_N_ROBOTS {n_robots}",
+        f"#define DS_MAX_LINKS {max(1, n_robots * (n_robots - 1))}",
+        f"#define DS_N_VARS {len(table)}",
+        f"#define DS_PERIOD {float(scenario.communication.period)!r}",
+        f"#define DS_DURATION {float(sim.duration)!r}",
+        f"#define DS_LOG_PERIOD {float(sim.log_period)!r}",
+        f"#define DS_DIVERGENCE {float(DIVERGENCE_RAD)!r}",
+        f"#define DS_METHOD {engine.METHODS[engine.DEFAULT_METHOD]}",
+        f"#define DS_SUBSTEPS {_substeps(scenario)}",
+        f"#define DS_HAS_BETA {int(spec['has_beta'])}",
+        f"#define DS_START_MODEL {_c_string(str(spec['start']['communication.model']))}",
+        f"#define DS_INDEX_DELAY {index['communication.delay']}",
+        f"#define DS_INDEX_LAMBDA {index['gains.lambda']}",
+        f"#define DS_INDEX_EXTERNAL {index['external_trajectory']}",
+        f"#define DS_INDEX_TAU_EXT {taus[0]}",
+        f"#define DS_INDEX_OUTPUTS {outputs[0]}",
+        "",
+        "enum { DS_PARAMETER, DS_INPUT, DS_OUTPUT };",
+        "enum { DS_REAL, DS_STRING, DS_BOOLEAN };",
+        "typedef struct { const char *name; int kind, type; double start; } ds_variable;",
+        "static const ds_variable DS_VARIABLES[DS_N_VARS] = {", *rows, "};",
+        "",
+    ]
+    return ("\n".join(lines)
+            + _c_array("int", "DS_MODEL", robot_model)
+            + _c_array("double", "DS_SCALE", [scenario.controller_model.mass_scale] * n_robots)
+            + _c_array("double", "DS_TRAJ", np.concatenate([p["offset"], p["amplitude"],
+                                                             p["frequency"], p["phase"]]))
+            + _c_array("double", "DS_Q0", q0.ravel()) + _c_array("double", "DS_V0", v0.ravel())
+            + _c_array("int", "DS_KP_INDEX", found["gains"]["kp"])
+            + _c_array("int", "DS_KD_INDEX", found["gains"]["kd"])
+            + _c_array("int", "DS_WEIGHT_INDEX", found["pairs"]["weights"])
+            + _c_array("int", "DS_BETA_INDEX", found["pairs"]["beta"]))
+
+
+def _substeps(scenario: Scenario) -> int:
+    """Integrator steps per period, as `simulate_native` chooses them."""
+    h = scenario.communication.period
+    return max(engine.DEFAULT_SUBSTEPS, int(np.ceil(h / scenario.simulation.integrator.max_step - 1e-9)))
+
+
+def unsupported(*, fmi: int, defined: set[str]) -> str:
+    """C definitions of every FMI function of the headers not in `defined`:
+    a status function logs and returns Error, an instantiation returns NULL."""
+    header = (binary._headers() / f"fmi{fmi}FunctionTypes.h").read_text()
+    out = [f"/* Generated by drakesync.fmu.native from fmi{fmi}FunctionTypes.h: do not edit. */"]
+    for returns, name, parameters in binary._TYPEDEF.findall(header):
+        if name in defined:
+            continue
+        returns = " ".join(returns.split())
+        named = binary._named(" ".join(parameters.split()))
+        declared = ", ".join(declaration for declaration, _ in named) or "void"
+        if returns.endswith("Status"):
+            first = named[0][1]
+            body = f"    return ({returns})glue_unsupported({first} ? INSTANCE({first}) : NULL, \"{name}\");"
+        else:
+            body = "    return NULL;"
+        out.append(f"{returns} {name}({declared})\n{{\n{body}\n}}\n")
+    return "\n".join(out)
+
+
+def _glue_text(name: str) -> str:
+    return (importlib.resources.files("drakesync.fmu") / "c" / name).read_text()
+
+
+def stage_sources(scenario: Scenario, spec: dict, folder: Path, *, fmi: int) -> tuple[list[str], str]:
+    """Writes the FMU's C sources into folder; returns their names (the
+    translation unit first) and the FMU's token (GUID), a hash of them."""
+    build.require_compiler()
+    source, _, robot_model = engine.generate_source(scenario, cache=build.cache_dir())
+    table = variable_table(spec)
+    glue = _glue_text(f"fmi{fmi}_glue.c")
+    files = {
+        f"fmi{fmi}_glue.c": glue,
+        **{name: _glue_text(name) for name in GLUE_FILES},
+        "network.c": source,
+        "model_data.h": "",
+        f"fmi{fmi}_unsupported.c": unsupported(fmi=fmi, defined=set(binary._DEFINED.findall(glue))),
+    }
+    untokened = model_data(scenario, spec, table, token="", robot_model=robot_model)
+    digest = hashlib.sha256("\0".join([*files.values(), untokened]).encode()).digest()
+    token = "{" + str(uuid.UUID(bytes=digest[:16], version=4)) + "}"
+    files["model_data.h"] = model_data(scenario, spec, table, token=token, robot_model=robot_model)
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, text in files.items():
+        (folder / name).write_text(text)
+    return list(files), token
+
+
+def compile_binary(sources: Path, unit: str, output: Path) -> None:
+    """Compiles translation unit sources/unit into the shared library output
+    (with fmpy's FMI headers); ExportError where cc fails."""
+    words = build.require_compiler()
+    command = [*words, *CFLAGS, "-shared", "-I", str(sources), "-I", str(binary._headers()),
+               "-o", str(output), str(sources / unit), "-lm"]
+    run = subprocess.run(command, capture_output=True, text=True)
+    if run.returncode != 0:
+        first = next((line for line in run.stderr.splitlines() if "error" in line), "no output")
+        raise ExportError(f"cc failed to build the native FMU's binary ({run.returncode}): {first[:200]}")
+
+
+def _variable_fmi2(parent, v, vr: int) -> None:
+    node = ElementTree.SubElement(parent, "ScalarVariable", name=v.name, valueReference=str(vr),
+                                  description=v.description, causality=v.kind,
+                                  variability="fixed" if v.kind == PARAMETER else "continuous")
+    typed = ElementTree.SubElement(node, {REAL: "Real", STRING: "String", BOOLEAN: "Boolean"}[v.type])
+    if v.kind != OUTPUT:
+        typed.set("start", _xml_value(v))
+
+
+def _variable_fmi3(parent, v, vr: int) -> None:
+    tag = {REAL: "Float64", STRING: "String", BOOLEAN: "Boolean"}[v.type]
+    node = ElementTree.SubElement(parent, tag, name=v.name, valueReference=str(vr),
+                                  description=v.description, causality=v.kind,
+                                  variability="fixed" if v.kind == PARAMETER else "continuous")
+    if v.kind == OUTPUT:
+        return
+    if v.type == STRING:
+        ElementTree.SubElement(node, "Start", value=_xml_value(v))
+    else:
+        node.set("start", _xml_value(v))
+
+
+def _xml_value(v) -> str:
+    if v.type == BOOLEAN:
+        return "true" if v.start else "false"
+    return str(v.start) if v.type == STRING else repr(float(v.start))
+
+
+def model_description(spec: dict, *, fmi: int, token: str, sources: list[str]) -> bytes:
+    """modelDescription.xml of the native FMU."""
+    table = variable_table(spec)
+    ident = spec["model_identifier"]
+    version = spec["versions"]["drakesync"]
+    root = ElementTree.Element("fmiModelDescription", {
+        "fmiVersion": f"{fmi}.0", "modelName": ident, ("guid" if fmi == 2 else "instantiationToken"): token,
+        "description": description.model_description_text(spec), "author": "drakesync",
+        "license": "BSD-3-Clause", "version": version, "variableNamingConvention": "structured"})
+    cs = ElementTree.SubElement(root, "CoSimulation", {
+        "modelIdentifier": ident, "needsExecutionTool": "false",
+        "canHandleVariableCommunicationStepSize": "true", "canBeInstantiatedOnlyOncePerProcess": "false",
+        ("canGetAndSetFMUstate" if fmi == 2 else "canGetAndSetFMUState"): "true",
+        ("canSerializeFMUstate" if fmi == 2 else "canSerializeFMUState"): "true"})
+    if fmi == 2:
+        cs.set("canInterpolateInputs", "false")
+        cs.set("canNotUseMemoryManagementFunctions", "true")
+        files = ElementTree.SubElement(cs, "SourceFiles")
+        ElementTree.SubElement(files, "File", name=sources[0])
+    categories = ElementTree.SubElement(root, "LogCategories")
+    for name in ("logStatusWarning", "logStatusDiscard", "logStatusError", "logAll"):
+        ElementTree.SubElement(categories, "Category", name=name)
+    ElementTree.SubElement(root, "DefaultExperiment", startTime="0.0", stopTime=repr(spec["duration"]),
+                           stepSize=repr(spec["period"]))
+    variables = ElementTree.SubElement(root, "ModelVariables")
+    if fmi == 3:
+        ElementTree.SubElement(variables, "Float64", name="time", valueReference="0",
+                               description="simulation time", causality="independent",
+                               variability="continuous")
+    for k, v in enumerate(table):
+        (_variable_fmi2 if fmi == 2 else _variable_fmi3)(variables, v, k + fmi - 2)
+    structure = ElementTree.SubElement(root, "ModelStructure")
+    if fmi == 3:
+        outputs = [str(k + 1) for k, v in enumerate(table) if v.kind == OUTPUT]
+        for tag in ("Output", "InitialUnknown"):
+            for vr in outputs:
+                ElementTree.SubElement(structure, tag, valueReference=vr)
+    description.finish_description(root, spec, fmi=fmi, tool="native C core")
+    ElementTree.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ElementTree.tostring(root, encoding="utf-8")
+
+
+def build_description(sources: list[str], ident: str) -> bytes:
+    """FMI 3 sources/buildDescription.xml: one translation unit."""
+    root = ElementTree.Element("fmiBuildDescription", fmiVersion="3.0")
+    config = ElementTree.SubElement(root, "BuildConfiguration", modelIdentifier=ident)
+    fileset = ElementTree.SubElement(config, "SourceFileSet", language="C99",
+                                     compilerOptions=" ".join(CFLAGS))
+    ElementTree.SubElement(fileset, "SourceFile", name=sources[0])
+    ElementTree.SubElement(config, "Library", name="m")
+    ElementTree.indent(root)
+    return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ElementTree.tostring(root, encoding="utf-8")
+
+
+def _documentation(spec: dict, fmi: int) -> str:
+    return f"""<!DOCTYPE html>
+<html><head><meta charset="utf-8"><title>{spec['scenario_name']}</title></head><body>
+<h1>{description.model_description_text(spec)}</h1>
+<p>Exported by drakesync {spec['versions']['drakesync']} (native C core). Self-contained: the
+binary needs only the C library and libm; no Python, no Drake. The same C is in
+<code>sources/</code> ({'modelDescription SourceFiles' if fmi == 2 else 'buildDescription.xml'}):
+one translation unit, compiled with the FMI {fmi} headers and <code>-lm</code>.</p>
+<p>The parameter <code>external_trajectory</code> must stay false (no leader input in the native
+core); the Diagram FMU of the same scenario has it.</p>
+</body></html>
+"""
+
+
+def _write_zip(path: Path, members: dict[str, bytes]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
+        for name, data in sorted(members.items()):
+            info = zipfile.ZipInfo(name, date_time=(2020, 1, 1, 0, 0, 0))
+            info.external_attr = (0o755 if name.endswith(".so") else 0o644) << 16
+            info.compress_type = zipfile.ZIP_DEFLATED
+            z.writestr(info, data)
+    tmp.replace(path)
+
+
+def export_native_fmu(scenario_file: str | Path, output: str | Path, *, fmi: int = 2,
+                      overrides: dict | None = None) -> Path:
+    """Builds the native FMU of a scenario file (with key-path overrides) at
+    `output`; returns its path.  ScenarioError for a scenario it cannot
+    carry, UsageError for a bad `fmi`, ExportError / RunRefused (no C
+    compiler) when the build fails."""
+    if fmi not in PLATFORMS:
+        raise UsageError(f"--fmi {fmi}: use 2 or 3")
+    scenario = load_scenario(scenario_file, overrides=overrides)
+    _check_supported(scenario)
+    ident = _identifier(scenario.name)
+    spec = spec_for(scenario, scenario_file="", model_identifier=ident, module_name="",
+                    versions={"drakesync": importlib.metadata.version("drakesync")})
+    output = Path(output)
+    with tempfile.TemporaryDirectory(prefix="drakesync_native_fmu_") as tmp:
+        folder = Path(tmp) / "sources"
+        names, token = stage_sources(scenario, spec, folder, fmi=fmi)
+        library = Path(tmp) / f"{ident}.so"
+        compile_binary(folder, names[0], library)
+        members = {f"sources/{name}": (folder / name).read_bytes() for name in names}
+        if fmi == 3:
+            members["sources/buildDescription.xml"] = build_description(names, ident)
+        members[f"binaries/{PLATFORMS[fmi]}/{ident}.so"] = library.read_bytes()
+        members["modelDescription.xml"] = model_description(spec, fmi=fmi, token=token, sources=names)
+        members["documentation/index.html"] = _documentation(spec, fmi).encode()
+        output.parent.mkdir(parents=True, exist_ok=True)
+        _write_zip(Path(tmp) / "out.fmu", members)
+        shutil.move(str(Path(tmp) / "out.fmu"), output)
+    return output
