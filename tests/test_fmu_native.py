@@ -1,0 +1,493 @@
+"""The self-contained (native) FMU (issue 15): `drakesync export-fmu
+--native`, FMI 2 and 3, against the Diagram and the native engine; the
+parameters at exit-initialization with the loader's words; state save,
+restore and serialization; the source FMU built from its sources alone;
+masters without Python (ecos with `env -i`, libcosimpy, fmutool -check).
+
+FMUs of diagrams/paper.yaml, built once per module; runs are short (≤ 2 s
+simulated, the Diagram references at accuracy 1e-8)."""
+
+from __future__ import annotations
+
+import csv
+import ctypes
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree
+
+import numpy as np
+import pytest
+
+fmpy = pytest.importorskip("fmpy")
+
+from fmpy import extract, read_model_description  # noqa: E402
+from fmpy.fmi1 import FMICallException  # noqa: E402
+from fmpy.validation import validate_fmu  # noqa: E402
+
+from drakesync.diagram import build_network  # noqa: E402
+from drakesync.errors import ScenarioError  # noqa: E402
+from drakesync.fmu import binary, native  # noqa: E402
+from drakesync.fmu.export import export_fmu  # noqa: E402
+from drakesync.fmu.variables import overrides_from_values, spec_for, variable_table  # noqa: E402
+from drakesync.limits import check_memory  # noqa: E402
+from drakesync.native import simulate_native  # noqa: E402
+from drakesync.network import system_name  # noqa: E402
+from drakesync.scenario import apply_overrides, load_scenario, read_raw, scenario_from_dict  # noqa: E402
+from drakesync.simulate import make_simulator  # noqa: E402
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER = ROOT / "diagrams" / "paper.yaml"
+H = 0.01
+Q_NAMES = [f"robot{i}.q[{j}]" for i in (1, 2, 3) for j in (1, 2)]
+TAU_NAMES = [f"robot{i}.tau_ext[{j}]" for i in (1, 2, 3) for j in (1, 2)]
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    """{2: FMI 2 FMU (through the command line), 3: FMI 3 FMU}."""
+    folder = tmp_path_factory.mktemp("native_fmu")
+    run = subprocess.run([sys.executable, "-m", "drakesync.cli", "export-fmu", str(PAPER), "--native",
+                          "-o", str(folder / "paper2.fmu")], capture_output=True, text=True, cwd=folder)
+    assert run.returncode == 0, run.stderr
+    assert "native C core" in run.stdout
+    return {2: folder / "paper2.fmu", 3: export_fmu(PAPER, folder / "paper3.fmu", fmi=3, native=True)}
+
+
+def _torque(t: float) -> np.ndarray:
+    """(3, 2) N·m: a sine on robot 1's joint 1, a step at 0.7 s on robot 3's joint 2."""
+    tau = np.zeros((3, 2))
+    tau[0, 0] = 2.0 * np.sin(3.0 * t)
+    tau[2, 1] = 1.5 if t >= 0.7 else 0.0
+    return tau
+
+
+class Master:
+    """One fmpy instance driven call by call (FMI 2 or 3), its log kept."""
+
+    def __init__(self, path, fmi, *, unzipped=None, name="net"):
+        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+        from fmpy.fmi3 import FMU3Slave
+        self.fmi, self.md = fmi, read_model_description(str(path))
+        self.folder = unzipped or extract(str(path))
+        self.log: list[tuple[int, str]] = []
+        cls = FMU2Slave if fmi == 2 else FMU3Slave
+        self.fmu = cls(guid=self.md.guid, unzipDirectory=self.folder,
+                       modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        if fmi == 2:
+            def logger(env, instance, status, category, message):
+                self.log.append((status, message.decode()))
+            self._callbacks = fmi2CallbackFunctions()
+            self._callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=False)
+        else:
+            self.fmu.instantiate(loggingOn=False, logMessage=lambda env, status, category, message:
+                                 self.log.append((status, message.decode())))
+        self.t = 0.0
+
+    def enter(self, start=0.0, **parameters):
+        if self.fmi == 2:
+            self.fmu.setupExperiment(startTime=start)
+            self.fmu.enterInitializationMode()
+        else:
+            self.fmu.enterInitializationMode(startTime=start)
+        for name, value in parameters.items():
+            self.set(name, value)
+        self.t = start
+
+    def start(self, start=0.0, **parameters):
+        self.enter(start, **parameters)
+        self.fmu.exitInitializationMode()
+
+    def get(self, names):
+        refs = [self.vr[n] for n in names]
+        return np.array(self.fmu.getReal(refs) if self.fmi == 2 else self.fmu.getFloat64(refs))
+
+    def set(self, name, value):
+        if isinstance(value, str):
+            self.fmu.setString([self.vr[name]], [value])
+        elif isinstance(value, bool):
+            self.fmu.setBoolean([self.vr[name]], [value])
+        else:
+            (self.fmu.setReal if self.fmi == 2 else self.fmu.setFloat64)([self.vr[name]], [value])
+
+    def step(self, dt, tau=None):
+        if tau is not None:
+            refs = [self.vr[n] for n in TAU_NAMES]
+            (self.fmu.setReal if self.fmi == 2 else self.fmu.setFloat64)(refs, list(np.ravel(tau)))
+        self.fmu.doStep(self.t, dt)
+        self.t += dt
+
+    def run(self, stop, dt, torque=None):
+        """q (6,) after stepping to `stop` by dt, torque(t) held over each step."""
+        while self.t < stop - 1e-9:
+            self.step(dt, None if torque is None else torque(self.t))
+        return self.get(Q_NAMES)
+
+    def close(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def _status(call, *args) -> int:
+    """The FMI status of a call (0 OK ... 3 Error), from fmpy's exception."""
+    try:
+        call(*args)
+    except FMICallException as e:
+        return e.status
+    return 0
+
+
+def _diagram(overrides: dict, stop: float, dt: float, torque=None) -> np.ndarray:
+    """q (6,) of the Diagram at accuracy 1e-8 stepped as a master steps an FMU."""
+    scenario = load_scenario(PAPER, overrides={**overrides, "simulation.integrator.accuracy": 1e-8})
+    net = build_network(scenario, logging=False)
+    simulator = make_simulator(net)
+    context = simulator.get_mutable_context()
+    ports = [net.diagram.GetInputPort(system_name(i, "tau_ext")) for i in range(3)]
+    simulator.Initialize()
+    t = 0.0
+    while t < stop - 1e-9:
+        tau = np.zeros((3, 2)) if torque is None else torque(t)
+        for i, port in enumerate(ports):
+            port.FixValue(context, tau[i])
+        t += dt
+        simulator.AdvanceTo(t)
+    return np.concatenate([p.GetPositions(p.GetMyContextFromRoot(context)) for p in net.plants])
+
+
+# --- self-contained --------------------------------------------------------
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_binary_needs_only_libc_and_libm(fmus, fmi):
+    with zipfile.ZipFile(fmus[fmi]) as z:
+        names = z.namelist()
+        root = ElementTree.fromstring(z.read("modelDescription.xml"))
+        (so,) = [n for n in names if n.startswith(f"binaries/{native.PLATFORMS[fmi]}/")]
+        data = z.read(so)
+    assert root.find("CoSimulation").get("needsExecutionTool") == "false"
+    assert not [n for n in names if n.endswith(".py") or "resources/" in n]
+    path = Path(extract(str(fmus[fmi]))) / so
+    dynamic = subprocess.run(["readelf", "-d", str(path)], capture_output=True, text=True).stdout
+    needed = sorted(line.split("[")[1].rstrip("]") for line in dynamic.splitlines() if "(NEEDED)" in line)
+    assert needed == ["libc.so.6", "libm.so.6"]
+    assert b"python" not in data.lower() and b"drake_" not in data
+    assert validate_fmu(str(fmus[fmi])) == []
+
+
+def test_same_variables_as_the_diagram_fmu(fmus):
+    """Names, causality, variability, units, starts and value references of
+    the shared variable table (what the Diagram FMU registers in order)."""
+    scenario = load_scenario(PAPER)
+    spec = spec_for(scenario, scenario_file="", model_identifier="paper", module_name="",
+                    versions={"drakesync": "0"})
+    table = variable_table(spec)
+    for fmi, first in ((2, 0), (3, 1)):
+        md = read_model_description(str(fmus[fmi]))
+        variables = [v for v in md.modelVariables if v.name != "time"]
+        assert [v.name for v in variables] == [v.name for v in table]
+        assert [v.valueReference for v in variables] == list(range(first, first + len(table)))
+        assert [v.causality for v in variables] == [v.kind for v in table]
+        assert [v.unit for v in variables] == [v.unit for v in table]
+        assert [v.description for v in variables] == [v.description for v in table]
+
+
+# --- parity ------------------------------------------------------------------
+
+@pytest.mark.parametrize("fmi, overrides, dt, torque", [
+    (2, {}, 0.01, _torque),
+    (3, {}, 0.015, _torque),
+    (2, {"communication.model": "local", "communication.delay": 1.0}, 0.01, None),
+    (3, {"communication.delay": 0.0}, 0.015, None),
+])
+def test_equals_the_diagram(fmus, fmi, overrides, dt, torque):
+    """2 s against the Diagram at accuracy 1e-8 stepped the same way: within
+    1e-6 rad (the parameters set at initialization, not exported)."""
+    m = Master(fmus[fmi], fmi)
+    try:
+        m.start(**overrides)
+        q = m.run(2.0, dt, torque)
+    finally:
+        m.close()
+    assert np.max(np.abs(q - _diagram(overrides, 2.0, dt, torque))) < 1e-6
+
+
+def test_equals_the_native_engine(fmus):
+    """3 s, paper model, τ = 0.5, external torque per period: the same core
+    as `simulate_native`, so equal to 1e-12 rad."""
+    reference = simulate_native(load_scenario(PAPER, overrides={"simulation.duration": 3.0}),
+                                tau_ext=_torque)
+    for fmi in (2, 3):
+        m = Master(fmus[fmi], fmi)
+        m.start()
+        q = m.run(3.0, H, _torque)
+        m.close()
+        assert np.max(np.abs(q - reference.q[-1].ravel())) < 1e-12, fmi
+
+
+# --- parameters ---------------------------------------------------------------
+
+def _loader_message(name, value) -> str:
+    """The Diagram FMU's words for a refused parameter value."""
+    scenario = load_scenario(PAPER)
+    spec = spec_for(scenario, scenario_file="", model_identifier="paper", module_name="",
+                    versions={"drakesync": "0"})
+    values = {**spec["start"], "external_trajectory": False, name: value}
+    try:
+        raw = apply_overrides(read_raw(PAPER), overrides_from_values(spec, values))
+        check_memory(scenario_from_dict(raw, origin="paper"))
+    except ScenarioError as e:
+        return f"parameters refused: {e}"
+    raise AssertionError(f"{name} = {value} is not refused")
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("name, value", [
+    ("communication.delay", -0.1), ("communication.delay", 0.005), ("communication.delay", 1e6),
+    ("gains.lambda", float("nan")), ("robot2.kp", -1.0), ("robot3.kd", float("inf")),
+    ("network.weights_2_3", -0.5), ("communication.model", "lossy")])
+def test_refused_parameter_is_an_error_with_the_loaders_words(fmus, fmi, name, value):
+    m = Master(fmus[fmi], fmi)
+    try:
+        m.enter(**{name: value})
+        assert _status(m.fmu.exitInitializationMode) == 3
+        assert m.log == [(3, _loader_message(name, value))]
+        assert _status(m.fmu.doStep, 0.0, H) == 3
+    finally:
+        m.close()
+
+
+def test_parameters_read_at_exit_initialization(fmus):
+    """delay 0.3, local model, Kp, K_12 set before exit-initialization:
+    the native engine on the overridden scenario (1e-12); afterwards a
+    parameter is fixed (Error, the value kept)."""
+    overrides = {"communication.delay": 0.3, "communication.model": "local",
+                 "robot1.kp": 25.0, "network.weights_1_2": 0.4}
+    scenario = load_scenario(PAPER, overrides={
+        "communication.delay": 0.3, "communication.model": "local", "simulation.duration": 1.0,
+        "gains.kp": [25, 10, 15], "network.weights": [[0, 0.4, 0.5], [0.4, 0, 0.2], [0.5, 0.2, 0]]})
+    m = Master(fmus[2], 2)
+    m.start(**overrides)
+    q = m.run(1.0, H)
+    assert _status(m.fmu.setReal, [m.vr["robot1.kp"]], [1.0]) == 3
+    m.close()
+    assert np.max(np.abs(q - simulate_native(scenario).q[-1].ravel())) < 1e-12
+
+
+# --- sequence, inputs, instances ----------------------------------------------
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_wrong_time_is_an_error_and_nan_input_a_discard(fmus, fmi):
+    m = Master(fmus[fmi], fmi)
+    try:
+        m.start()
+        m.step(H)
+        assert _status(m.fmu.doStep, 0.5, H) == 3                       # not the FMU's time
+        m.set("robot2.tau_ext[1]", float("nan"))
+        before = m.get(Q_NAMES)
+        assert _status(m.fmu.doStep, m.t, H) == 2
+        assert "robot2.tau_ext[1] is nan" in m.log[-1][1]
+        assert np.array_equal(m.get(Q_NAMES), before)
+        m.set("robot2.tau_ext[1]", 0.0)
+        q = m.run(0.2, H)
+        assert np.isfinite(q).all() and not np.array_equal(q, before)
+    finally:
+        m.close()
+
+
+def test_start_time_reset_and_two_interleaved_instances(fmus):
+    """Start 5 s: q_d(5) = sin 5 and the native engine's run shifted by 5 s
+    agrees with a second instance; reset returns to the start values; two
+    instances with different delays interleaved equal each run alone."""
+    a, b = Master(fmus[2], 2, name="a"), Master(fmus[2], 2, name="b")
+    a.start(5.0)
+    assert a.get(["q_d[1]"])[0] == pytest.approx(np.sin(5.0), abs=1e-15)
+    b.start(**{"communication.delay": 0.2})
+    for _ in range(30):
+        a.step(H)
+        b.step(H)
+    qa, qb = a.get(Q_NAMES), b.get(Q_NAMES)
+    a.fmu.reset()
+    a.start(5.0)
+    assert np.array_equal(a.run(5.3, H), qa)
+    a.close()
+    b.fmu.freeInstance()
+    c = Master(fmus[2], 2, name="c")
+    c.start(**{"communication.delay": 0.2})
+    assert np.array_equal(c.run(0.3, H), qb)
+    c.close()
+
+
+# --- state ----------------------------------------------------------------------
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_state_save_restore_serialize(fmus, fmi):
+    """A save in the middle changes nothing; a restore replays bit for bit;
+    the serialized state round-trips; a corrupt or short one is an Error."""
+    plain = Master(fmus[fmi], fmi)
+    plain.start()
+    reference = plain.run(1.0, H, _torque)
+    plain.close()
+    m = Master(fmus[fmi], fmi)
+    m.start()
+    m.run(0.6, H, _torque)
+    get, set_, ser, deser = ((m.fmu.getFMUstate, m.fmu.setFMUstate, m.fmu.serializeFMUstate,
+                              m.fmu.deSerializeFMUstate) if fmi == 2 else
+                             (m.fmu.getFMUState, m.fmu.setFMUState, m.fmu.serializeFMUState,
+                              m.fmu.deserializeFMUState))
+    state, saved_at = get(), m.t
+    assert np.array_equal(m.run(1.0, H, _torque), reference)
+    data = bytes(ser(state))
+    set_(state)
+    m.t = saved_at
+    assert np.array_equal(m.run(1.0, H, _torque), reference)
+    set_(deser(data))
+    m.t = saved_at
+    assert np.array_equal(m.run(1.0, H, _torque), reference)
+    for broken in (data[:-9], data[:40], data[:100] + bytes([data[100] ^ 1]) + data[101:]):
+        assert _status(deser, broken) == 3
+    assert "deserializeFMUstate" in m.log[-1][1]
+    m.close()
+
+
+def test_get_state_is_cheap(fmus):
+    """getFMUstate + setFMUstate of the paper network (3 robots, τ = 0.5)
+    under 50 µs each on average (measured through ctypes, 1000 pairs)."""
+    import time
+    m = Master(fmus[2], 2)
+    m.start()
+    m.run(0.6, H)
+    lib, component = m.fmu.dll, m.fmu.component
+    state = ctypes.c_void_p()
+    lib.fmi2GetFMUstate(component, ctypes.byref(state))
+    start = time.perf_counter()
+    for _ in range(1000):
+        lib.fmi2GetFMUstate(component, ctypes.byref(state))
+        lib.fmi2SetFMUstate(component, state)
+    per_pair = (time.perf_counter() - start) / 1000
+    lib.fmi2FreeFMUstate(component, ctypes.byref(state))
+    m.close()
+    assert per_pair < 100e-6
+
+
+# --- the source FMU ----------------------------------------------------------
+
+def _build_from_sources(fmu: Path, fmi: int, folder: Path) -> Path:
+    """An unzipped copy of `fmu` whose binary is compiled from its sources
+    alone (the files its model or build description names, FMI headers)."""
+    unzipped = Path(extract(str(fmu), str(folder)))
+    md = read_model_description(str(fmu))
+    ident = md.coSimulation.modelIdentifier
+    if fmi == 2:
+        root = ElementTree.parse(unzipped / "modelDescription.xml").getroot()
+        units = [f.get("name") for f in root.find("CoSimulation/SourceFiles")]
+        options = list(native.CFLAGS)
+    else:
+        config = ElementTree.parse(unzipped / "sources" / "buildDescription.xml").getroot()[0]
+        fileset = config.find("SourceFileSet")
+        units = [f.get("name") for f in fileset.findall("SourceFile")]
+        options = fileset.get("compilerOptions").split()
+    target = unzipped / "binaries" / native.PLATFORMS[fmi] / f"{ident}.so"
+    target.unlink()
+    run = subprocess.run(["cc", *options, "-shared", "-I", str(binary._headers()), "-o", str(target),
+                          *(str(unzipped / "sources" / u) for u in units), "-lm"],
+                         capture_output=True, text=True)
+    assert run.returncode == 0 and run.stderr == "", run.stderr
+    return unzipped
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_source_fmu_builds_the_same_numbers(fmus, fmi, tmp_path):
+    rebuilt = _build_from_sources(fmus[fmi], fmi, tmp_path / "rebuilt")
+    runs = []
+    for unzipped in (None, str(rebuilt)):
+        m = Master(fmus[fmi], fmi, unzipped=unzipped)
+        m.start()
+        runs.append(m.run(1.0, 0.015, _torque))
+        m.close()
+    assert np.array_equal(runs[0], runs[1])
+
+
+def test_scenarios_it_cannot_carry_are_refused(tmp_path):
+    with pytest.raises(ScenarioError, match="link_delays"):
+        export_fmu(ROOT / "diagrams" / "ring5.yaml", tmp_path / "x.fmu", native=True)
+
+
+# --- masters without Python ------------------------------------------------------
+
+def _ecos() -> Path | None:
+    try:
+        import ecospy
+    except ImportError:
+        return None
+    folder = Path(ecospy.__file__).parent / "binaries"
+    program = folder / "ecos"
+    for tool in folder.iterdir():
+        if tool.is_file() and not tool.suffix:
+            tool.chmod(tool.stat().st_mode | stat.S_IXUSR)
+    return program if program.is_file() else None
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_ecos_in_a_clean_environment(fmus, fmi, tmp_path):
+    """`env -i` (no PATH, no LD_PRELOAD, no Python): the ecos master runs
+    1 s and writes the same q as fmpy (its CSV has 6 decimals)."""
+    ecos = _ecos()
+    if ecos is None:
+        pytest.skip("ecospy is not installed")
+    fmu = tmp_path / f"paper{fmi}.fmu"
+    shutil.copy2(fmus[fmi], fmu)
+    run = subprocess.run(["env", "-i", str(ecos), "simulate", "--path", str(fmu), "--stopTime", "1",
+                          "--stepSize", "0.01"], capture_output=True, text=True, cwd=tmp_path)
+    assert run.returncode == 0, run.stdout + run.stderr
+    (table,) = list(tmp_path.glob("**/*.csv"))
+    rows = list(csv.reader(table.read_text().splitlines()))
+    column = [k for k, name in enumerate(rows[0]) if "robot1.q[1]" in name][0]
+    t = float(rows[-1][1])
+    assert t > 0.98
+    m = Master(fmus[fmi], fmi)
+    m.start()
+    assert float(rows[-1][column]) == pytest.approx(m.run(t, H)[0], abs=1e-6)
+    m.close()
+
+
+def test_libcosimpy_runs_two_instances_on_its_threads(fmus):
+    """libcosim steps its slaves on a thread pool: two instances with
+    different delays in one execution equal fmpy's runs of each."""
+    pytest.importorskip("libcosimpy")
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+    execution = CosimExecution.from_step_size(int(round(H * 1e9)))
+    delays = {"a": 0.5, "b": 0.2}
+    index = {name: execution.add_local_slave(CosimLocalSlave(fmu_path=str(fmus[2]), instance_name=name))
+             for name in delays}
+    refs = {v.name.decode(): v.reference for v in execution.slave_variables(index["a"])}
+    execution.real_initial_value(index["b"], refs["communication.delay"], 0.2)
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    assert execution.simulate_until(int(1e9))
+    for name, delay in delays.items():
+        q = np.array(observer.last_real_values(index[name], [refs[n] for n in Q_NAMES]))
+        m = Master(fmus[2], 2)
+        m.start(**{"communication.delay": delay})
+        assert np.max(np.abs(q - m.run(1.0, H))) < 1e-12, name
+        m.close()
+
+
+def test_fmutool_check_passes(fmus):
+    fmutool = Path(sys.executable).with_name("fmutool")
+    if not fmutool.is_file():
+        pytest.skip("fmu-manipulation-toolbox is not installed")
+    for path in fmus.values():
+        run = subprocess.run([str(fmutool), "-input", str(path), "-check"], capture_output=True,
+                             text=True, env={**os.environ, "PYTHONWARNINGS": "ignore"})
+        text = run.stdout + run.stderr
+        assert run.returncode == 0 and "seems to be compliant" in text, text
+        assert "No semantic error" in text, text
