@@ -17,10 +17,9 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
 
 from drakesync.diagram import NetworkDiagram, build_network
-from drakesync.errors import RunRefused, ScenarioError
+from drakesync.errors import ScenarioError
 from drakesync.limits import check_limits
 from drakesync.native import check_native_assumptions, simulate_native
-from drakesync.network import Network
 from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics
 from drakesync.scenario import Scenario
 
@@ -98,7 +97,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Result:
         from drakesync.exact import simulate_exact
         return simulate_exact(scenario)
     if scenario.simulation.engine == "native":
-        _check_native(scenario)
+        check_native_assumptions(scenario)
         return simulate_native(scenario)
     start = time.perf_counter()
     net = build_network(scenario)
@@ -171,18 +170,7 @@ def check_engine_assumptions(scenario: Scenario) -> None:
         from drakesync.exact import check_exact_assumptions
         check_exact_assumptions(scenario)
     elif scenario.simulation.engine == "native":
-        _check_native(scenario)
-
-
-def _check_native(scenario: Scenario) -> None:
-    """`check_native_assumptions`, and no arrival schedule: the native
-    engine does not read the schedule tables yet."""
-    if Network.from_scenario(scenario).scheduled:
-        raise RunRefused(
-            f"{scenario.source or scenario.name}: simulation.engine: native does not follow arrival"
-            " schedules yet (communication.loss, loss_model, jitter, schedule); use engine: exact or"
-            " diagram")
-    check_native_assumptions(scenario)
+        check_native_assumptions(scenario)
 
 
 def check_runnable(scenario: Scenario) -> None:
@@ -199,7 +187,7 @@ def choose_engine(scenario: Scenario) -> str:
     assumptions hold, else native where a C compiler exists, else the
     Diagram."""
     from drakesync.exact import check_exact_assumptions
-    for engine, check in (("exact", check_exact_assumptions), ("native", _check_native)):
+    for engine, check in (("exact", check_exact_assumptions), ("native", check_native_assumptions)):
         try:
             check(scenario)
         except ScenarioError:

@@ -16,7 +16,7 @@ import pytest
 from pydrake.systems.primitives import DiscreteTimeDelay
 
 from drakesync.diagram import build_network, graphviz_text
-from drakesync.errors import RunRefused, ScenarioError
+from drakesync.errors import ScenarioError
 from drakesync.exact import simulate_exact
 from drakesync.network import Network
 from drakesync.network_link import NetworkLink
@@ -262,10 +262,10 @@ def test_results_carry_schedule_npz_and_replay_it(tmp_path):
     assert not (tmp_path / "plain" / SCHEDULE_FILE).exists()
 
 
-def test_native_engine_refuses_a_schedule_until_it_reads_one():
+def test_native_engine_accepts_a_schedule():
+    # tests/test_native_schedule.py runs it against the exact engine and the Diagram.
     scenario = _paper(**LOSSY, **{"simulation.engine": "native"})
-    with pytest.raises(RunRefused, match="native does not follow arrival schedules"):
-        check_engine_assumptions(scenario)
+    check_engine_assumptions(scenario)
     assert choose_engine(scenario) == "exact"
 
 

@@ -28,8 +28,12 @@
    Sampling (SPEC.md): at t_k = k h robot i's message [q_i(t_k), e2_i(t_k⁻)]
    enters slot k mod depth of its ring; a link of S periods delivers the
    message of t_{k−S} on (t_k, t_{k+1}]; before t = 0 every slot holds the
-   initial message.  The held inputs of a period are summed once per period
-   (ds_sim.held); inside a period only each robot's own state moves.
+   initial message.  Under an arrival schedule (lost and late messages,
+   ds_tables.held) link l delivers the message of t_m, m = held[k][l], and
+   the paper model compares it with the receiver's own message of the same
+   t_m; its Λ e2_i term reads the oldest m the robot holds (m̄ of SPEC.md).
+   The held inputs of a period are summed once per period (ds_sim.held);
+   inside a period only each robot's own state moves.
 
    Integration: an explicit Runge-Kutta method with a whole number of steps
    per period, restarted at every period boundary (the inputs jump there).
@@ -70,6 +74,11 @@ typedef struct {
     const double *q0;        /* (N, NJ) rad */
     const double *v0;        /* (N, NJ) rad/s */
     const double *m0;        /* (N, 2 NJ) initial messages [q, e2] */
+    /* The arrival schedule (lost and late messages); n_periods = 0 / held
+       NULL: none, every link delivers k − S.  ds_create raises depth to
+       what the schedule needs. */
+    int n_periods;           /* rows of held: periods k = 0 .. n_periods − 1 */
+    const int *held;         /* (n_periods, L) send period link l holds on (t_k, t_{k+1}], −1 initial */
 } ds_tables;
 
 #define X_LEN (4 * NJ)            /* doubles of one robot's state */
@@ -303,6 +312,23 @@ static long mod(long a, long m)
     return r < 0 ? r + m : r;
 }
 
+/* The send period of the message link l holds on (t_k, t_{k+1}]: k − S,
+   or the schedule's (the initial message, −1, before t = 0). */
+static inline long sent_period(const ds_tables *tb, long k, int l)
+{
+    if (!tb->held)
+        return k - tb->steps[l];
+    return k < 0 ? -1 : tb->held[k * tb->n_links + l];
+}
+
+/* The ring slot of send period `sent` at period k (now = k mod depth):
+   ages k − sent lie in [0, depth). */
+static inline long ring_slot(long now, long k, long sent, long depth)
+{
+    const long slot = now - (k - sent);
+    return slot < 0 ? slot + depth : slot;
+}
+
 /* What the delay lines deliver on (t_k, t_{k+1}]: held (N, 2, NJ) is
    (e2, coupling) under `paper`, (Σ β q_j, Σ K e2_j) under `local`. */
 static void held_inputs(ds_sim *S, long k)
@@ -312,11 +338,14 @@ static void held_inputs(ds_sim *S, long k)
     const long now = mod(k, tb->depth);
     for (int i = 0; i < N; i++) {
         double *held = S->held + i * 2 * NJ;
+        long oldest = k - tb->own_max[i];                  /* m̄: fixed links k − S̄_i */
         for (int j = 0; j < 2 * NJ; j++)
             held[j] = 0.0;
         for (int l = tb->ptr[i]; l < tb->ptr[i + 1]; l++) {
-            long slot = now - tb->steps[l];                 /* (k − S) mod depth, S < depth */
-            slot = (slot < 0 ? slot + tb->depth : slot) * N;
+            const long sent = sent_period(tb, k, l);
+            if (tb->held && (l == tb->ptr[i] || sent < oldest))
+                oldest = sent;                              /* the oldest held send time */
+            const long slot = ring_slot(now, k, sent, tb->depth) * N;
             const double *qj = S->q_hist + (slot + tb->sender[l]) * NJ;
             const double *e2j = S->e2_hist + (slot + tb->sender[l]) * NJ;
             const double *qi = S->q_hist + (slot + i) * NJ;
@@ -334,9 +363,7 @@ static void held_inputs(ds_sim *S, long k)
                 }
         }
         if (!tb->local) {
-            long slot = now - tb->own_max[i];
-            slot = slot < 0 ? slot + tb->depth : slot;
-            const double *e2i = S->e2_hist + (slot * N + i) * NJ;
+            const double *e2i = S->e2_hist + (ring_slot(now, k, oldest, tb->depth) * N + i) * NJ;
             for (int j = 0; j < NJ; j++)
                 held[NJ + j] += tb->lam[i * NJ + j] * e2i[j];                    /* Λ e2_i(t − τ̄_i) */
         }
@@ -461,15 +488,30 @@ static void *copy_table(char **cursor, const void *src, size_t bytes)
     return dst;
 }
 
+/* The ring depth the tables need: their depth, raised to 1 + the largest
+   age k − held[k][l] of the schedule (its periods: P). */
+static long ring_depth(const ds_tables *tables, long P)
+{
+    long depth = tables->depth;
+    for (long k = 0; k < P; k++)
+        for (long l = 0; l < tables->n_links; l++) {
+            const long age = k - tables->held[k * tables->n_links + l];
+            if (age + 1 > depth)
+                depth = age + 1;
+        }
+    return depth;
+}
+
 /* A new simulation of the network `tables` (copied), at t = 0; NULL when
    memory runs out.  Free with ds_free. */
 ds_sim *ds_create(const ds_tables *tables)
 {
-    const long N = tables->n_robots, L = tables->n_links, D = tables->depth;
+    const long P = tables->held ? tables->n_periods : 0;   /* periods of the schedule */
+    const long N = tables->n_robots, L = tables->n_links, D = ring_depth(tables, P);
     const size_t I = sizeof(int), F = sizeof(double);
     const size_t sizes[] = {N * I, N * F, N * NJ * F, N * NJ * F, N * NJ * F, (N + 1) * I,
                             L * I, L * I, L * F, L * F, N * I, 4 * NJ * F, N * NJ * F,
-                            N * NJ * F, N * 2 * NJ * F};
+                            N * NJ * F, N * 2 * NJ * F, P * L * I};
     size_t total = 0;
     for (size_t k = 0; k < sizeof sizes / sizeof sizes[0]; k++)
         total += (sizes[k] + 15) / 16 * 16;
@@ -504,6 +546,9 @@ ds_sim *ds_create(const ds_tables *tables)
     tb->q0 = copy_table(&cursor, tables->q0, sizes[12]);
     tb->v0 = copy_table(&cursor, tables->v0, sizes[13]);
     tb->m0 = copy_table(&cursor, tables->m0, sizes[14]);
+    tb->depth = (int)D;
+    tb->n_periods = (int)P;
+    tb->held = P > 0 ? copy_table(&cursor, tables->held, sizes[15]) : NULL;
     S->x = S->state + HEADER;
     S->held = S->x + N * X_LEN;
     S->q_hist = S->held + N * 2 * NJ;
@@ -554,7 +599,9 @@ void ds_set_state(ds_sim *S, const double *in)
 /* Advances to time t_end (s, not before the current time) with tau_ext
    (N, NJ) N·m (NULL: zero) held on the interval.  Returns 0, 1 when a joint
    passed the divergence bound (checked at every period boundary and at
-   t_end; the state stays where it was found), −1 for a t_end in the past. */
+   t_end; the state stays where it was found), −1 for a t_end in the past,
+   −2 for a period past the arrival schedule's last (the run stops at its
+   start). */
 int ds_step_to(ds_sim *S, double t_end, const double *tau_ext)
 {
     const ds_tables *tb = &S->tb;
@@ -570,8 +617,11 @@ int ds_step_to(ds_sim *S, double t_end, const double *tau_ext)
         const double t = S->state[0], t_next = (S->state[1] + 1.0) * h;
         const int to_boundary = t_end >= t_next - tol;
         const double end = to_boundary ? t_next : t_end;
-        if (S->state[2] == 0.0)
+        if (S->state[2] == 0.0) {
+            if (tb->held && S->state[1] >= tb->n_periods)
+                return -2;
             sample(S);
+        }
         long steps = (long)ceil((end - t) / dt_max - 1e-6);
         if (steps < 1)
             steps = 1;
@@ -615,7 +665,7 @@ void ds_outputs(ds_sim *S, double *q, double *v, double *e2, double *tau)
    n_tau periods); NULL or n_tau = 0: zero.  *n_logged receives the samples
    written; returns 0, or 1 when a joint passed the bound (the last sample
    written is the first logging instant at or after that), −1 for log
-   instants out of order. */
+   instants out of order, −2 for log instants past the arrival schedule. */
 int ds_run(ds_sim *S, long n_logs, const double *log_t, long n_tau, const double *tau_ext,
            double *q, double *v, double *e2, double *tau, long *n_logged)
 {

@@ -25,6 +25,7 @@ from drakesync.native import build, codegen
 from drakesync.network import Network
 from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics
 from drakesync.scenario import Scenario
+from drakesync.schedule import Schedule, make_schedule
 from drakesync.trajectory import desired, trajectory_parameters
 
 CORE = Path(__file__).with_name("core.c")
@@ -51,7 +52,8 @@ class Tables(ctypes.Structure):
                 ("model", _int_p), ("scale", _dbl_p), ("kp", _dbl_p), ("kd", _dbl_p),
                 ("lam", _dbl_p), ("ptr", _int_p), ("sender", _int_p), ("steps", _int_p),
                 ("beta", _dbl_p), ("weight", _dbl_p), ("own_max", _int_p), ("traj", _dbl_p),
-                ("q0", _dbl_p), ("v0", _dbl_p), ("m0", _dbl_p)]
+                ("q0", _dbl_p), ("v0", _dbl_p), ("m0", _dbl_p),
+                ("n_periods", ctypes.c_int), ("held", _int_p)]
 
 
 @dataclasses.dataclass
@@ -159,6 +161,11 @@ class Simulation:
     algebraic identity; the arm's terms are then evaluated only for τ and
     external torques); `full_dynamics` evaluates both sides in every
     derivative as the Diagram does.
+
+    A scenario with lost or late messages follows its arrival schedule
+    (`schedule`, `drakesync.schedule.make_schedule`: drawn or replayed, over
+    the run's periods; None without one); `step_to` past its last period
+    raises ValueError.
     """
 
     def __init__(self, prog: Program, scenario: Scenario, *, method: str = DEFAULT_METHOD,
@@ -166,6 +173,7 @@ class Simulation:
         self._sim = None
         net = Network.from_scenario(scenario)
         self.network = net
+        self.schedule: Schedule | None = make_schedule(scenario, net)
         self._lib = prog.library
         N, n = net.n_robots, net.n_joints
         links = net.links                                   # sorted by (receiver, sender)
@@ -183,21 +191,25 @@ class Simulation:
             "own_max": _longest_incoming(N, receivers, [link.steps for link in links]),
             "traj": np.stack([p["offset"], p["amplitude"], p["frequency"], p["phase"]]),
             "q0": net.q0, "v0": net.v0, "m0": net.initial_messages(),
+            "held": (np.zeros((0, len(links)), dtype=np.int64) if self.schedule is None
+                     else self.schedule.held),
         }
         arrays = {k: np.ascontiguousarray(a, dtype=np.int32 if a.dtype.kind == "i" else float)
                   for k, a in arrays.items()}
         # ctypes needs a valid pointer even for an empty link table.
+        n_periods = len(arrays["held"])
         for key in ("sender", "steps", "beta", "weight"):
             if arrays[key].size == 0:
                 arrays[key] = np.zeros(1, dtype=arrays[key].dtype)
-        depth = int(arrays["steps"].max()) + 1
+        depth = int(arrays["steps"].max()) + 1              # ds_create adds the schedule's ages
         tables = Tables(N, len(links), depth, int(substeps), METHODS[method],
                         int(net.model == "local"), int(net.direct), int(not full_dynamics),
                         net.period, DIVERGENCE_RAD,
                         *(_ptr(arrays[f], _int_p if arrays[f].dtype == np.int32 else _dbl_p)
                           for f in ("model", "scale", "kp", "kd", "lam", "ptr", "sender",
                                     "steps", "beta", "weight", "own_max", "traj", "q0", "v0",
-                                    "m0")))
+                                    "m0")),
+                        n_periods, _ptr(arrays["held"], _int_p) if n_periods else None)
         handle = self._lib.ds_create(ctypes.byref(tables))
         if not handle:
             raise RunRefused(f"simulation.engine: native: out of memory for {N} robots")
@@ -224,8 +236,15 @@ class Simulation:
             np.broadcast_to(tau_ext, self._shape), dtype=float)
         status = self._lib.ds_step_to(self._sim, float(t), _out(torque))
         if status < 0:
-            raise ValueError(f"step_to({t}): the simulation is already at {self.time} s")
+            raise ValueError(f"step_to({t}): {self._refusal(status)}")
         return status
+
+    def _refusal(self, status: int) -> str:
+        """Why the C core refused to advance (its status −1 or −2)."""
+        if status == -2:
+            return (f"the arrival schedule ends at period {self.schedule.n_periods - 1}"
+                    f" (t = {self.time:g} s)")
+        return f"the simulation is already at {self.time} s"
 
     def outputs(self) -> dict[str, np.ndarray]:
         """q, v, e2, tau (N, n) at the current time."""
@@ -259,7 +278,8 @@ class Simulation:
         status = self._lib.ds_run(self._sim, len(log_t), _out(log_t), n_tau, _out(torque),
                                   *(_out(a) for a in logs), ctypes.byref(n_logged))
         if status < 0:
-            raise ValueError("run: logging instants must be ascending and not in the past")
+            raise ValueError("run: logging instants must be ascending and not in the past" if status == -1
+                             else f"run: {self._refusal(status)}")
         return [a[: n_logged.value] for a in logs], status == 1
 
 
@@ -341,4 +361,5 @@ def simulate_native(scenario: Scenario, *, tau_ext: TauExt = None, method: str =
                     "cache_hit": prog.cache_hit, "engine": "native",
                     "integrator": f"{method}, {substeps} steps per period"
                                   + (", full dynamics" if full_dynamics else "")})
-    return Result(scenario=scenario, t=t, q=q, v=v, e2=e2, tau=tau, q_d=q_d, metrics=metrics)
+    return Result(scenario=scenario, t=t, q=q, v=v, e2=e2, tau=tau, q_d=q_d, metrics=metrics,
+                  schedule=simulation.schedule)
