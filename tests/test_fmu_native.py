@@ -301,6 +301,30 @@ def test_wrong_time_is_an_error_and_nan_input_a_discard(fmus, fmi):
         m.close()
 
 
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_divergence_is_a_discard_and_the_instance_stays_usable(fmus, fmi):
+    """Weights 20 diverge before 1.5 s: that doStep is a Discard with one
+    log line, the next an Error; getFMUstate and reset still work."""
+    m = Master(fmus[fmi], fmi)
+    try:
+        m.enter(**{name: 20.0 for name in ("network.weights_1_2", "network.weights_1_3",
+                                           "network.weights_2_3")})
+        m.fmu.exitInitializationMode()
+        status = 0
+        while status == 0 and m.t < 1.5:
+            status = _status(m.fmu.doStep, m.t, H)
+            m.t += H
+        assert status == 2 and m.t < 1.5
+        assert m.log[-1][0] == 2 and "diverged at t = " in m.log[-1][1]
+        assert _status(m.fmu.doStep, m.t, H) == 3
+        (m.fmu.getFMUstate if fmi == 2 else m.fmu.getFMUState)()
+        m.fmu.reset()
+        m.start()
+        assert np.isfinite(m.run(0.1, H)).all()
+    finally:
+        m.close()
+
+
 def test_start_time_reset_and_two_interleaved_instances(fmus):
     """Start 5 s: q_d(5) = sin 5 and the native engine's run shifted by 5 s
     agrees with a second instance; reset returns to the start values; two
@@ -358,7 +382,7 @@ def test_state_save_restore_serialize(fmus, fmi):
 
 def test_get_state_is_cheap(fmus):
     """getFMUstate + setFMUstate of the paper network (3 robots, τ = 0.5)
-    under 50 µs each on average (measured through ctypes, 1000 pairs)."""
+    under 50 µs a pair (measured through ctypes, 1000 pairs; about 2.5 µs here)."""
     import time
     m = Master(fmus[2], 2)
     m.start()
@@ -373,7 +397,7 @@ def test_get_state_is_cheap(fmus):
     per_pair = (time.perf_counter() - start) / 1000
     lib.fmi2FreeFMUstate(component, ctypes.byref(state))
     m.close()
-    assert per_pair < 100e-6
+    assert per_pair < 50e-6
 
 
 # --- the source FMU ----------------------------------------------------------
