@@ -30,7 +30,6 @@ import importlib.metadata
 import importlib.resources
 import json
 import logging
-import re
 import shutil
 import subprocess
 import sys
@@ -43,7 +42,7 @@ import drakesync
 from drakesync.errors import ExportError, UsageError
 from drakesync.fmu import description
 from drakesync.fmu.binary import build_binary
-from drakesync.fmu.variables import SPEC_FILE, spec_for
+from drakesync.fmu.variables import SPEC_FILE, model_identifier, spec_for
 from drakesync.scenario import Scenario, load_scenario, model_path, scenario_to_dict
 
 _log = logging.getLogger(__name__)
@@ -53,11 +52,6 @@ PLATFORMS = {2: "linux64", 3: "x86_64-linux"}
 HOST_MODULE = "drakesync_fmu_host.py"
 SCENARIO_FILE = "scenario.yaml"
 ENVIRONMENT_FILE = "python_environment.txt"
-
-
-def _identifier(name: str) -> str:
-    ident = re.sub(r"\W", "_", name) or "network"
-    return ident if not ident[0].isdigit() else f"n_{ident}"
 
 
 def _slave_file(name: str) -> Path:
@@ -156,7 +150,7 @@ def export_fmu(
     scenario = load_scenario(scenario_file, overrides=overrides)
     slave, builder = SLAVES[fmi]
     output = Path(output)
-    ident = _identifier(scenario.name)
+    ident = model_identifier(scenario.name)
     with tempfile.TemporaryDirectory(prefix="drakesync_fmu_") as tmp:
         stage = Path(tmp) / "stage"
         stage.mkdir()

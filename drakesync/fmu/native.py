@@ -42,7 +42,6 @@ import numpy as np
 
 from drakesync.errors import ExportError, ScenarioError, UsageError
 from drakesync.fmu import binary, description
-from drakesync.fmu.export import _identifier
 from drakesync.fmu.variables import (
     BOOLEAN,
     INPUT,
@@ -51,6 +50,7 @@ from drakesync.fmu.variables import (
     REAL,
     STRING,
     gain_names,
+    model_identifier,
     pair_name,
     spec_for,
     variable_table,
@@ -348,7 +348,7 @@ def export_native_fmu(scenario_file: str | Path, output: str | Path, *, fmi: int
         raise UsageError(f"--fmi {fmi}: use 2 or 3")
     scenario = load_scenario(scenario_file, overrides=overrides)
     _check_supported(scenario)
-    ident = _identifier(scenario.name)
+    ident = model_identifier(scenario.name)
     spec = spec_for(scenario, scenario_file="", model_identifier=ident, module_name="",
                     versions={"drakesync": importlib.metadata.version("drakesync")})
     output = Path(output)

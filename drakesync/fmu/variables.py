@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +75,12 @@ def load_spec(resources: str | Path) -> dict:
             f"this FMU was exported by another drakesync (spec format {spec.get('format')},"
             f" this drakesync reads {SPEC_FORMAT}): export it again with drakesync export-fmu")
     return spec
+
+
+def model_identifier(name: str) -> str:
+    """The FMU's modelIdentifier (a C identifier) of a scenario name."""
+    ident = re.sub(r"\W", "_", name) or "network"
+    return ident if not ident[0].isdigit() else f"n_{ident}"
 
 
 def pair_name(matrix: str, a: int, b: int) -> str:
