@@ -199,6 +199,60 @@ def machine() -> dict:
     }
 
 
+def _notes(n_robots: int, *, duration: float, budget: float, skipped_for_good: dict,
+           last_cost: dict) -> dict:
+    """engine -> why it does not run at N = n_robots: not available at all,
+    or its cost per simulated second at the last N (last_cost: engine ->
+    (N, s per sim s)), scaled linearly in N, puts a run over `budget` s."""
+    notes = {}
+    for engine in ENGINES:
+        if engine in skipped_for_good:
+            notes[engine] = skipped_for_good[engine]
+        elif engine in last_cost:
+            n_prev, cost = last_cost[engine]
+            estimate = cost * duration * n_robots / n_prev
+            if estimate > budget:
+                notes[engine] = (f"skipped: about {estimate:.0f} s per run (from N = {n_prev})"
+                                 f" > budget {budget:.0f} s")
+    return notes
+
+
+def _repeated_runs(scenario: Scenario, *, repeats: int, notes: dict) -> dict:
+    """engine -> its Runs, the engines interleaved `repeats` times; an
+    engine that fails gets a note in `notes` instead of more runs."""
+    runs = {e: [] for e in ENGINES}
+    for _ in range(repeats):
+        for engine in ENGINES:
+            if engine in notes:
+                continue
+            try:
+                runs[engine].append(run_engine(engine, scenario))
+            except Exception as e:  # a failing engine is a row, not a crash
+                notes[engine] = f"failed: {type(e).__name__}: {str(e).splitlines()[0][:120]}"
+    return runs
+
+
+def _row(n_robots: int, engine: str, done: list, *, note: str, duration: float,
+         reference: np.ndarray) -> dict:
+    """One results row: the medians of an engine's runs (`done`) at N."""
+    row = {"n_robots": n_robots, "engine": engine, "note": note}
+    if not done or note:
+        return row
+    cost = statistics.median(r.run_s for r in done) / duration
+    peaks = [r.peak_mb for r in done if r.peak_mb is not None]
+    row.update({
+        "s_per_sim_s": cost,
+        "real_time_factor": 1.0 / cost,
+        "runs_s": [r.run_s for r in done],
+        "build_s": statistics.median(r.build_s for r in done),
+        "peak_mb": max(peaks) if peaks else None,
+        "max_dq_rad": max(max_dq(r.q, reference) for r in done),
+    })
+    if done[0].output_s is not None:
+        row["output_s_per_sim_s"] = statistics.median(r.output_s for r in done) / duration
+    return row
+
+
 def benchmark(*, sizes, duration: float, repeats: int, budget: float) -> dict:
     """Runs every engine on every size; returns the results document."""
     rows, skipped_for_good, last_cost = [], {}, {}
@@ -211,49 +265,18 @@ def benchmark(*, sizes, duration: float, repeats: int, budget: float) -> dict:
         scenario = scenario_for(n_robots, duration)
         print(f"N = {n_robots}: scenario {time.perf_counter() - start:.1f} s", flush=True)
         reference = _run_oracle("numba-rk4", scenario, substeps=REFERENCE_SUBSTEPS).q
-        runs, notes = {e: [] for e in ENGINES}, {}
-        for engine in ENGINES:
-            if engine in skipped_for_good:
-                notes[engine] = skipped_for_good[engine]
-            elif engine in last_cost:
-                n_prev, cost = last_cost[engine]
-                estimate = cost * duration * n_robots / n_prev
-                if estimate > budget:
-                    notes[engine] = (f"skipped: about {estimate:.0f} s per run (from N = {n_prev})"
-                                     f" > budget {budget:.0f} s")
-        for _ in range(repeats):
-            for engine in ENGINES:
-                if engine in notes:
-                    continue
-                try:
-                    runs[engine].append(run_engine(engine, scenario))
-                except Exception as e:  # a failing engine is a row, not a crash
-                    notes[engine] = f"failed: {type(e).__name__}: {str(e).splitlines()[0][:120]}"
-        numba_cost = None
-        for engine in ENGINES:
-            done = runs[engine]
-            row = {"n_robots": n_robots, "engine": engine, "note": notes.get(engine, "")}
-            if done and engine not in notes:
-                cost = statistics.median(r.run_s for r in done) / duration
-                last_cost[engine] = (n_robots, cost)
-                peaks = [r.peak_mb for r in done if r.peak_mb is not None]
-                row.update({
-                    "s_per_sim_s": cost,
-                    "real_time_factor": 1.0 / cost,
-                    "runs_s": [r.run_s for r in done],
-                    "build_s": statistics.median(r.build_s for r in done),
-                    "peak_mb": max(peaks) if peaks else None,
-                    "max_dq_rad": max(max_dq(r.q, reference) for r in done),
-                })
-                if done[0].output_s is not None:
-                    row["output_s_per_sim_s"] = statistics.median(r.output_s for r in done) / duration
-                if engine == "numba-rk4":
-                    numba_cost = cost
-            rows.append(row)
-        for row in rows:
-            if row["n_robots"] == n_robots and "s_per_sim_s" in row and numba_cost:
-                row["ratio_to_numba"] = row["s_per_sim_s"] / numba_cost
-        print(table([r for r in rows if r["n_robots"] == n_robots]), flush=True)
+        notes = _notes(n_robots, duration=duration, budget=budget, skipped_for_good=skipped_for_good,
+                       last_cost=last_cost)
+        runs = _repeated_runs(scenario, repeats=repeats, notes=notes)
+        size_rows = [_row(n_robots, engine, runs[engine], note=notes.get(engine, ""), duration=duration,
+                          reference=reference) for engine in ENGINES]
+        costs = {row["engine"]: row["s_per_sim_s"] for row in size_rows if "s_per_sim_s" in row}
+        last_cost.update({engine: (n_robots, cost) for engine, cost in costs.items()})
+        for row in size_rows:
+            if "s_per_sim_s" in row and costs.get("numba-rk4"):
+                row["ratio_to_numba"] = row["s_per_sim_s"] / costs["numba-rk4"]
+        rows.extend(size_rows)
+        print(table(size_rows), flush=True)
     return {
         "machine": machine(),
         "settings": {"sizes": list(sizes), "duration_s": duration, "repeats": repeats,
