@@ -27,7 +27,7 @@ def test_short_benchmark_runs_every_engine_and_agrees(tmp_path, capsys):
     bounds = {"exact": 1e-9, "numpy-rk4": 1e-5, "numba-rk4": 1e-5,
               "diagram": 1e-6, "diagram-compiled": 1e-6,
               "native": 1e-7, "native-full": 1e-7, "native-rk4": 1e-5}
-    for (n, engine), row in rows.items():
+    for (_n, engine), row in rows.items():
         if engine == "diagram-compiled" and row["note"]:
             continue                      # not available: skipped with a note
         assert not row["note"], row
