@@ -171,14 +171,15 @@ class Network:
         delays = np.full((n_robots, n_robots), float(comm.delay))
         if comm.link_delays is not None:
             delays = np.asarray(comm.link_delays, dtype=float)
-        scheduled = varying_links(comm, n_robots)
-        links = []
-        for receiver in range(n_robots):
-            for sender in range(n_robots):
-                if sender != receiver and (K[receiver, sender] > 0 or beta[receiver, sender] > 0):
-                    steps = int(round(delays[sender, receiver] / comm.period))
-                    links.append(Link(sender, receiver, steps, steps * comm.period,
-                                      bool(scheduled[sender, receiver])))
+        # Links j -> i where K_ij or β_ij > 0, row-major: by receiver, then sender.
+        linked = (K > 0) | (beta > 0)
+        np.fill_diagonal(linked, False)
+        receivers, senders = np.nonzero(linked)
+        steps = np.round(delays[senders, receivers] / comm.period).astype(np.int64)
+        scheduled = varying_links(comm, n_robots)[senders, receivers]
+        links = [Link(sender, receiver, s, s * comm.period, late)
+                 for sender, receiver, s, late in zip(senders.tolist(), receivers.tolist(), steps.tolist(),
+                                                      scheduled.tolist())]
         q0 = np.array([r.q0 for r in scenario.robots], dtype=float)
         v0 = np.array([r.v0 if r.v0 is not None else [0.0] * n_joints for r in scenario.robots])
         gains = scenario.gains
