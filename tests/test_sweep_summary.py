@@ -5,6 +5,7 @@ values, the fraction-converged pictures and one small sweep end to end.
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -126,7 +127,7 @@ def test_fraction_line_over_jitter_draws_the_constant_delay_line(tmp_path, monke
     docs = _fake_docs(points, lambda v: v["communication.seed"] <= 4 - v["communication.jitter"] / 20)
     groups = summarize(points, docs, axes)
     assert [g.fraction_converged for g in groups] == [1.0, 0.75, 0.5, 0.25]
-    (path,) = pictures.plot_monte_carlo(points, groups, axes, tmp_path)
+    (path,) = pictures.plot_monte_carlo(points, groups, axes, tmp_path, certificate=False)
     assert path.name == "fraction_converged.png"
     (fig,) = figures
     ax = fig.axes[0]
@@ -143,7 +144,8 @@ def test_fraction_heatmap_over_delay_and_loss(tmp_path, monkeypatch):
     points = make_grid(PAPER, axes)
     docs = _fake_docs(points, lambda v: v["communication.delay"] < 2
                       and (v["communication.loss"] == 0 or v["communication.seed"] == 1))
-    (path,) = pictures.plot_monte_carlo(points, summarize(points, docs, axes), axes, tmp_path)
+    (path,) = pictures.plot_monte_carlo(points, summarize(points, docs, axes), axes, tmp_path,
+                                           certificate=False)
     assert path.name == "fraction_converged_heatmap.png"
     (fig,) = figures
     ax = fig.axes[0]
@@ -179,3 +181,24 @@ def test_monte_carlo_sweep_end_to_end(tmp_path):
     assert float(table[0]["median_settling_time_s"]) == lossless.pop()
     assert [p.name for p in summary.pictures] == ["fraction_converged.png"]
     assert summary.pictures[0].stat().st_size > 0
+
+
+def test_certified_share_of_seeds(tmp_path):
+    """With the largest certified extra age E already in
+    DIR/certificates.json, the share per point is the share of its seeds
+    whose drawn schedules never hold a message more than E periods late."""
+    from drakesync.analysis.varying import schedule_extra_periods
+    from drakesync.sweep.grid import scenario_digest
+    axes = parse_axes(["communication.seed=1:6:1", "communication.loss=0,0.5",
+                       "simulation.duration=2"])
+    points = make_grid(PAPER, axes)
+    late = sorted(schedule_extra_periods(p.scenario) for p in points
+                  if p.values["communication.loss"] == 0.5)
+    assert len(late) == 6 and late[0] >= 1 and late[0] < late[-1]
+    extra = late[2]                  # at least 3 of the 6 seeds within, not all
+    digest = scenario_digest(pictures._age_scenario(points[0].scenario))
+    (tmp_path / pictures.CERTIFICATES_NAME).write_text(json.dumps({digest: extra}))
+    lossless, lossy = pictures.certified_shares(points, summarize(points, {}, axes), tmp_path)
+    assert lossless == (extra, 1.0)
+    assert lossy == (extra, sum(x <= extra for x in late) / 6)
+    assert 0.5 <= lossy[1] < 1

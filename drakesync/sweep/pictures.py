@@ -9,6 +9,8 @@ DIR/fraction_converged_heatmap.png over two other keys).
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import logging
 from pathlib import Path
 
@@ -20,7 +22,10 @@ import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm  # noqa: E402
 
 from drakesync.analysis.margins import MarginCache, zero_delay  # noqa: E402
+from drakesync.analysis.varying import largest_extra_periods, schedule_extra_periods  # noqa: E402
 from drakesync.plots import save_figure  # noqa: E402
+from drakesync.results import atomic_write_text  # noqa: E402
+from drakesync.scenario import LossModel, Scenario  # noqa: E402
 from drakesync.sweep.grid import Axis, Point, format_value, scenario_digest, value_key  # noqa: E402
 from drakesync.sweep.summary import SEED, GroupStats, other_axes  # noqa: E402
 
@@ -267,6 +272,7 @@ def _plot_line(points, docs, axis: Axis, path: Path, cache) -> Path:
 JITTER = "communication.jitter"
 FRACTION_NAME = "fraction_converged.png"
 FRACTION_HEATMAP_NAME = "fraction_converged_heatmap.png"
+CERTIFICATES_NAME = "certificates.json"     # cached largest certified extra ages E
 # The analysis has no certificate for time-varying delays or packet loss yet:
 # the pictures draw the constant-delay exact margin and say so.
 BOUNDARY_LABEL = ("longest delay τ + J·h = τ* (constant-delay exact margin, linearised;"
@@ -309,24 +315,28 @@ def _runs_text(groups: list[GroupStats]) -> str:
 
 
 def plot_monte_carlo(points: list[Point], groups: list[GroupStats], axes: list[Axis],
-                     out_dir: Path, *, margin: bool = True) -> list[Path]:
+                     out_dir: Path, *, margin: bool = True, certificate: bool = True) -> list[Path]:
     """The fraction converged of a Monte Carlo sweep (`groups` from
     `summary.summarize`) against the one other swept key, with its 95 %
     Wilson interval (DIR/fraction_converged.png), or as a heat map over two
     (DIR/fraction_converged_heatmap.png); nothing for none or more.  Where a
     key is the delay or the jitter, the line where the longest delay
-    reaches the exact constant-delay margin τ* is drawn (`margin`).
-    Returns the PNGs written."""
+    reaches the exact constant-delay margin τ* is drawn (`margin`), and
+    `certificate`: the share of each point's seeds that the interval LMI
+    certifies (`certified_shares`, a lower bound; E cached in
+    DIR/certificates.json).  Returns the PNGs written."""
     swept = [a for a in other_axes(axes) if len(a.values) > 1]
     if len(swept) not in (1, 2):
         logger.info("note: no fraction-converged picture for %d swept keys besides %s"
                     " (one or two only)", len(swept), SEED)
         return []
     cache = MarginCache(out_dir / MARGINS_NAME) if margin else None
+    shares = certified_shares(points, groups, out_dir) if certificate else None
     if len(swept) == 2:
-        path = _plot_fraction_heatmap(points, groups, swept, out_dir / FRACTION_HEATMAP_NAME, cache)
+        path = _plot_fraction_heatmap(points, groups, swept, out_dir / FRACTION_HEATMAP_NAME, cache,
+                                      shares)
     else:
-        path = _plot_fraction_line(points, groups, swept[0], out_dir / FRACTION_NAME, cache)
+        path = _plot_fraction_line(points, groups, swept[0], out_dir / FRACTION_NAME, cache, shares)
     logger.info("wrote %s", path)
     return [path]
 
@@ -361,12 +371,23 @@ def _draw_line_boundary(ax, points, axis: Axis, cache, xs) -> None:
         ax.plot([], [], " ", label=f"{BOUNDARY_LABEL}: at {b:.3g} {unit}, off the plot")
 
 
-def _plot_fraction_line(points, groups, axis: Axis, path: Path, cache) -> Path:
+def _certificate_label(shares) -> str:
+    extras = sorted({e for e, _ in shares if e is not None})
+    ages = "/".join(map(str, extras)) or "none"
+    return f"certified share of seeds (interval LMI: ages ≤ delay + {ages} periods), a lower bound"
+
+
+def _plot_fraction_line(points, groups, axis: Axis, path: Path, cache, shares) -> Path:
     order, xs, _, labels = _positions(axis)
     f, low, high = _fractions(groups, axis, order).T
     fig, ax = plt.subplots(figsize=(8.0, 4.5))
     ax.errorbar(xs, f, yerr=[f - low, high - f], fmt="o-", capsize=4,
                 label="fraction converged (95 % Wilson interval)")
+    if shares is not None:
+        index = {value_key(g.values[axis.path]): k for k, g in enumerate(groups)}
+        certified = [shares[index[value_key(axis.values[k])]][1] for k in order]
+        ax.plot(xs, [np.nan if c is None else c for c in certified], "v:", color="green",
+                label=_certificate_label(shares))
     _draw_line_boundary(ax, points, axis, cache, xs)
     ax.set_ylim(-0.03, 1.03)
     ax.set_xlabel(_axis_label(axis.path))
@@ -392,7 +413,23 @@ def _fraction_cells(groups, ax_x: Axis, ax_y: Axis, ox, oy) -> np.ndarray:
     return z
 
 
-def _plot_fraction_heatmap(points, groups, swept, path: Path, cache) -> Path:
+def _cell_texts(groups, shares, ax_x: Axis, ax_y: Axis, ox, oy) -> dict:
+    """(row, column) -> the cell's text: the fraction converged, and below
+    it the certified share where there is one."""
+    col = {value_key(ax_x.values[k]): c for c, k in enumerate(ox)}
+    row = {value_key(ax_y.values[k]): r for r, k in enumerate(oy)}
+    texts = {}
+    for k, g in enumerate(groups):
+        if g.fraction_converged is None:
+            continue
+        text = f"{g.fraction_converged:.2f}"
+        if shares is not None and shares[k][1] is not None:
+            text += f"\n≥{shares[k][1]:.2f}"
+        texts[row[value_key(g.values[ax_y.path])], col[value_key(g.values[ax_x.path])]] = text
+    return texts
+
+
+def _plot_fraction_heatmap(points, groups, swept, path: Path, cache, shares) -> Path:
     ax_x, ax_y = swept
     ox, xs, xe, xlabels = _positions(ax_x)
     oy, ys, ye, ylabels = _positions(ax_y)
@@ -403,9 +440,10 @@ def _plot_fraction_heatmap(points, groups, swept, path: Path, cache) -> Path:
                          shading="flat")
     fig.colorbar(mesh, ax=ax, label="fraction of seeds converged")
     if z.size <= 150:
-        for (r, c), value in np.ndenumerate(z):
-            if np.isfinite(value):
-                ax.text(xs[c], ys[r], f"{value:.2f}", ha="center", va="center", fontsize=8)
+        for (r, c), text in _cell_texts(groups, shares, ax_x, ax_y, ox, oy).items():
+            ax.text(xs[c], ys[r], text, ha="center", va="center", fontsize=8)
+        if shares is not None:
+            ax.plot([], [], " ", label="≥: " + _certificate_label(shares))
     ax.set_xlim(xe[0], xe[-1])
     ax.set_ylim(ye[0], ye[-1])
     for key_axis, other, horizontal in ((ax_x, ax_y, True), (ax_y, ax_x, False)):
@@ -426,3 +464,49 @@ def _plot_fraction_heatmap(points, groups, swept, path: Path, cache) -> Path:
     ax.set_title(f"Monte Carlo: fraction converged ({_runs_text(groups)} per cell)")
     fig.tight_layout()
     return save_figure(fig, path)
+
+
+def _age_scenario(scenario: Scenario) -> Scenario:
+    """`scenario` without its loss, jitter and seed: the largest certified
+    extra age E (periods) depends on none of them."""
+    return dataclasses.replace(scenario, communication=dataclasses.replace(
+        scenario.communication, loss=None, jitter=None, seed=0,
+        loss_model=LossModel.BERNOULLI.value, gilbert_elliott=None, schedule=None))
+
+
+def _largest_extra_age(scenario: Scenario, path: Path) -> int | None:
+    """`analysis.varying.largest_extra_periods` of `scenario` (minutes on
+    the paper scenario), cached by digest in the JSON file `path`."""
+    base = _age_scenario(scenario)
+    digest = scenario_digest(base)
+    try:
+        known = json.loads(path.read_text())
+    except (OSError, ValueError):
+        known = {}
+    if digest not in known:
+        logger.info("certifying the varying message ages (interval LMI, bisection: minutes)")
+        known[digest] = largest_extra_periods(base)
+        atomic_write_text(path, json.dumps(known, indent=2) + "\n")
+    return known[digest]
+
+
+def certified_shares(points: list[Point], groups: list[GroupStats], out_dir: Path) -> list:
+    """Per group: (E, share of its seeds whose drawn schedules never age a
+    message more than E periods beyond its link's delay), E the largest
+    extra age the interval LMI certifies (`analysis.varying`): each such
+    run is certified stable, so the share is a lower bound on the fraction
+    converged (within the run's duration).  (None, None) where nothing is
+    certified or a run is not scheduled by the seed."""
+    members: dict[str, list[Point]] = {}
+    for point in points:
+        members.setdefault(value_key({k: point.values[k] for k in groups[0].values}), []).append(point)
+    shares = []
+    for group in groups:
+        seeds = members[value_key(group.values)]
+        extra = _largest_extra_age(seeds[0].scenario, out_dir / CERTIFICATES_NAME)
+        if extra is None or seeds[0].scenario.communication.schedule is not None:
+            shares.append((extra, None))
+            continue
+        within = [schedule_extra_periods(p.scenario) <= extra for p in seeds]
+        shares.append((extra, float(np.mean(within))))
+    return shares

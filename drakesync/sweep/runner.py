@@ -156,7 +156,8 @@ def _pictures(points: list[Point], docs: dict, axes: list[Axis], out_dir: Path, 
               margin: bool) -> list[Path]:
     """The fraction converged of a Monte Carlo sweep, else the final errors."""
     if is_monte_carlo(axes):
-        return plot_monte_carlo(points, summarize(points, docs, axes), axes, out_dir, margin=margin)
+        return plot_monte_carlo(points, summarize(points, docs, axes), axes, out_dir, margin=margin,
+                                certificate=margin)
     return plot_sweep(points, docs, axes, out_dir, margin=margin)
 
 
