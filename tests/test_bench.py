@@ -39,8 +39,8 @@ def test_short_benchmark_runs_every_engine_and_agrees(tmp_path, capsys):
 
 def test_oracles_agree_with_each_other_and_converge():
     problem = oracles.prepare(load_scenario(
-        "diagrams/paper.yaml", overrides={"simulation.duration": 2.0,
-                                          "communication.model": "local"}))
+        BENCHMARKS.parent / "diagrams" / "paper.yaml",
+        overrides={"simulation.duration": 2.0, "communication.model": "local"}))
     oracles.compile_numba()
     _, q_numpy = oracles.run_numpy(problem)
     _, q_numba = oracles.run_numba(problem)
