@@ -35,16 +35,18 @@ from drakesync.fmu import binary, native  # noqa: E402
 from drakesync.fmu.export import export_fmu  # noqa: E402
 from drakesync.fmu.variables import overrides_from_values, spec_for, variable_table  # noqa: E402
 from drakesync.limits import check_memory  # noqa: E402
-from drakesync.native import simulate_native  # noqa: E402
+from drakesync.native import engine, simulate_native  # noqa: E402
 from drakesync.network import system_name  # noqa: E402
 from drakesync.scenario import apply_overrides, load_scenario, read_raw, scenario_from_dict  # noqa: E402
 from drakesync.simulate import make_simulator  # noqa: E402
+from drakesync.trajectory import desired  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "diagrams" / "paper.yaml"
 H = 0.01
 Q_NAMES = [f"robot{i}.q[{j}]" for i in (1, 2, 3) for j in (1, 2)]
 TAU_NAMES = [f"robot{i}.tau_ext[{j}]" for i in (1, 2, 3) for j in (1, 2)]
+LEADER_NAMES = [f"leader.{key}[{j}]" for key in ("q_d", "qd_dot", "qd_ddot") for j in (1, 2)]
 
 
 @pytest.fixture(scope="module")
@@ -127,6 +129,15 @@ class Master:
         """q (6,) after stepping to `stop` by dt, torque(t) held over each step."""
         while self.t < stop - 1e-9:
             self.step(dt, None if torque is None else torque(self.t))
+        return self.get(Q_NAMES)
+
+    def follow(self, stop, dt, leader):
+        """q (6,) after stepping to `stop` by dt with the leader inputs set
+        to leader(t) (3, 2) at each communication point t (held over the step)."""
+        refs = [self.vr[n] for n in LEADER_NAMES]
+        while self.t < stop - 1e-9:
+            (self.fmu.setReal if self.fmi == 2 else self.fmu.setFloat64)(refs, list(np.ravel(leader(self.t))))
+            self.step(dt)
         return self.get(Q_NAMES)
 
     def close(self):
@@ -228,6 +239,63 @@ def test_equals_the_native_engine(fmus):
         q = m.run(3.0, H, _torque)
         m.close()
         assert np.max(np.abs(q - reference.q[-1].ravel())) < 1e-12, fmi
+
+
+# --- leader trajectory ------------------------------------------------------------
+
+def _sine(t: float) -> np.ndarray:
+    """(3, 2): the scenario's q_d, q̇_d, q̈_d at t, what a leader sends."""
+    return np.stack([d[0] for d in desired(load_scenario(PAPER), np.array([t]))])
+
+
+def _leader_start(t0: float = 0.0) -> dict:
+    """external_trajectory on, the leader inputs at the start time."""
+    return {"external_trajectory": True, **dict(zip(LEADER_NAMES, np.ravel(_sine(t0)).tolist()))}
+
+
+@pytest.mark.parametrize("fmi, dt", [(2, 0.01), (3, 0.015)])
+def test_leader_held_over_each_step(fmus, fmi, dt):
+    """external_trajectory: the sine fed as the leader inputs at every
+    communication point and held over the step (the Diagram FMU fixes its
+    ports so) gives the native engine stepped with the same held leader,
+    to 1e-12 rad over 2 s; q_d is the leader's."""
+    scenario = load_scenario(PAPER)
+    sim = engine.Simulation(engine.program(scenario), scenario)
+    t = last = 0.0
+    while t < 2.0 - 1e-9:
+        sim.hold_leader(_sine(t))
+        last, t = t, t + dt
+        sim.step_to(t)
+    assert np.array_equal(sim.desired(0.0), _sine(last))
+    m = Master(fmus[fmi], fmi)
+    try:
+        m.start(**_leader_start())
+        assert np.array_equal(m.get(["q_d[1]", "q_d[2]"]), _sine(0.0)[0])
+        q = m.follow(2.0, dt, _sine)
+        assert m.get(["q_d[1]", "q_d[2]"]) == pytest.approx(_sine(last)[0], abs=1e-15)
+    finally:
+        m.close()
+    assert np.max(np.abs(q - sim.outputs()["q"].ravel())) < 1e-12
+
+
+def test_leader_equals_the_diagram_fmu(fmus, tmp_path):
+    """The same held leader into the Diagram FMU (accuracy 1e-8): within
+    1e-6 rad over 2 s, with a torque input."""
+    diagram = export_fmu(PAPER, tmp_path / "diagram2.fmu", fmi=2,
+                         overrides={"simulation.integrator.accuracy": 1e-8})
+    q = {}
+    for name, path in (("native", fmus[2]), ("diagram", diagram)):
+        m = Master(path, 2)
+        try:
+            m.start(**_leader_start())
+            refs = [m.vr[n] for n in LEADER_NAMES]
+            while m.t < 2.0 - 1e-9:
+                m.fmu.setReal(refs, list(np.ravel(_sine(m.t))))
+                m.step(H, _torque(m.t))
+            q[name] = m.get(Q_NAMES)
+        finally:
+            m.close()
+    assert np.max(np.abs(q["native"] - q["diagram"])) < 1e-6
 
 
 # --- parameters ---------------------------------------------------------------

@@ -23,6 +23,7 @@ from drakesync.native import Simulation, engine, program, simulate_native
 from drakesync.random_networks import random_network
 from drakesync.scenario import load_scenario, scenario_from_dict, scenario_to_dict
 from drakesync.simulate import make_simulator, simulate
+from drakesync.trajectory import desired
 
 ROOT = Path(__file__).resolve().parent.parent
 DIAGRAMS = ROOT / "diagrams"
@@ -214,6 +215,36 @@ def test_step_to_and_state_copy_reproduce_one_run():
     assert np.max(np.abs(pushed.outputs()["q"] - end)) > 1e-3
     with pytest.raises(ValueError):
         pushed.step_to(0.5)
+
+
+def test_start_at_and_the_held_leader():
+    """start_at(t0): on the grid in period t0/h with its messages still to
+    sample, off it at t0 with the initial messages held until the next
+    boundary; start_at(0) is a fresh simulation bit for bit.  desired() is
+    the sine, or the held leader (which then drives the controllers)."""
+    scenario = _paper(**{"simulation.duration": 1.0})
+    prog = program(scenario)
+    fresh = Simulation(prog, scenario)
+    sim = Simulation(prog, scenario)
+    sim.step_to(0.3)
+    sim.start_at(0.0)
+    np.testing.assert_array_equal(sim.get_state(), fresh.get_state())
+    for t0, header in ((0.5, [0.5, 50, 0]), (0.505, [0.505, 50, 1])):
+        sim.start_at(t0)
+        np.testing.assert_allclose(sim.get_state()[:3], header, rtol=1e-14)
+        np.testing.assert_array_equal(sim.get_state()[3:], fresh.get_state()[3:])
+    q_d, qd_dot, qd_ddot = desired(scenario, np.array([0.505]))
+    np.testing.assert_allclose(sim.desired(), np.concatenate([q_d, qd_dot, qd_ddot]), rtol=0, atol=1e-15)
+    held = np.array([[0.2, -0.1], [0.0, 0.0], [0.0, 0.0]])
+    sim.hold_leader(held)
+    np.testing.assert_array_equal(sim.desired(3.0), held)
+    sim.step_to(0.8)
+    moved = sim.outputs()["q"]
+    sim.hold_leader(None)
+    np.testing.assert_allclose(sim.desired(0.8)[0], desired(scenario, np.array([0.8]))[0][0], atol=1e-15)
+    sim.start_at(0.505)
+    sim.step_to(0.8)
+    assert np.max(np.abs(sim.outputs()["q"] - moved)) > 1e-3
 
 
 def test_divergence_stops_the_run():

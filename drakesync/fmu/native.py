@@ -21,8 +21,9 @@ swaps one FMU for the other.  The parameters are read at exit-initialization
 by the C glue with the scenario loader's rules and words.  What the native
 FMU refuses at export (one line, ScenarioError): per-link delays, lossy or
 jittery links (its one delay parameter and the core's fixed rings cannot
-carry them); `external_trajectory = true` is refused at exit-initialization
-(the core takes no leader input).
+carry them).  With `external_trajectory = true` the inputs `leader.q_d[j]`,
+`leader.qd_dot[j]`, `leader.qd_ddot[j]` replace the scenario's sine, held
+over each doStep (`ds_hold_leader`) as the Diagram FMU fixes its ports.
 """
 
 from __future__ import annotations
@@ -56,6 +57,7 @@ from drakesync.fmu.variables import (
     variable_table,
 )
 from drakesync.native import build, engine
+from drakesync.network import DESIRED_SIGNALS
 from drakesync.results import DIVERGENCE_RAD
 from drakesync.scenario import Scenario, load_scenario, varying_links
 from drakesync.trajectory import trajectory_parameters
@@ -123,7 +125,10 @@ def model_data(scenario: Scenario, spec: dict, table, *, token: str, robot_model
         rows.append(f"    {{{_c_string(v.name)}, {KINDS[v.kind]}, {TYPES[v.type]}, {start!r}}},")
     outputs = [k for k, v in enumerate(table) if v.kind == OUTPUT]
     taus = [index[f"{r}.tau_ext[{j + 1}]"] for r in spec["robots"] for j in range(n)]
-    if taus != list(range(taus[0], taus[0] + len(taus))) or outputs != list(range(outputs[0], len(table))):
+    leader = [index[f"leader.{key}[{j + 1}]"] for key in DESIRED_SIGNALS for j in range(n)]
+    if (taus != list(range(taus[0], taus[0] + len(taus)))
+            or leader != list(range(leader[0], leader[0] + len(leader)))
+            or outputs != list(range(outputs[0], len(table)))):
         raise ExportError("the variable table's inputs or outputs are not contiguous")
     sim = scenario.simulation
     lines = [
@@ -145,6 +150,7 @@ def model_data(scenario: Scenario, spec: dict, table, *, token: str, robot_model
         f"#define DS_INDEX_LAMBDA {index['gains.lambda']}",
         f"#define DS_INDEX_EXTERNAL {index['external_trajectory']}",
         f"#define DS_INDEX_TAU_EXT {taus[0]}",
+        f"#define DS_INDEX_LEADER {leader[0]}",
         f"#define DS_INDEX_OUTPUTS {outputs[0]}",
         "",
         "enum { DS_PARAMETER, DS_INPUT, DS_OUTPUT };",
@@ -321,8 +327,9 @@ def _documentation(spec: dict, fmi: int) -> str:
 binary needs only the C library and libm; no Python, no Drake. The same C is in
 <code>sources/</code> ({'modelDescription SourceFiles' if fmi == 2 else 'buildDescription.xml'}):
 one translation unit, compiled with the FMI {fmi} headers and <code>-lm</code>.</p>
-<p>The parameter <code>external_trajectory</code> must stay false (no leader input in the native
-core); the Diagram FMU of the same scenario has it.</p>
+<p>With the parameter <code>external_trajectory</code> true, the inputs <code>leader.q_d[j]</code>,
+<code>leader.qd_dot[j]</code>, <code>leader.qd_ddot[j]</code> replace the scenario's sine, held
+over each communication step.</p>
 </body></html>
 """
 

@@ -42,7 +42,10 @@
    the tables, ds_step_to advances to a time with an external torque held,
    ds_outputs writes the signals at the current time (values before the
    update of a boundary, as Drake's loggers see them), ds_get_state /
-   ds_set_state copy the whole state (one array of doubles).  No globals. */
+   ds_set_state copy the whole state (one array of doubles), ds_init_at
+   starts at a time other than 0, ds_hold_leader holds a desired trajectory
+   from outside in place of the sine, ds_desired reads the one in force.
+   No globals. */
 
 #include <math.h>
 #include <stdlib.h>
@@ -104,6 +107,8 @@ typedef struct {
     double turn_dt;                /* the step of turn (NAN: none) */
     double turn[MAX_STAGES][NJ][2];  /* sin, cos (ω c_r dt) of each stage r and joint */
     double stage_d[MAX_STAGES][3 * NJ];  /* q_d, q̇_d, q̈_d at each stage's time */
+    int leader_on;                 /* 1: leader replaces the sine (ds_hold_leader) */
+    double leader[3 * NJ];         /* the held q_d, q̇_d, q̈_d */
 } ds_sim;
 
 /* --- Butcher tableaus -------------------------------------------------- */
@@ -397,14 +402,17 @@ static void axpy(long n, double w, const double *restrict v, double *restrict ou
         out[e] += w * v[e];
 }
 
-/* One explicit Runge-Kutta step of length dt from time t. */
-static void rk_step(ds_sim *S, double t, double dt)
+/* q_d, q̇_d, q̈_d at every stage's time of a step of length dt from t into
+   stage_d: the held leader, or the sine by angle addition from its value
+   at t (one sine and cosine per joint and step). */
+static void stage_desired(ds_sim *S, const tableau *m, double t, double dt)
 {
-    const tableau *m = &METHODS[S->tb.method];
     const ds_tables *tb = &S->tb;
-    const long len = (long)tb->n_robots * X_LEN;
-    /* The trajectory at every stage's time by angle addition from its value
-       at t: one sine and cosine per joint and step. */
+    if (S->leader_on) {
+        for (int r = 0; r < m->stages; r++)
+            memcpy(S->stage_d[r], S->leader, sizeof S->leader);
+        return;
+    }
     if (dt != S->turn_dt) {
         for (int r = 0; r < m->stages; r++)
             for (int j = 0; j < NJ; j++) {
@@ -421,6 +429,14 @@ static void rk_step(ds_sim *S, double t, double dt)
             desired_joint(tb, j, sn * cr + cs * sr, cs * cr - sn * sr, S->stage_d[r]);
         }
     }
+}
+
+/* One explicit Runge-Kutta step of length dt from time t. */
+static void rk_step(ds_sim *S, double t, double dt)
+{
+    const tableau *m = &METHODS[S->tb.method];
+    const long len = (long)S->tb.n_robots * X_LEN;
+    stage_desired(S, m, t, dt);
     for (int r = 0; r < m->stages; r++) {
         const double *at = S->x;
         if (r > 0) {
@@ -456,7 +472,8 @@ static int diverged(const ds_sim *S)
 int ds_joints(void) { return NJ; }
 
 /* Puts the network at t = 0: q0, v0, z1 = z2 = 0, every ring slot the
-   initial message, the held inputs of the messages sent before t = 0. */
+   initial message, the held inputs of the messages sent before t = 0; the
+   scenario's sine as the desired trajectory. */
 void ds_init(ds_sim *S)
 {
     const ds_tables *tb = &S->tb;
@@ -478,6 +495,42 @@ void ds_init(ds_sim *S)
     if (!tb->direct)
         held_inputs(S, -1);
     memset(S->tau_ext, 0, (size_t)N * NJ * sizeof(double));
+    S->leader_on = 0;
+}
+
+/* ds_init at start time t0 (s) instead of 0: the initial conditions and
+   messages of ds_init, in the period k of t0; on the grid (t0 = k h) the
+   time is k h and the messages of t_k are sampled by the first step, off
+   it the time is t0 and period k counts as sampled (the delay lines keep
+   the initial messages until t_{k+1}). */
+void ds_init_at(ds_sim *S, double t0)
+{
+    const double h = S->tb.h, k = floor(t0 / h + 1e-9);
+    const int on_grid = fabs(t0 - k * h) <= 1e-9 * h;
+    ds_init(S);
+    S->state[0] = on_grid ? k * h : t0;
+    S->state[1] = k;
+    S->state[2] = on_grid ? 0.0 : 1.0;
+}
+
+/* Holds the desired trajectory d (3, NJ): q_d, q̇_d, q̈_d, constant from
+   now until the next call, in place of the scenario's sine; NULL: the sine
+   again.  Not part of the state array (as τ_ext: an input of the steps). */
+void ds_hold_leader(ds_sim *S, const double *d)
+{
+    S->leader_on = d != NULL;
+    if (d)
+        memcpy(S->leader, d, sizeof S->leader);
+}
+
+/* q_d, q̇_d, q̈_d in force at t (s) into d (3, NJ): the held leader where
+   one is held, else the scenario's sine at t. */
+void ds_desired(const ds_sim *S, double t, double *d)
+{
+    if (S->leader_on)
+        memcpy(d, S->leader, sizeof S->leader);
+    else
+        desired(&S->tb, t, d);
 }
 
 static void *copy_table(char **cursor, const void *src, size_t bytes)
@@ -654,7 +707,7 @@ void ds_outputs(ds_sim *S, double *q, double *v, double *e2, double *tau)
     }
     if (e2 || tau) {
         double d[3 * NJ];
-        desired(&S->tb, S->state[0], d);
+        ds_desired(S, S->state[0], d);
         derivative(S, d, S->x, NULL, tau, e2);
     }
 }

@@ -117,6 +117,9 @@ def _load(path: Path) -> ctypes.CDLL:
     lib.ds_run.argtypes = [ctypes.c_void_p, ctypes.c_long, _dbl_p, ctypes.c_long, _dbl_p,
                            _dbl_p, _dbl_p, _dbl_p, _dbl_p, ctypes.POINTER(ctypes.c_long)]
     lib.ds_arm_terms.argtypes = [ctypes.c_int, _dbl_p, _dbl_p, ctypes.c_double, _dbl_p, _dbl_p]
+    lib.ds_init_at.argtypes = [ctypes.c_void_p, ctypes.c_double]
+    lib.ds_hold_leader.argtypes = [ctypes.c_void_p, _dbl_p]
+    lib.ds_desired.argtypes = [ctypes.c_void_p, ctypes.c_double, _dbl_p]
     return lib
 
 
@@ -245,6 +248,27 @@ class Simulation:
             return (f"the arrival schedule ends at period {self.schedule.n_periods - 1}"
                     f" (t = {self.time:g} s)")
         return f"the simulation is already at {self.time} s"
+
+    def start_at(self, t0: float) -> None:
+        """Back to the initial conditions, at start time `t0` (s) instead of 0
+        (`ds_init_at`: off the period grid the initial messages stay in the
+        delay lines until the next boundary)."""
+        self._lib.ds_init_at(self._sim, float(t0))
+
+    def hold_leader(self, desired: np.ndarray | None) -> None:
+        """Holds the desired trajectory `desired` (3, n): q_d, q̇_d, q̈_d,
+        constant until the next call, in place of the scenario's sine (None:
+        the sine again)."""
+        d = None if desired is None else np.ascontiguousarray(
+            np.broadcast_to(desired, (3, self._shape[1])), dtype=float)
+        self._lib.ds_hold_leader(self._sim, _out(d))
+
+    def desired(self, t: float | None = None) -> np.ndarray:
+        """q_d, q̇_d, q̈_d (3, n) in force at `t` (s; None: the current time):
+        the held leader, else the scenario's sine."""
+        d = np.empty((3, self._shape[1]))
+        self._lib.ds_desired(self._sim, self.time if t is None else float(t), _out(d))
+        return d
 
     def outputs(self) -> dict[str, np.ndarray]:
         """q, v, e2, tau (N, n) at the current time."""

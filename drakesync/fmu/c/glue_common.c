@@ -5,7 +5,8 @@
    0 in FMI 2, 1 in FMI 3 where 0 is `time`) and include this file, which
    includes
      network.c     the native engine's C (generated arm models + core.c of
-                   drakesync/native, unchanged): ds_sim, ds_create, ...
+                   drakesync/native, unchanged), used through its ds_*
+                   functions only: ds_create, ds_init_at, ds_hold_leader, ...
      model_data.h  this scenario's constants and variable table, written at
                    export by drakesync/fmu/native.py (DS_* names).
 
@@ -258,12 +259,6 @@ static int check_values(const glue_values *v, const network *net, char *why)
                  repr(DS_PERIOD, b, sizeof b));
         return 0;
     }
-    if (v->values[DS_INDEX_EXTERNAL] != 0.0) {
-        snprintf(why, MESSAGE_MAX, "external_trajectory: the native FMU follows the scenario's"
-                 " trajectory (its C core takes no leader input); use the Diagram FMU"
-                 " (drakesync export-fmu without --native) for a leader trajectory");
-        return 0;
-    }
     return 1;
 }
 
@@ -332,30 +327,18 @@ static int check_memory(const network *net, char *why)
     return 1;
 }
 
-/* Puts a fresh simulation at start time t0 (s): the period of t0 and its
-   sample taken at t0 where t0 is on the grid.  Through the state array's
-   header (ds_get_state: [0] time, [1] period, [2] sampled at t_k): the core
-   has no call to start elsewhere than t = 0. */
-static void start_at(ds_sim *sim, double t0)
+/* Holds the leader inputs (q_d, q̇_d, q̈_d of the values) in sim where
+   external_trajectory is true: constant over the next step, as the Diagram
+   FMU fixes its input ports for a doStep. */
+static void hold_leader(ds_sim *sim, const glue_values *v)
 {
-    if (t0 == 0.0)
-        return;
-    const long size = ds_state_size(sim);
-    double *state = malloc((size_t)size * sizeof(double));
-    if (!state)
-        return;
-    ds_get_state(sim, state);
-    const double k = floor(t0 / DS_PERIOD + 1e-9);
-    const int on_grid = fabs(t0 - k * DS_PERIOD) <= 1e-9 * DS_PERIOD;
-    state[0] = on_grid ? k * DS_PERIOD : t0;
-    state[1] = k;
-    state[2] = on_grid ? 0.0 : 1.0;
-    ds_set_state(sim, state);
-    free(state);
+    if (v->values[DS_INDEX_EXTERNAL] != 0.0)
+        ds_hold_leader(sim, v->values + DS_INDEX_LEADER);
 }
 
-/* A simulation of the values' parameters at their start time; NULL with
-   the reason in why (a refused value, out of memory). */
+/* A simulation of the values' parameters at their start time (the leader
+   held where external); NULL with the reason in why (a refused value, out
+   of memory). */
 static ds_sim *simulation(const glue_values *v, char *why)
 {
     network net;
@@ -382,7 +365,8 @@ static ds_sim *simulation(const glue_values *v, char *why)
         snprintf(why, MESSAGE_MAX, "out of memory for the network of %d robots", DS_N_ROBOTS);
         return NULL;
     }
-    start_at(sim, v->start_time);
+    ds_init_at(sim, v->start_time);
+    hold_leader(sim, v);
     return sim;
 }
 
@@ -395,7 +379,7 @@ static void read_outputs(ds_sim *sim, double *values)
     double q[DS_N_ROBOTS * NJ], v[DS_N_ROBOTS * NJ], e2[DS_N_ROBOTS * NJ], tau[DS_N_ROBOTS * NJ];
     double d[3 * NJ];
     ds_outputs(sim, q, v, e2, tau);
-    desired(&sim->tb, ds_time(sim), d);
+    ds_desired(sim, ds_time(sim), d);
     const double *signal[4] = {q, v, tau, e2};
     double *out = values + DS_INDEX_OUTPUTS;
     double tracking = 0.0, sync = 0.0;
@@ -565,6 +549,15 @@ static int glue_do_step(Instance *in, double t, double dt, double *end)
                 repr(t, a, sizeof a), DS_VARIABLES[DS_INDEX_TAU_EXT + k].name, repr(tau[k], b, sizeof b));
             return ST_DISCARD;
         }
+    const int external = in->v.values[DS_INDEX_EXTERNAL] != 0.0;
+    for (int k = 0; external && k < 3 * NJ; k++)
+        if (!isfinite(in->v.values[DS_INDEX_LEADER + k])) {
+            say(in, ST_DISCARD, "doStep from t = %s s: input %s is %s; set a finite leader value",
+                repr(t, a, sizeof a), DS_VARIABLES[DS_INDEX_LEADER + k].name,
+                repr(in->v.values[DS_INDEX_LEADER + k], b, sizeof b));
+            return ST_DISCARD;
+        }
+    hold_leader(in->sim, &in->v);
     const int diverged = ds_step_to(in->sim, t + dt, tau);
     in->v.time = t + dt;
     *end = in->v.time;
