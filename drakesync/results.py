@@ -65,9 +65,12 @@ def sync_error(q: np.ndarray) -> np.ndarray:
 
 
 def compute_metrics(
-    *, t: np.ndarray, q: np.ndarray, q_d: np.ndarray, diverged_at: float | None
+    *, t: np.ndarray, q: np.ndarray, q_d: np.ndarray, diverged_at: float | None,
+    sim_time: float | None = None,
 ) -> dict:
-    """The metrics of metrics.json (without timings and scenario)."""
+    """The metrics of metrics.json (without timings and scenario).
+    `sim_time` (s): the time the engine simulated to, where it ran past the
+    last logged sample (default: that sample's time)."""
     track, sync = tracking_error(q, q_d), sync_error(q)
     finite = np.isfinite(track) & np.isfinite(sync)
     window = t >= t[-1] - FINAL_WINDOW_S
@@ -90,7 +93,7 @@ def compute_metrics(
         "converged": bool(converged),
         "settling_time_s": settling,
         "diverged_at_s": diverged_at,
-        "sim_time_s": float(t[-1]),
+        "sim_time_s": float(t[-1] if sim_time is None or diverged_at is not None else sim_time),
     }
 
 

@@ -155,7 +155,8 @@ def _collect(net: NetworkDiagram, simulator: Simulator, diverged_at, *, wall_tim
             t, x = t[:end], {key: value[:end] for key, value in x.items()}
             diverged_at = float(t[-1])
     q, q_d = x["q"], x["q_d"]
-    metrics = compute_metrics(t=t, q=q, q_d=q_d, diverged_at=diverged_at)
+    metrics = compute_metrics(t=t, q=q, q_d=q_d, diverged_at=diverged_at,
+                              sim_time=simulator.get_context().get_time())
     metrics["wall_time_s"] = wall_time
     metrics["build_time_s"] = build_time
     metrics["engine"] = "diagram"

@@ -2,6 +2,7 @@
 metrics and result files."""
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -161,3 +162,15 @@ def test_result_files_are_complete(tmp_path):
         assert key in metrics
     assert metrics["scenario"]["gains"]["lambda"] == [[2.0]]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.json", "result.npz"]
+
+
+def test_sim_time_is_the_time_simulated_off_the_log_grid():
+    """A duration between two logged samples: sim_time_s is the duration,
+    not the last sample's time."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")          # the loader warns about the grid
+        scenario = load_scenario(PAPER, overrides={"simulation.duration": 0.255,
+                                                   "simulation.log_period": 0.05})
+    result = simulate(scenario)
+    assert result.t[-1] == pytest.approx(0.25)
+    assert result.metrics["sim_time_s"] == pytest.approx(0.255, abs=1e-12)
