@@ -441,7 +441,8 @@ def _plot_fraction_heatmap(points, groups, swept, path: Path, cache, shares) -> 
     fig.colorbar(mesh, ax=ax, label="fraction of seeds converged")
     if z.size <= 150:
         for (r, c), text in _cell_texts(groups, shares, ax_x, ax_y, ox, oy).items():
-            ax.text(xs[c], ys[r], text, ha="center", va="center", fontsize=8)
+            ax.text(0.5 * (xe[c] + xe[c + 1]), 0.5 * (ye[r] + ye[r + 1]), text, ha="center",
+                    va="center", fontsize=8)
         if shares is not None:
             ax.plot([], [], " ", label="≥: " + _certificate_label(shares))
     ax.set_xlim(xe[0], xe[-1])
@@ -449,6 +450,9 @@ def _plot_fraction_heatmap(points, groups, swept, path: Path, cache, shares) -> 
     for key_axis, other, horizontal in ((ax_x, ax_y, True), (ax_y, ax_x, False)):
         if cache is not None and _boundary_key(key_axis):
             found = _longest_delay_boundary(cache, points, key_axis.path, other.path)
+            edges = xe if horizontal else ye
+            found = {k: b for k, b in (found or {}).items()
+                     if b is not None and edges[0] <= b <= edges[-1]}
             if found:
                 _draw_boundary_curve(ax, found, other, horizontal=horizontal,
                                      label=BOUNDARY_LABEL, color="k")
@@ -460,7 +464,7 @@ def _plot_fraction_heatmap(points, groups, swept, path: Path, cache, shares) -> 
     if ylabels is not None:
         ax.set_yticks(ys, ylabels)
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="upper right", fontsize="x-small", framealpha=0.8)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), fontsize="x-small")
     ax.set_title(f"Monte Carlo: fraction converged ({_runs_text(groups)} per cell)")
     fig.tight_layout()
     return save_figure(fig, path)
