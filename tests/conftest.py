@@ -34,3 +34,16 @@ def diagrams_dir() -> Path:
 def paper_yaml(diagrams_dir) -> Path:
     """The paper's scenario (section 5, Table 1)."""
     return diagrams_dir / "paper.yaml"
+
+
+@pytest.fixture(scope="session")
+def fmus(tmp_path_factory, paper_yaml) -> dict:
+    """The paper scenario's Diagram FMUs, {2: FMI 2 path, 3: FMI 3 path},
+    exported once for every FMU test (integrator accuracy 1e-4)."""
+    pytest.importorskip("pythonfmu")
+    pytest.importorskip("pythonfmu3")
+    from drakesync.fmu.export import export_fmu
+    folder = tmp_path_factory.mktemp("fmu")
+    return {fmi: export_fmu(paper_yaml, folder / f"paper{fmi}.fmu", fmi=fmi,
+                            overrides={"simulation.integrator.accuracy": 1e-4})
+            for fmi in (2, 3)}

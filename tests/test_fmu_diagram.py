@@ -25,22 +25,16 @@ pytest.importorskip("pythonfmu3")
 from fmpy import extract, read_model_description  # noqa: E402
 
 from drakesync.diagram import build_network  # noqa: E402
-from drakesync.fmu.export import export_fmu  # noqa: E402
 from drakesync.scenario import load_scenario  # noqa: E402
 from drakesync.simulate import make_simulator  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "diagrams" / "paper.yaml"
-EXPORT = {"simulation.integrator.accuracy": 1e-4}
+EXPORT = {"simulation.integrator.accuracy": 1e-4}   # as the `fmus` fixture (conftest.py)
 H = 0.01
 Q_NAMES = [f"robot{i}.q[{j}]" for i in (1, 2, 3) for j in (1, 2)]
 
 
-@pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("fmu13")
-    return {fmi: export_fmu(PAPER, folder / f"paper{fmi}.fmu", fmi=fmi, overrides=EXPORT)
-            for fmi in (2, 3)}
 
 
 def _direct(t0: float, t1: float) -> np.ndarray:

@@ -19,12 +19,11 @@ pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 pytest.importorskip("pythonfmu3")
 
-from drakesync.fmu.export import export_fmu  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 EXAMPLES = ROOT / "fmu"
 PAPER = ROOT / "diagrams" / "paper.yaml"
-EXPORT = {"simulation.integrator.accuracy": 1e-4}
+EXPORT = {"simulation.integrator.accuracy": 1e-4}   # as the `fmus` fixture (conftest.py)
 
 
 @pytest.fixture(scope="module")
@@ -38,10 +37,6 @@ def examples():
         sys.path.remove(str(EXAMPLES))
 
 
-@pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("fmu_examples")
-    return {fmi: export_fmu(PAPER, folder / f"paper{fmi}.fmu", fmi=fmi, overrides=EXPORT) for fmi in (2, 3)}
 
 
 def _script(name: str, *args: str, cwd: Path) -> tuple[np.ndarray, np.ndarray]:
