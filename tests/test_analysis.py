@@ -107,6 +107,7 @@ def test_linear_model_matches_exact_engine_decay():
     assert rate == pytest.approx(spectral.spectral_abscissa(paper_system(1.0), 1.0), abs=0.005)
 
 
+@pytest.mark.slow
 def test_simulated_bracket_contains_exact_margin():
     s = load_scenario(PAPER, overrides={"gains.lambda": 1.0})
     exact = spectral.margin_by_crossings(paper_system(lam=1.0))
@@ -193,6 +194,7 @@ def test_assumptions_warn_about_mass_scale_and_disconnected_graph():
     assert found["graph_components"] == [["robot1", "robot2"], ["robot3"]]
 
 
+@pytest.mark.slow
 def test_analyze_writes_report_and_plots(tmp_path, monkeypatch):
     monkeypatch.setattr(plots, "CHART_LAMBDAS", np.array([0.5, 1.0, 3.0]))
     monkeypatch.setattr(plots, "CURVE_POINTS", 8)

@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 sys.path.insert(0, str(BENCHMARKS))
@@ -17,6 +18,7 @@ from drakesync.random_networks import random_graph, random_network  # noqa: E402
 from drakesync.scenario import load_scenario  # noqa: E402
 
 
+@pytest.mark.slow
 def test_short_benchmark_runs_every_engine_and_agrees(tmp_path, capsys):
     document = bench.main(["--short", "--out", str(tmp_path)])
     saved = json.loads((tmp_path / "results.json").read_text())

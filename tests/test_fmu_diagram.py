@@ -289,6 +289,7 @@ def _in_clean_venv(python: Path, code: str, *args: str, cwd: Path) -> subprocess
                           timeout=300, env=env)
 
 
+@pytest.mark.slow
 def test_runs_in_a_clean_venv_without_drakesync(fmus, clean_venv, tmp_path):
     """Both versions in fmpy in the clean venv: the direct run's q at 1 s (1e-9)."""
     assert _in_clean_venv(clean_venv, "import drakesync", cwd=tmp_path).returncode != 0

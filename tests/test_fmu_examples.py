@@ -84,6 +84,7 @@ def test_ecos_script_refuses_fewer_than_ten_steps_in_one_line(examples, fmus, tm
         " a floating-point exception)"]
 
 
+@pytest.mark.slow
 def test_results_table_is_one_command(examples, tmp_path):
     """results_table.table: every master × FMI row, fmpy exact, ecos to its
     CSV's 6 decimals, the cells a master cannot run say why."""

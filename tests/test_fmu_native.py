@@ -278,6 +278,7 @@ def test_leader_held_over_each_step(fmus, fmi, dt):
     assert np.max(np.abs(q - sim.outputs()["q"].ravel())) < 1e-12
 
 
+@pytest.mark.slow
 def test_leader_equals_the_diagram_fmu(fmus, tmp_path):
     """The same held leader into the Diagram FMU (accuracy 1e-8): within
     1e-6 rad over 2 s, with a torque input."""

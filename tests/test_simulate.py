@@ -75,6 +75,7 @@ def delay_free_closed_loop(scenario, mass_scale):
 
 @pytest.mark.parametrize("controller, mass_scale",
                          [("python", 1.25), ("compiled", 1.0), ("compiled", 1.25)])
+@pytest.mark.slow
 def test_delay_free_run_equals_scipy(controller, mass_scale):
     """With model error (mass_scale ≠ 1) the arm's M, C, g no longer cancel:
     the hand-written ones must match the plant's."""

@@ -154,6 +154,7 @@ def external_scheduler():
         yield address
 
 
+@pytest.mark.slow
 def test_local_cluster_and_scheduler_agree(tmp_path, client, external_scheduler, capsys):
     """The same 2×2 sweep on a LocalCluster (the one `dask_client` makes
     without --scheduler) and, through the command line, on a `dask

@@ -137,6 +137,7 @@ def _needs_chromium():
         pytest.skip("headless Chromium is not installed (Debian: apt-get install chromium)")
 
 
+@pytest.mark.slow
 def test_animation_renders_in_headless_chromium(animated, tmp_path):
     _needs_chromium()
     html, _ = animated
