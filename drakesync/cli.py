@@ -220,7 +220,8 @@ def cmd_sweep(args) -> int:
         print(f"drakesync: {e}", file=sys.stderr)
         return EXIT_INTERRUPTED
     counts = ", ".join(f"{n} {status}" for status, n in sorted(summary.statuses.items()))
-    print(f"{summary.total} points ({counts}); wrote {summary.csv_path}")
+    written = [summary.csv_path] + ([summary.summary_path] if summary.summary_path else [])
+    print(f"{summary.total} points ({counts}); wrote {' and '.join(map(str, written))}")
     return 0
 
 

@@ -202,3 +202,15 @@ def test_certified_share_of_seeds(tmp_path):
     assert lossless == (extra, 1.0)
     assert lossy == (extra, sum(x <= extra for x in late) / 6)
     assert 0.5 <= lossy[1] < 1
+
+
+def test_sweep_command_names_the_summary(tmp_path, capsys):
+    """`drakesync sweep` over seeds says where summary.csv is."""
+    from drakesync.cli import main
+    out = tmp_path / "mc"
+    assert main(["sweep", str(PAPER), "--set", "communication.seed=1:2:1",
+                 "--set", "communication.loss=0.5", "--set", "simulation.duration=2",
+                 "--workers", "1", "--no-plots", "--out", str(out)]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    assert line.endswith(f"wrote {out / 'sweep.csv'} and {out / 'summary.csv'}")
+    assert len(read_csv(out / "summary.csv")) == 1
