@@ -47,6 +47,20 @@ MARK_STYLES = {"diverged": dict(marker="x", color="red", s=60, label="diverged")
 MARGIN_LABEL = "exact delay margin τ* (linearised)"
 
 
+def _label_grid_axes(ax, ax_x, ax_y, xs, xlabels, ys, ylabels, *, legend: dict) -> None:
+    """Axis labels of a two-key picture, category ticks where an axis is
+    not numeric (labels given), and the legend (`legend`: its options)
+    where anything is labelled."""
+    ax.set_xlabel(_axis_label(ax_x.path))
+    ax.set_ylabel(_axis_label(ax_y.path))
+    if xlabels is not None:
+        ax.set_xticks(xs, xlabels)
+    if ylabels is not None:
+        ax.set_yticks(ys, ylabels)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**legend)
+
+
 def _axis_label(path: str) -> str:
     return f"{path} ({UNITS[path]})" if path in UNITS else path
 
@@ -212,14 +226,8 @@ def _plot_heatmap(points, docs, swept, path: Path, cache) -> Path:
     ax.set_xlim(xe[0], xe[-1])
     ax.set_ylim(ye[0], ye[-1])
     _draw_margin_curve(ax, points, ax_x, ax_y, cache)
-    ax.set_xlabel(_axis_label(ax_x.path))
-    ax.set_ylabel(_axis_label(ax_y.path))
-    if xlabels is not None:
-        ax.set_xticks(xs, xlabels)
-    if ylabels is not None:
-        ax.set_yticks(ys, ylabels)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="upper right", fontsize="small", framealpha=0.8)
+    _label_grid_axes(ax, ax_x, ax_y, xs, xlabels, ys, ylabels,
+                     legend=dict(loc="upper right", fontsize="small", framealpha=0.8))
     ax.set_title("final synchronisation error over the sweep")
     fig.tight_layout()
     return save_figure(fig, path)
@@ -457,14 +465,8 @@ def _plot_fraction_heatmap(points, groups, swept, path: Path, cache, shares) -> 
                 _draw_boundary_curve(ax, found, other, horizontal=horizontal,
                                      label=BOUNDARY_LABEL, color="k")
             break
-    ax.set_xlabel(_axis_label(ax_x.path))
-    ax.set_ylabel(_axis_label(ax_y.path))
-    if xlabels is not None:
-        ax.set_xticks(xs, xlabels)
-    if ylabels is not None:
-        ax.set_yticks(ys, ylabels)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), fontsize="x-small")
+    _label_grid_axes(ax, ax_x, ax_y, xs, xlabels, ys, ylabels,
+                     legend=dict(loc="upper center", bbox_to_anchor=(0.5, -0.12), fontsize="x-small"))
     ax.set_title(f"Monte Carlo: fraction converged ({_runs_text(groups)} per cell)")
     fig.tight_layout()
     return save_figure(fig, path)
