@@ -238,8 +238,6 @@ def test_fmu_holds_no_exporter_path_and_no_windows_binary(fmus):
                 assert not any(f in data for f in forbidden), (fmi, name)
 
 
-@pytest.mark.xfail(strict=True, reason="re-importing the bundled drakesync after a master deleted"
-                   " the first FMU's folder runs the editable install's path hook, which adds an entry")
 def test_sys_path_restored_after_free(fmus):
     before = list(sys.path)
     for fmi, path in fmus.items():
@@ -335,3 +333,66 @@ def test_wheel_carries_what_export_fmu_needs(tmp_path):
                  "fmu/slave/wrapper_common.c", "fmu/slave/wrapper_fmi2.c", "fmu/slave/wrapper_fmi3.c",
                  "models/planar_2link.urdf"):
         assert f"drakesync/{name}" in names, name
+
+
+# --- a C master exits after a failed instantiation ---------------------------
+
+_C_MASTER = r"""
+#include <dlfcn.h>
+#include <stdio.h>
+#include "fmi%(v)sFunctions.h"
+/* master BINARY RESOURCES_URI TOKEN: an instantiation that fails, a free, an exit. */
+#if %(v)s == 2
+static void logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c, fmi2String m, ...) {
+    (void)e; (void)n; fprintf(stderr, "[%%d] %%s: %%s\n", (int)s, c, m);
+}
+#else
+static void logger(fmi3InstanceEnvironment e, fmi3Status s, fmi3String c, fmi3String m) {
+    (void)e; fprintf(stderr, "[%%d] %%s: %%s\n", (int)s, c, m);
+}
+#endif
+int main(int argc, char **argv) {
+    void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
+    void *c;
+    if (argc != 4 || lib == NULL) return 2;
+#if %(v)s == 2
+    static fmi2CallbackFunctions functions = {logger, NULL, NULL, NULL, NULL};
+    c = ((fmi2InstantiateTYPE *)dlsym(lib, "fmi2Instantiate"))("net", fmi2CoSimulation, argv[3], argv[2],
+                                                              &functions, fmi2False, fmi2False);
+    if (c != NULL) ((fmi2FreeInstanceTYPE *)dlsym(lib, "fmi2FreeInstance"))(c);
+#else
+    c = ((fmi3InstantiateCoSimulationTYPE *)dlsym(lib, "fmi3InstantiateCoSimulation"))(
+        "net", argv[3], argv[2], fmi3False, fmi3False, fmi3False, fmi3False, NULL, 0, NULL, logger, NULL);
+    if (c != NULL) ((fmi3FreeInstanceTYPE *)dlsym(lib, "fmi3FreeInstance"))(c);
+#endif
+    printf("instance %%s\n", c == NULL ? "failed" : "made");
+    return c == NULL ? 0 : 1;
+}
+"""
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_c_master_exits_after_a_failed_instantiation(fmus, fmi, tmp_path):
+    """A C master whose instantiation fails (its resources folder is
+    missing) frees and exits within 20 s: no GIL left held for the
+    interpreter's thread to wait on at exit."""
+    compiler = shutil.which("cc")
+    if compiler is None:
+        pytest.skip("no C compiler")
+    source, master = tmp_path / "master.c", tmp_path / "master"
+    source.write_text(_C_MASTER % {"v": fmi})
+    headers = Path(fmpy.__file__).parent / "c-code"
+    subprocess.run([compiler, f"-I{headers}", "-o", str(master), str(source), "-ldl"], check=True)
+    md = read_model_description(str(fmus[fmi]))
+    folder = Path(extract(str(fmus[fmi]), str(tmp_path / "unzipped")))
+    identifier = md.coSimulation.modelIdentifier
+    (binary,) = [p for p in (folder / "binaries").glob("*/*") if p.name.startswith(identifier)]
+    missing = (tmp_path / "missing").as_uri()
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    env["DRAKESYNC_FMU_PYTHON"] = sys.prefix
+    try:
+        run = subprocess.run([str(master), str(binary), missing, md.guid], capture_output=True, text=True,
+                             timeout=20, env=env)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"FMI {fmi}: the C master hangs at exit after a failed instantiation")
+    assert run.returncode == 0 and "instance failed" in run.stdout, (run.returncode, run.stderr[-2000:])

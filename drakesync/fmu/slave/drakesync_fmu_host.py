@@ -11,7 +11,11 @@ returns None, or one line naming what this host lacks:
   by a non-Python host runs an embedded interpreter that knows only the
   standard library.  `release(resources)`, when the instance is freed,
   takes out what `prepare` (and pythonfmu, which puts the resources folder
-  first) added: the host's `sys.path` is left as it was.
+  first) added; when the last live instance is freed, `sys.path`,
+  `sys.meta_path`, `sys.path_hooks` and `sys.path_importer_cache` are put
+  back as they were before the first one (the FMU's imports can add
+  entries there: a host's editable-install finder adds its placeholder
+  path again when the bundled drakesync is re-imported).
 - what the host must have: the Python minor version the FMU was exported
   with, drake (the exported version), numpy and scipy.
 - a pinned thread state (`pin_thread`): pythonfmu wraps every FMI call in
@@ -39,6 +43,8 @@ ENVIRONMENT_VARIABLE = "DRAKESYNC_FMU_PYTHON"
 _PINNED_THREADS: set[int] = set()
 _PIN = os.environ.get("DRAKESYNC_FMU_PIN_GIL", "1") not in ("", "0", "false", "no")
 _ADDED: dict[str, int] = {}      # sys.path entry -> instances that need it
+_LIVE = [0]                      # instances prepared and not yet released
+_BEFORE: dict = {}               # the import system before the first live instance
 # What the bundled drakesync imports (module -> package): drake (with its own
 # dependency PyYAML), numpy and scipy; nothing else of the exporting machine.
 _NEEDED = {"pydrake": "drake", "numpy": "numpy", "scipy": "scipy", "yaml": "PyYAML (drake's dependency)"}
@@ -107,10 +113,37 @@ def _forget_stale_drakesync() -> None:
         del sys.modules[name]
 
 
+def _is_resources(entry, resources: Path) -> bool:
+    """Whether a sys.path entry is an FMU's resources folder (pythonfmu3
+    adds it with a trailing slash)."""
+    return isinstance(entry, str) and os.path.normpath(entry) == os.path.normpath(str(resources))
+
+
+def _snapshot(resources: Path) -> None:
+    """Records the import system as the host had it: pythonfmu has already
+    put the resources folder first, which is not the host's."""
+    _BEFORE.update(path=[p for p in sys.path if not _is_resources(p, resources)],
+                   meta_path=list(sys.meta_path), path_hooks=list(sys.path_hooks),
+                   cache=set(sys.path_importer_cache))
+
+
+def _restore() -> None:
+    """Puts the import system back as `_snapshot` recorded it."""
+    sys.path[:] = _BEFORE["path"]
+    sys.meta_path[:] = _BEFORE["meta_path"]
+    sys.path_hooks[:] = _BEFORE["path_hooks"]
+    for key in [k for k in sys.path_importer_cache if k not in _BEFORE["cache"]]:
+        del sys.path_importer_cache[key]
+    _BEFORE.clear()
+
+
 def prepare(resources) -> str | None:
     """Prepares sys.path and the GIL (see module doc); returns None, or one
     line naming what is missing on this host."""
     resources = Path(resources)
+    if _LIVE[0] == 0:
+        _snapshot(resources)
+    _LIVE[0] += 1
     _forget_stale_drakesync()
     for path in reversed(_paths(resources)):
         if path not in sys.path:
@@ -124,8 +157,15 @@ def prepare(resources) -> str | None:
 
 def release(resources) -> None:
     """Takes out of sys.path what `prepare(resources)` put there, once no
-    instance needs it any more (and the resources folder pythonfmu added)."""
+    instance needs it any more (and the resources folder pythonfmu added);
+    after the last live instance, the import system as it was before the
+    first."""
     resources = Path(resources)
+    _LIVE[0] = max(0, _LIVE[0] - 1)
+    if _LIVE[0] == 0 and _BEFORE:
+        _ADDED.clear()
+        _restore()
+        return
     for path in _paths(resources):
         if path in _ADDED:
             _ADDED[path] -= 1
@@ -134,8 +174,7 @@ def release(resources) -> None:
             del _ADDED[path]
         elif path != str(resources):
             continue
-        while path in sys.path:
-            sys.path.remove(path)
+        sys.path[:] = [p for p in sys.path if p != path and not _is_resources(p, resources)]
 
 
 class SlaveAdapter:

@@ -135,6 +135,20 @@ static int load_inner(char *why, size_t n) {
     return 1;
 }
 
+/* After a failed instantiation with no instance alive: where the calling
+ * thread still holds the GIL (pythonfmu3 throws its "Unable to find class"
+ * out of the constructor without releasing the state it took), release it,
+ * keeping the thread state: else the interpreter's own thread, which
+ * finalizes Python when the library unloads at exit, waits for the GIL for
+ * ever and a C master that exits hangs. */
+static void release_leaked_gil(void) {
+    int (*initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
+    int (*holds)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Check");
+    void *(*save)(void) = (void *(*)(void))dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
+    if (instances != NULL || initialized == NULL || holds == NULL || save == NULL) return;
+    if (initialized() && holds()) save();
+}
+
 static void *inner_symbol(const char *name) {
     return inner_library == NULL ? NULL : dlsym(inner_library, name);
 }

@@ -1,5 +1,7 @@
 /* drakesync's FMI 2 binary: wrapper_common.c's wrapper for pythonfmu 0.7
  * (which ships its library prebuilt, without sources). */
+#include <unistd.h>
+
 #include "fmi2Functions.h"
 
 #define MASTER_FIELDS fmi2CallbackFunctions master; fmi2CallbackFunctions ours;
@@ -38,7 +40,7 @@ static void flush_log(fmi2Component inner) {
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String location,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                               fmi2Boolean loggingOn) {
-    char resources[4096], why[MESSAGE_MAX] = "";
+    char resources[4096], module[4200], why[MESSAGE_MAX] = "";
     Instance *in = calloc(1, sizeof *in);
     if (in == NULL) return NULL;
     snprintf(in->name, sizeof in->name, "%s", name == NULL ? "" : name);
@@ -48,8 +50,11 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     in->ours.componentEnvironment = in;
     in->ours.stepFinished = NULL;
     path_of_uri(location, resources, sizeof resources);
+    snprintf(module, sizeof module, "%s/slavemodule.txt", resources);
     if (type != fmi2CoSimulation)
         snprintf(why, sizeof why, "drakesync FMU: co-simulation only (no model exchange)");
+    else if (access(module, R_OK) != 0)     /* pythonfmu 0.7 segfaults without it */
+        snprintf(why, sizeof why, "drakesync FMU: no resources folder at %s", resources);
     else if (load_python(resources, why, sizeof why) && load_inner(why, sizeof why)) {
         fmi2InstantiateTYPE *real = (fmi2InstantiateTYPE *)inner_symbol("fmi2Instantiate");
         fmi2FreeInstanceTYPE *release = (fmi2FreeInstanceTYPE *)inner_symbol("fmi2FreeInstance");
@@ -66,6 +71,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     }
     if (why[0] != '\0') report(in, ST_ERROR, "logStatusError", why);
     free(in);
+    release_leaked_gil();
     return NULL;
 }
 

@@ -64,6 +64,7 @@ fmi3Instance fmi3InstantiateCoSimulation(
     }
     if (why[0] != '\0') report(in, ST_ERROR, "logStatusError", why);
     free(in);
+    release_leaked_gil();
     return NULL;
 }
 
