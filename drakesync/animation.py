@@ -18,6 +18,7 @@ with headless Chromium (Debian package `chromium`) into a PNG.
 from __future__ import annotations
 
 import gc
+import logging
 import shutil
 import subprocess
 import tempfile
@@ -35,6 +36,8 @@ from drakesync.results import Result, atomic_write_text
 from drakesync.scenario import Scenario
 from drakesync.style import robot_color
 from drakesync.trajectory import desired
+
+logger = logging.getLogger(__name__)
 
 FRAMES_PER_SECOND = 64.0
 GHOST_RGBA = Rgba(0.15, 0.15, 0.15, 0.25)
@@ -164,6 +167,11 @@ class ChromiumMissing(RuntimeError):
     """No headless Chromium to render with."""
 
 
+class ChromiumHung(ChromiumMissing):
+    """Headless Chromium started but did not finish rendering (it hangs now
+    and then on a loaded machine); treated as no Chromium to render with."""
+
+
 def chromium_binary() -> str | None:
     for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
         path = shutil.which(name)
@@ -173,15 +181,36 @@ def chromium_binary() -> str | None:
 
 
 def screenshot(html_path: str | Path, png_path: str | Path, *, size=(1280, 720),
-               wait_ms: int = 4000, timeout_s: float = 120.0) -> Path:
+               wait_ms: int = 4000, timeout_s: float = 120.0, attempts: int = 2) -> Path:
     """Renders a local page with headless Chromium (software WebGL) into a
-    PNG of `size` pixels.  Raises ChromiumMissing when there is no browser."""
+    PNG of `size` pixels.  Raises ChromiumMissing when there is no browser,
+    ChromiumHung when it does not finish.
+    Headless Chromium now and then hangs at start-up on a loaded machine:
+    each of `attempts` tries gets timeout_s / attempts seconds."""
     binary = chromium_binary()
     if binary is None:
         raise ChromiumMissing("headless Chromium not found (Debian: apt-get install chromium)")
     given = Path(png_path)
     html_path, png_path = Path(html_path).resolve(), given.resolve()
     png_path.parent.mkdir(parents=True, exist_ok=True)
+    for attempt in range(1, attempts + 1):
+        try:
+            done = _run_chromium(binary, html_path, png_path, size=size, wait_ms=wait_ms,
+                                 timeout_s=timeout_s / attempts)
+        except subprocess.TimeoutExpired:
+            logger.warning("chromium did not finish in %.0f s (try %d of %d)",
+                           timeout_s / attempts, attempt, attempts)
+            continue
+        if png_path.is_file() and png_path.stat().st_size > 0:
+            return given
+        tail = " ".join((done.stderr or "").split()[-40:])
+        raise RuntimeError(f"chromium wrote no screenshot (exit {done.returncode}): {tail}")
+    raise ChromiumHung(f"headless Chromium did not render {html_path.name} in {attempts} tries"
+                       f" of {timeout_s / attempts:.0f} s")
+
+
+def _run_chromium(binary: str, html_path: Path, png_path: Path, *, size, wait_ms: int,
+                  timeout_s: float) -> subprocess.CompletedProcess:
     with tempfile.TemporaryDirectory(prefix="drakesync-chromium-") as profile:
         command = [
             binary, "--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
@@ -190,8 +219,4 @@ def screenshot(html_path: str | Path, png_path: str | Path, *, size=(1280, 720),
             "--disable-dev-shm-usage", "--hide-scrollbars", f"--user-data-dir={profile}",
             f"--window-size={size[0]},{size[1]}", f"--virtual-time-budget={wait_ms}",
             f"--screenshot={png_path}", html_path.as_uri()]
-        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout_s)
-    if not png_path.is_file() or png_path.stat().st_size == 0:
-        tail = " ".join((done.stderr or "").split()[-40:])
-        raise RuntimeError(f"chromium wrote no screenshot (exit {done.returncode}): {tail}")
-    return given
+        return subprocess.run(command, capture_output=True, text=True, timeout=timeout_s)

@@ -21,6 +21,7 @@ Figures 7-9 share one y-axis range so that they compare at a glance.
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +30,8 @@ from drakesync import plots
 from drakesync.results import Result, summary_line
 from drakesync.scenario import Scenario, with_overrides
 from drakesync.simulate import simulate
+
+logger = logging.getLogger(__name__)
 
 PAPER_DELAYS = (0.0, 0.5, 1.0)
 SCENE_TIME_S = 0.75
@@ -41,7 +44,7 @@ def _delay_file(delay: float) -> str:
 
 
 def run_delays(scenario: Scenario, delays=PAPER_DELAYS, *, duration: float | None = None,
-               progress: bool = True, echo=print) -> dict[float, Result]:
+               progress: bool = True) -> dict[float, Result]:
     """One run of `scenario` per delay (communication.delay on every link)."""
     results = {}
     for delay in delays:
@@ -49,7 +52,7 @@ def run_delays(scenario: Scenario, delays=PAPER_DELAYS, *, duration: float | Non
         if duration is not None:
             overrides["simulation.duration"] = float(duration)
         result = simulate(with_overrides(scenario, overrides), progress=progress)
-        echo(f"τ = {delay:g} s: {summary_line(result)}")
+        logger.info("τ = %g s: %s", delay, summary_line(result))
         results[float(delay)] = result
     return results
 
@@ -104,12 +107,12 @@ def render_scene(result: Result, png_path: str | Path, *, t: float = SCENE_TIME_
 
 
 def make_figures(scenario: Scenario, out_dir: str | Path, *, delays=PAPER_DELAYS,
-                 duration: float | None = None, scene: bool = True, progress: bool = True,
-                 echo=print) -> list[Path]:
+                 duration: float | None = None, scene: bool = True,
+                 progress: bool = True) -> list[Path]:
     """Runs the delays and writes every figure (see the module doc)."""
     from drakesync.animation import ChromiumMissing
     out_dir = Path(out_dir)
-    results = run_delays(scenario, delays, duration=duration, progress=progress, echo=echo)
+    results = run_delays(scenario, delays, duration=duration, progress=progress)
     paths = plot_paper_figures(results, out_dir)
     if scene:
         ordered = sorted(results)
@@ -118,5 +121,5 @@ def make_figures(scenario: Scenario, out_dir: str | Path, *, delays=PAPER_DELAYS
         try:
             paths.append(render_scene(middle, out_dir / "scene.png", t=t))
         except ChromiumMissing as e:
-            echo(f"skipped scene.png: {e}")
+            logger.warning("skipped scene.png: %s", e)
     return paths

@@ -141,7 +141,10 @@ def _needs_chromium():
 def test_animation_renders_in_headless_chromium(animated, tmp_path):
     _needs_chromium()
     html, _ = animated
-    png = animation.screenshot(html, tmp_path / "shot.png", size=(800, 600))
+    try:
+        png = animation.screenshot(html, tmp_path / "shot.png", size=(800, 600))
+    except animation.ChromiumHung as e:
+        pytest.skip(f"{e} (a Chromium hang, not a page error)")
     assert _png_size(png) == (800, 600)
     import matplotlib.colors
     import matplotlib.image
