@@ -13,7 +13,9 @@ it runs with repeats interleaved:
 - `exact`: the exact sampled-data engine (`simulation.engine: exact`),
 - `native`: the native engine (`simulation.engine: native`) at its default
   integrator; `native-rk4`: the same C loop with RK4 at one step per period
-  (the Numba oracle's derivative evaluations); `native-full`: the default
+  logging q only (the Numba oracle's derivative evaluations and output; the
+  other rows log q, q̇, e2 and τ, and τ needs each arm's M and b at every
+  sample); `native-full`: the default
   integrator evaluating the arms' dynamics in every derivative, as a run
   with model error must,
 - `numpy-rk4`, `numba-rk4`: the oracles of `oracles.py`, fixed-step RK4 at
@@ -48,8 +50,10 @@ import subprocess
 import time
 from pathlib import Path
 
-import numpy as np
-import oracles
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # as the CLI: idle BLAS threads spin on 2 cores
+
+import numpy as np  # noqa: E402 (after the thread setting)
+import oracles  # noqa: E402
 
 from drakesync.native import simulate_native
 from drakesync.random_networks import random_network
@@ -69,7 +73,7 @@ EXACT_TARGETS = {3: 1e-4, 100: 3e-3, 1000: 3e-2}
 # Issue 14's targets for the native engine at its default accuracy.
 NATIVE_TARGETS = {3: 2e-4, 100: 5e-3, 1000: 1e-1}
 # The native rows: engine name -> simulate_native options.
-NATIVE = {"native": {}, "native-rk4": {"method": "rk4", "substeps": 1},
+NATIVE = {"native": {}, "native-rk4": {"method": "rk4", "substeps": 1, "signals": ("q",)},
           "native-full": {"full_dynamics": True}}
 MEMORY_CHECK = {"n_robots": 1000, "duration": 60.0, "log_period": 0.01, "limit_mb": 2048.0}
 ENGINES = ("diagram", "diagram-compiled", "exact", *NATIVE, "numpy-rk4", "numba-rk4")

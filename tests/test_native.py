@@ -257,6 +257,19 @@ def test_divergence_stops_the_run():
     assert np.max(np.abs(result.q[-2])) <= 1e3
 
 
+def test_signals_left_out_are_not_logged():
+    """Logging q alone (what a sweep's metrics need) follows the same run:
+    q and the metrics bit for bit, the other signals None."""
+    scenario = _paper(**{"simulation.duration": 3.0})
+    every = simulate_native(scenario)
+    q_only = simulate_native(scenario, signals=("q",))
+    np.testing.assert_array_equal(q_only.q, every.q)
+    assert q_only.v is q_only.e2 is q_only.tau is None
+    assert q_only.metrics["final_sync_error"] == every.metrics["final_sync_error"]
+    with pytest.raises(ValueError, match="unknown signals"):
+        simulate_native(scenario, signals=("torque",))
+
+
 def test_log_period_off_the_period_grid():
     scenario = _paper(**TIGHT, **{"simulation.log_period": 0.015, "controller_model.mass_scale": 0.8})
     native = simulate_native(scenario)

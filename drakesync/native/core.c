@@ -713,7 +713,8 @@ void ds_outputs(ds_sim *S, double *q, double *v, double *e2, double *tau)
 }
 
 /* Runs to the logging instants log_t (n_logs, ascending, s), writing the
-   signals of each into q, v, e2, tau (n_logs, N, NJ).  tau_ext (n_tau, N,
+   signals of each into q, v, e2, tau (n_logs, N, NJ; any may be NULL:
+   not logged, and τ not computed).  tau_ext (n_tau, N,
    NJ) is held per period (row k on (t_k, t_{k+1}], the last row after
    n_tau periods); NULL or n_tau = 0: zero.  *n_logged receives the samples
    written; returns 0, or 1 when a joint passed the bound (the last sample
@@ -737,7 +738,8 @@ int ds_run(ds_sim *S, long n_logs, const double *log_t, long n_tau, const double
                 return status;
             diverged_before |= status;
         }
-        ds_outputs(S, q + m * block, v + m * block, e2 + m * block, tau + m * block);
+        ds_outputs(S, q ? q + m * block : NULL, v ? v + m * block : NULL,
+                   e2 ? e2 + m * block : NULL, tau ? tau + m * block : NULL);
         *n_logged = m + 1;
         /* As the Diagram's runs: cut at the first logged sample past the bound. */
         if (diverged_before)

@@ -153,6 +153,9 @@ def _out(array: np.ndarray | None):
     return None if array is None else _ptr(array, _dbl_p)
 
 
+SIGNALS = ("q", "v", "e2", "tau")     # what `Simulation.run` can log, in its order
+
+
 class Simulation:
     """One simulation of a scenario's network in the C core, at t = 0.
 
@@ -289,13 +292,20 @@ class Simulation:
             raise ValueError(f"set_state: expected {self._lib.ds_state_size(self._sim)} numbers")
         self._lib.ds_set_state(self._sim, _out(state))
 
-    def run(self, log_t: np.ndarray, tau_ext: np.ndarray | None = None):
+    def run(self, log_t: np.ndarray, tau_ext: np.ndarray | None = None, *,
+            signals: tuple[str, ...] = SIGNALS):
         """Runs to the logging instants `log_t` (T,) s with `tau_ext`
         (periods, N, n) held per period (None: zero).  Returns (q, v, e2,
         tau) (T', N, n) with T' ≤ T samples (fewer where the run diverged),
-        and whether it diverged."""
+        and whether it diverged.  A signal left out of `signals` is None and
+        costs nothing (without "tau" the arms' terms are not evaluated for
+        the log)."""
+        unknown = set(signals) - set(SIGNALS)
+        if unknown:
+            raise ValueError(f"run: unknown signals {sorted(unknown)}; choose from {SIGNALS}")
         log_t = np.ascontiguousarray(log_t, dtype=float)
-        logs = [np.empty((len(log_t), *self._shape)) for _ in range(4)]
+        logs = [np.empty((len(log_t), *self._shape)) if key in signals else None
+                for key in SIGNALS]
         torque = None if tau_ext is None else np.ascontiguousarray(tau_ext, dtype=float)
         n_tau = 0 if torque is None else len(torque)
         n_logged = ctypes.c_long(0)
@@ -304,7 +314,7 @@ class Simulation:
         if status < 0:
             raise ValueError("run: logging instants must be ascending and not in the past" if status == -1
                              else f"run: {self._refusal(status)}")
-        return [a[: n_logged.value] for a in logs], status == 1
+        return [None if a is None else a[: n_logged.value] for a in logs], status == 1
 
 
 def log_times(scenario: Scenario) -> np.ndarray:
@@ -346,7 +356,8 @@ def check_native_assumptions(scenario: Scenario) -> None:
 
 
 def simulate_native(scenario: Scenario, *, tau_ext: TauExt = None, method: str = DEFAULT_METHOD,
-                    substeps: int | None = None, full_dynamics: bool = False) -> Result:
+                    substeps: int | None = None, full_dynamics: bool = False,
+                    signals: tuple[str, ...] = SIGNALS) -> Result:
     """Runs `scenario` on the native engine; the same Result and metrics as
     the other engines (`engine: native`).
 
@@ -354,7 +365,10 @@ def simulate_native(scenario: Scenario, *, tau_ext: TauExt = None, method: str =
     per communication period, or a function of the period's start time t_k
     (s) giving (N, n).  substeps: integrator steps per period (default
     DEFAULT_SUBSTEPS, more where `simulation.integrator.max_step` asks for a
-    shorter step).  full_dynamics: see `Simulation`.
+    shorter step).  full_dynamics: see `Simulation`.  signals: what is
+    logged, a subset of SIGNALS (q always: the metrics need it); the
+    Result's other arrays are then None (without "tau" the arms' terms are
+    not evaluated for the log).
 
     `build_time_s` is code generation, compilation and the network's tables
     (also apart: `generate_time_s`, `compile_time_s`, `cache_hit`,
@@ -373,7 +387,7 @@ def simulate_native(scenario: Scenario, *, tau_ext: TauExt = None, method: str =
     t = log_times(scenario)
     tables_s = time.perf_counter() - start
     start = time.perf_counter()
-    (q, v, e2, tau), diverged = simulation.run(t, schedule)
+    (q, v, e2, tau), diverged = simulation.run(t, schedule, signals=("q", *signals))
     simulation.close()
     wall = time.perf_counter() - start
     t = t[: len(q)]
