@@ -5,8 +5,11 @@ holds for its whole length:
 
 - delay lines: every `DiscreteTimeDelay` (one per directed link, and for the
   `paper` model one per distinct delay of a robot's incoming links, its own
-  history) keeps (steps + 1)·2n doubles (`drakesync.diagram`); none when
-  every delay is zero (direct wiring);
+  history) keeps (steps + 1)·2n doubles (`drakesync.diagram`), every
+  `NetworkLink` of a lossy or jittery link (and its like-aged own-history
+  line) its ring: depth·2n doubles, the depth its arrival schedule needs
+  (`drakesync.schedule.ring_depth`; the schedule is drawn here as the run
+  draws it); none when every delay is zero (direct wiring);
 - logs: samples × (4nN + n) doubles, samples = floor(duration / log_period) + 1
   (`NetworkDiagram.log`: q, v, e2, τ per robot, then q_d).
 
@@ -41,6 +44,7 @@ import re
 from drakesync.errors import RunRefused, UsageError
 from drakesync.network import Network
 from drakesync.scenario import DelayModel, Scenario
+from drakesync.schedule import make_schedule, ring_depth
 
 DEFAULT_MEMORY_LIMIT_BYTES = 4 * 2**30
 DEFAULT_MAX_STEPS = 10_000_000
@@ -80,18 +84,25 @@ def estimate_memory(scenario: Scenario) -> MemoryEstimate:
     network = Network.from_scenario(scenario)
     n, n_robots = network.n_joints, network.n_robots
     sim = scenario.simulation
-    lines = []                                   # steps of every delay line
+    schedule = make_schedule(scenario, network)
+
+    def slots(steps: int, follows: tuple) -> int:
+        """Messages a line keeps: steps + 1, or its schedule's ring depth."""
+        return ring_depth(schedule.column(follows)) if follows else steps + 1
+
+    lines = []                                   # messages kept by every delay line
     if not network.direct:
-        lines = [link.steps for link in network.links]
+        lines = [slots(link.steps, (link,) if link.scheduled else ()) for link in network.links]
         if network.model == DelayModel.PAPER:
-            lines += [s for i in range(n_robots) for s in network.own_history_steps(i)]
+            lines += [slots(line.steps, line.follows)
+                      for i in range(n_robots) for line in network.own_history(i)]
     samples = math.floor(sim.duration / sim.log_period + 1e-9) + 1
     signals = 4 * n * n_robots + n
     steps = max(sim.duration / sim.integrator.max_step, samples - 1)
     if not network.direct:
         steps = max(steps, sim.duration / network.period)
     return MemoryEstimate(
-        delay_line_bytes=sum((s + 1) * 2 * n for s in lines) * BYTES_PER_DOUBLE,
+        delay_line_bytes=sum(slots * 2 * n for slots in lines) * BYTES_PER_DOUBLE,
         log_bytes=samples * signals * BYTES_PER_DOUBLE,
         samples=samples,
         min_steps=math.ceil(steps - 1e-9))

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import pytest
 
+from drakesync.diagram import build_network
 from drakesync.errors import RunRefused, UsageError
 from drakesync.limits import (
     DEFAULT_MEMORY_LIMIT_BYTES,
@@ -17,6 +18,7 @@ from drakesync.limits import (
     format_size,
     parse_size,
 )
+from drakesync.network_link import NetworkLink
 from drakesync.scenario import load_scenario
 
 DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
@@ -55,6 +57,21 @@ def test_ring5_link_delays_give_their_own_lengths():
     own = [[20, 35], [10, 30], [30, 15], [25, 45], [40, 50]]
     doubles = sum((k + 1) * 4 for k in lines) + sum((k + 1) * 4 for steps in own for k in steps)
     assert estimate_memory(s).delay_line_bytes == doubles * 8
+
+
+def test_lossy_links_count_their_rings_as_the_diagram_holds_them():
+    """Loss and jitter: every line's state is its ring (the depth its drawn
+    schedule needs), counted as the built Diagram's discrete state."""
+    scenario = _paper(**{"communication.loss": 0.3, "communication.jitter": 3,
+                         "simulation.duration": 5.0})
+    net = build_network(scenario, logging=False)
+    context = net.diagram.CreateDefaultContext()
+    held = sum(context.get_discrete_state(k).size() for k in range(context.num_discrete_state_groups()))
+    visible = sum(isinstance(line.system, NetworkLink) for line in net.delays.values())
+    assert visible == len(net.delays) == 15    # 6 links; per robot 2 like-aged own lines, the oldest
+    e = estimate_memory(scenario)
+    assert e.delay_line_bytes == (held - visible) * 8       # less each ring's visible index
+    assert e.delay_line_bytes > estimate_memory(_paper(**{"simulation.duration": 5.0})).delay_line_bytes
 
 
 @pytest.mark.filterwarnings("ignore:.*longer than the run")
