@@ -113,7 +113,9 @@ def fixed_send_periods(*, steps: int, n_periods: int) -> np.ndarray:
 def uniforms(*, seed: int, sender: int, receiver: int, stream: int, size: int) -> np.ndarray:
     """(size,) uniform doubles in [0, 1) of link sender -> receiver
     (0-based), one per message in send order (module doc)."""
-    bits = np.random.Philox(key=[seed, (sender << 32) + receiver], counter=[0, 0, 0, stream])
+    # uint64 arrays: a list holding a word ≥ 2**63 would become float64 in NumPy.
+    bits = np.random.Philox(key=np.array([seed, (sender << 32) + receiver], dtype=np.uint64),
+                            counter=np.array([0, 0, 0, stream], dtype=np.uint64))
     return np.random.Generator(bits).random(size)
 
 
