@@ -26,8 +26,8 @@ import pytest
 fmpy = pytest.importorskip("fmpy")
 
 from fmpy import extract, read_model_description  # noqa: E402
-from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
+from fmu_masters import LEADER_NAMES, Q_NAMES, Master, status  # noqa: E402
 
 from drakesync.diagram import build_network  # noqa: E402
 from drakesync.errors import ScenarioError  # noqa: E402
@@ -44,9 +44,6 @@ from drakesync.trajectory import desired  # noqa: E402
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "diagrams" / "paper.yaml"
 H = 0.01
-Q_NAMES = [f"robot{i}.q[{j}]" for i in (1, 2, 3) for j in (1, 2)]
-TAU_NAMES = [f"robot{i}.tau_ext[{j}]" for i in (1, 2, 3) for j in (1, 2)]
-LEADER_NAMES = [f"leader.{key}[{j}]" for key in ("q_d", "qd_dot", "qd_ddot") for j in (1, 2)]
 
 
 @pytest.fixture(scope="module")
@@ -66,92 +63,6 @@ def _torque(t: float) -> np.ndarray:
     tau[0, 0] = 2.0 * np.sin(3.0 * t)
     tau[2, 1] = 1.5 if t >= 0.7 else 0.0
     return tau
-
-
-class Master:
-    """One fmpy instance driven call by call (FMI 2 or 3), its log kept."""
-
-    def __init__(self, path, fmi, *, unzipped=None, name="net"):
-        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
-        from fmpy.fmi3 import FMU3Slave
-        self.fmi, self.md = fmi, read_model_description(str(path))
-        self.folder = unzipped or extract(str(path))
-        self.log: list[tuple[int, str]] = []
-        cls = FMU2Slave if fmi == 2 else FMU3Slave
-        self.fmu = cls(guid=self.md.guid, unzipDirectory=self.folder,
-                       modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        if fmi == 2:
-            def logger(env, instance, status, category, message):
-                self.log.append((status, message.decode()))
-            self._callbacks = fmi2CallbackFunctions()
-            self._callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=False)
-        else:
-            self.fmu.instantiate(loggingOn=False, logMessage=lambda env, status, category, message:
-                                 self.log.append((status, message.decode())))
-        self.t = 0.0
-
-    def enter(self, start=0.0, **parameters):
-        if self.fmi == 2:
-            self.fmu.setupExperiment(startTime=start)
-            self.fmu.enterInitializationMode()
-        else:
-            self.fmu.enterInitializationMode(startTime=start)
-        for name, value in parameters.items():
-            self.set(name, value)
-        self.t = start
-
-    def start(self, start=0.0, **parameters):
-        self.enter(start, **parameters)
-        self.fmu.exitInitializationMode()
-
-    def get(self, names):
-        refs = [self.vr[n] for n in names]
-        return np.array(self.fmu.getReal(refs) if self.fmi == 2 else self.fmu.getFloat64(refs))
-
-    def set(self, name, value):
-        if isinstance(value, str):
-            self.fmu.setString([self.vr[name]], [value])
-        elif isinstance(value, bool):
-            self.fmu.setBoolean([self.vr[name]], [value])
-        else:
-            (self.fmu.setReal if self.fmi == 2 else self.fmu.setFloat64)([self.vr[name]], [value])
-
-    def step(self, dt, tau=None):
-        if tau is not None:
-            refs = [self.vr[n] for n in TAU_NAMES]
-            (self.fmu.setReal if self.fmi == 2 else self.fmu.setFloat64)(refs, list(np.ravel(tau)))
-        self.fmu.doStep(self.t, dt)
-        self.t += dt
-
-    def run(self, stop, dt, torque=None):
-        """q (6,) after stepping to `stop` by dt, torque(t) held over each step."""
-        while self.t < stop - 1e-9:
-            self.step(dt, None if torque is None else torque(self.t))
-        return self.get(Q_NAMES)
-
-    def follow(self, stop, dt, leader):
-        """q (6,) after stepping to `stop` by dt with the leader inputs set
-        to leader(t) (3, 2) at each communication point t (held over the step)."""
-        refs = [self.vr[n] for n in LEADER_NAMES]
-        while self.t < stop - 1e-9:
-            (self.fmu.setReal if self.fmi == 2 else self.fmu.setFloat64)(refs, list(np.ravel(leader(self.t))))
-            self.step(dt)
-        return self.get(Q_NAMES)
-
-    def close(self):
-        self.fmu.terminate()
-        self.fmu.freeInstance()
-
-
-def _status(call, *args) -> int:
-    """The FMI status of a call (0 OK ... 3 Error), from fmpy's exception."""
-    try:
-        call(*args)
-    except FMICallException as e:
-        return e.status
-    return 0
 
 
 def _diagram(overrides: dict, stop: float, dt: float, torque=None) -> np.ndarray:
@@ -219,7 +130,7 @@ def test_same_variables_as_the_diagram_fmu(fmus):
 def test_equals_the_diagram(fmus, fmi, overrides, dt, torque):
     """2 s against the Diagram at accuracy 1e-8 stepped the same way: within
     1e-6 rad (the parameters set at initialization, not exported)."""
-    m = Master(fmus[fmi], fmi)
+    m = Master(fmus[fmi], fmi, keep_log=True)
     try:
         m.start(**overrides)
         q = m.run(2.0, dt, torque)
@@ -234,7 +145,7 @@ def test_equals_the_native_engine(fmus):
     reference = simulate_native(load_scenario(PAPER, overrides={"simulation.duration": 3.0}),
                                 tau_ext=_torque)
     for fmi in (2, 3):
-        m = Master(fmus[fmi], fmi)
+        m = Master(fmus[fmi], fmi, keep_log=True)
         m.start()
         q = m.run(3.0, H, _torque)
         m.close()
@@ -267,7 +178,7 @@ def test_leader_held_over_each_step(fmus, fmi, dt):
         last, t = t, t + dt
         sim.step_to(t)
     assert np.array_equal(sim.desired(0.0), _sine(last))
-    m = Master(fmus[fmi], fmi)
+    m = Master(fmus[fmi], fmi, keep_log=True)
     try:
         m.start(**_leader_start())
         assert np.array_equal(m.get(["q_d[1]", "q_d[2]"]), _sine(0.0)[0])
@@ -286,14 +197,10 @@ def test_leader_equals_the_diagram_fmu(fmus, tmp_path):
                          overrides={"simulation.integrator.accuracy": 1e-8})
     q = {}
     for name, path in (("native", fmus[2]), ("diagram", diagram)):
-        m = Master(path, 2)
+        m = Master(path, 2, keep_log=True)
         try:
             m.start(**_leader_start())
-            refs = [m.vr[n] for n in LEADER_NAMES]
-            while m.t < 2.0 - 1e-9:
-                m.fmu.setReal(refs, list(np.ravel(_sine(m.t))))
-                m.step(H, _torque(m.t))
-            q[name] = m.get(Q_NAMES)
+            q[name] = m.follow(2.0, H, _sine, _torque)
         finally:
             m.close()
     assert np.max(np.abs(q["native"] - q["diagram"])) < 1e-6
@@ -322,12 +229,12 @@ def _loader_message(name, value) -> str:
     ("gains.lambda", float("nan")), ("robot2.kp", -1.0), ("robot3.kd", float("inf")),
     ("network.weights_2_3", -0.5), ("communication.model", "lossy")])
 def test_refused_parameter_is_an_error_with_the_loaders_words(fmus, fmi, name, value):
-    m = Master(fmus[fmi], fmi)
+    m = Master(fmus[fmi], fmi, keep_log=True)
     try:
         m.enter(**{name: value})
-        assert _status(m.fmu.exitInitializationMode) == 3
+        assert status(m.fmu.exitInitializationMode) == 3
         assert m.log == [(3, _loader_message(name, value))]
-        assert _status(m.fmu.doStep, 0.0, H) == 3
+        assert status(m.fmu.doStep, 0.0, H) == 3
     finally:
         m.close()
 
@@ -341,10 +248,10 @@ def test_parameters_read_at_exit_initialization(fmus):
     scenario = load_scenario(PAPER, overrides={
         "communication.delay": 0.3, "communication.model": "local", "simulation.duration": 1.0,
         "gains.kp": [25, 10, 15], "network.weights": [[0, 0.4, 0.5], [0.4, 0, 0.2], [0.5, 0.2, 0]]})
-    m = Master(fmus[2], 2)
+    m = Master(fmus[2], 2, keep_log=True)
     m.start(**overrides)
     q = m.run(1.0, H)
-    assert _status(m.fmu.setReal, [m.vr["robot1.kp"]], [1.0]) == 3
+    assert status(m.fmu.setReal, [m.vr["robot1.kp"]], [1.0]) == 3
     m.close()
     assert np.max(np.abs(q - simulate_native(scenario).q[-1].ravel())) < 1e-12
 
@@ -353,14 +260,14 @@ def test_parameters_read_at_exit_initialization(fmus):
 
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_wrong_time_is_an_error_and_nan_input_a_discard(fmus, fmi):
-    m = Master(fmus[fmi], fmi)
+    m = Master(fmus[fmi], fmi, keep_log=True)
     try:
         m.start()
         m.step(H)
-        assert _status(m.fmu.doStep, 0.5, H) == 3                       # not the FMU's time
+        assert status(m.fmu.doStep, 0.5, H) == 3                       # not the FMU's time
         m.set("robot2.tau_ext[1]", float("nan"))
         before = m.get(Q_NAMES)
-        assert _status(m.fmu.doStep, m.t, H) == 2
+        assert status(m.fmu.doStep, m.t, H) == 2
         assert "robot2.tau_ext[1] is nan" in m.log[-1][1]
         assert np.array_equal(m.get(Q_NAMES), before)
         m.set("robot2.tau_ext[1]", 0.0)
@@ -374,19 +281,19 @@ def test_wrong_time_is_an_error_and_nan_input_a_discard(fmus, fmi):
 def test_divergence_is_a_discard_and_the_instance_stays_usable(fmus, fmi):
     """Weights 20 diverge before 1.5 s: that doStep is a Discard with one
     log line, the next an Error; getFMUstate and reset still work."""
-    m = Master(fmus[fmi], fmi)
+    m = Master(fmus[fmi], fmi, keep_log=True)
     try:
         m.enter(**{name: 20.0 for name in ("network.weights_1_2", "network.weights_1_3",
                                            "network.weights_2_3")})
         m.fmu.exitInitializationMode()
-        status = 0
-        while status == 0 and m.t < 1.5:
-            status = _status(m.fmu.doStep, m.t, H)
+        code = 0
+        while code == 0 and m.t < 1.5:
+            code = status(m.fmu.doStep, m.t, H)
             m.t += H
-        assert status == 2 and m.t < 1.5
+        assert code == 2 and m.t < 1.5
         assert m.log[-1][0] == 2 and "diverged at t = " in m.log[-1][1]
-        assert _status(m.fmu.doStep, m.t, H) == 3
-        (m.fmu.getFMUstate if fmi == 2 else m.fmu.getFMUState)()
+        assert status(m.fmu.doStep, m.t, H) == 3
+        m.get_state()
         m.fmu.reset()
         m.start()
         assert np.isfinite(m.run(0.1, H)).all()
@@ -398,7 +305,7 @@ def test_start_time_reset_and_two_interleaved_instances(fmus):
     """Start 5 s: q_d(5) = sin 5 and the native engine's run shifted by 5 s
     agrees with a second instance; reset returns to the start values; two
     instances with different delays interleaved equal each run alone."""
-    a, b = Master(fmus[2], 2, name="a"), Master(fmus[2], 2, name="b")
+    a, b = Master(fmus[2], 2, name="a", keep_log=True), Master(fmus[2], 2, name="b", keep_log=True)
     a.start(5.0)
     assert a.get(["q_d[1]"])[0] == pytest.approx(np.sin(5.0), abs=1e-15)
     b.start(**{"communication.delay": 0.2})
@@ -411,7 +318,7 @@ def test_start_time_reset_and_two_interleaved_instances(fmus):
     assert np.array_equal(a.run(5.3, H), qa)
     a.close()
     b.fmu.freeInstance()
-    c = Master(fmus[2], 2, name="c")
+    c = Master(fmus[2], 2, name="c", keep_log=True)
     c.start(**{"communication.delay": 0.2})
     assert np.array_equal(c.run(0.3, H), qb)
     c.close()
@@ -423,28 +330,24 @@ def test_start_time_reset_and_two_interleaved_instances(fmus):
 def test_state_save_restore_serialize(fmus, fmi):
     """A save in the middle changes nothing; a restore replays bit for bit;
     the serialized state round-trips; a corrupt or short one is an Error."""
-    plain = Master(fmus[fmi], fmi)
+    plain = Master(fmus[fmi], fmi, keep_log=True)
     plain.start()
     reference = plain.run(1.0, H, _torque)
     plain.close()
-    m = Master(fmus[fmi], fmi)
+    m = Master(fmus[fmi], fmi, keep_log=True)
     m.start()
     m.run(0.6, H, _torque)
-    get, set_, ser, deser = ((m.fmu.getFMUstate, m.fmu.setFMUstate, m.fmu.serializeFMUstate,
-                              m.fmu.deSerializeFMUstate) if fmi == 2 else
-                             (m.fmu.getFMUState, m.fmu.setFMUState, m.fmu.serializeFMUState,
-                              m.fmu.deserializeFMUState))
-    state, saved_at = get(), m.t
+    state, saved_at = m.get_state(), m.t
     assert np.array_equal(m.run(1.0, H, _torque), reference)
-    data = bytes(ser(state))
-    set_(state)
+    data = bytes(m.serialize(state))
+    m.set_state(state)
     m.t = saved_at
     assert np.array_equal(m.run(1.0, H, _torque), reference)
-    set_(deser(data))
+    m.set_state(m.deserialize(data))
     m.t = saved_at
     assert np.array_equal(m.run(1.0, H, _torque), reference)
     for broken in (data[:-9], data[:40], data[:100] + bytes([data[100] ^ 1]) + data[101:]):
-        assert _status(deser, broken) == 3
+        assert status(m.deserialize, broken) == 3
     assert "deserializeFMUstate" in m.log[-1][1]
     m.close()
 
@@ -453,7 +356,7 @@ def test_get_state_is_cheap(fmus):
     """getFMUstate + setFMUstate of the paper network (3 robots, τ = 0.5)
     under 50 µs a pair (measured through ctypes, 1000 pairs; about 2.5 µs here)."""
     import time
-    m = Master(fmus[2], 2)
+    m = Master(fmus[2], 2, keep_log=True)
     m.start()
     m.run(0.6, H)
     lib, component = m.fmu.dll, m.fmu.component
@@ -500,7 +403,7 @@ def test_source_fmu_builds_the_same_numbers(fmus, fmi, tmp_path):
     rebuilt = _build_from_sources(fmus[fmi], fmi, tmp_path / "rebuilt")
     runs = []
     for unzipped in (None, str(rebuilt)):
-        m = Master(fmus[fmi], fmi, unzipped=unzipped)
+        m = Master(fmus[fmi], fmi, unzipped=unzipped, keep_log=True)
         m.start()
         runs.append(m.run(1.0, 0.015, _torque))
         m.close()
@@ -508,8 +411,9 @@ def test_source_fmu_builds_the_same_numbers(fmus, fmi, tmp_path):
 
 
 def test_scenarios_it_cannot_carry_are_refused(tmp_path):
-    with pytest.raises(ScenarioError, match="link_delays"):
-        export_fmu(ROOT / "diagrams" / "ring5.yaml", tmp_path / "x.fmu", native=True)
+    with pytest.raises(ScenarioError, match="lossy or jittery"):
+        export_fmu(ROOT / "diagrams" / "paper.yaml", tmp_path / "x.fmu", native=True,
+                   overrides={"communication.loss": 0.3})
 
 
 # --- masters without Python ------------------------------------------------------
@@ -544,7 +448,7 @@ def test_ecos_in_a_clean_environment(fmus, fmi, tmp_path):
     column = [k for k, name in enumerate(rows[0]) if "robot1.q[1]" in name][0]
     t = float(rows[-1][1])
     assert t > 0.98
-    m = Master(fmus[fmi], fmi)
+    m = Master(fmus[fmi], fmi, keep_log=True)
     m.start()
     assert float(rows[-1][column]) == pytest.approx(m.run(t, H)[0], abs=1e-6)
     m.close()
@@ -568,7 +472,7 @@ def test_libcosimpy_runs_two_instances_on_its_threads(fmus):
     assert execution.simulate_until(int(1e9))
     for name, delay in delays.items():
         q = np.array(observer.last_real_values(index[name], [refs[n] for n in Q_NAMES]))
-        m = Master(fmus[2], 2)
+        m = Master(fmus[2], 2, keep_log=True)
         m.start(**{"communication.delay": delay})
         assert np.max(np.abs(q - m.run(1.0, H))) < 1e-12, name
         m.close()

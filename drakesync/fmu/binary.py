@@ -87,9 +87,12 @@ def forwarders(header: str, defined: set[str]) -> str:
     return "\n".join(out)
 
 
-def build_binary(*, fmi: int, inner: Path, folder: Path, model_identifier: str, time_vr: int = 0) -> None:
+def build_binary(*, fmi: int, inner: Path, folder: Path, model_identifier: str, time_vr: int = 0,
+                 stop_vr: int = 0) -> None:
     """Compiles the wrapper into folder/<model_identifier>.so and copies
-    pythonfmu's library `inner` beside it; ExportError where cc fails."""
+    pythonfmu's library `inner` beside it; ExportError where cc fails.
+    time_vr, stop_vr: the FMI 3 slave's value references of `time` and of
+    its stop-time channel (the wrapper sets both at enterInitializationMode)."""
     compiler = shutil.which("cc")
     if compiler is None:
         raise ExportError("export-fmu needs a C compiler (cc) to build the FMU's binary")
@@ -108,7 +111,7 @@ def build_binary(*, fmi: int, inner: Path, folder: Path, model_identifier: str, 
     command = [compiler, "-shared", "-fPIC", "-O2", "-D_GNU_SOURCE", "-Wall", "-Werror",
                "-I", str(headers), "-I", str(build),
                f'-DPYTHON_LIBRARY="{library}"', f'-DPYTHON_VERSION="{version}"',
-               f'-DINNER_LIBRARY="{INNER_LIBRARY}"', f"-DTIME_VR={time_vr}",
+               f'-DINNER_LIBRARY="{INNER_LIBRARY}"', f"-DTIME_VR={time_vr}", f"-DSTOP_VR={stop_vr}",
                "-o", str(folder / f"{model_identifier}.so"), str(build / f"wrapper_fmi{fmi}.c"), "-ldl"]
     run = subprocess.run(command, capture_output=True, text=True)
     shutil.rmtree(build, ignore_errors=True)

@@ -42,7 +42,7 @@ import drakesync
 from drakesync.errors import ExportError, UsageError
 from drakesync.fmu import description
 from drakesync.fmu.binary import build_binary
-from drakesync.fmu.variables import SPEC_FILE, model_identifier, spec_for
+from drakesync.fmu.variables import SPEC_FILE, STOP_TIME_CHANNEL, model_identifier, spec_for
 from drakesync.scenario import Scenario, load_scenario, model_path, scenario_to_dict
 
 _log = logging.getLogger(__name__)
@@ -94,6 +94,19 @@ def _dropped(name: str) -> bool:
     return name.startswith("sources/") or "windows" in name or "/win64/" in name
 
 
+def _take_stop_channel(root: ElementTree.Element) -> int:
+    """Removes the FMI 3 slave's stop-time channel (`slave_fmi3.py`) from
+    the model description; returns its value reference."""
+    variables = root.find("ModelVariables")
+    (node,) = [v for v in variables if v.get("name") == STOP_TIME_CHANNEL]
+    variables.remove(node)
+    vr = node.get("valueReference")
+    structure = root.find("ModelStructure")
+    for entry in [e for e in structure if e.get("valueReference") == vr]:
+        structure.remove(entry)
+    return int(vr)
+
+
 def _finish(fmu: Path, *, fmi: int, spec: dict, stage: Path) -> None:
     """The FMU's final contents (module doc): rewritten in place."""
     builder = SLAVES[fmi][1]
@@ -101,6 +114,7 @@ def _finish(fmu: Path, *, fmi: int, spec: dict, stage: Path) -> None:
         members = {info.filename: z.read(info.filename) for info in z.infolist()
                    if not info.is_dir() and not _dropped(info.filename)}
     root = ElementTree.fromstring(members["modelDescription.xml"])
+    stop_vr = _take_stop_channel(root) if fmi == 3 else 0
     description.finish_description(root, spec, fmi=fmi,
                                    tool=f"{builder} {importlib.metadata.version(builder)}")
     ElementTree.indent(root)
@@ -112,7 +126,7 @@ def _finish(fmu: Path, *, fmi: int, spec: dict, stage: Path) -> None:
     inner.write_bytes(members.pop(inner_name))
     binaries = stage.parent / "binaries"
     build_binary(fmi=fmi, inner=inner, folder=binaries, model_identifier=Path(inner_name).stem,
-                 time_vr=0)
+                 time_vr=0, stop_vr=stop_vr)
     for path in binaries.iterdir():
         members[platform + path.name] = path.read_bytes()
     members["documentation/index.html"] = description.documentation(spec).encode()

@@ -18,12 +18,14 @@ unit an importing tool compiles with the FMI headers:
 The variables are the Diagram FMU's (`variables.variable_table`, same names,
 kinds, units, start values, descriptions and value references), so a master
 swaps one FMU for the other.  The parameters are read at exit-initialization
-by the C glue with the scenario loader's rules and words.  What the native
-FMU refuses at export (one line, ScenarioError): per-link delays, lossy or
-jittery links (its one delay parameter and the core's fixed rings cannot
-carry them).  With `external_trajectory = true` the inputs `leader.q_d[j]`,
-`leader.qd_dot[j]`, `leader.qd_ddot[j]` replace the scenario's sine, held
-over each doStep (`ds_hold_leader`) as the Diagram FMU fixes its ports.
+by the C glue with the scenario loader's rules and words (per-link delays
+from their `communication.link_delays_I_J` parameters, each direction of a
+directed graph's weights from its own).  What the native FMU refuses for
+now: lossy or jittery links, at export (one line, ScenarioError) and at
+exit-initialization (a nonzero `communication.loss` or `communication.jitter`:
+Error, one log line); the core's arrival schedule is not wired in yet.  With `external_trajectory = true` the
+inputs `leader.q_d[j]`, `leader.qd_dot[j]`, `leader.qd_ddot[j]` replace the
+scenario's sine, held over each doStep (`ds_hold_leader`) as the Diagram FMU fixes its ports.
 """
 
 from __future__ import annotations
@@ -46,13 +48,15 @@ from drakesync.fmu import binary, description
 from drakesync.fmu.variables import (
     BOOLEAN,
     INPUT,
+    INTEGER,
     OUTPUT,
     PARAMETER,
     REAL,
     STRING,
     gain_names,
+    link_delay_name,
     model_identifier,
-    pair_name,
+    pairs,
     spec_for,
     variable_table,
 )
@@ -68,7 +72,7 @@ PLATFORMS = {2: "linux64", 3: "x86_64-linux"}
 CFLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-fvisibility=hidden", "-Wall")
 GLUE_FILES = ("glue_common.c",)
 KINDS = {PARAMETER: "DS_PARAMETER", INPUT: "DS_INPUT", OUTPUT: "DS_OUTPUT"}
-TYPES = {REAL: "DS_REAL", STRING: "DS_STRING", BOOLEAN: "DS_BOOLEAN"}
+TYPES = {REAL: "DS_REAL", STRING: "DS_STRING", BOOLEAN: "DS_BOOLEAN", INTEGER: "DS_INTEGER"}
 
 
 def _c_string(text: str) -> str:
@@ -81,17 +85,16 @@ def _c_array(ctype: str, name: str, values) -> str:
 
 
 def _check_supported(scenario: Scenario) -> None:
-    comm = scenario.communication
-    if comm.link_delays is not None:
-        raise ScenarioError("communication.link_delays: the native FMU has one delay on every link"
-                            " (parameter communication.delay); export it without --native")
-    if np.any(varying_links(comm, scenario.n_robots)):
-        raise ScenarioError("communication: lossy or jittery links are not in the native FMU's"
-                            " core; export it without --native")
+    if np.any(varying_links(scenario.communication, scenario.n_robots)):
+        raise ScenarioError("communication: lossy or jittery links are not in the native FMU yet;"
+                            " export it without --native (the Diagram FMU)")
 
 
 def _indices(spec: dict, table) -> dict:
-    """Table index of every parameter the glue reads."""
+    """Table index of every parameter the glue reads: per gain (N, n), per
+    weight and β (N, N, row the receiver i of K_ij; -1 where none), per
+    delay (N, N, row the receiver i of the link j -> i; -1 where the delay
+    is the file's) and the delay parameters in table order."""
     index = {v.name: k for k, v in enumerate(table)}
     n_robots, n = len(spec["robots"]), spec["n_joints"]
     gains = {}
@@ -100,15 +103,23 @@ def _indices(spec: dict, table) -> dict:
         for name, i, j in gain_names(spec, key):
             per_joint[i, slice(None) if j is None else j] = index[name]
         gains[key] = per_joint.ravel()
-    pairs = {}
+    weights = {}
     for key in ("weights", "beta"):
         m = np.full((n_robots, n_robots), -1)
-        if key == "weights" or spec["has_beta"]:
-            for a in range(n_robots):
-                for b in range(a + 1, n_robots):
-                    m[a, b] = m[b, a] = index[pair_name(key, a, b)]
-        pairs[key] = m.ravel()
-    return {"index": index, "gains": gains, "pairs": pairs}
+        for name, a, b in pairs(spec, key):
+            m[a, b] = index[name]
+            if not spec["directed"]:
+                m[b, a] = m[a, b]
+        weights[key] = m.ravel()
+    delay = np.full((n_robots, n_robots), -1)
+    if spec["links"] is None:
+        delay[:] = index["communication.delay"]
+        np.fill_diagonal(delay, -1)
+    else:
+        for sender, receiver in spec["links"]:
+            delay[receiver, sender] = index[link_delay_name(sender, receiver)]
+    return {"index": index, "gains": gains, "pairs": weights, "delay": delay.ravel(),
+            "delays": sorted(set(delay.ravel().tolist()) - {-1})}
 
 
 def model_data(scenario: Scenario, spec: dict, table, *, token: str, robot_model: np.ndarray) -> str:
@@ -145,8 +156,12 @@ def model_data(scenario: Scenario, spec: dict, table, *, token: str, robot_model
         f"#define DS_METHOD {engine.METHODS[engine.DEFAULT_METHOD]}",
         f"#define DS_SUBSTEPS {_substeps(scenario)}",
         f"#define DS_HAS_BETA {int(spec['has_beta'])}",
+        f"#define DS_DIRECTED {int(spec['directed'])}",
+        f"#define DS_N_DELAYS {len(found['delays'])}",
         f"#define DS_START_MODEL {_c_string(str(spec['start']['communication.model']))}",
-        f"#define DS_INDEX_DELAY {index['communication.delay']}",
+        f"#define DS_INDEX_LOSS {index['communication.loss']}",
+        f"#define DS_INDEX_JITTER {index['communication.jitter']}",
+        f"#define DS_INDEX_SEED {index['communication.seed']}",
         f"#define DS_INDEX_LAMBDA {index['gains.lambda']}",
         f"#define DS_INDEX_EXTERNAL {index['external_trajectory']}",
         f"#define DS_INDEX_TAU_EXT {taus[0]}",
@@ -154,7 +169,7 @@ def model_data(scenario: Scenario, spec: dict, table, *, token: str, robot_model
         f"#define DS_INDEX_OUTPUTS {outputs[0]}",
         "",
         "enum { DS_PARAMETER, DS_INPUT, DS_OUTPUT };",
-        "enum { DS_REAL, DS_STRING, DS_BOOLEAN };",
+        "enum { DS_REAL, DS_STRING, DS_BOOLEAN, DS_INTEGER };",
         "typedef struct { const char *name; int kind, type; double start; } ds_variable;",
         "static const ds_variable DS_VARIABLES[DS_N_VARS] = {", *rows, "};",
         "",
@@ -168,7 +183,20 @@ def model_data(scenario: Scenario, spec: dict, table, *, token: str, robot_model
             + _c_array("int", "DS_KP_INDEX", found["gains"]["kp"])
             + _c_array("int", "DS_KD_INDEX", found["gains"]["kd"])
             + _c_array("int", "DS_WEIGHT_INDEX", found["pairs"]["weights"])
-            + _c_array("int", "DS_BETA_INDEX", found["pairs"]["beta"]))
+            + _c_array("int", "DS_BETA_INDEX", found["pairs"]["beta"])
+            + _c_array("int", "DS_DELAY_INDEX", found["delay"])
+            + _c_array("int", "DS_DELAY_PARAMETERS", found["delays"])
+            + _c_array("double", "DS_DELAY_FILE", _file_delays(scenario).ravel()))
+
+
+def _file_delays(scenario: Scenario) -> np.ndarray:
+    """(N, N), row the receiver i of the link j -> i: the file's delay (s)
+    of every pair, used where the pair has no delay parameter (a link a
+    master makes by raising a weight)."""
+    comm = scenario.communication
+    if comm.link_delays is None:
+        return np.full((scenario.n_robots,) * 2, float(comm.delay))
+    return np.asarray(comm.link_delays, float).T
 
 
 def _substeps(scenario: Scenario) -> int:
@@ -241,13 +269,14 @@ def _variable_fmi2(parent, v, vr: int) -> None:
     node = ElementTree.SubElement(parent, "ScalarVariable", name=v.name, valueReference=str(vr),
                                   description=v.description, causality=v.kind,
                                   variability="fixed" if v.kind == PARAMETER else "continuous")
-    typed = ElementTree.SubElement(node, {REAL: "Real", STRING: "String", BOOLEAN: "Boolean"}[v.type])
+    typed = ElementTree.SubElement(node, {REAL: "Real", STRING: "String", BOOLEAN: "Boolean",
+                                          INTEGER: "Integer"}[v.type])
     if v.kind != OUTPUT:
         typed.set("start", _xml_value(v))
 
 
 def _variable_fmi3(parent, v, vr: int) -> None:
-    tag = {REAL: "Float64", STRING: "String", BOOLEAN: "Boolean"}[v.type]
+    tag = {REAL: "Float64", STRING: "String", BOOLEAN: "Boolean", INTEGER: "Int32"}[v.type]
     node = ElementTree.SubElement(parent, tag, name=v.name, valueReference=str(vr),
                                   description=v.description, causality=v.kind,
                                   variability="fixed" if v.kind == PARAMETER else "continuous")
@@ -262,6 +291,8 @@ def _variable_fmi3(parent, v, vr: int) -> None:
 def _xml_value(v) -> str:
     if v.type == BOOLEAN:
         return "true" if v.start else "false"
+    if v.type == INTEGER:
+        return str(int(v.start))
     return str(v.start) if v.type == STRING else repr(float(v.start))
 
 

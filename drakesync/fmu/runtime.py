@@ -13,9 +13,14 @@ The runtime:
   gain, an unknown model are refused there; so is a run past the CLI's
   memory estimate, `limits.check_memory`), the Diagram with
   `build_network` and a `Simulator` with `make_simulator`, starting at the
-  master's start time;
-- in `step` checks that the master's communication point is the FMU's time,
-  holds the inputs over the step (`FixValue`) and calls `AdvanceTo`;
+  master's start time.  Where links are lossy or jittery the arrival
+  schedule is drawn up to the master's stop time (FMI 2 setupExperiment,
+  FMI 3 enterInitializationMode) where it is past the bundled duration:
+  `simulation.duration` is the longer of the two (a longer draw starts
+  with a shorter one's);
+- in `step` checks that the master's communication point is the FMU's time
+  and that the schedule reaches the step's end, holds the inputs over the
+  step (`FixValue`) and calls `AdvanceTo`;
 - saves the whole Context (time, continuous state, every discrete group,
   i.e. every delay line) without touching the running Simulator, and on a
   restore continues on a fresh Simulator from the saved Context.
@@ -28,6 +33,7 @@ step returns Discard.  Nothing raises into the FMI wrapper.
 
 from __future__ import annotations
 
+import dataclasses
 import traceback
 from collections.abc import Callable
 from pathlib import Path
@@ -43,12 +49,13 @@ from drakesync.fmu.variables import (
     load_spec,
     output_names,
     overrides_from_values,
+    variable_paths,
     variable_table,
 )
 from drakesync.limits import check_memory
 from drakesync.network import DESIRED_SIGNALS, system_name
 from drakesync.results import DIVERGENCE_RAD
-from drakesync.scenario import apply_overrides, read_raw, scenario_from_dict
+from drakesync.scenario import apply_overrides, read_raw, scenario_from_dict, varying_links
 from drakesync.simulate import make_simulator, on_period_grid
 
 LogFn = Callable[[str, str], None]   # (message, level: "ok" | "warning" | "error")
@@ -72,6 +79,7 @@ class NetworkRuntime:
         self._parameters = frozenset(v.name for v in self.table if v.kind == PARAMETER)
         self._log = log
         self.start_time = 0.0
+        self.stop_time: float | None = None   # the master's, where it gave one (s)
         self.time = 0.0                 # the FMU's time: the last communication point (s)
         self.net = None
         self.simulator = None
@@ -127,6 +135,11 @@ class NetworkRuntime:
         self.start_time = self.time = float(start_time or 0.0)
         self._initial = None
 
+    def set_stop_time(self, stop_time: float | None) -> None:
+        """The master's stop time (s; None: not given): how far a lossy or
+        jittery link's arrival schedule is drawn (module doc)."""
+        self.stop_time = None if stop_time is None else float(stop_time)
+
     def scenario(self, values: dict | None = None):
         """The bundled scenario with the parameter values (default: the
         current ones) applied; ScenarioError for a refused value."""
@@ -136,7 +149,13 @@ class NetworkRuntime:
         # instantiation.
         raw = apply_overrides(read_raw(self.resources / self.spec["scenario_file"]),
                               overrides_from_values(self.spec, values))
-        return scenario_from_dict(raw, origin=self.spec["scenario_name"], base_dir=str(self.resources))
+        scenario = scenario_from_dict(raw, origin=self.spec["scenario_name"], base_dir=str(self.resources))
+        sim = scenario.simulation
+        if self.stop_time is not None and self.stop_time > sim.duration \
+                and np.any(varying_links(scenario.communication, scenario.n_robots)):
+            scenario = dataclasses.replace(
+                scenario, simulation=dataclasses.replace(sim, duration=self.stop_time))
+        return scenario
 
     def initialize(self) -> bool:
         """Builds Diagram and Simulator from the parameters; False (and an
@@ -145,7 +164,7 @@ class NetworkRuntime:
             scenario = self.scenario()
             check_memory(scenario)            # the CLI's estimate: RunRefused, a ScenarioError
         except ScenarioError as e:
-            return self._fail(f"parameters refused: {e}")
+            return self._fail(f"parameters refused: {variable_paths(self.spec, str(e))}")
         try:
             self._build(scenario)
         except Exception:
@@ -240,6 +259,16 @@ class NetworkRuntime:
         # period grid only up to rounding, which costs an extra integrator
         # step per doStep (20 % of a run) unless snapped back onto it.
         target = on_period_grid(current_time + step_size, self.spec["period"])
+        schedule = self.net.schedule
+        if schedule is not None:
+            # A NetworkLink's update at t_k needs row k: AdvanceTo(target)
+            # fires the updates before target.
+            end = schedule.n_periods * schedule.period
+            if target > end + TIME_TOLERANCE_S * max(1.0, end):
+                return self._fail_again(
+                    f"doStep to t = {target:.6g} s: the arrival schedule of the lossy/jittery links"
+                    f" ends at t = {end:.6g} s; give the experiment a stop time (it is drawn up to"
+                    " the stop time)")
         try:
             self._fix_inputs()
             if target > self.simulator.get_context().get_time():
@@ -265,7 +294,7 @@ class NetworkRuntime:
         round trip exactly); the running Simulator is not touched."""
         state: dict[str, Any] = {"values": dict(self.values), "outputs": list(self.outputs),
                                  "failed": self.failed, "start_time": self.start_time,
-                                 "time": self.time}
+                                 "stop_time": self.stop_time, "time": self.time}
         if self.simulator is not None:
             context = self.simulator.get_context()
             state["t"] = context.get_time()
@@ -283,11 +312,13 @@ class NetworkRuntime:
             if set(values) != set(self.values):
                 raise KeyError("variables differ")
             t, time, start = float(state.get("t", 0.0)), float(state["time"]), float(state["start_time"])
+            stop = None if state.get("stop_time") is None else float(state["stop_time"])
         except Exception as e:
             return self._fail_again(f"setFMUState: not a state of this FMU ({type(e).__name__}: {e})")
         rebuild = self.simulator is None or any(values[p] != self.values[p] for p in self._parameters)
         self.values, self.failed = values, state["failed"]
-        self.start_time, self.time = start, time
+        rebuild = rebuild or stop != self.stop_time
+        self.start_time, self.stop_time, self.time = start, stop, time
         if "t" not in state:
             self.simulator, self.outputs = None, outputs
             return True

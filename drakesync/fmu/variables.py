@@ -11,9 +11,17 @@ stay in the slaves.
 
 Units (SI, `UNITS` gives each one's base-unit exponents for the
 `UnitDefinitions`): angles rad, velocities rad/s, accelerations rad/s2,
-torques N.m, the delay s; Λ, Kd, the coupling weights K_ij and β_ij 1/s;
+torques N.m, the delays s; Λ, Kd, the coupling weights K_ij and β_ij 1/s;
 Kp 1/s2 (eqs. (4)-(7): v̇_des = q̈_d − Kp e − Kd ė − ..., with e in rad);
 e2 of eq. (5) is rad/s (β_ij (q_i − q_j), integrated into z2 beside rad).
+The loss probability, the jitter J (whole periods) and the seed have none.
+
+The scenario's shape decides some names: a scenario with
+`communication.link_delays` has one delay per directed link
+(`communication.link_delays_I_J`, robot I's message to robot J) instead of
+`communication.delay`; a directed graph (an asymmetric `network.weights` or
+`network.beta`) one weight per ordered pair (`network.weights_I_J` = K_IJ,
+robot I listens to robot J) instead of one per unordered pair.
 """
 
 from __future__ import annotations
@@ -28,16 +36,26 @@ import numpy as np
 
 from drakesync.diagram import SignalLayout
 from drakesync.errors import ScenarioError
-from drakesync.network import DESIRED_SIGNALS, robot_name
-from drakesync.scenario import Scenario, gain_matrix
+from drakesync.network import DESIRED_SIGNALS, Network, robot_name
+from drakesync.scenario import (
+    LossModel,
+    Scenario,
+    gain_matrix,
+    jitter_probabilities,
+    loss_matrix,
+)
 
 SPEC_FILE = "drakesync_fmu.json"
 # Bumped whenever the spec or the variable names change: an FMU runs only
 # with the drakesync that has its format (it carries its own copy).
-SPEC_FORMAT = 3
+SPEC_FORMAT = 4
 
 PARAMETER, INPUT, OUTPUT = "parameter", "input", "output"
-REAL, STRING, BOOLEAN = "real", "string", "boolean"
+REAL, STRING, BOOLEAN, INTEGER = "real", "string", "boolean", "integer"
+# The FMI 3 Diagram FMU's hidden variable that drakesync's binary sets to the
+# master's stop time (pythonfmu3 drops it); not in the model description.
+STOP_TIME_CHANNEL = "drakesync.stop_time"
+INT32_MAX = 2**31 - 1      # the integer parameters are FMI 2 Integer / FMI 3 Int32
 
 # unit -> SI base-unit exponents {kg, m, s, rad} (FMI's BaseUnit attributes).
 UNITS: dict[str, dict[str, int]] = {
@@ -61,7 +79,7 @@ class Variable:
 
     name: str
     kind: str            # PARAMETER, INPUT or OUTPUT
-    type: str            # REAL, STRING or BOOLEAN
+    type: str            # REAL, STRING, BOOLEAN or INTEGER
     start: Any
     description: str
     unit: str | None = None
@@ -84,10 +102,16 @@ def model_identifier(name: str) -> str:
 
 
 def pair_name(matrix: str, a: int, b: int) -> str:
-    """`network.weights_1_2` for K_12 = K_21 (robots a < b, 0-based in,
-    1-based out).  Not `weights[1,2]`: a comma in a name breaks the CSV
-    files of masters such as ecos."""
+    """`network.weights_1_2`: K_12 (= K_21 where the spec is not directed;
+    robots a, b 0-based in, 1-based out).  Not `weights[1,2]`: a comma in a
+    name breaks the CSV files of masters such as ecos."""
     return f"network.{matrix}_{a + 1}_{b + 1}"
+
+
+def link_delay_name(sender: int, receiver: int) -> str:
+    """`communication.link_delays_1_2`: the delay of robot 1's message to
+    robot 2, `link_delays[0][1]` of the scenario (0-based in, 1-based out)."""
+    return f"communication.link_delays_{sender + 1}_{receiver + 1}"
 
 
 def gain_names(spec: dict, key: str) -> list[tuple[str, int, int | None]]:
@@ -103,12 +127,34 @@ def gain_names(spec: dict, key: str) -> list[tuple[str, int, int | None]]:
     return names
 
 
-def _pairs(spec: dict, matrix: str):
-    """(name, a, b) of every pair a < b of the symmetric matrix `matrix`."""
+def pairs(spec: dict, matrix: str) -> list[tuple[str, int, int]]:
+    """(name, a, b) of every parameter of `matrix` ("weights" or "beta"):
+    each pair a < b (K_ab = K_ba), or each ordered pair a != b where the
+    spec is directed; none for beta without `network.beta`."""
     n_robots = len(spec["robots"])
     if matrix == "beta" and not spec["has_beta"]:
         return []
-    return [(pair_name(matrix, a, b), a, b) for a in range(n_robots) for b in range(a + 1, n_robots)]
+    return [(pair_name(matrix, a, b), a, b) for a in range(n_robots) for b in range(n_robots)
+            if b > a or (spec["directed"] and b != a)]
+
+
+def link_delays(spec: dict) -> list[tuple[str, int, int]]:
+    """(name, sender, receiver) of every per-link delay parameter (none
+    without `communication.link_delays`), by sender, then receiver."""
+    return [(link_delay_name(s, r), s, r) for s, r in spec["links"] or []]
+
+
+def variable_paths(spec: dict, message: str) -> str:
+    """The scenario loader's message with the key paths that stand for a
+    parameter written as its name: `communication.link_delays[i][j]` as
+    that link's variable (where it has one), `communication.loss[0][0]` (the
+    loader's path of the one probability) as `communication.loss`."""
+    names = {(s, r): name for name, s, r in link_delays(spec)}
+
+    def variable(match: re.Match) -> str:
+        return names.get((int(match[1]), int(match[2])), match[0])
+    message = message.replace("communication.loss[0][0]", "communication.loss")
+    return re.sub(r"communication\.link_delays\[(\d+)\]\[(\d+)\]", variable, message)
 
 
 def output_names(spec: dict) -> list[str]:
@@ -117,14 +163,41 @@ def output_names(spec: dict) -> list[str]:
     return SignalLayout(len(spec["robots"]), spec["n_joints"]).names() + list(ERROR_OUTPUTS)
 
 
+def _delays(spec: dict) -> list[Variable]:
+    """communication.delay, or one delay per link (`link_delays`)."""
+    h, s = spec["period"], spec["start"]
+    if spec["links"] is None:
+        return [Variable("communication.delay", PARAMETER, REAL, s["communication.delay"],
+                         f"delay tau on every link; a whole multiple of h = {h} s", "s")]
+    return [Variable(name, PARAMETER, REAL, s[name],
+                     f"delay of robot {a + 1}'s message to robot {b + 1} (link_delays[{a}][{b}]);"
+                     f" a whole multiple of h = {h} s", "s") for name, a, b in link_delays(spec)]
+
+
+def _weights(spec: dict) -> list[Variable]:
+    s, table = spec["start"], []
+    for matrix, symbol, what in (("weights", "K", "coupling weight"), ("beta", "beta", "weight of eq. (5)")):
+        for name, a, b in pairs(spec, matrix):
+            shape = (f"(directed: robot {a + 1} listens to robot {b + 1}, >= 0)" if spec["directed"]
+                     else f"= {symbol}_{b + 1}{a + 1} (symmetric, >= 0)")
+            table.append(Variable(name, PARAMETER, REAL, s[name],
+                                  f"{what} {symbol}_{a + 1}{b + 1} {shape}", "1/s"))
+    return table
+
+
 def _parameters(spec: dict) -> list[Variable]:
     s = spec["start"]
     robots = spec["robots"]
     table = [
-        Variable("communication.delay", PARAMETER, REAL, s["communication.delay"],
-                 f"delay tau on every link; a whole multiple of h = {spec['period']} s", "s"),
+        *_delays(spec),
         Variable("communication.model", PARAMETER, STRING, s["communication.model"],
                  "delay model: 'paper' (eqs. 28-29 literally) or 'local'"),
+        Variable("communication.loss", PARAMETER, REAL, s["communication.loss"],
+                 "probability that a message is lost, every link (0 <= p <= 1, independent losses)"),
+        Variable("communication.jitter", PARAMETER, INTEGER, s["communication.jitter"],
+                 "jitter J: each message's extra delay, whole periods h drawn uniformly from 0 ... J"),
+        Variable("communication.seed", PARAMETER, INTEGER, s["communication.seed"],
+                 "the realisation of losses and jitter (draws keyed by seed and link)"),
         Variable("gains.lambda", PARAMETER, REAL, s["gains.lambda"],
                  "Lambda of eqs. (4)-(7), every robot and joint", "1/s"),
     ]
@@ -132,11 +205,7 @@ def _parameters(spec: dict) -> list[Variable]:
         for name, i, j in gain_names(spec, key):
             joint = "" if j is None else f", joint {j + 1}"
             table.append(Variable(name, PARAMETER, REAL, s[name], f"{what}, {robots[i]}{joint}", unit))
-    for matrix, symbol, what in (("weights", "K", "coupling weight"), ("beta", "beta", "weight of eq. (5)")):
-        for name, a, b in _pairs(spec, matrix):
-            table.append(Variable(name, PARAMETER, REAL, s[name],
-                                  f"{what} {symbol}_{a + 1}{b + 1} = {symbol}_{b + 1}{a + 1}"
-                                  " (symmetric, >= 0)", "1/s"))
+    table += _weights(spec)
     table.append(Variable("external_trajectory", PARAMETER, BOOLEAN, False,
                           "true: the desired trajectory comes from the inputs leader.q_d[j],"
                           " leader.qd_dot[j], leader.qd_ddot[j] instead of the scenario's sine"))
@@ -179,10 +248,19 @@ def overrides_from_values(spec: dict, values: dict[str, Any]) -> dict[str, Any]:
     """The scenario key-path overrides that the parameter values make."""
     n_robots, n = len(spec["robots"]), spec["n_joints"]
     overrides: dict[str, Any] = {
-        "communication.delay": float(values["communication.delay"]),
         "communication.model": str(values["communication.model"]),
+        "communication.loss": float(values["communication.loss"]),
+        "communication.jitter": int(values["communication.jitter"]),   # J: J + 1 equal probabilities
+        "communication.seed": int(values["communication.seed"]),
         "gains.lambda": float(values["gains.lambda"]),
     }
+    if spec["links"] is None:
+        overrides["communication.delay"] = float(values["communication.delay"])
+    else:
+        matrix = [list(row) for row in spec["link_delays"]]     # the file's, where no link is
+        for name, a, b in link_delays(spec):
+            matrix[a][b] = float(values[name])
+        overrides["communication.link_delays"] = matrix
     for key in ("kp", "kd"):
         matrix = [[0.0] * n for _ in range(n_robots)]
         for name, i, j in gain_names(spec, key):
@@ -190,14 +268,50 @@ def overrides_from_values(spec: dict, values: dict[str, Any]) -> dict[str, Any]:
                 matrix[i][jj] = float(values[name])
         overrides[f"gains.{key}"] = matrix
     for key in ("weights", "beta"):
-        pairs = _pairs(spec, key)
-        if not pairs:
+        found = pairs(spec, key)
+        if not found:
             continue
         matrix = [[0.0] * n_robots for _ in range(n_robots)]
-        for name, a, b in pairs:
-            matrix[a][b] = matrix[b][a] = float(values[name])
+        for name, a, b in found:
+            matrix[a][b] = float(values[name])
+            if not spec["directed"]:
+                matrix[b][a] = matrix[a][b]
         overrides[f"network.{key}"] = matrix
     return overrides
+
+
+def _one_loss_and_jitter(scenario: Scenario) -> tuple[float, int]:
+    """The scenario's loss probability and jitter J as the FMU's single
+    parameters; ScenarioError (one line) where they are not one number."""
+    comm = scenario.communication
+    if comm.schedule is not None:
+        raise ScenarioError("communication.schedule: the FMU draws its arrival schedule from"
+                            " communication.seed (one loss probability and one J parameter), it"
+                            " cannot replay a file; export the scenario without communication.schedule")
+    if comm.loss_model == LossModel.GILBERT_ELLIOTT:
+        raise ScenarioError("communication.loss_model: gilbert_elliott is not in the FMU, which has"
+                            " one loss probability parameter (communication.loss, independent losses);"
+                            " export it with loss_model: bernoulli and one communication.loss")
+    links = Network.from_scenario(scenario).links
+    loss = loss_matrix(comm, scenario.n_robots)[[k.sender for k in links], [k.receiver for k in links]]
+    if np.any(loss != loss[:1]):
+        raise ScenarioError("communication.loss: the FMU has one loss probability parameter for every"
+                            " link (communication.loss); export a scenario whose loss is one number")
+    p = jitter_probabilities(comm)
+    if np.any(np.abs(p - 1.0 / len(p)) > 1e-12):
+        raise ScenarioError("communication.jitter: the FMU has one J parameter (communication.jitter:"
+                            " 0 ... J extra periods, equally likely); export a scenario whose jitter"
+                            " is a whole number J")
+    if comm.seed > INT32_MAX:
+        raise ScenarioError(f"communication.seed: the FMU's seed parameter is a 32-bit integer;"
+                            f" export a scenario whose seed is at most {INT32_MAX}")
+    return float(loss[0]) if loss.size else 0.0, len(p) - 1
+
+
+def _directed(scenario: Scenario) -> bool:
+    """An asymmetric network.weights or network.beta."""
+    return any(m is not None and not np.array_equal(np.asarray(m, float), np.asarray(m, float).T)
+               for m in (scenario.network.weights, scenario.network.beta))
 
 
 def spec_for(scenario: Scenario, *, scenario_file: str, model_identifier: str, module_name: str,
@@ -215,19 +329,32 @@ def spec_for(scenario: Scenario, *, scenario_file: str, model_identifier: str, m
         "n_joints": n,
         "per_joint": {},
         "has_beta": scenario.network.beta is not None,
+        "directed": _directed(scenario),
+        "links": None,
     }
+    comm = scenario.communication
+    loss, jitter = _one_loss_and_jitter(scenario)
     start: dict[str, Any] = {
-        "communication.delay": float(scenario.communication.delay),
-        "communication.model": str(scenario.communication.model),
+        "communication.model": str(comm.model),
+        "communication.loss": loss,
+        "communication.jitter": jitter,
+        "communication.seed": int(comm.seed),
         "gains.lambda": float(lam.flat[0]),
     }
+    if comm.link_delays is None:
+        start["communication.delay"] = float(comm.delay)
+    else:
+        spec["link_delays"] = np.asarray(comm.link_delays, float).tolist()
+        spec["links"] = sorted([link.sender, link.receiver] for link in Network.from_scenario(scenario).links)
+        for name, a, b in link_delays(spec):
+            start[name] = spec["link_delays"][a][b]
     for key, value in (("kp", scenario.gains.kp), ("kd", scenario.gains.kd)):
         m = gain_matrix(value, n_robots, n)
         spec["per_joint"][key] = [bool(np.any(row != row[0])) for row in m]
         for name, i, j in gain_names(spec, key):
             start[name] = float(m[i, 0 if j is None else j])
     for key in ("weights", "beta"):
-        for name, a, b in _pairs(spec, key):
+        for name, a, b in pairs(spec, key):
             start[name] = float(np.asarray(getattr(scenario.network, key), float)[a, b])
     spec.update({
         "scenario_name": scenario.name,

@@ -141,8 +141,7 @@ fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           fmi2Integer value[])
 {
-    (void)value;
-    EACH(c, nvr, lookup(INSTANCE(c), vr[k], -1, "getInteger") < 0 ? ST_ERROR : ST_OK);
+    EACH(c, nvr, glue_get_integer(INSTANCE(c), vr[k], &value[k]));
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -165,8 +164,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
                           const fmi2Integer value[])
 {
-    (void)value;
-    EACH(c, nvr, lookup(INSTANCE(c), vr[k], -1, "setInteger") < 0 ? ST_ERROR : ST_OK);
+    EACH(c, nvr, glue_set_integer(INSTANCE(c), vr[k], value[k]));
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,

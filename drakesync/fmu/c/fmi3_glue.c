@@ -3,7 +3,8 @@
    The same shared glue as fmi2_glue.c; value reference 0 is the
    independent variable `time`, the variable table starts at 1.  The FMI 3
    functions this FMU does not implement (model exchange, scheduled
-   execution, clocks, event mode, integer and binary variables, derivatives)
+   execution, clocks, event mode, integers other than Int32, binary
+   variables, derivatives)
    are generated at export into fmi3_unsupported.c: each logs and returns
    fmi3Error (an instantiation function returns NULL). */
 
@@ -143,6 +144,28 @@ fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference vr[], size_t 
 {
     (void)nValues;
     EACH(c, nvr, glue_set_real(INSTANCE(c), vr[k], values[k]));
+}
+
+static int get_int32(Instance *in, unsigned vr, fmi3Int32 *value)
+{
+    int v = 0;
+    const int st = glue_get_integer(in, vr, &v);
+    *value = v;
+    return st;
+}
+
+fmi3Status fmi3GetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
+                        fmi3Int32 values[], size_t nValues)
+{
+    (void)nValues;
+    EACH(c, nvr, get_int32(INSTANCE(c), vr[k], &values[k]));
+}
+
+fmi3Status fmi3SetInt32(fmi3Instance c, const fmi3ValueReference vr[], size_t nvr,
+                        const fmi3Int32 values[], size_t nValues)
+{
+    (void)nValues;
+    EACH(c, nvr, glue_set_integer(INSTANCE(c), vr[k], values[k]));
 }
 
 static int get_boolean3(Instance *in, unsigned vr, fmi3Boolean *value)

@@ -12,8 +12,9 @@
 
    The parameters are read at exit-initialization: validated with the
    scenario loader's rules and words (and its memory estimate), turned into
-   the core's ds_tables (links, delays in periods, gains, initial messages)
-   and a ds_sim is created.  doStep advances the core to the communication
+   the core's ds_tables (links, each link's delay in periods, gains,
+   initial messages) and a ds_sim is created.  A nonzero loss or jitter is
+   refused there for now (the core's arrival schedule is not wired in).  doStep advances the core to the communication
    point (ds_step_to stops at every period boundary and at that point).  An
    FMU state is a copy of the core's state array plus this instance's
    values; its serialized form carries a magic, the FMU's token hash, sizes
@@ -48,7 +49,7 @@ typedef struct {
     int phase;
     double start_time;
     double time;                      /* the last communication point, s */
-    double values[DS_N_VARS];         /* reals and booleans (0/1) by table index */
+    double values[DS_N_VARS];         /* reals, integers and booleans (0/1) by table index */
     char model[STRING_MAX];           /* the string parameter communication.model */
     char failed[MESSAGE_MAX];         /* why stepping is refused ("" where it is not) */
 } glue_values;
@@ -163,10 +164,11 @@ typedef struct {
     double K[DS_N_ROBOTS * DS_N_ROBOTS], beta[DS_N_ROBOTS * DS_N_ROBOTS];
     double kp[DS_N_ROBOTS * NJ], kd[DS_N_ROBOTS * NJ], lam[DS_N_ROBOTS * NJ];
     double m0[DS_N_ROBOTS * 2 * NJ];
+    double delay[DS_N_ROBOTS * DS_N_ROBOTS];   /* s, of link j -> i at i * N + j */
     int ptr[DS_N_ROBOTS + 1], own_max[DS_N_ROBOTS];
     int sender[DS_MAX_LINKS], steps[DS_MAX_LINKS];
     double link_beta[DS_MAX_LINKS], link_weight[DS_MAX_LINKS];
-    int n_links, delay_steps, local;
+    int n_links, delay_steps, local;  /* delay_steps: the longest link's */
 } network;
 
 /* The scenario loader's first complaint about a non-finite value among
@@ -204,7 +206,7 @@ static int non_negative(const char *path, const double *m, char *why)
     return 1;
 }
 
-/* Gains, weights and the delay model from the values (no checks). */
+/* Gains, weights, delays and the delay model from the values (no checks). */
 static void read_values(const glue_values *v, network *net)
 {
     for (int k = 0; k < DS_N_ROBOTS * NJ; k++) {
@@ -215,59 +217,150 @@ static void read_values(const glue_values *v, network *net)
     for (int k = 0; k < DS_N_ROBOTS * DS_N_ROBOTS; k++) {
         net->K[k] = DS_WEIGHT_INDEX[k] < 0 ? 0.0 : v->values[DS_WEIGHT_INDEX[k]];
         net->beta[k] = DS_BETA_INDEX[k] < 0 ? net->K[k] : v->values[DS_BETA_INDEX[k]];
+        net->delay[k] = DS_DELAY_INDEX[k] < 0 ? DS_DELAY_FILE[k] : v->values[DS_DELAY_INDEX[k]];
     }
     net->local = strcmp(v->model, "local") == 0;
 }
 
+/* Where a directed graph (an asymmetric K or β) has no spanning tree: the
+   loader's words, naming the groups of robots that listen to no robot
+   outside themselves (`scenario._root_groups`); 1 where it has one. */
+static int spanning_tree(const network *net, char *why)
+{
+    enum { N = DS_N_ROBOTS };
+    static const char *const path = DS_HAS_BETA ? "network.weights, network.beta" : "network.weights";
+    int symmetric = 1;
+    for (int i = 0; i < N; i++)
+        for (int j = 0; j < N; j++)
+            symmetric &= net->K[i * N + j] == net->K[j * N + i] && net->beta[i * N + j] == net->beta[j * N + i];
+    if (symmetric)
+        return 1;
+    unsigned char reach[N * N];                     /* reach[i][j]: i hears j, through others too */
+    for (int i = 0; i < N; i++)
+        for (int j = 0; j < N; j++)
+            reach[i * N + j] = i == j || net->K[i * N + j] + net->beta[i * N + j] > 0;
+    for (int k = 0; k < N; k++)
+        for (int i = 0; i < N; i++)
+            if (reach[i * N + k])
+                for (int j = 0; j < N; j++)
+                    reach[i * N + j] |= reach[k * N + j];
+    char groups[MESSAGE_MAX] = "";
+    int roots = 0;
+    for (int g = 0; g < N; g++) {                   /* g: the smallest robot of its group */
+        int smallest = 1, root = 1;
+        for (int j = 0; j < g; j++)
+            smallest &= !(reach[g * N + j] && reach[j * N + g]);
+        for (int i = 0; smallest && i < N; i++)
+            if (reach[g * N + i] && reach[i * N + g])
+                for (int j = 0; j < N; j++)
+                    root &= !(reach[i * N + j] && !(reach[j * N + g] && reach[g * N + j]));
+        if (!smallest || !root)
+            continue;
+        size_t used = strlen(groups);
+        snprintf(groups + used, sizeof groups - used, "%s{", roots++ ? "; " : "");
+        for (int i = 0, first = 1; i < N; i++)
+            if (reach[g * N + i] && reach[i * N + g]) {
+                used = strlen(groups);
+                snprintf(groups + used, sizeof groups - used, "%srobot%d", first ? "" : ", ", i + 1);
+                first = 0;
+            }
+        used = strlen(groups);
+        snprintf(groups + used, sizeof groups - used, "}");
+    }
+    if (roots > 1) {
+        snprintf(why, MESSAGE_MAX, "%s: the directed graph has no spanning tree (no robot's messages"
+                 " reach every robot): the groups %.700s listen to no robot outside themselves, so"
+                 " they cannot synchronise", path, groups);
+        return 0;
+    }
+    return 1;
+}
+
+/* The delay parameter k (s): non-negative, a whole number of periods. */
+static int check_delay(int k, double delay, int whole, char *why)
+{
+    char a[40], b[40];
+    if (!whole && delay < 0) {
+        snprintf(why, MESSAGE_MAX, "%s: must be non-negative, got %s", DS_VARIABLES[k].name,
+                 repr(delay, a, sizeof a));
+        return 0;
+    }
+    const double steps = nearbyint(delay / DS_PERIOD);   /* numpy's round: half to even */
+    if (whole && !(fabs(steps * DS_PERIOD - delay) <= 1e-9 * fmax(1.0, fabs(delay)))) {
+        snprintf(why, MESSAGE_MAX, "%s: %s s is not a whole number of communication periods"
+                 " h = %s s", DS_VARIABLES[k].name, repr(delay, a, sizeof a), repr(DS_PERIOD, b, sizeof b));
+        return 0;
+    }
+    return 1;
+}
+
 /* The scenario loader's checks of the parameter values, in its order:
-   finite numbers, positive gains, non-negative weights, the delay model,
-   the delay (non-negative, whole periods); 0 with the reason in why. */
+   the jitter J, finite numbers, positive gains, non-negative weights, a
+   directed graph's spanning tree, the delay model, the delays
+   (non-negative, whole periods), the loss probability, the seed; 0 with
+   the reason in why. */
 static int check_values(const glue_values *v, const network *net, char *why)
 {
-    const double delay = v->values[DS_INDEX_DELAY], lam = net->lam[0];
-    char a[40], b[40];
+    const double lam = net->lam[0], loss = v->values[DS_INDEX_LOSS];
+    const double jitter = v->values[DS_INDEX_JITTER], seed = v->values[DS_INDEX_SEED];
+    char a[40];
+    if (!(jitter >= 0 && jitter <= 10000)) {               /* scenario.MAX_JITTER_PERIODS */
+        snprintf(why, MESSAGE_MAX, "communication.jitter: expected a whole number of periods J"
+                 " (0 ... 10000) or a list of probabilities of 0, 1, ... extra periods, got %.0f", jitter);
+        return 0;
+    }
     if (!finite_matrix("gains.kp", net->kp, DS_N_ROBOTS, NJ, why)
         || !finite_matrix("gains.kd", net->kd, DS_N_ROBOTS, NJ, why)
         || !finite_matrix("gains.lambda", &lam, 1, 1, why)
         || !finite_matrix("network.weights", net->K, DS_N_ROBOTS, DS_N_ROBOTS, why)
         || (DS_HAS_BETA && !finite_matrix("network.beta", net->beta, DS_N_ROBOTS, DS_N_ROBOTS, why)))
         return 0;
-    if (!isfinite(delay)) {
-        snprintf(why, MESSAGE_MAX, "communication.delay: must be finite, got %s", repr(delay, a, sizeof a));
+    for (int d = 0; d < DS_N_DELAYS; d++) {
+        const int k = DS_DELAY_PARAMETERS[d];
+        if (!isfinite(v->values[k])) {
+            snprintf(why, MESSAGE_MAX, "%s: must be finite, got %s", DS_VARIABLES[k].name,
+                     repr(v->values[k], a, sizeof a));
+            return 0;
+        }
+    }
+    if (!isfinite(loss)) {
+        snprintf(why, MESSAGE_MAX, "communication.loss: must be finite, got %s", repr(loss, a, sizeof a));
         return 0;
     }
     if (!positive("gains.kp", "Kp", net->kp, DS_N_ROBOTS * NJ, why)
         || !positive("gains.kd", "Kd", net->kd, DS_N_ROBOTS * NJ, why)
         || !positive("gains.lambda", "\xce\x9b", &lam, 1, why)
         || !non_negative("network.weights", net->K, why)
-        || (DS_HAS_BETA && !non_negative("network.beta", net->beta, why)))
+        || (DS_HAS_BETA && !non_negative("network.beta", net->beta, why))
+        || !spanning_tree(net, why))
         return 0;
     if (strcmp(v->model, "paper") != 0 && strcmp(v->model, "local") != 0) {
         snprintf(why, MESSAGE_MAX, "communication.model: unknown delay model '%.57s' (use one of:"
                  " paper, local)", v->model);
         return 0;
     }
-    if (delay < 0) {
-        snprintf(why, MESSAGE_MAX, "communication.delay: must be non-negative, got %s",
-                 repr(delay, a, sizeof a));
+    for (int whole = 0; whole < 2; whole++)               /* the negative ones first, as the loader */
+        for (int d = 0; d < DS_N_DELAYS; d++)
+            if (!check_delay(DS_DELAY_PARAMETERS[d], v->values[DS_DELAY_PARAMETERS[d]], whole, why))
+                return 0;
+    if (!(loss >= 0 && loss <= 1)) {
+        snprintf(why, MESSAGE_MAX, "communication.loss: must be a probability in [0, 1], got %s",
+                 repr(loss, a, sizeof a));
         return 0;
     }
-    const double steps = nearbyint(delay / DS_PERIOD);   /* numpy's round: half to even */
-    if (!(fabs(steps * DS_PERIOD - delay) <= 1e-9 * fmax(1.0, fabs(delay)))) {
-        snprintf(why, MESSAGE_MAX, "communication.delay: %s s is not a whole number of"
-                 " communication periods h = %s s", repr(delay, a, sizeof a),
-                 repr(DS_PERIOD, b, sizeof b));
+    if (seed < 0) {
+        snprintf(why, MESSAGE_MAX, "communication.seed: must be a whole number in [0, 2^63), got %.0f", seed);
         return 0;
     }
     return 1;
 }
 
 /* Links, delays in periods and initial messages (Network.from_scenario:
-   a link j -> i where K_ij > 0 or β_ij > 0, every link `steps` periods). */
-static void make_links(network *net, int steps)
+   a link j -> i where K_ij > 0 or β_ij > 0, its delay in periods). */
+static void make_links(network *net)
 {
     net->n_links = 0;
-    net->delay_steps = steps;
+    net->delay_steps = 0;
     for (int i = 0; i < DS_N_ROBOTS; i++) {
         net->ptr[i] = net->n_links;
         net->own_max[i] = 0;
@@ -275,11 +368,13 @@ static void make_links(network *net, int steps)
             const int ij = i * DS_N_ROBOTS + j;
             if (j == i || !(net->K[ij] > 0 || net->beta[ij] > 0))
                 continue;
+            const int steps = (int)nearbyint(fmin(net->delay[ij] / DS_PERIOD, 1e9));
             net->sender[net->n_links] = j;
             net->steps[net->n_links] = steps;
             net->link_beta[net->n_links] = net->beta[ij];
             net->link_weight[net->n_links] = net->K[ij];
-            net->own_max[i] = steps;
+            net->own_max[i] = steps > net->own_max[i] ? steps : net->own_max[i];
+            net->delay_steps = steps > net->delay_steps ? steps : net->delay_steps;
             net->n_links++;
         }
         for (int k = 0; k < NJ; k++) {                       /* m_i = [q_i0, e2_i0] (5) */
@@ -299,10 +394,18 @@ static int check_memory(const network *net, char *why)
     const int direct = net->delay_steps == 0;
     double lines = 0.0;                              /* Σ (steps + 1) of every delay line */
     if (!direct) {
-        lines += (double)net->n_links * (net->delay_steps + 1);
-        if (!net->local)                             /* own-history lines: one per robot */
-            for (int i = 0; i < DS_N_ROBOTS; i++)
-                lines += (net->ptr[i + 1] > net->ptr[i] ? net->delay_steps : 0) + 1;
+        for (int l = 0; l < net->n_links; l++)
+            lines += net->steps[l] + 1;
+        /* paper: one own-history line per distinct delay into robot i (one of 0 without any) */
+        for (int i = 0; !net->local && i < DS_N_ROBOTS; i++) {
+            lines += net->ptr[i + 1] > net->ptr[i] ? 0 : 1;
+            for (int l = net->ptr[i]; l < net->ptr[i + 1]; l++) {
+                int first = 1;
+                for (int m = net->ptr[i]; m < l; m++)
+                    first &= net->steps[m] != net->steps[l];
+                lines += first ? net->steps[l] + 1 : 0;
+            }
+        }
     }
     const double delay_bytes = lines * 2 * NJ * 8;
     const double samples = floor(DS_DURATION / DS_LOG_PERIOD + 1e-9) + 1;
@@ -348,7 +451,15 @@ static ds_sim *simulation(const glue_values *v, char *why)
         snprintf(why, MESSAGE_MAX, "parameters refused: %.60s: %.900s", DS_SCENARIO, detail);
         return NULL;
     }
-    make_links(&net, (int)nearbyint(fmin(v->values[DS_INDEX_DELAY] / DS_PERIOD, 1e9)));
+    if (v->values[DS_INDEX_LOSS] != 0.0 || v->values[DS_INDEX_JITTER] != 0.0) {
+        char a[40];
+        snprintf(why, MESSAGE_MAX, "parameters refused: %.60s: communication.loss = %s, communication"
+                 ".jitter = %.0f: lossy/jittery links are not yet in the native FMU; use the Diagram"
+                 " FMU (export-fmu without --native)", DS_SCENARIO,
+                 repr(v->values[DS_INDEX_LOSS], a, sizeof a), v->values[DS_INDEX_JITTER]);
+        return NULL;
+    }
+    make_links(&net);
     if (!check_memory(&net, detail)) {
         snprintf(why, MESSAGE_MAX, "parameters refused: %.60s: %.900s", DS_SCENARIO, detail);
         return NULL;
@@ -505,8 +616,8 @@ static int glue_exit_init(Instance *in)
     in->v.failed[0] = '\0';
     read_outputs(in->sim, in->v.values);
     char a[40];
-    say(in, ST_OK, "%s: native core ready, delay %g s, h = %g s, start %s s", DS_SCENARIO,
-        in->v.values[DS_INDEX_DELAY], DS_PERIOD, repr(in->v.start_time, a, sizeof a));
+    say(in, ST_OK, "%s: native core ready, h = %g s, start %s s", DS_SCENARIO, DS_PERIOD,
+        repr(in->v.start_time, a, sizeof a));
     return ST_OK;
 }
 
@@ -645,6 +756,24 @@ static int glue_set_boolean(Instance *in, unsigned vr, int value)
     if (k < 0 || !settable(in, k))
         return ST_ERROR;
     in->v.values[k] = value ? 1.0 : 0.0;
+    return ST_OK;
+}
+
+static int glue_get_integer(Instance *in, unsigned vr, int *value)
+{
+    const int k = lookup(in, vr, DS_INTEGER, "getInteger");
+    if (k < 0)
+        return ST_ERROR;
+    *value = (int)in->v.values[k];
+    return ST_OK;
+}
+
+static int glue_set_integer(Instance *in, unsigned vr, int value)
+{
+    const int k = lookup(in, vr, DS_INTEGER, "setInteger");
+    if (k < 0 || !settable(in, k))
+        return ST_ERROR;
+    in->v.values[k] = value;
     return ST_OK;
 }
 

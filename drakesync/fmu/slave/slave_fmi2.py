@@ -16,7 +16,7 @@ _HERE = Path(__file__).resolve().parent
 _PROBLEM = drakesync_fmu_host.prepare(_HERE)
 
 try:
-    from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Real, String
+    from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
     from pythonfmu.default_experiment import DefaultExperiment
     from pythonfmu.enums import Fmi2Status
 except ImportError as e:   # pythonfmu logs this one line as the reason
@@ -37,7 +37,7 @@ class DrakeSyncFmi2(drakesync_fmu_host.SlaveAdapter, Fmi2Slave):
     @staticmethod
     def types():
         from drakesync.fmu import variables as v
-        return {v.REAL: Real, v.STRING: String, v.BOOLEAN: Boolean}
+        return {v.REAL: Real, v.STRING: String, v.BOOLEAN: Boolean, v.INTEGER: Integer}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -47,6 +47,7 @@ class DrakeSyncFmi2(drakesync_fmu_host.SlaveAdapter, Fmi2Slave):
     def setup_experiment(self, start_time, stop_time, tolerance):
         if self.runtime is not None:
             self.runtime.setup(start_time)
+            self.runtime.set_stop_time(stop_time)
 
     def get_real(self, vrs):
         return self._get_reals(vrs, super().get_real)

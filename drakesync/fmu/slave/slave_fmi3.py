@@ -4,7 +4,10 @@ The same adapter as `slave_fmi2.py` for FMI 3 (`drakesync_fmu_host.
 SlaveAdapter`: same variables, same `NetworkRuntime`); FMI 3 adds the
 independent variable `time`.  pythonfmu3 drops the start time of
 `fmi3EnterInitializationMode`; the FMU's binary (drakesync's wrapper) sets
-it through `time` just before, which is why `time` has a setter.
+it through `time` just before, which is why `time` has a setter.  The
+stop time (where the master gives one) comes the same way through a
+Float64 registered last (`variables.STOP_TIME_CHANNEL`), which the export takes out of
+the model description again (no master sees it).
 """
 
 from pathlib import Path
@@ -15,7 +18,16 @@ _HERE = Path(__file__).resolve().parent
 _PROBLEM = drakesync_fmu_host.prepare(_HERE)
 
 try:
-    from pythonfmu3 import Boolean, Float64, Fmi3Causality, Fmi3Slave, Fmi3Status, Fmi3Variability, String
+    from pythonfmu3 import (
+        Boolean,
+        Float64,
+        Fmi3Causality,
+        Fmi3Slave,
+        Fmi3Status,
+        Fmi3Variability,
+        Int32,
+        String,
+    )
     from pythonfmu3.default_experiment import DefaultExperiment
 except ImportError as e:   # pythonfmu logs this one line as the reason
     raise ImportError(_PROBLEM or str(e)) from None
@@ -35,7 +47,7 @@ class DrakeSyncFmi3(drakesync_fmu_host.SlaveAdapter, Fmi3Slave):
     @staticmethod
     def types():
         from drakesync.fmu import variables as v
-        return {v.REAL: Float64, v.STRING: String, v.BOOLEAN: Boolean}
+        return {v.REAL: Float64, v.STRING: String, v.BOOLEAN: Boolean, v.INTEGER: Int32}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
@@ -47,6 +59,12 @@ class DrakeSyncFmi3(drakesync_fmu_host.SlaveAdapter, Fmi3Slave):
             description="simulation time", getter=lambda: runtime.time if runtime else 0.0,
             setter=lambda t: runtime.setup(t) if runtime else None))
         self._register_network_variables()
+        if runtime is not None:
+            from drakesync.fmu.variables import STOP_TIME_CHANNEL
+            self.register_variable(Float64(
+                STOP_TIME_CHANNEL, causality=Fmi3Causality.local,
+                variability=Fmi3Variability.continuous, description="the master's stop time",
+                getter=lambda: runtime.stop_time or 0.0, setter=runtime.set_stop_time))
 
     def get_float64(self, vrs):
         return self._get_reals(vrs, super().get_float64)

@@ -1,7 +1,9 @@
 /* drakesync's FMI 3 binary: wrapper_common.c's wrapper for pythonfmu3 0.3,
  * which also hands the master's start time over (pythonfmu3 drops it in
  * fmi3EnterInitializationMode): it is set through the independent variable
- * `time` (value reference TIME_VR) just before. */
+ * `time` (value reference TIME_VR) just before; the stop time, where the
+ * master gives one, through the slave's hidden variable STOP_VR (which the
+ * model description leaves out) before that. */
 #include "fmi3Functions.h"
 
 #define MASTER_FIELDS fmi3InstanceEnvironment environment; fmi3LogMessageCallback logger;
@@ -93,10 +95,14 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefi
     fmi3SetFloat64TYPE *set = (fmi3SetFloat64TYPE *)inner_symbol("fmi3SetFloat64");
     fmi3EnterInitializationModeTYPE *real =
         (fmi3EnterInitializationModeTYPE *)inner_symbol("fmi3EnterInitializationMode");
-    const fmi3ValueReference time_vr = TIME_VR;
+    const fmi3ValueReference time_vr = TIME_VR, stop_vr = STOP_VR;
     Instance *in = begin_call(c);
     if (set == NULL || real == NULL || in == NULL) return fmi3Error;
-    int status = set(c, &time_vr, 1, &startTime, 1);
+    int status = stopTimeDefined ? set(c, &stop_vr, 1, &stopTime, 1) : ST_OK;
+    if (status < ST_ERROR) {
+        const int started = set(c, &time_vr, 1, &startTime, 1);
+        status = started > status ? started : status;
+    }
     if (status < ST_ERROR) {
         int entered = real(c, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime);
         status = entered > status ? entered : status;
