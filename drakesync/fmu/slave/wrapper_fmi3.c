@@ -98,7 +98,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefi
     const fmi3ValueReference time_vr = TIME_VR, stop_vr = STOP_VR;
     Instance *in = begin_call(c);
     if (set == NULL || real == NULL || in == NULL) return fmi3Error;
-    int status = stopTimeDefined ? set(c, &stop_vr, 1, &stopTime, 1) : ST_OK;
+    int status = stopTimeDefined ? set(c, &stop_vr, 1, &stopTime, 1) : fmi3OK;
     if (status < ST_ERROR) {
         const int started = set(c, &time_vr, 1, &startTime, 1);
         status = started > status ? started : status;
