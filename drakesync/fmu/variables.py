@@ -14,7 +14,8 @@ Units (SI, `UNITS` gives each one's base-unit exponents for the
 torques N.m, the delays s; Λ, Kd, the coupling weights K_ij and β_ij 1/s;
 Kp 1/s2 (eqs. (4)-(7): v̇_des = q̈_d − Kp e − Kd ė − ..., with e in rad);
 e2 of eq. (5) is rad/s (β_ij (q_i − q_j), integrated into z2 beside rad).
-The loss probability, the jitter J (whole periods) and the seed have none.
+The loss probability is dimensionless (unit "1"); the Integer parameters
+(the jitter J in whole periods, the seed) have no unit.
 
 The scenario's shape decides some names: a scenario with
 `communication.link_delays` has one delay per directed link
@@ -59,6 +60,7 @@ INT32_MAX = 2**31 - 1      # the integer parameters are FMI 2 Integer / FMI 3 In
 
 # unit -> SI base-unit exponents {kg, m, s, rad} (FMI's BaseUnit attributes).
 UNITS: dict[str, dict[str, int]] = {
+    "1": {},                      # dimensionless: the loss probability
     "s": {"s": 1},
     "1/s": {"s": -1},
     "1/s2": {"s": -2},
@@ -193,7 +195,8 @@ def _parameters(spec: dict) -> list[Variable]:
         Variable("communication.model", PARAMETER, STRING, s["communication.model"],
                  "delay model: 'paper' (eqs. 28-29 literally) or 'local'"),
         Variable("communication.loss", PARAMETER, REAL, s["communication.loss"],
-                 "probability that a message is lost, every link (0 <= p <= 1, independent losses)"),
+                 "probability that a message is lost, every link (0 <= p <= 1, independent losses)",
+                 "1"),
         Variable("communication.jitter", PARAMETER, INTEGER, s["communication.jitter"],
                  "jitter J: each message's extra delay, whole periods h drawn uniformly from 0 ... J"),
         Variable("communication.seed", PARAMETER, INTEGER, s["communication.seed"],
