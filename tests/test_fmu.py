@@ -10,7 +10,6 @@ short (1-2 s) except the parity runs (10 s, as the issue fixes).
 from __future__ import annotations
 
 import os
-import shutil
 import stat
 import subprocess
 import sys
@@ -24,6 +23,7 @@ pytest.importorskip("pythonfmu")
 pytest.importorskip("pythonfmu3")
 
 from fmpy import extract, read_model_description  # noqa: E402
+from fmu_masters import Q_NAMES, Master  # noqa: E402
 
 from drakesync.diagram import build_network  # noqa: E402
 from drakesync.network import system_name  # noqa: E402
@@ -34,7 +34,6 @@ ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "diagrams" / "paper.yaml"
 EXPORT = {"simulation.integrator.accuracy": 1e-4}   # as the `fmus` fixture (conftest.py)
 H = 0.01
-Q_NAMES = [f"robot{i}.q[{j}]" for i in (1, 2, 3) for j in (1, 2)]
 
 
 
@@ -112,70 +111,39 @@ def test_external_torque_input(fmus):
     assert np.max(np.abs(reference - direct_q(1.5))) > 1e-3
 
 
-def _instantiate(path, fmi):
-    md = read_model_description(str(path))
-    unzipped = extract(str(path))
-    if fmi == 2:
-        from fmpy.fmi2 import FMU2Slave
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
-                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="net")
-        fmu.instantiate(loggingOn=True)
-        fmu.setupExperiment(startTime=0.0)
-    else:
-        from fmpy.fmi3 import FMU3Slave
-        fmu = FMU3Slave(guid=md.guid, unzipDirectory=unzipped,
-                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName="net")
-        fmu.instantiate(loggingOn=True)
-    vrs = {v.name: v.valueReference for v in md.modelVariables}
-    return fmu, vrs, unzipped
-
-
-def _get(fmu, fmi, refs):
-    return np.array(fmu.getReal(refs) if fmi == 2 else fmu.getFloat64(refs))
-
-
-def _run(fmu, fmi, refs, t0, t1):
-    for k in range(int(round((t1 - t0) / H))):
-        fmu.doStep(t0 + k * H, H)
-    return _get(fmu, fmi, refs)
-
-
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_save_restore_replay_and_reset(fmus, fmi):
     """Save at 1 s, run to 2 s, restore, run again: the same numbers to the
     integrator's accuracy (a restore starts a fresh step size), and every
     restore of that state (also through serialisation) repeats the first
     restore to 1e-12; reset returns to the initial state."""
-    fmu, vrs, unzipped = _instantiate(fmus[fmi], fmi)
-    refs = [vrs[name] for name in Q_NAMES + ["robot1.e2[1]", "robot2.tau[1]"]]
+    m = Master(fmus[fmi], fmi)
+    names = Q_NAMES + ["robot1.e2[1]", "robot2.tau[1]"]
+
+    def run(t0, t1):
+        m.t = t0
+        return m.run(t1, H, on_grid=True, names=names)
+
     try:
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
-        start = _get(fmu, fmi, refs)
-        q1 = _run(fmu, fmi, refs, 0.0, 1.0)
-        state = fmu.getFMUState() if fmi == 3 else fmu.getFMUstate()
-        serialized = (fmu.serializeFMUState(state) if fmi == 3 else fmu.serializeFMUstate(state))
-        first = _run(fmu, fmi, refs, 1.0, 2.0)
-        (fmu.setFMUState if fmi == 3 else fmu.setFMUstate)(state)
-        assert np.max(np.abs(_get(fmu, fmi, refs) - q1)) <= 1e-12
-        again = _run(fmu, fmi, refs, 1.0, 2.0)
+        m.start()
+        start = m.get(names)
+        q1 = run(0.0, 1.0)
+        state = m.get_state()
+        serialized = m.serialize(state)
+        first = run(1.0, 2.0)
+        m.set_state(state)
+        assert np.max(np.abs(m.get(names) - q1)) <= 1e-12
+        again = run(1.0, 2.0)
         assert np.max(np.abs(again - first)) <= 1e-5          # accuracy 1e-4; measured 3.9e-7
-        restored = (fmu.deserializeFMUState(serialized) if fmi == 3
-                    else fmu.deSerializeFMUstate(serialized))
-        (fmu.setFMUState if fmi == 3 else fmu.setFMUstate)(restored)
-        assert np.max(np.abs(_run(fmu, fmi, refs, 1.0, 2.0) - again)) <= 1e-12
+        m.set_state(m.deserialize(serialized))
+        assert np.max(np.abs(run(1.0, 2.0) - again)) <= 1e-12
         assert np.max(np.abs(first - q1)) > 1e-3
-        fmu.reset()
-        if fmi == 2:
-            fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
-        assert np.max(np.abs(_get(fmu, fmi, refs) - start)) <= 1e-12
-        assert np.max(np.abs(_run(fmu, fmi, refs, 0.0, 1.0) - q1)) <= 1e-12
+        m.fmu.reset()
+        m.start()
+        assert np.max(np.abs(m.get(names) - start)) <= 1e-12
+        assert np.max(np.abs(run(0.0, 1.0) - q1)) <= 1e-12
     finally:
-        fmu.terminate()
-        fmu.freeInstance()
-        shutil.rmtree(unzipped, ignore_errors=True)
+        m.close()
 
 
 DIVERGING = {"network.weights_1_2": 20.0, "network.weights_1_3": 20.0,
@@ -204,20 +172,16 @@ def test_diverging_parameters_discard_with_log(fmus, fmi, capfd):
     ({"robot1.kd": 0.0}, "Kd must be positive"),
 ])
 def test_bad_parameters_refused_at_initialization(fmus, values, reason):
-    fmu, vrs, unzipped = _instantiate(fmus[2], 2)
+    m = Master(fmus[2], 2)
     messages = []
     try:
-        fmu.enterInitializationMode()
-        for name, value in values.items():
-            fmu.setReal([vrs[name]], [value])
+        m.enter(**values)
         with pytest.raises(Exception, match="status 3"):        # fmi2Error
-            fmu.exitInitializationMode()
+            m.fmu.exitInitializationMode()
         with pytest.raises(Exception, match="status 3"):
-            fmu.doStep(0.0, H)
+            m.fmu.doStep(0.0, H)
     finally:
-        fmu.terminate()
-        fmu.freeInstance()
-        shutil.rmtree(unzipped, ignore_errors=True)
+        m.close()
     # The reason reaches the log (fmpy's default logger prints it).
     from drakesync.fmu.runtime import NetworkRuntime
     runtime = NetworkRuntime(_resources(fmus[2]), lambda m, level: messages.append((level, m)))

@@ -23,6 +23,7 @@ pytest.importorskip("pythonfmu")
 pytest.importorskip("pythonfmu3")
 
 from fmpy import extract, read_model_description  # noqa: E402
+from fmu_masters import Q_NAMES, Master, status  # noqa: E402
 
 from drakesync.diagram import build_network  # noqa: E402
 from drakesync.scenario import load_scenario  # noqa: E402
@@ -32,7 +33,6 @@ ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "diagrams" / "paper.yaml"
 EXPORT = {"simulation.integrator.accuracy": 1e-4}   # as the `fmus` fixture (conftest.py)
 H = 0.01
-Q_NAMES = [f"robot{i}.q[{j}]" for i in (1, 2, 3) for j in (1, 2)]
 
 
 
@@ -47,49 +47,6 @@ def _direct(t0: float, t1: float) -> np.ndarray:
     for k in range(1, int(round((t1 - t0) / H)) + 1):
         simulator.AdvanceTo(t0 + k * H)
     return np.concatenate([p.GetPositions(p.GetMyContextFromRoot(context)) for p in net.plants])
-
-
-class Master:
-    """One fmpy instance driven call by call (FMI 2 or 3), logging on."""
-
-    def __init__(self, path, fmi):
-        self.fmi, self.md = fmi, read_model_description(str(path))
-        self.folder = extract(str(path))
-        from fmpy.fmi2 import FMU2Slave
-        from fmpy.fmi3 import FMU3Slave
-        cls = FMU2Slave if fmi == 2 else FMU3Slave
-        self.fmu = cls(guid=self.md.guid, unzipDirectory=self.folder,
-                       modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName="net")
-        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
-        self.fmu.instantiate(loggingOn=True)
-
-    def enter(self, start=0.0):
-        if self.fmi == 2:
-            self.fmu.setupExperiment(startTime=start)
-            self.fmu.enterInitializationMode()
-        else:
-            self.fmu.enterInitializationMode(startTime=start)
-
-    def get(self, names):
-        refs = [self.vr[n] for n in names]
-        return np.array(self.fmu.getReal(refs) if self.fmi == 2 else self.fmu.getFloat64(refs))
-
-    def set(self, name, value):
-        (self.fmu.setReal if self.fmi == 2 else self.fmu.setFloat64)([self.vr[name]], [value])
-
-    def close(self):
-        self.fmu.terminate()
-        self.fmu.freeInstance()
-
-
-def _status(call, *args) -> int:
-    """The FMI status of a call (0 OK ... 3 Error), from fmpy's exception."""
-    from fmpy.fmi1 import FMICallException
-    try:
-        call(*args)
-    except FMICallException as e:
-        return e.status
-    return 0
 
 
 # --- item 1 ----------------------------------------------------------------
@@ -118,8 +75,8 @@ def test_refused_parameter_is_an_error_at_exit_initialization(fmus, fmi, name, v
     try:
         m.enter()
         m.set(name, value)
-        assert _status(m.fmu.exitInitializationMode) == 3
-        assert _status(m.fmu.doStep, 0.0, H) == 3
+        assert status(m.fmu.exitInitializationMode) == 3
+        assert status(m.fmu.doStep, 0.0, H) == 3
     finally:
         m.close()
 
@@ -141,14 +98,14 @@ def test_call_sequence_is_checked(fmus, fmi):
     try:
         m.enter()
         m.fmu.exitInitializationMode()
-        assert _status(m.fmu.doStep, 0.0, H) == 0
-        assert _status(m.fmu.doStep, 0.0, H) == 3              # backwards
-        assert _status(m.fmu.doStep, 0.05, H) == 3             # a gap
-        assert _status(m.set, "communication.delay", 0.3) == 3  # fixed after initialization
-        assert _status(m.fmu.doStep, H, H) == 0                # the instance is unharmed
-        corrupt = (m.fmu.deserializeFMUState if fmi == 3 else m.fmu.deSerializeFMUstate)(b"{not json")
-        assert _status(m.fmu.setFMUState if fmi == 3 else m.fmu.setFMUstate, corrupt) == 3
-        assert _status(m.fmu.doStep, 2 * H, H) == 0
+        assert status(m.fmu.doStep, 0.0, H) == 0
+        assert status(m.fmu.doStep, 0.0, H) == 3              # backwards
+        assert status(m.fmu.doStep, 0.05, H) == 3             # a gap
+        assert status(m.set, "communication.delay", 0.3) == 3  # fixed after initialization
+        assert status(m.fmu.doStep, H, H) == 0                # the instance is unharmed
+        corrupt = m.deserialize(b"{not json")
+        assert status(m.set_state, corrupt) == 3
+        assert status(m.fmu.doStep, 2 * H, H) == 0
     finally:
         m.close()
 
@@ -163,7 +120,7 @@ def test_outputs_read_initial_values_before_and_after_failed_initialization(fmus
         m.enter()
         assert np.array_equal(m.get(Q_NAMES), q0)
         m.set("communication.delay", -0.1)
-        assert _status(m.fmu.exitInitializationMode) == 3
+        assert status(m.fmu.exitInitializationMode) == 3
         assert np.array_equal(m.get(Q_NAMES), q0)
         assert m.get(["robot1.tau[1]"])[0] != 0.0
     finally:
@@ -216,7 +173,7 @@ def test_saving_state_has_no_side_effect(fmus, fmi):
             m.fmu.exitInitializationMode()
             for k in range(50):
                 if save:
-                    (m.fmu.getFMUState if fmi == 3 else m.fmu.getFMUstate)()
+                    m.get_state()
                 m.fmu.doStep(k * H, H)
             runs.append(m.get(Q_NAMES + ["robot1.e2[1]"]))
         finally:

@@ -27,7 +27,7 @@ fmpy = pytest.importorskip("fmpy")
 
 from fmpy import extract, read_model_description  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
-from fmu_masters import LEADER_NAMES, Q_NAMES, Master, status  # noqa: E402
+from fmu_masters import LEADER_NAMES, Q_NAMES, Master, master_run, status  # noqa: E402
 
 from drakesync.diagram import build_network  # noqa: E402
 from drakesync.errors import ScenarioError  # noqa: E402
@@ -137,6 +137,47 @@ def test_equals_the_diagram(fmus, fmi, overrides, dt, torque):
     finally:
         m.close()
     assert np.max(np.abs(q - _diagram(overrides, 2.0, dt, torque))) < 1e-6
+
+
+PARITY_ACCURACY = 1e-6
+PARITY_CASES = [(2, 0.01, model, delay) for model in ("paper", "local") for delay in (0.0, 0.5, 1.0)]
+PARITY_CASES.append((3, 0.015, "paper", 0.5))
+
+
+@pytest.fixture(scope="module")
+def parity_diagram_fmus(tmp_path_factory):
+    """{2, 3: the paper scenario's Diagram FMU at integrator accuracy 1e-6}:
+    the session fixture's 1e-4 leaves up to 3.4e-6 rad over 30 s against
+    the native FMU (measured), 1e-6 leaves ≤ 4e-8 (1e-8: 9e-9 at 4× the time)."""
+    pytest.importorskip("pythonfmu")
+    pytest.importorskip("pythonfmu3")
+    folder = tmp_path_factory.mktemp("parity_diagram_fmu")
+    return {fmi: export_fmu(PAPER, folder / f"diagram{fmi}.fmu", fmi=fmi,
+                            overrides={"simulation.integrator.accuracy": PARITY_ACCURACY})
+            for fmi in (2, 3)}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmi, dt, model, delay", PARITY_CASES,
+                         ids=[f"fmi{f}-h{dt}-{m}-tau{d}" for f, dt, m, d in PARITY_CASES])
+def test_parity_grid_with_the_diagram_fmu(fmus, parity_diagram_fmus, fmi, dt, model, delay):
+    """The issue's grid: native and Diagram FMU (accuracy 1e-6, fixture
+    above) through fmpy for 30 s, the torque input (a sine on robot 1's
+    joint 1, a step on robot 3's joint 2), communication.delay and
+    communication.model set at initialization: max |Δq| over every robot,
+    joint and communication point < 1e-6 rad.  The native FMU also moves
+    off that run without the torque and at another delay (> 1e-3 rad), so
+    the inputs and parameters reach it.  About 10 s a case on 2 shared cores."""
+    parameters = {"communication.delay": delay, "communication.model": model}
+    native = master_run(fmus[fmi], fmi, 30.0, dt, _torque, **parameters)
+    diagram = master_run(parity_diagram_fmus[fmi], fmi, 30.0, dt, _torque, **parameters)
+    assert native.shape == diagram.shape == (int(round(30.0 / dt)) + 1, 6)
+    error = np.max(np.abs(native - diagram))
+    print(f"\nparity FMI {fmi}, step {dt} s, {model}, tau = {delay} s: max |dq| = {error:.2e} rad")
+    assert error < 1e-6
+    assert np.max(np.abs(native - master_run(fmus[fmi], fmi, 30.0, dt, None, **parameters))) > 1e-3
+    other = {**parameters, "communication.delay": 1.0 if delay == 0.5 else 0.5}
+    assert np.max(np.abs(native - master_run(fmus[fmi], fmi, 30.0, dt, _torque, **other))) > 1e-3
 
 
 def test_equals_the_native_engine(fmus):

@@ -1,0 +1,190 @@
+"""The fmpy driver the FMU tests share (tests/test_fmu.py,
+tests/test_fmu_diagram.py, tests/test_fmu_native.py): one FMU instance
+(FMI 2 or 3, Diagram or native) driven call by call as a co-simulation
+master drives it.
+
+    m = Master(path, fmi)                 # extract, instantiate
+    m.start(**{"communication.delay": 0.3})   # enter, set parameters, exit
+    q = m.run(2.0, 0.01, torque)          # doStep to 2 s, torque(t) on the inputs
+    state = m.get_state(); m.set_state(state)
+    m.close()                             # terminate, free, remove the unzipped copy
+
+The FMI 2 / FMI 3 differences (setReal / setFloat64, getFMUstate /
+getFMUState, setupExperiment, deSerializeFMUstate / deserializeFMUState)
+live here only.  `status(call, *args)` gives a failing call's FMI status.
+
+A plain helper module (not collected: no `test_` prefix); pyproject.toml's
+`pythonpath = ["tests"]` makes `from fmu_masters import ...` work from any
+working directory.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Callable
+
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi1 import FMICallException
+
+Q_NAMES = [f"robot{i}.q[{j}]" for i in (1, 2, 3) for j in (1, 2)]
+TAU_NAMES = [f"robot{i}.tau_ext[{j}]" for i in (1, 2, 3) for j in (1, 2)]
+LEADER_NAMES = [f"leader.{key}[{j}]" for key in ("q_d", "qd_dot", "qd_ddot") for j in (1, 2)]
+
+
+def status(call, *args) -> int:
+    """The FMI status of a call (0 OK ... 3 Error), from fmpy's exception."""
+    try:
+        call(*args)
+    except FMICallException as e:
+        return e.status
+    return 0
+
+
+class Master:
+    """One fmpy instance driven call by call (FMI 2 or 3).
+
+    keep_log=False: logging on, fmpy's default logger prints the FMU's
+    messages; keep_log=True: logging off and every message the FMU sends
+    kept in `log` as (status, text).  `unzipped`: an extracted folder to
+    load instead of extracting `path` (left in place at close)."""
+
+    def __init__(self, path, fmi: int, *, unzipped=None, name: str = "net", keep_log: bool = False):
+        from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE
+        from fmpy.fmi3 import FMU3Slave
+        self.fmi, self.md = fmi, read_model_description(str(path))
+        self._own_folder = unzipped is None
+        self.folder = unzipped or extract(str(path))
+        self.log: list[tuple[int, str]] = []
+        cls = FMU2Slave if fmi == 2 else FMU3Slave
+        self.fmu = cls(guid=self.md.guid, unzipDirectory=self.folder,
+                       modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        if not keep_log:
+            self.fmu.instantiate(loggingOn=True)
+        elif fmi == 2:
+            def logger(env, instance, status, category, message):
+                self.log.append((status, message.decode()))
+            self._callbacks = fmi2CallbackFunctions()
+            self._callbacks.logger = fmi2CallbackLoggerTYPE(logger)
+            self.fmu.instantiate(callbacks=self._callbacks, loggingOn=False)
+        else:
+            self.fmu.instantiate(loggingOn=False, logMessage=lambda env, status, category, message:
+                                 self.log.append((status, message.decode())))
+        self.t = 0.0
+
+    # --- initialization --------------------------------------------------
+    def enter(self, start: float = 0.0, **parameters):
+        """(setupExperiment and) enterInitializationMode at `start`, then the
+        parameters set by name."""
+        if self.fmi == 2:
+            self.fmu.setupExperiment(startTime=start)
+            self.fmu.enterInitializationMode()
+        else:
+            self.fmu.enterInitializationMode(startTime=start)
+        for name, value in parameters.items():
+            self.set(name, value)
+        self.t = start
+
+    def start(self, start: float = 0.0, **parameters):
+        """enter(start, **parameters), then exitInitializationMode."""
+        self.enter(start, **parameters)
+        self.fmu.exitInitializationMode()
+
+    # --- values ----------------------------------------------------------
+    def get(self, names) -> np.ndarray:
+        refs = [self.vr[n] for n in names]
+        return np.array(self.fmu.getReal(refs) if self.fmi == 2 else self.fmu.getFloat64(refs))
+
+    def set_reals(self, names, values):
+        """One setReal / setFloat64 call for all `names`."""
+        refs = [self.vr[n] for n in names]
+        (self.fmu.setReal if self.fmi == 2 else self.fmu.setFloat64)(refs, [float(v) for v in values])
+
+    def set(self, name: str, value):
+        if isinstance(value, str):
+            self.fmu.setString([self.vr[name]], [value])
+        elif isinstance(value, bool):
+            self.fmu.setBoolean([self.vr[name]], [value])
+        else:
+            (self.fmu.setReal if self.fmi == 2 else self.fmu.setFloat64)([self.vr[name]], [value])
+
+    # --- stepping --------------------------------------------------------
+    def step(self, dt: float, tau=None):
+        """One doStep from the master's time `t` by dt, the torque inputs
+        set first where `tau` (3, 2) is given."""
+        if tau is not None:
+            self.set_reals(TAU_NAMES, np.ravel(tau))
+        self.fmu.doStep(self.t, dt)
+        self.t += dt
+
+    def run(self, stop: float, dt: float, torque: Callable | None = None, *, on_grid: bool = False,
+            names=Q_NAMES) -> np.ndarray:
+        """`names`' values (default q (6,)) after stepping to `stop` by dt,
+        torque(t) (3, 2) held over each step.  The communication points are
+        sums of step sizes (t += dt, as most masters), or with on_grid
+        t0 + k·dt from the time at the call."""
+        if on_grid:
+            t0 = self.t
+            for k in range(int(round((stop - t0) / dt))):
+                self.t = t0 + k * dt
+                self.step(dt, None if torque is None else torque(self.t))
+            self.t = t0 + int(round((stop - t0) / dt)) * dt
+        else:
+            while self.t < stop - 1e-9:
+                self.step(dt, None if torque is None else torque(self.t))
+        return self.get(names)
+
+    def trace(self, stop: float, dt: float, torque: Callable | None = None, names=Q_NAMES) -> np.ndarray:
+        """`names`' values at the start and after every step to `stop`
+        (sums of step sizes), (steps + 1, len(names))."""
+        rows = [self.get(names)]
+        while self.t < stop - 1e-9:
+            self.step(dt, None if torque is None else torque(self.t))
+            rows.append(self.get(names))
+        return np.array(rows)
+
+    def follow(self, stop: float, dt: float, leader: Callable, torque: Callable | None = None) -> np.ndarray:
+        """q (6,) after stepping to `stop` by dt with the leader inputs set
+        to leader(t) (3, 2) at each communication point t (held over the
+        step), and torque(t) on the torque inputs where given."""
+        while self.t < stop - 1e-9:
+            self.set_reals(LEADER_NAMES, np.ravel(leader(self.t)))
+            self.step(dt, None if torque is None else torque(self.t))
+        return self.get(Q_NAMES)
+
+    # --- FMU state -------------------------------------------------------
+    def get_state(self):
+        return (self.fmu.getFMUstate if self.fmi == 2 else self.fmu.getFMUState)()
+
+    def set_state(self, state):
+        (self.fmu.setFMUstate if self.fmi == 2 else self.fmu.setFMUState)(state)
+
+    def serialize(self, state):
+        return (self.fmu.serializeFMUstate if self.fmi == 2 else self.fmu.serializeFMUState)(state)
+
+    def deserialize(self, data):
+        return (self.fmu.deSerializeFMUstate if self.fmi == 2 else self.fmu.deserializeFMUState)(data)
+
+    # --- the end ---------------------------------------------------------
+    def close(self):
+        """terminate and freeInstance; the folder it extracted is removed."""
+        try:
+            self.fmu.terminate()
+            self.fmu.freeInstance()
+        finally:
+            if self._own_folder:
+                shutil.rmtree(self.folder, ignore_errors=True)
+
+
+def master_run(path, fmi: int, stop: float, dt: float, torque: Callable | None = None, **parameters):
+    """q (steps + 1, 6) of a fresh instance (its log kept, not printed)
+    started with `parameters`, at the start and after every step to `stop`
+    (sums of step sizes, torque(t) held over each step); closed after."""
+    m = Master(path, fmi, keep_log=True)
+    try:
+        m.start(**parameters)
+        return m.trace(stop, dt, torque)
+    finally:
+        m.close()
+
