@@ -142,7 +142,7 @@ def test_link_delay_parameters_run_as_simulate(ring5):
     native = _run(ring5["native"], stop=3.0, names=Q5, start_values=start)
     assert np.max(np.abs(diagram - _q(simulate(load_scenario(RING5, overrides=overrides)), Q5))) < 1e-6
     assert np.max(np.abs(native - _q(simulate_native(load_scenario(RING5, overrides=overrides)), Q5))) < 1e-9
-    assert np.max(np.abs(native - diagram)) < 1e-4
+    assert np.max(np.abs(native - diagram)) < 1e-5          # 1.1e-6 here (accuracy 1e-4)
     unedited = _run(ring5["native"], stop=3.0, names=Q5)
     assert np.max(np.abs(unedited - native)) > 1e-2          # the parameter is used
 
