@@ -1,0 +1,113 @@
+"""The native FMU against the Diagram FMU in one master (issue 15's targets).
+
+    .venv/bin/python benchmarks/bench_fmu_native.py [scenario.yaml] [--duration 30]
+        [--fmi 2|3] [--step 0.01] [--repeat 3]
+
+Both FMUs of the scenario (the Diagram FMU at integrator accuracy 1e-4, the
+FMU tests' setting) are exported beforehand (not timed) and run by
+`fmpy.simulate_fmu` with an output every step, in one process, repeats
+interleaved; medians are printed.
+
+- inside doStep: wall time of each doStep call as fmpy makes it (its ctypes
+  call included), median over the run's steps, in µs;
+- whole run: CPU seconds of `fmpy.simulate_fmu` (unzip, instantiate,
+  initialise, one doStep per step, every output read each step);
+- fmpy's floor: the native FMU's run with doStep replaced by a Python no-op
+  that returns OK (fmpy's loop, the input and output calls, instantiation):
+  what no FMU can go below in this master.
+
+The issue asks for doStep ≥ 100× less than the Diagram FMU's and a whole
+run ≥ 5× faster.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _slave_class(fmi: int):
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi3 import FMU3Slave
+    return FMU2Slave if fmi == 2 else FMU3Slave
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("scenario", nargs="?", default=str(ROOT / "diagrams" / "paper.yaml"))
+    parser.add_argument("--duration", type=float, default=30.0)
+    parser.add_argument("--fmi", type=int, choices=[2, 3], default=2)
+    parser.add_argument("--step", type=float, default=0.01, help="communication step (s)")
+    parser.add_argument("--repeat", type=int, default=3)
+    args = parser.parse_args()
+
+    import fmpy
+
+    from drakesync.fmu.export import export_fmu
+
+    slave = _slave_class(args.fmi)
+    real_do_step = slave.doStep
+    step_s: list[float] = []
+
+    def timed_do_step(self, *a, **k):
+        start = time.perf_counter()
+        try:
+            return real_do_step(self, *a, **k)
+        finally:
+            step_s.append(time.perf_counter() - start)
+
+    def no_op_do_step(self, *a, **k):
+        return 0
+
+    def run(fmu: Path, do_step) -> tuple[float, float]:
+        """(CPU s of the whole run, median doStep µs)."""
+        step_s.clear()
+        slave.doStep = do_step
+        try:
+            start = time.process_time()
+            fmpy.simulate_fmu(str(fmu), stop_time=args.duration, step_size=args.step,
+                              output_interval=args.step, fmi_type="CoSimulation")
+            cpu = time.process_time() - start
+        finally:
+            slave.doStep = real_do_step
+        return cpu, statistics.median(step_s) * 1e6 if step_s else float("nan")
+
+    accuracy = {"simulation.integrator.accuracy": 1e-4}
+    with tempfile.TemporaryDirectory() as tmp:
+        fmus = {"Diagram FMU": export_fmu(args.scenario, Path(tmp) / "diagram.fmu", fmi=args.fmi,
+                                          overrides=accuracy),
+                "native FMU": export_fmu(args.scenario, Path(tmp) / "native.fmu", fmi=args.fmi,
+                                         native=True)}
+        cases = {"Diagram FMU": (fmus["Diagram FMU"], timed_do_step),
+                 "native FMU": (fmus["native FMU"], timed_do_step),
+                 "fmpy's floor": (fmus["native FMU"], no_op_do_step)}
+        for fmu, _ in cases.values():
+            run(fmu, real_do_step)                                   # warm imports and caches
+        runs: dict[str, list[tuple[float, float]]] = {name: [] for name in cases}
+        for _ in range(args.repeat):
+            for name, (fmu, do_step) in cases.items():
+                runs[name].append(run(fmu, do_step))
+    whole = {name: statistics.median(r[0] for r in rs) for name, rs in runs.items()}
+    floor = whole["fmpy's floor"]
+    inside = {name: statistics.median(r[1] for r in rs) for name, rs in runs.items()}
+    print(f"{Path(args.scenario).name}, {args.duration:g} s, FMI {args.fmi}, step {args.step:g} s,"
+          f" fmpy {fmpy.__version__}; medians of {args.repeat}")
+    print("| | Diagram FMU (accuracy 1e-4) | native FMU | fmpy's floor (no-op doStep) |")
+    print("|---|---:|---:|---:|")
+    print("| doStep as fmpy calls it, median | " + " | ".join(
+        f"{inside[name]:.1f} µs" if name != "fmpy's floor" else "—" for name in cases) + " |")
+    print(f"| `fmpy.simulate_fmu`, {args.duration:g} s, CPU | "
+          + " | ".join(f"{whole[name]:.2f} s" for name in cases) + " |")
+    print(f"doStep: native {inside['Diagram FMU'] / inside['native FMU']:.0f}× less than the Diagram"
+          f" FMU's (target ≥ 100×); whole run {whole['Diagram FMU'] / whole['native FMU']:.1f}×"
+          f" faster (target ≥ 5×); fmpy's floor is {floor / whole['native FMU']:.0%}"
+          " of the native run")
+
+
+if __name__ == "__main__":
+    main()
