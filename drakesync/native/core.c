@@ -1,10 +1,10 @@
 /* drakesync native engine: the closed loop of a robot network (SPEC.md).
 
-   This text follows a generated part that defines
-     NJ                                   joints per arm
-     arm_terms(m, q, v, s, M, b)          M(q, s) (NJ×NJ, row-major) and
-                                          b(q, v, s) (NJ) of arm model m
-   (drakesync/native/codegen.py prints them from Drake's symbolic plant).
+   This text follows a header that defines NJ (joints per arm) and
+   declares arm_terms(m, q, v, s, M, b), M(q, s) (NJ×NJ, row-major) and
+   b(q, v, s) (NJ) of arm model m, which the generated part defines
+   (drakesync/native/codegen.py prints them from Drake's symbolic plant):
+   the engine compiles the two as separate units, an FMU as one.
    Nothing here depends on the network: sizes, gains, links and delays are
    the run-time tables of ds_tables, so one compiled library serves every
    network of the same arm models.
