@@ -298,6 +298,16 @@ def test_no_compiler_is_refused_in_one_line(monkeypatch):
     assert "\n" not in message and "engine: diagram" in message and "exact" in message
 
 
+def test_failing_compiler_is_refused_in_one_line_and_leaves_nothing(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    monkeypatch.setenv("CC", "false")                   # a compiler that fails without a word
+    with pytest.raises(RunRefused) as error:
+        program(_paper())
+    assert "\n" not in str(error.value) and "the C compiler failed" in str(error.value)
+    cache = tmp_path / "drakesync" / "native"
+    assert not list(cache.glob(".build-*")) and not list(cache.glob("*.o")) and not list(cache.glob("*.so"))
+
+
 def test_cancelled_terms_equal_the_full_dynamics():
     """Where the controller's model is the arm, q̈ = v̇_des + M⁻¹ τ_ext is an
     identity: the loop that uses it and the loop that evaluates both sides
