@@ -11,6 +11,8 @@ unit an importing tool compiles with the FMI headers:
     glue_common.c                 parameters, stepping, state (package data)
     network.c                     the native engine's source for the
                                   scenario's arm models (`native.engine`)
+    schedule.c                    the arrival schedule's draw
+                                  (drakesync/native/schedule.c)
     model_data.h                  this scenario: constants and the variable
                                   table (written here)
     fmi2_unsupported.c / fmi3_... every other FMI function: logs, Error
@@ -20,10 +22,11 @@ kinds, units, start values, descriptions and value references), so a master
 swaps one FMU for the other.  The parameters are read at exit-initialization
 by the C glue with the scenario loader's rules and words (per-link delays
 from their `communication.link_delays_I_J` parameters, each direction of a
-directed graph's weights from its own).  What the native FMU refuses for
-now: lossy or jittery links, at export (one line, ScenarioError) and at
-exit-initialization (a nonzero `communication.loss` or `communication.jitter`:
-Error, one log line); the core's arrival schedule is not wired in yet.  With `external_trajectory = true` the
+directed graph's weights from its own).  Lossy or jittery links (a nonzero
+`communication.loss` or `communication.jitter`) follow the arrival schedule
+the glue draws at exit-initialization with `schedule.c`, bit for bit the
+Diagram FMU's (`communication.seed`, up to the longer of the bundled
+duration and the master's stop time).  With `external_trajectory = true` the
 inputs `leader.q_d[j]`, `leader.qd_dot[j]`, `leader.qd_ddot[j]` replace the
 scenario's sine, held over each doStep (`ds_hold_leader`) as the Diagram FMU fixes its ports.
 """
@@ -43,7 +46,7 @@ from xml.etree import ElementTree
 
 import numpy as np
 
-from drakesync.errors import ExportError, ScenarioError, UsageError
+from drakesync.errors import ExportError, UsageError
 from drakesync.fmu import binary, description
 from drakesync.fmu.variables import (
     BOOLEAN,
@@ -63,7 +66,7 @@ from drakesync.fmu.variables import (
 from drakesync.native import build, engine
 from drakesync.network import DESIRED_SIGNALS
 from drakesync.results import DIVERGENCE_RAD
-from drakesync.scenario import Scenario, load_scenario, varying_links
+from drakesync.scenario import Scenario, load_scenario
 from drakesync.trajectory import trajectory_parameters
 
 PLATFORMS = {2: "linux64", 3: "x86_64-linux"}
@@ -82,12 +85,6 @@ def _c_string(text: str) -> str:
 def _c_array(ctype: str, name: str, values) -> str:
     items = ", ".join(repr(float(x)) if ctype == "double" else str(int(x)) for x in values)
     return f"static const {ctype} {name}[] = {{{items}}};\n"
-
-
-def _check_supported(scenario: Scenario) -> None:
-    if np.any(varying_links(scenario.communication, scenario.n_robots)):
-        raise ScenarioError("communication: lossy or jittery links are not in the native FMU yet;"
-                            " export it without --native (the Diagram FMU)")
 
 
 def _indices(spec: dict, table) -> dict:
@@ -229,6 +226,10 @@ def _glue_text(name: str) -> str:
     return (importlib.resources.files("drakesync.fmu") / "c" / name).read_text()
 
 
+def _schedule_text() -> str:
+    return (importlib.resources.files("drakesync.native") / "schedule.c").read_text()
+
+
 def stage_sources(scenario: Scenario, spec: dict, folder: Path, *, fmi: int) -> tuple[list[str], str]:
     """Writes the FMU's C sources into folder; returns their names (the
     translation unit first) and the FMU's token (GUID), a hash of them."""
@@ -240,6 +241,7 @@ def stage_sources(scenario: Scenario, spec: dict, folder: Path, *, fmi: int) -> 
         f"fmi{fmi}_glue.c": glue,
         **{name: _glue_text(name) for name in GLUE_FILES},
         "network.c": source,
+        "schedule.c": _schedule_text(),
         "model_data.h": "",
         f"fmi{fmi}_unsupported.c": unsupported(fmi=fmi, defined=set(binary._DEFINED.findall(glue))),
     }
@@ -385,7 +387,6 @@ def export_native_fmu(scenario_file: str | Path, output: str | Path, *, fmi: int
     if fmi not in PLATFORMS:
         raise UsageError(f"--fmi {fmi}: use 2 or 3")
     scenario = load_scenario(scenario_file, overrides=overrides)
-    _check_supported(scenario)
     ident = model_identifier(scenario.name)
     spec = spec_for(scenario, scenario_file="", model_identifier=ident, module_name="",
                     versions={"drakesync": importlib.metadata.version("drakesync")})

@@ -103,10 +103,8 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fm
 {
     (void)toleranceDefined;
     (void)tolerance;
-    (void)stopTimeDefined;
-    (void)stopTime;
     CHECK(c);
-    return (fmi2Status)glue_setup(INSTANCE(c), startTime);
+    return (fmi2Status)glue_setup(INSTANCE(c), startTime, stopTimeDefined, stopTime);
 }
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c)

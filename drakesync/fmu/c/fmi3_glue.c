@@ -99,10 +99,8 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefi
 {
     (void)toleranceDefined;
     (void)tolerance;
-    (void)stopTimeDefined;
-    (void)stopTime;
     CHECK(c);
-    const int st = glue_setup(INSTANCE(c), startTime);
+    const int st = glue_setup(INSTANCE(c), startTime, stopTimeDefined, stopTime);
     return (fmi3Status)(st != ST_OK ? st : glue_enter_init(INSTANCE(c)));
 }
 

@@ -7,14 +7,21 @@
      network.c     the native engine's C (generated arm models + core.c of
                    drakesync/native, unchanged), used through its ds_*
                    functions only: ds_create, ds_init_at, ds_hold_leader, ...
+     schedule.c    drakesync/native/schedule.c, unchanged: dss_draw, the
+                   arrival schedule of lossy/jittery links (make_schedule's
+                   draw, bit for bit)
      model_data.h  this scenario's constants and variable table, written at
                    export by drakesync/fmu/native.py (DS_* names).
 
    The parameters are read at exit-initialization: validated with the
    scenario loader's rules and words (and its memory estimate), turned into
    the core's ds_tables (links, each link's delay in periods, gains,
-   initial messages) and a ds_sim is created.  A nonzero loss or jitter is
-   refused there for now (the core's arrival schedule is not wired in).  doStep advances the core to the communication
+   initial messages) and a ds_sim is created.  Where the loss or the
+   jitter J is nonzero every link is scheduled (scenario.varying_links) and
+   its arrival schedule drawn from the seed as the Diagram FMU draws it: up
+   to max(the bundled duration, the master's stop time), a doStep past it
+   refused with the Diagram FMU's words; ds_create copies the schedule, so
+   it is freed right after.  doStep advances the core to the communication
    point (ds_step_to stops at every period boundary and at that point).  An
    FMU state is a copy of the core's state array plus this instance's
    values; its serialized form carries a magic, the FMU's token hash, sizes
@@ -30,6 +37,7 @@
 #include <string.h>
 
 #include "network.c"
+#include "schedule.c"
 #include "model_data.h"
 
 enum { ST_OK = 0, ST_WARNING = 1, ST_DISCARD = 2, ST_ERROR = 3 };
@@ -48,6 +56,7 @@ typedef void glue_log_fn(void *owner, int status, const char *message);
 typedef struct {
     int phase;
     double start_time;
+    double stop_time;                 /* the master's stop time, s (-INFINITY: none given) */
     double time;                      /* the last communication point, s */
     double values[DS_N_VARS];         /* reals, integers and booleans (0/1) by table index */
     char model[STRING_MAX];           /* the string parameter communication.model */
@@ -57,6 +66,7 @@ typedef struct {
 typedef struct {
     glue_values v;
     ds_sim *sim;                      /* NULL before a successful exit-initialization */
+    long n_periods;                   /* rows of sim's arrival schedule (0: none) */
     int logging_on;
     glue_log_fn *log;
     void *owner;
@@ -169,6 +179,8 @@ typedef struct {
     int sender[DS_MAX_LINKS], steps[DS_MAX_LINKS];
     double link_beta[DS_MAX_LINKS], link_weight[DS_MAX_LINKS];
     int n_links, delay_steps, local;  /* delay_steps: the longest link's */
+    int varying;                      /* 1: every link follows an arrival schedule (loss or
+                                         jitter J nonzero: scenario.varying_links) */
 } network;
 
 /* The scenario loader's first complaint about a non-finite value among
@@ -220,6 +232,7 @@ static void read_values(const glue_values *v, network *net)
         net->delay[k] = DS_DELAY_INDEX[k] < 0 ? DS_DELAY_FILE[k] : v->values[DS_DELAY_INDEX[k]];
     }
     net->local = strcmp(v->model, "local") == 0;
+    net->varying = v->values[DS_INDEX_LOSS] != 0.0 || v->values[DS_INDEX_JITTER] != 0.0;
 }
 
 /* Where a directed graph (an asymmetric K or β) has no spanning tree: the
@@ -388,27 +401,87 @@ static void make_links(network *net)
     net->ptr[DS_N_ROBOTS] = net->n_links;
 }
 
-/* limits.check_memory: the Diagram run's estimated peak against the limit. */
-static int check_memory(const network *net, char *why)
+/* The run's duration (s) as the Diagram FMU builds its scenario: the
+   bundled one, or the master's stop time where that is longer and the
+   links vary (their arrival schedule is drawn that far). */
+static double run_duration(const glue_values *v, const network *net)
 {
-    const int direct = net->delay_steps == 0;
-    double lines = 0.0;                              /* Σ (steps + 1) of every delay line */
-    if (!direct) {
-        for (int l = 0; l < net->n_links; l++)
-            lines += net->steps[l] + 1;
-        /* paper: one own-history line per distinct delay into robot i (one of 0 without any) */
-        for (int i = 0; !net->local && i < DS_N_ROBOTS; i++) {
-            lines += net->ptr[i + 1] > net->ptr[i] ? 0 : 1;
-            for (int l = net->ptr[i]; l < net->ptr[i + 1]; l++) {
-                int first = 1;
-                for (int m = net->ptr[i]; m < l; m++)
-                    first &= net->steps[m] != net->steps[l];
-                lines += first ? net->steps[l] + 1 : 0;
-            }
+    return net->varying && v->stop_time > DS_DURATION ? v->stop_time : DS_DURATION;
+}
+
+/* The arrival schedule of net's links (every one scheduled: net->varying)
+   under the values' loss, jitter J and seed, as schedule.make_schedule
+   draws it over n_periods (schedule.n_periods_of of the run's duration):
+   (n_periods, L) row-major, malloc'ed, the caller frees it; NULL where it
+   does not fit in memory. */
+static int *draw_schedule(const glue_values *v, const network *net, double n_periods)
+{
+    const int L = net->n_links, J = (int)v->values[DS_INDEX_JITTER];
+    int receiver[DS_MAX_LINKS], scheduled[DS_MAX_LINKS];
+    double loss[DS_MAX_LINKS];
+    for (int i = 0; i < DS_N_ROBOTS; i++)
+        for (int l = net->ptr[i]; l < net->ptr[i + 1]; l++) {
+            receiver[l] = i;
+            scheduled[l] = 1;
+            loss[l] = v->values[DS_INDEX_LOSS];
         }
+    if (n_periods > INT_MAX)
+        return NULL;
+    int *held = malloc((size_t)n_periods * (size_t)L * sizeof(int));
+    double *jitter = malloc((size_t)(J + 1) * sizeof(double));
+    for (int d = 0; jitter && d <= J; d++)
+        jitter[d] = 1.0 / (J + 1);                  /* as the loader's uniform jitter J */
+    const dss_spec spec = {(uint64_t)v->values[DS_INDEX_SEED], L, net->sender, receiver, net->steps,
+                           scheduled, loss, 0, 0.0, 0.0, 0.0, 0.0, J + 1, jitter};
+    if (!held || !jitter || dss_draw(&spec, (long)n_periods, held) != 0) {
+        free(held);
+        held = NULL;
+    }
+    free(jitter);
+    return held;
+}
+
+/* The ring depth that link l's column of held (n_periods, L) needs:
+   1 + its largest age k − held[k][l] (schedule.ring_depth). */
+static double column_depth(const int *held, long n_periods, int L, int l)
+{
+    long oldest = 0;
+    for (long k = 0; k < n_periods; k++)
+        oldest = k - held[k * L + l] > oldest ? k - held[k * L + l] : oldest;
+    return oldest + 1.0;
+}
+
+/* limits.check_memory: the Diagram run's estimated peak over duration (s)
+   against the limit.  held (n_periods, L): the arrival schedule (NULL:
+   none), whose lines keep the ring their column needs. */
+static int check_memory(const network *net, const int *held, long n_periods, double duration,
+                        char *why)
+{
+    const int direct = net->delay_steps == 0 && !held;     /* Network.direct */
+    double slots[DS_MAX_LINKS];                            /* messages kept by link l's line */
+    double lines = 0.0;                                    /* Σ slots of every delay line */
+    for (int l = 0; !direct && l < net->n_links; l++) {
+        slots[l] = held ? column_depth(held, n_periods, net->n_links, l) : net->steps[l] + 1;
+        lines += slots[l];
+    }
+    /* paper: robot i's own history (Network.own_history): one line per
+       distinct delay into i (one of 0 without any); under a schedule one
+       line like-aged with each link and the OLDEST line, as deep as the
+       deepest of them */
+    for (int i = 0; !direct && !net->local && i < DS_N_ROBOTS; i++) {
+        double oldest = 0.0;
+        lines += net->ptr[i + 1] > net->ptr[i] ? 0 : 1;
+        for (int l = net->ptr[i]; l < net->ptr[i + 1]; l++) {
+            int first = 1;
+            for (int m = net->ptr[i]; m < l; m++)
+                first &= net->steps[m] != net->steps[l];
+            lines += held || first ? slots[l] : 0;
+            oldest = fmax(oldest, slots[l]);
+        }
+        lines += held ? oldest : 0;
     }
     const double delay_bytes = lines * 2 * NJ * 8;
-    const double samples = floor(DS_DURATION / DS_LOG_PERIOD + 1e-9) + 1;
+    const double samples = floor(duration / DS_LOG_PERIOD + 1e-9) + 1;
     const double log_bytes = samples * (4.0 * NJ * DS_N_ROBOTS + NJ) * 8;
     const double peak = 6 * delay_bytes + 2 * log_bytes;
     const char *text = getenv("DRAKESYNC_MEMORY_LIMIT");
@@ -440,9 +513,10 @@ static void hold_leader(ds_sim *sim, const glue_values *v)
 }
 
 /* A simulation of the values' parameters at their start time (the leader
-   held where external); NULL with the reason in why (a refused value, out
-   of memory). */
-static ds_sim *simulation(const glue_values *v, char *why)
+   held where external), *n_periods (where given) the rows of its arrival
+   schedule (0: none); NULL with the reason in why (a refused value, out of
+   memory). */
+static ds_sim *simulation(const glue_values *v, long *n_periods, char *why)
 {
     network net;
     char detail[MESSAGE_MAX];
@@ -451,33 +525,39 @@ static ds_sim *simulation(const glue_values *v, char *why)
         snprintf(why, MESSAGE_MAX, "parameters refused: %.60s: %.900s", DS_SCENARIO, detail);
         return NULL;
     }
-    if (v->values[DS_INDEX_LOSS] != 0.0 || v->values[DS_INDEX_JITTER] != 0.0) {
-        char a[40];
-        snprintf(why, MESSAGE_MAX, "parameters refused: %.60s: communication.loss = %s, communication"
-                 ".jitter = %.0f: lossy/jittery links are not yet in the native FMU; use the Diagram"
-                 " FMU (export-fmu without --native)", DS_SCENARIO,
-                 repr(v->values[DS_INDEX_LOSS], a, sizeof a), v->values[DS_INDEX_JITTER]);
+    make_links(&net);
+    const int L = net.n_links;
+    const double duration = run_duration(v, &net);
+    /* schedule.n_periods_of the run; none without a scheduled link */
+    const double periods = net.varying && L > 0 ? floor(duration / DS_PERIOD + 1e-9) + 1 : 0;
+    int *held = periods ? draw_schedule(v, &net, periods) : NULL;
+    if (periods && !held) {
+        snprintf(why, MESSAGE_MAX, "out of memory for the arrival schedule of %.0f periods of %d"
+                 " links", periods, L);
         return NULL;
     }
-    make_links(&net);
-    if (!check_memory(&net, detail)) {
+    if (!check_memory(&net, held, (long)periods, duration, detail)) {
+        free(held);
         snprintf(why, MESSAGE_MAX, "parameters refused: %.60s: %.900s", DS_SCENARIO, detail);
         return NULL;
     }
     /* ctypes' rule of engine.py: a valid pointer even for no links. */
-    const int L = net.n_links;
     ds_tables tables = {
         DS_N_ROBOTS, L, net.delay_steps + 1, DS_SUBSTEPS, DS_METHOD, net.local,
-        L == 0 || net.delay_steps == 0, 1, DS_PERIOD, DS_DIVERGENCE,
+        L == 0 || (net.delay_steps == 0 && !held), 1, DS_PERIOD, DS_DIVERGENCE,
         DS_MODEL, DS_SCALE, net.kp, net.kd, net.lam, net.ptr, net.sender, net.steps,
-        net.link_beta, net.link_weight, net.own_max, DS_TRAJ, DS_Q0, DS_V0, net.m0};
+        net.link_beta, net.link_weight, net.own_max, DS_TRAJ, DS_Q0, DS_V0, net.m0,
+        (int)periods, held};
     ds_sim *sim = ds_create(&tables);
+    free(held);                                         /* ds_create keeps a copy */
     if (!sim) {
         snprintf(why, MESSAGE_MAX, "out of memory for the network of %d robots", DS_N_ROBOTS);
         return NULL;
     }
     ds_init_at(sim, v->start_time);
     hold_leader(sim, v);
+    if (n_periods)
+        *n_periods = (long)periods;
     return sim;
 }
 
@@ -520,14 +600,14 @@ static void refresh_initial_outputs(Instance *in)
     if (in->sim || in->outputs_fresh)
         return;
     char why[MESSAGE_MAX];
-    ds_sim *sim = simulation(&in->v, why);
+    ds_sim *sim = simulation(&in->v, NULL, why);
     if (!sim) {
         glue_values start = in->v;
         for (int k = 0; k < DS_N_VARS; k++)
             if (DS_VARIABLES[k].kind == DS_PARAMETER)
                 start.values[k] = DS_VARIABLES[k].start;
         snprintf(start.model, STRING_MAX, "%s", DS_START_MODEL);
-        sim = simulation(&start, why);
+        sim = simulation(&start, NULL, why);
     }
     if (sim) {
         read_outputs(sim, in->v.values);
@@ -544,6 +624,7 @@ static void start_values(glue_values *v)
     for (int k = 0; k < DS_N_VARS; k++)
         v->values[k] = DS_VARIABLES[k].start;
     snprintf(v->model, STRING_MAX, "%s", DS_START_MODEL);
+    v->stop_time = -INFINITY;
 }
 
 static Instance *glue_new(const char *token, int logging_on, glue_log_fn *log, void *owner)
@@ -575,18 +656,21 @@ static int glue_reset(Instance *in)
 {
     ds_free(in->sim);
     in->sim = NULL;
+    in->n_periods = 0;
     in->outputs_fresh = 0;
     start_values(&in->v);
     return ST_OK;
 }
 
-static int glue_setup(Instance *in, double start_time)
+/* The master's start time and, where stop_defined, stop time (s). */
+static int glue_setup(Instance *in, double start_time, int stop_defined, double stop_time)
 {
     if (in->v.phase != PHASE_INSTANTIATED && in->v.phase != PHASE_INIT) {
         say(in, ST_ERROR, "the start time can be set only before exitInitializationMode");
         return ST_ERROR;
     }
     in->v.start_time = in->v.time = start_time;
+    in->v.stop_time = stop_defined ? stop_time : -INFINITY;
     in->outputs_fresh = 0;
     return ST_OK;
 }
@@ -608,7 +692,7 @@ static int glue_exit_init(Instance *in)
         return ST_ERROR;
     }
     in->v.phase = PHASE_STEP;
-    in->sim = simulation(&in->v, in->v.failed);
+    in->sim = simulation(&in->v, &in->n_periods, in->v.failed);
     if (!in->sim) {
         say(in, ST_ERROR, "%s", in->v.failed);
         return ST_ERROR;
@@ -668,8 +752,18 @@ static int glue_do_step(Instance *in, double t, double dt, double *end)
                 repr(in->v.values[DS_INDEX_LEADER + k], b, sizeof b));
             return ST_DISCARD;
         }
+    /* A period past the arrival schedule: refused before the core moves
+       (ds_step_to would stop at the schedule's end with −2), in the
+       Diagram FMU's words and tolerance; a target within it is the end. */
+    const double last = in->n_periods ? in->n_periods * DS_PERIOD : INFINITY;   /* s */
+    if (t + dt > last + TIME_TOLERANCE * fmax(1.0, last)) {
+        say(in, ST_ERROR, "doStep to t = %.6g s: the arrival schedule of the lossy/jittery links ends"
+            " at t = %.6g s; give the experiment a stop time (it is drawn up to the stop time)",
+            t + dt, last);
+        return ST_ERROR;
+    }
     hold_leader(in->sim, &in->v);
-    const int diverged = ds_step_to(in->sim, t + dt, tau);
+    const int diverged = ds_step_to(in->sim, fmin(t + dt, last), tau);
     in->v.time = t + dt;
     *end = in->v.time;
     read_outputs(in->sim, in->v.values);
@@ -834,7 +928,8 @@ static int glue_get_state(Instance *in, Snapshot **slot)
 /* 1 where the parameters of a and b are the same. */
 static int same_parameters(const glue_values *a, const glue_values *b)
 {
-    if (strcmp(a->model, b->model) != 0 || a->start_time != b->start_time)
+    if (strcmp(a->model, b->model) != 0 || a->start_time != b->start_time
+        || a->stop_time != b->stop_time)
         return 0;
     for (int k = 0; k < DS_N_VARS; k++)
         if (DS_VARIABLES[k].kind == DS_PARAMETER && a->values[k] != b->values[k])
@@ -850,13 +945,15 @@ static int glue_set_state(Instance *in, const Snapshot *s)
     }
     if (s->state_len && !(in->sim && same_parameters(&in->v, &s->v))) {
         char why[MESSAGE_MAX];
-        ds_sim *sim = simulation(&s->v, why);
+        long n_periods;
+        ds_sim *sim = simulation(&s->v, &n_periods, why);
         if (!sim) {
             say(in, ST_ERROR, "setFMUstate: %s", why);
             return ST_ERROR;
         }
         ds_free(in->sim);
         in->sim = sim;
+        in->n_periods = n_periods;
     }
     if (s->state_len && ds_state_size(in->sim) != s->state_len) {
         say(in, ST_ERROR, "setFMUstate: the state holds %ld numbers, this network %ld",
@@ -868,6 +965,7 @@ static int glue_set_state(Instance *in, const Snapshot *s)
     } else {
         ds_free(in->sim);
         in->sim = NULL;
+        in->n_periods = 0;
     }
     in->v = s->v;
     in->outputs_fresh = 1;
@@ -877,7 +975,7 @@ static int glue_set_state(Instance *in, const Snapshot *s)
 /* Serialized: magic, format, token hash, sizes, the values, the core's
    state, an FNV-1a checksum of everything before it. */
 #define MAGIC "dsNatFMU"
-#define FORMAT 1u
+#define FORMAT 2u                 /* 2: glue_values has the stop time */
 
 typedef struct {
     char magic[8];
