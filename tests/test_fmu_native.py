@@ -452,9 +452,10 @@ def test_source_fmu_builds_the_same_numbers(fmus, fmi, tmp_path):
 
 
 def test_scenarios_it_cannot_carry_are_refused(tmp_path):
-    with pytest.raises(ScenarioError, match="lossy or jittery"):
+    with pytest.raises(ScenarioError, match="gilbert_elliott is not in the FMU"):
         export_fmu(ROOT / "diagrams" / "paper.yaml", tmp_path / "x.fmu", native=True,
-                   overrides={"communication.loss": 0.3})
+                   overrides={"communication.loss_model": "gilbert_elliott",
+                              "communication.gilbert_elliott": {"good_to_bad": 0.1, "bad_to_good": 0.3}})
 
 
 # --- masters without Python ------------------------------------------------------

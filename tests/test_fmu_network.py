@@ -212,15 +212,12 @@ def test_refused_values_name_the_variable(ring5, kind, name, value, words):
     m.close()
 
 
-def test_native_fmu_refuses_loss_for_now(ring5):
-    m = Master(ring5["native"], 2, keep_log=True)
-    m.enter()
-    m.fmu.setReal([m.vr["communication.loss"]], [0.2])
-    with pytest.raises(fmpy.fmi1.FMICallException):
-        m.fmu.exitInitializationMode()
-    (line,) = _errors(m)
-    assert "lossy/jittery links are not yet in the native FMU; use the Diagram FMU" in line
-    m.close()
+def test_native_fmu_draws_the_schedule_of_per_link_delays(ring5):
+    """ring5's ten links of 0.10 ... 0.45 s with LOSSY: the native engine's run."""
+    native = _run(ring5["native"], stop=3.0, names=Q5, start_values=LOSSY)
+    scenario = load_scenario(RING5, overrides={**LOSSY, "simulation.duration": 3.0})
+    assert np.max(np.abs(native - _q(simulate_native(scenario), Q5))) < 1e-9
+    assert np.max(np.abs(native - _run(ring5["native"], stop=3.0, names=Q5))) > 1e-3
 
 
 # --- export refusals -------------------------------------------------------------
