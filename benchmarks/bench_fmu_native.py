@@ -12,6 +12,9 @@ interleaved; medians are printed.
   call included), median over the run's steps, in µs;
 - whole run: CPU seconds of `fmpy.simulate_fmu` (unzip, instantiate,
   initialise, one doStep per step, every output read each step);
+- the C call alone (FMI 2): each FMU stepped over the same steps by calling
+  its `fmi2DoStep` through ctypes directly, without fmpy's wrapper around
+  it, median in µs: the time inside doStep;
 - fmpy's floor: the native FMU's run with doStep replaced by a Python no-op
   that returns OK (fmpy's loop, the input and output calls, instantiation):
   what no FMU can go below in this master.
@@ -35,6 +38,27 @@ def _slave_class(fmi: int):
     from fmpy.fmi2 import FMU2Slave
     from fmpy.fmi3 import FMU3Slave
     return FMU2Slave if fmi == 2 else FMU3Slave
+
+
+def c_call_median(fmu: Path, *, duration: float, step: float) -> float:
+    """Median µs of fmi2DoStep called through ctypes alone (an FMI 2 FMU)."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    md = read_model_description(str(fmu))
+    instance = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu)),
+                         modelIdentifier=md.coSimulation.modelIdentifier, instanceName="bench")
+    instance.instantiate()
+    instance.setupExperiment(startTime=0.0, stopTime=duration)
+    instance.enterInitializationMode()
+    instance.exitInitializationMode()
+    raw, component, times = instance._functions["fmi2DoStep"], instance.component, []
+    for k in range(round(duration / step)):
+        start = time.perf_counter()
+        raw(component, k * step, step, 1)
+        times.append(time.perf_counter() - start)
+    instance.terminate()
+    instance.freeInstance()
+    return statistics.median(times) * 1e6
 
 
 def main() -> None:
@@ -89,9 +113,13 @@ def main() -> None:
         for fmu, _ in cases.values():
             run(fmu, real_do_step)                                   # warm imports and caches
         runs: dict[str, list[tuple[float, float]]] = {name: [] for name in cases}
+        c_call: dict[str, list[float]] = {name: [] for name in fmus}
         for _ in range(args.repeat):
             for name, (fmu, do_step) in cases.items():
                 runs[name].append(run(fmu, do_step))
+            if args.fmi == 2:
+                for name, fmu in fmus.items():
+                    c_call[name].append(c_call_median(fmu, duration=args.duration, step=args.step))
     whole = {name: statistics.median(r[0] for r in rs) for name, rs in runs.items()}
     floor = whole["fmpy's floor"]
     inside = {name: statistics.median(r[1] for r in rs) for name, rs in runs.items()}
@@ -101,10 +129,17 @@ def main() -> None:
     print("|---|---:|---:|---:|")
     print("| doStep as fmpy calls it, median | " + " | ".join(
         f"{inside[name]:.1f} µs" if name != "fmpy's floor" else "—" for name in cases) + " |")
+    if args.fmi == 2:
+        inner = {name: statistics.median(values) for name, values in c_call.items()}
+        print(f"| doStep, the C call alone, median | {inner['Diagram FMU']:.1f} µs"
+              f" | {inner['native FMU']:.2f} µs | — |")
     print(f"| `fmpy.simulate_fmu`, {args.duration:g} s, CPU | "
           + " | ".join(f"{whole[name]:.2f} s" for name in cases) + " |")
-    print(f"doStep: native {inside['Diagram FMU'] / inside['native FMU']:.0f}× less than the Diagram"
-          f" FMU's (target ≥ 100×); whole run {whole['Diagram FMU'] / whole['native FMU']:.1f}×"
+    if args.fmi == 2:
+        print(f"inside doStep (the C call alone): native {inner['Diagram FMU'] / inner['native FMU']:.0f}×"
+              " less than the Diagram FMU's (target ≥ 100×)")
+    print(f"doStep as fmpy calls it: native {inside['Diagram FMU'] / inside['native FMU']:.0f}× less;"
+          f" whole run {whole['Diagram FMU'] / whole['native FMU']:.1f}×"
           f" faster (target ≥ 5×); fmpy's floor is {floor / whole['native FMU']:.0%}"
           " of the native run")
 
