@@ -268,6 +268,12 @@ def test_signals_left_out_are_not_logged():
     assert q_only.metrics["final_sync_error"] == every.metrics["final_sync_error"]
     with pytest.raises(ValueError, match="unknown signals"):
         simulate_native(scenario, signals=("torque",))
+    # τ, computed after the run from the logged q, q̇ and v̇_des, is the
+    # controller's torque that the core's outputs give at that instant.
+    stepped = Simulation(program(scenario), scenario)
+    stepped.step_to(every.t[-1])
+    np.testing.assert_allclose(every.tau[-1], stepped.outputs()["tau"], rtol=0, atol=1e-12)
+    assert every.metrics["output_time_s"] > 0 and q_only.metrics["output_time_s"] == 0
 
 
 def test_log_period_off_the_period_grid():

@@ -226,18 +226,30 @@ static inline void sampled_signals(const ds_sim *S, int i, const double *q, doub
     }
 }
 
+/* τ = M v̇_des + b (7) of one robot: M (NJ×NJ), b and vdot (NJ) into tau. */
+static inline void torque(const double *M, const double *b, const double *vdot, double *tau)
+{
+    for (int r = 0; r < NJ; r++) {
+        double tau_r = b[r];
+        for (int k = 0; k < NJ; k++)
+            tau_r += M[r * NJ + k] * vdot[k];
+        tau[r] = tau_r;
+    }
+}
+
 /* Robot i at its state xi = (q, q̇, z1, z2) with e2 and coupling c and the
-   desired values d (see desired): the rates dxi (where not NULL) and the
-   controller's torque tau_i (where not NULL). */
+   desired values d (see desired): the rates dxi, the controller's torque
+   tau_i and its v̇_des vdot_i (each where not NULL). */
 static inline void robot(const ds_sim *S, int i, const double *d, const double *xi,
-                         const double *e2, const double *c, double *dxi, double *tau_i)
+                         const double *e2, const double *c, double *dxi, double *tau_i,
+                         double *vdot_i)
 {
     const ds_tables *tb = &S->tb;
     const double *q = xi, *v = xi + NJ, *z1 = xi + 2 * NJ, *z2 = xi + 3 * NJ;
     const double *lam = tb->lam + i * NJ, *kp = tb->kp + i * NJ, *kd = tb->kd + i * NJ;
     const double *tau_ext = S->tau_ext + i * NJ;
     const double s = tb->scale[i];
-    double vdot[NJ], M[NJ * NJ], b[NJ], rhs[NJ];
+    double vdot[NJ], M[NJ * NJ], b[NJ], tau[NJ], rhs[NJ];
     for (int j = 0; j < NJ; j++) {
         const double err = q[j] - d[j];
         const double e = err + lam[j] * z1[j] + z2[j];                           /* (4), (6) */
@@ -245,6 +257,8 @@ static inline void robot(const ds_sim *S, int i, const double *d, const double *
         vdot[j] = d[2 * NJ + j] - kp[j] * e - kd[j] * e_dot
                   - lam[j] * (v[j] - d[NJ + j]) + c[j];                          /* (7) */
     }
+    if (vdot_i)
+        memcpy(vdot_i, vdot, sizeof vdot);
     int pushed = 0;
     for (int j = 0; j < NJ; j++)
         pushed |= tau_ext[j] != 0.0;
@@ -254,15 +268,13 @@ static inline void robot(const ds_sim *S, int i, const double *d, const double *
     const int cancel = tb->cancel && s == 1.0;
     if (tau_i || !cancel || pushed)
         arm_terms(tb->model[i], q, v, s, M, b);
-    if (tau_i || !cancel)
-        for (int r = 0; r < NJ; r++) {
-            double tau_r = b[r];
-            for (int k = 0; k < NJ; k++)
-                tau_r += M[r * NJ + k] * vdot[k];                                /* τ (7) */
-            if (tau_i)
-                tau_i[r] = tau_r;
-            rhs[r] = tau_r + tau_ext[r];
-        }
+    if (tau_i || !cancel) {
+        torque(M, b, vdot, tau);                                                 /* τ (7) */
+        for (int r = 0; r < NJ; r++)
+            rhs[r] = tau[r] + tau_ext[r];
+        if (tau_i)
+            memcpy(tau_i, tau, sizeof tau);
+    }
     if (!dxi)
         return;
     if (cancel) {
@@ -288,10 +300,10 @@ static inline void robot(const ds_sim *S, int i, const double *d, const double *
 }
 
 /* dx = f(t, x) of the whole network (dx NULL: none) with d the desired
-   values at t (see desired); tau (N, NJ) the controllers' torques and
-   e2_out (N, NJ) each robot's e2, where not NULL. */
+   values at t (see desired); tau (N, NJ) the controllers' torques, e2_out
+   (N, NJ) each robot's e2 and vdot (N, NJ) each v̇_des, where not NULL. */
 static void derivative(ds_sim *S, const double *d, const double *x, double *dx, double *tau,
-                       double *e2_out)
+                       double *e2_out, double *vdot)
 {
     const ds_tables *tb = &S->tb;
     if (tb->direct)
@@ -305,7 +317,8 @@ static void derivative(ds_sim *S, const double *d, const double *x, double *dx, 
         } else {
             sampled_signals(S, i, xi, e2, c);
         }
-        robot(S, i, d, xi, e2, c, dx ? dx + i * X_LEN : NULL, tau ? tau + i * NJ : NULL);
+        robot(S, i, d, xi, e2, c, dx ? dx + i * X_LEN : NULL, tau ? tau + i * NJ : NULL,
+              vdot ? vdot + i * NJ : NULL);
         if (e2_out)
             memcpy(e2_out + i * NJ, e2, sizeof e2);
     }
@@ -451,7 +464,7 @@ static void rk_step(ds_sim *S, double t, double dt)
                     axpy(len, dt * m->a[r][s], S->stage + s * len, S->trial);
             at = S->trial;
         }
-        derivative(S, S->stage_d[r], at, S->stage + r * len, NULL, NULL);
+        derivative(S, S->stage_d[r], at, S->stage + r * len, NULL, NULL, NULL);
     }
     for (int s = 0; s < m->stages; s++)
         if (m->b[s] != 0.0)
@@ -695,8 +708,8 @@ int ds_step_to(ds_sim *S, double t_end, const double *tau_ext)
 }
 
 /* The signals at the current time, (N, NJ) each (any may be NULL): q, q̇,
-   e2 and the controllers' torques τ (without τ_ext). */
-void ds_outputs(ds_sim *S, double *q, double *v, double *e2, double *tau)
+   e2, the controllers' torques τ (without τ_ext) and their v̇_des. */
+static void outputs(ds_sim *S, double *q, double *v, double *e2, double *tau, double *vdot)
 {
     const int N = S->tb.n_robots;
     for (int i = 0; i < N; i++) {
@@ -705,23 +718,31 @@ void ds_outputs(ds_sim *S, double *q, double *v, double *e2, double *tau)
         if (v)
             memcpy(v + i * NJ, S->x + i * X_LEN + NJ, NJ * sizeof(double));
     }
-    if (e2 || tau) {
+    if (e2 || tau || vdot) {
         double d[3 * NJ];
         ds_desired(S, S->state[0], d);
-        derivative(S, d, S->x, NULL, tau, e2);
+        derivative(S, d, S->x, NULL, tau, e2, vdot);
     }
 }
 
+/* q, q̇, e2 and τ at the current time (see outputs). */
+void ds_outputs(ds_sim *S, double *q, double *v, double *e2, double *tau)
+{
+    outputs(S, q, v, e2, tau, NULL);
+}
+
 /* Runs to the logging instants log_t (n_logs, ascending, s), writing the
-   signals of each into q, v, e2, tau (n_logs, N, NJ; any may be NULL:
-   not logged, and τ not computed).  tau_ext (n_tau, N,
-   NJ) is held per period (row k on (t_k, t_{k+1}], the last row after
+   signals of each into q, v, e2 and vdot, each controller's v̇_des (n_logs,
+   N, NJ; any may be NULL: not logged); ds_torques turns q, v and vdot into
+   the torques afterwards (the arms' terms are then evaluated apart from
+   the run, as a Diagram's logger reads τ apart from its steps).  tau_ext
+   (n_tau, N, NJ) is held per period (row k on (t_k, t_{k+1}], the last row after
    n_tau periods); NULL or n_tau = 0: zero.  *n_logged receives the samples
    written; returns 0, or 1 when a joint passed the bound (the last sample
    written is the first logging instant at or after that), −1 for log
    instants out of order, −2 for log instants past the arrival schedule. */
 int ds_run(ds_sim *S, long n_logs, const double *log_t, long n_tau, const double *tau_ext,
-           double *q, double *v, double *e2, double *tau, long *n_logged)
+           double *q, double *v, double *e2, double *vdot, long *n_logged)
 {
     const long block = (long)S->tb.n_robots * NJ;
     const double tol = 1e-9 * S->tb.h;
@@ -738,14 +759,28 @@ int ds_run(ds_sim *S, long n_logs, const double *log_t, long n_tau, const double
                 return status;
             diverged_before |= status;
         }
-        ds_outputs(S, q ? q + m * block : NULL, v ? v + m * block : NULL,
-                   e2 ? e2 + m * block : NULL, tau ? tau + m * block : NULL);
+        outputs(S, q ? q + m * block : NULL, v ? v + m * block : NULL,
+                e2 ? e2 + m * block : NULL, NULL, vdot ? vdot + m * block : NULL);
         *n_logged = m + 1;
         /* As the Diagram's runs: cut at the first logged sample past the bound. */
         if (diverged_before)
             return 1;
     }
     return 0;
+}
+
+/* τ = M(q, s_i) v̇_des + b(q, q̇, s_i) (7) of every robot at n samples of
+   q, v, vdot (n, N, NJ) into tau (n, N, NJ): what ds_outputs computes. */
+void ds_torques(const ds_sim *S, long n, const double *q, const double *v, const double *vdot,
+                double *tau)
+{
+    const ds_tables *tb = &S->tb;
+    double M[NJ * NJ], b[NJ];
+    for (long e = 0; e < n * tb->n_robots; e++) {
+        const int i = (int)(e % tb->n_robots);
+        arm_terms(tb->model[i], q + e * NJ, v + e * NJ, tb->scale[i], M, b);
+        torque(M, b, vdot + e * NJ, tau + e * NJ);
+    }
 }
 
 /* M(q, s) and b(q, v, s) of arm model m (for tests against Drake). */

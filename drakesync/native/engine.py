@@ -132,6 +132,7 @@ def _load(path: Path) -> ctypes.CDLL:
     lib.ds_outputs.argtypes = [ctypes.c_void_p] + [_dbl_p] * 4
     lib.ds_run.argtypes = [ctypes.c_void_p, ctypes.c_long, _dbl_p, ctypes.c_long, _dbl_p,
                            _dbl_p, _dbl_p, _dbl_p, _dbl_p, ctypes.POINTER(ctypes.c_long)]
+    lib.ds_torques.argtypes = [ctypes.c_void_p, ctypes.c_long, _dbl_p, _dbl_p, _dbl_p, _dbl_p]
     lib.ds_arm_terms.argtypes = [ctypes.c_int, _dbl_p, _dbl_p, ctypes.c_double, _dbl_p, _dbl_p]
     lib.ds_init_at.argtypes = [ctypes.c_void_p, ctypes.c_double]
     lib.ds_hold_leader.argtypes = [ctypes.c_void_p, _dbl_p]
@@ -241,6 +242,7 @@ class Simulation:
             raise RunRefused(f"simulation.engine: native: out of memory for {N} robots")
         self._sim = ctypes.c_void_p(handle)
         self._shape = (N, n)
+        self.output_s = 0.0             # the last run's torque computation (s)
 
     def close(self) -> None:
         if self._sim is not None:
@@ -318,23 +320,33 @@ class Simulation:
         (periods, N, n) held per period (None: zero).  Returns (q, v, e2,
         tau) (T', N, n) with T' ≤ T samples (fewer where the run diverged),
         and whether it diverged.  A signal left out of `signals` is None and
-        costs nothing (without "tau" the arms' terms are not evaluated for
-        the log)."""
+        costs nothing.  τ is computed after the run from the logged q, q̇ and
+        v̇_des (`ds_torques`: the arms' terms at every sample), in
+        `output_s` seconds (as the exact engine's torques)."""
         unknown = set(signals) - set(SIGNALS)
         if unknown:
             raise ValueError(f"run: unknown signals {sorted(unknown)}; choose from {SIGNALS}")
         log_t = np.ascontiguousarray(log_t, dtype=float)
-        logs = [np.empty((len(log_t), *self._shape)) if key in signals else None
-                for key in SIGNALS]
+        logged = {*signals, *(("q", "v", "vdot") if "tau" in signals else ())} - {"tau"}
+        logs = {key: np.empty((len(log_t), *self._shape)) if key in logged else None
+                for key in ("q", "v", "e2", "vdot")}
         torque = None if tau_ext is None else np.ascontiguousarray(tau_ext, dtype=float)
         n_tau = 0 if torque is None else len(torque)
         n_logged = ctypes.c_long(0)
         status = self._lib.ds_run(self._sim, len(log_t), _out(log_t), n_tau, _out(torque),
-                                  *(_out(a) for a in logs), ctypes.byref(n_logged))
+                                  *(_out(a) for a in logs.values()), ctypes.byref(n_logged))
         if status < 0:
             raise ValueError("run: logging instants must be ascending and not in the past" if status == -1
                              else f"run: {self._refusal(status)}")
-        return [None if a is None else a[: n_logged.value] for a in logs], status == 1
+        n = n_logged.value
+        out = {key: None if a is None else a[:n] for key, a in logs.items()}
+        self.output_s = 0.0
+        if "tau" in signals:
+            start = time.perf_counter()
+            out["tau"] = np.empty((n, *self._shape))
+            self._lib.ds_torques(self._sim, n, *(_out(out[k]) for k in ("q", "v", "vdot", "tau")))
+            self.output_s = time.perf_counter() - start
+        return [out[key] if key in signals else None for key in SIGNALS], status == 1
 
 
 def log_times(scenario: Scenario) -> np.ndarray:
@@ -393,7 +405,8 @@ def simulate_native(scenario: Scenario, *, tau_ext: TauExt = None, method: str =
     `build_time_s` is code generation, compilation and the network's tables
     (also apart: `generate_time_s`, `compile_time_s`, `cache_hit`,
     `tables_time_s`: Network, arrays, ds_create); `wall_time_s` the run (the
-    C loop with its logging).
+    C loop with its logging of q, q̇, e2 and v̇_des), `output_time_s` the
+    torques computed from them after it (as the exact engine reports them).
     """
     if substeps is None:
         h = scenario.communication.period
@@ -409,11 +422,12 @@ def simulate_native(scenario: Scenario, *, tau_ext: TauExt = None, method: str =
     start = time.perf_counter()
     (q, v, e2, tau), diverged = simulation.run(t, schedule, signals=("q", *signals))
     simulation.close()
-    wall = time.perf_counter() - start
+    wall = time.perf_counter() - start - simulation.output_s
     t = t[: len(q)]
     q_d = desired(scenario, t)[0]
     metrics = compute_metrics(t=t, q=q, q_d=q_d, diverged_at=float(t[-1]) if diverged else None)
-    metrics.update({"wall_time_s": wall, "build_time_s": prog.build_s + tables_s,
+    metrics.update({"wall_time_s": wall, "output_time_s": simulation.output_s,
+                    "build_time_s": prog.build_s + tables_s,
                     "generate_time_s": prog.generate_s, "compile_time_s": prog.compile_s,
                     "tables_time_s": tables_s,
                     "cache_hit": prog.cache_hit, "engine": "native",
