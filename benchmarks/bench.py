@@ -252,7 +252,7 @@ def _row(n_robots: int, engine: str, done: list, *, note: str, duration: float,
         "peak_mb": max(peaks) if peaks else None,
         "max_dq_rad": max(max_dq(r.q, reference) for r in done),
     })
-    if done[0].output_s is not None:
+    if done[0].output_s:                      # the torques computed apart from the run
         row["output_s_per_sim_s"] = statistics.median(r.output_s for r in done) / duration
     return row
 
