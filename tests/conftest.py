@@ -47,3 +47,19 @@ def fmus(tmp_path_factory, paper_yaml) -> dict:
     return {fmi: export_fmu(paper_yaml, folder / f"paper{fmi}.fmu", fmi=fmi,
                             overrides={"simulation.integrator.accuracy": 1e-4})
             for fmi in (2, 3)}
+
+
+@pytest.fixture(scope="session")
+def native_fmus(tmp_path_factory, paper_yaml) -> dict:
+    """The paper scenario's native (self-contained C) FMUs, {2: FMI 2 path
+    (exported through the command line), 3: FMI 3 path}, exported once."""
+    import subprocess
+    import sys
+
+    from drakesync.fmu.export import export_fmu
+    folder = tmp_path_factory.mktemp("native_fmu")
+    run = subprocess.run([sys.executable, "-m", "drakesync.cli", "export-fmu", str(paper_yaml), "--native",
+                          "-o", str(folder / "paper2.fmu")], capture_output=True, text=True, cwd=folder)
+    assert run.returncode == 0, run.stderr
+    assert "native C core" in run.stdout
+    return {2: folder / "paper2.fmu", 3: export_fmu(paper_yaml, folder / "paper3.fmu", fmi=3, native=True)}

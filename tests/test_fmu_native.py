@@ -47,14 +47,9 @@ H = 0.01
 
 
 @pytest.fixture(scope="module")
-def fmus(tmp_path_factory):
-    """{2: FMI 2 FMU (through the command line), 3: FMI 3 FMU}."""
-    folder = tmp_path_factory.mktemp("native_fmu")
-    run = subprocess.run([sys.executable, "-m", "drakesync.cli", "export-fmu", str(PAPER), "--native",
-                          "-o", str(folder / "paper2.fmu")], capture_output=True, text=True, cwd=folder)
-    assert run.returncode == 0, run.stderr
-    assert "native C core" in run.stdout
-    return {2: folder / "paper2.fmu", 3: export_fmu(PAPER, folder / "paper3.fmu", fmi=3, native=True)}
+def fmus(native_fmus):
+    """Here the native FMUs (conftest): {2: FMI 2 (through the command line), 3: FMI 3}."""
+    return native_fmus
 
 
 def _torque(t: float) -> np.ndarray:

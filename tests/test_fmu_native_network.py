@@ -38,16 +38,15 @@ LOSSY = {"communication.loss": 0.3, "communication.jitter": 2, "communication.se
 
 
 @pytest.fixture(scope="module")
-def native(tmp_path_factory):
-    """{2: FMI 2, 3: FMI 3 native FMU of paper.yaml, "lossy": FMI 2 native
-    FMU of paper.yaml with LOSSY in its file (through the command line)}."""
+def native(tmp_path_factory, native_fmus):
+    """{2: FMI 2, 3: FMI 3 native FMU of paper.yaml (conftest), "lossy": FMI 2
+    native FMU of paper.yaml with LOSSY in its file (through the command line)}."""
     folder = tmp_path_factory.mktemp("native_network")
     sets = [word for key, value in LOSSY.items() for word in ("--set", f"{key}={value}")]
     run = subprocess.run([sys.executable, "-m", "drakesync.cli", "export-fmu", str(PAPER), "--native",
                           *sets, "-o", str(folder / "lossy.fmu")], capture_output=True, text=True)
     assert run.returncode == 0, run.stderr
-    return {**{fmi: export_fmu(PAPER, folder / f"paper{fmi}.fmu", fmi=fmi, native=True) for fmi in (2, 3)},
-            "lossy": folder / "lossy.fmu"}
+    return {**native_fmus, "lossy": folder / "lossy.fmu"}
 
 
 @pytest.fixture(scope="module")
