@@ -14,8 +14,8 @@ it runs with repeats interleaved:
 - `native`: the native engine (`simulation.engine: native`) at its default
   integrator; `native-rk4`: the same C loop with RK4 at one step per period
   logging q only (the Numba oracle's derivative evaluations and output; the
-  other rows log q, q̇, e2 and τ, and τ needs each arm's M and b at every
-  sample); `native-full`: the default
+  other native rows log q, q̇, e2 and v̇_des, and compute τ from them after
+  the run, the note's torques); `native-full`: the default
   integrator evaluating the arms' dynamics in every derivative, as a run
   with model error must,
 - `numpy-rk4`, `numba-rk4`: the oracles of `oracles.py`, fixed-step RK4 at
@@ -87,7 +87,7 @@ class Run:
     run_s: float
     build_s: float
     peak_mb: float | None
-    output_s: float | None = None    # exact: torques at the logged samples
+    output_s: float | None = None    # exact, native: torques at the logged samples, after the run
 
 
 @functools.cache
