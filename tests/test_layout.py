@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "drakesync"
 # both the analysis and the sweep pictures build on its figure helpers.
 FLOORS = {
     "errors": 0, "style": 0,
-    "scenario": 1, "random_networks": 1, "scenarios": 1,
+    "scenario": 1, "random_networks": 1,
     "network": 2, "arm": 2, "trajectory": 2, "schedule": 2,
     "controller": 3, "controller_compiled": 3, "limits": 3, "network_link": 3,
     "diagram": 4, "results": 4,

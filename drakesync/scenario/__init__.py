@@ -1,0 +1,54 @@
+"""Scenario files: the schema (`schema`), reading and the typed constructor
+(`loading`), validation per section (`checks`).
+
+`from drakesync.scenario import X` is the way in for the rest of drakesync;
+every name below is re-exported from the module that defines it.
+"""
+
+from drakesync.errors import ScenarioError
+from drakesync.scenario.checks import validate
+from drakesync.scenario.loading import (
+    apply_overrides,
+    load_scenario,
+    read_raw,
+    scenario_from_dict,
+    scenario_to_dict,
+    with_overrides,
+)
+from drakesync.scenario.schema import (
+    INTEGRATORS,
+    MAX_JITTER_PERIODS,
+    UNUSABLE_SCHEMES,
+    Communication,
+    ControllerKind,
+    ControllerModel,
+    DelayModel,
+    Engine,
+    Gains,
+    GilbertElliott,
+    Integrator,
+    LossModel,
+    NetworkConfig,
+    RobotConfig,
+    Scenario,
+    Simulation,
+    Trajectory,
+    gain_matrix,
+    is_multiple,
+    jitter_probabilities,
+    known_paths,
+    loss_matrix,
+    model_path,
+    schedule_path,
+    trajectory_vector,
+    varying_links,
+)
+
+__all__ = [
+    "INTEGRATORS", "MAX_JITTER_PERIODS", "UNUSABLE_SCHEMES", "Communication", "ControllerKind",
+    "ControllerModel", "DelayModel", "Engine", "Gains", "GilbertElliott", "Integrator", "LossModel",
+    "NetworkConfig", "RobotConfig", "Scenario", "ScenarioError", "Simulation", "Trajectory",
+    "apply_overrides", "gain_matrix", "is_multiple", "jitter_probabilities", "known_paths",
+    "load_scenario", "loss_matrix", "model_path", "read_raw", "scenario_from_dict", "scenario_to_dict",
+    "schedule_path", "trajectory_vector", "validate", "varying_links", "with_overrides",
+]
