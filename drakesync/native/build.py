@@ -7,12 +7,22 @@ flags and the CPU (`host_cpu`: the flags include `-march=native`), under
 the same source compiles once per machine,
 whichever scenario or network size asks for it.  Libraries are written under
 a temporary name and renamed, so concurrent builds never load half a file.
+
+Every cached file (object, library, generated text) has its SHA-256 beside
+it (`<name>.sha256`), written once the file is complete: a file whose digest
+does not match (empty, truncated, overwritten, from a build that was cut
+off) is built again, never loaded.  Where the cache cannot be used (the
+variable names no folder that can be written, a file or a folder stands
+where the cache's own should be), the build goes to a temporary folder
+private to the process, removed at its exit, with one warning.
 """
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import hashlib
+import logging
 import os
 import platform
 import shlex
@@ -22,6 +32,9 @@ import tempfile
 from pathlib import Path
 
 from drakesync.errors import RunRefused
+from drakesync.results import atomic_write
+
+logger = logging.getLogger(__name__)
 
 # -O3 -march=native: a third faster than -O2 for the generic x86-64 on this
 # machine (docs/native.md).  A library built so runs only on CPUs like the one
@@ -29,12 +42,121 @@ from drakesync.errors import RunRefused
 # by machines of several kinds (a home directory on a cluster) keeps one
 # library per kind.  The FMU's binary is built for any x86-64 (fmu/native.py).
 FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fPIC")
+MODELS_DIR = "models"           # generated text of the arm models (codegen.py)
+DIGEST_SUFFIX = ".sha256"
+_private: dict[str, Path] = {}  # this process's private cache, once made
+
+
+def preferred_cache() -> Path:
+    """`$XDG_CACHE_HOME/drakesync/native` (default `~/.cache/...`)."""
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "drakesync" / "native"
 
 
 def cache_dir() -> Path:
-    """The folder of cached generated code and libraries."""
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "drakesync" / "native"
+    """The folder of cached generated code and libraries: `preferred_cache()`
+    where it and its models folder can be written, else this process's
+    private temporary cache (`private_cache`, one warning)."""
+    place = preferred_cache()
+    try:
+        for folder in (place, place / MODELS_DIR):
+            folder.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryFile(dir=folder):
+                pass
+    except OSError as e:
+        return private_cache(_reason(e, place))
+    return place
+
+
+def private_cache(reason: str) -> Path:
+    """A temporary cache folder for this process alone, removed at its exit;
+    made on the first call, which warns once that the cache cannot be used
+    (`reason`)."""
+    if "folder" not in _private:
+        folder = Path(tempfile.mkdtemp(prefix="drakesync-native-"))
+        atexit.register(shutil.rmtree, folder, ignore_errors=True)
+        _private["folder"] = folder
+        logger.warning("the native build cache cannot be used (%s); building in a temporary folder"
+                       " for this run only (set XDG_CACHE_HOME to a folder that can be written)", reason)
+    return _private["folder"]
+
+
+def _reason(error: OSError, place: Path) -> str:
+    return f"{error.filename or place}: {error.strerror or error}"
+
+
+def _digest(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def _digest_path(path: Path) -> Path:
+    return path.with_name(path.name + DIGEST_SUFFIX)
+
+
+def is_complete(path: Path) -> bool:
+    """Whether `path` is a cached file as its build left it: a regular file
+    whose SHA-256 is the one recorded beside it."""
+    try:
+        return path.is_file() and _digest_path(path).read_text() == _digest(path.read_bytes())
+    except OSError:
+        return False
+
+
+def _cached(path: Path) -> Path | None:
+    """The complete copy of cache entry `path`: there, or in this process's
+    private cache (where an earlier build of this process had to put it)."""
+    places = [path] + ([_private["folder"] / path.name] if "folder" in _private else [])
+    return next((place for place in places if is_complete(place)), None)
+
+
+def _publish(built: Path, target: Path) -> Path:
+    """Moves the complete file `built` to `target`, its digest recorded
+    beside it; where the cache cannot take it (a folder in its place, a
+    cache that cannot be written), into the private cache.  The path it
+    went to."""
+    digest = _digest(built.read_bytes())
+    try:
+        atomic_write(_digest_path(target), lambda tmp: Path(tmp).write_text(digest))
+        os.replace(built, target)
+        return target
+    except OSError as e:
+        fallback = private_cache(_reason(e, target)) / target.name
+        shutil.move(built, fallback)
+        _digest_path(fallback).write_text(digest)
+        return fallback
+
+
+def _scratch(cache: Path) -> Path:
+    """A new temporary folder in `cache` for a build's files (renamed from
+    there into the cache), or in the private cache where `cache` cannot
+    hold one."""
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        return Path(tempfile.mkdtemp(dir=cache, prefix=".build-"))
+    except OSError as e:
+        return Path(tempfile.mkdtemp(dir=private_cache(_reason(e, cache)), prefix=".build-"))
+
+
+def read_cached_text(path: Path) -> str | None:
+    """The text of cache entry `path` where it is complete (`is_complete`),
+    else None (absent or damaged: generate it again)."""
+    try:
+        data, recorded = path.read_bytes(), _digest_path(path).read_text()
+    except OSError:
+        return None
+    return data.decode() if recorded == _digest(data) else None
+
+
+def write_cached_text(path: Path, text: str) -> None:
+    """Caches `text` at `path` with its digest; a cache that cannot take it
+    is left as it is (a warning: the text is generated again next time)."""
+    data = text.encode()
+    try:
+        atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
+        atomic_write(_digest_path(path), lambda tmp: Path(tmp).write_text(_digest(data)))
+    except OSError as e:
+        logger.warning("the native build cache cannot keep %s (%s); it is generated again next time",
+                       path.name, _reason(e, path))
 
 
 def host_cpu() -> str:
@@ -52,10 +174,21 @@ def host_cpu() -> str:
                                    platform.machine(), platform.processor()]))
 
 
+def _named() -> str:
+    """The compiler as the user set it: `CC=...`, or `cc`."""
+    text = os.environ.get("CC", "").strip()
+    return f"CC={text}" if text else "cc"
+
+
 def compiler() -> list[str] | None:
     """The C compiler command (`$CC` split into words, else `cc`), or None
-    where none is found."""
-    words = shlex.split(os.environ.get("CC", "")) or ["cc"]
+    where none is found; RunRefused (one line) where `$CC` cannot be split
+    into words."""
+    try:
+        words = shlex.split(os.environ.get("CC", "")) or ["cc"]
+    except ValueError as e:
+        raise RunRefused(f"{_named()}: not a command ({e}); set CC to a C compiler such as gcc,"
+                         " or unset it") from None
     return words if shutil.which(words[0]) else None
 
 
@@ -63,8 +196,8 @@ def require_compiler() -> list[str]:
     """The compiler command; RunRefused (one line) where there is none."""
     words = compiler()
     if words is None:
-        raise RunRefused("simulation.engine: native needs a C compiler ($CC or cc) and none"
-                         " was found; use engine: diagram, or engine: exact where its"
+        raise RunRefused(f"simulation.engine: native needs a C compiler ($CC or cc) and {_named()}"
+                         " was not found; use engine: diagram, or engine: exact where its"
                          " assumptions hold")
     return words
 
@@ -75,7 +208,15 @@ def _key(*parts: str) -> str:
 
 def _failed(stderr: str) -> RunRefused:
     first = (stderr.strip().splitlines() or ["no message"])[0][:200]
-    return RunRefused(f"simulation.engine: native: the C compiler failed ({first}); use engine: diagram")
+    return RunRefused(f"simulation.engine: native: the C compiler ({_named()}) failed ({first});"
+                      " use engine: diagram")
+
+
+def _check_output(output: Path, what: str) -> None:
+    """RunRefused where a compiler that reported success wrote no `output`."""
+    if not output.is_file() or output.stat().st_size == 0:
+        raise RunRefused(f"simulation.engine: native: the C compiler ({_named()}) wrote no {what};"
+                         " set CC to a C compiler such as gcc, or use engine: diagram")
 
 
 class ObjectFile:
@@ -86,14 +227,15 @@ class ObjectFile:
 
     def __init__(self, source: str, *, cache: Path | None = None):
         self._words = require_compiler()
-        self._cache = cache_dir() if cache is None else cache
-        self.path = self._cache / f"drakesync_native_{_key(source, *self._words)}.o"
+        cache = cache_dir() if cache is None else cache
+        self.path = cache / f"drakesync_native_{_key(source, *self._words)}.o"
         self._process = None
         self._tmp = None
-        if self.path.is_file():
+        found = _cached(self.path)
+        if found is not None:
+            self.path = found
             return
-        self._cache.mkdir(parents=True, exist_ok=True)
-        self._tmp = Path(tempfile.mkdtemp(dir=self._cache, prefix=".build-"))
+        self._tmp = _scratch(cache)
         c_file = self._tmp / "part.c"
         c_file.write_text(source)
         self._output = self._tmp / self.path.name
@@ -108,7 +250,8 @@ class ObjectFile:
             try:
                 if self._process.returncode != 0:
                     raise _failed(stderr)
-                os.replace(self._output, self.path)
+                _check_output(self._output, "object file")
+                self.path = _publish(self._output, self.path)
             finally:
                 self._process = None
                 self._cleanup()
@@ -140,19 +283,21 @@ def compile_library(sources: list[str], *, cache: Path | None = None,
     words = require_compiler()
     cache = cache_dir() if cache is None else cache
     library = cache / f"drakesync_native_{_key(*sources, *words)}.so"
-    if library.is_file():
-        return library, True
+    found = _cached(library)
+    if found is not None:
+        return found, True
     started = started or {}
     objects = [started.get(source) or ObjectFile(source, cache=cache) for source in sources]
     with contextlib.ExitStack() as stack:
         for obj in objects:
             stack.enter_context(obj)
         paths = [obj.wait() for obj in objects]
-        tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(dir=cache, prefix=".build-")))
+        tmp = _scratch(cache)
+        stack.callback(shutil.rmtree, tmp, ignore_errors=True)
         output = tmp / library.name
         done = subprocess.run([*words, *FLAGS, "-shared", "-o", str(output), *map(str, paths), "-lm"],
                               capture_output=True, text=True)
         if done.returncode != 0:
             raise _failed(done.stderr)
-        os.replace(output, library)
-    return library, False
+        _check_output(output, "library")
+        return _publish(output, library), False

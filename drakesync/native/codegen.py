@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from drakesync.errors import RunRefused
-from drakesync.results import atomic_write_text
+from drakesync.native import build
 
 _THIS_SOURCE = Path(__file__).read_bytes()
 
@@ -100,10 +100,11 @@ def model_source(*, plant, model_file: Path, n: int, cache: Path | None) -> tupl
     finalized double plant of `model_file` with n joints."""
     key = model_key(model_file)
     name = function_name(key)
-    path = None if cache is None else cache / "models" / f"{key}.c"
-    if path is not None and path.is_file():
-        return name, path.read_text(), False
+    path = None if cache is None else cache / build.MODELS_DIR / f"{key}.c"
+    cached = None if path is None else build.read_cached_text(path)
+    if cached is not None:       # absent or damaged: generated again
+        return name, cached, False
     source = _c_function(name, plant, n, where=model_file.name)
     if path is not None:
-        atomic_write_text(path, source)
+        build.write_cached_text(path, source)
     return name, source, True
