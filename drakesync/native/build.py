@@ -208,7 +208,7 @@ def _key(*parts: str) -> str:
 
 def _failed(stderr: str) -> RunRefused:
     first = (stderr.strip().splitlines() or ["no message"])[0][:200]
-    return RunRefused(f"simulation.engine: native: the C compiler ({_named()}) failed ({first});"
+    return RunRefused(f"simulation.engine: native: the C compiler failed ({_named()}: {first});"
                       " use engine: diagram")
 
 
