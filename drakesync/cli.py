@@ -5,8 +5,10 @@ cannot be written) prints one line, `drakesync: error: <file>: <key path>:
 <what is wrong>`, and exits 2; `EXIT_STATUS` maps every error of
 `drakesync.errors` to its exit status, in this one place.  A completed run
 exits 0 whatever its status.  Ctrl-C exits 130 and SIGTERM 143, with one
-line and no traceback; files being written are removed, never left half
-written.  Messages go through `logging` (`-q`: errors only, `-v`: debug).
+line and no traceback, from the first instant of `main` (the modules a
+command needs are imported inside it, under its signal handling); files
+being written are removed, never left half written.  Messages go through
+`logging` (`-q`: errors only, `-v`: debug).
 """
 
 from __future__ import annotations
@@ -18,7 +20,6 @@ import os
 import signal
 import sys
 import warnings
-from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
 # The analysis's eigenvalue problems and the engines' matrices are small:
@@ -27,12 +28,11 @@ from pathlib import Path
 # NumPy is first imported; a user's own setting wins.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
+# Nothing heavier than the standard library here: the command's modules
+# are imported inside `main`, where a signal ends the program in one line.
 from drakesync.errors import DrakesyncError, ExportError, RunRefused, ScenarioError, UsageError  # noqa: E402
-from drakesync.results import check_output_place  # noqa: E402
-from drakesync.scenario import ControllerKind, DelayModel, Engine  # noqa: E402
 
 log = logging.getLogger("drakesync")
-_MODELS = [str(m) for m in DelayModel]
 
 # Exit statuses, most specific class first.
 EXIT_STATUS = ((RunRefused, 2), (ScenarioError, 2), (UsageError, 2), (ExportError, 1))
@@ -43,6 +43,17 @@ EXIT_TERMINATED = 143       # SIGTERM (128 + SIGTERM)
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where the program is so that cleanup runs as for
     Ctrl-C."""
+
+
+def check_output_place(path, **options) -> Path:
+    """`drakesync.results.check_output_place`, imported when first used."""
+    from drakesync.results import check_output_place as check
+    return check(path, **options)
+
+
+def _delay_models() -> list[str]:
+    from drakesync.scenario import DelayModel
+    return [str(m) for m in DelayModel]
 
 
 def _parse_value(text: str):
@@ -104,16 +115,14 @@ def cmd_simulate(args) -> int:
     from drakesync import plots
     from drakesync.results import replaced_folder, summary_line, write_result
     from drakesync.simulate import check_runnable, simulate
-    for s in scenarios.values():
-        check_runnable(s)
+    plans = {delay: check_runnable(s) for delay, s in scenarios.items()}
     if args.animate and delays:
         raise UsageError("--animate records one run; leave out --compare-delays")
-    from drakesync.network import Network
-    Network.from_scenario(scenario).warn_if_disconnected()
+    next(iter(plans.values())).network.warn_if_disconnected()
     with replaced_folder(out_dir) as staging:
         results = {}
-        for delay, s in scenarios.items():
-            result = simulate(s, progress=True)
+        for delay, plan in plans.items():
+            result = simulate(plan, progress=True)
             if args.animate:
                 from drakesync.animation import write_animation_html
                 write_animation_html(result, args.animate)
@@ -206,19 +215,16 @@ def cmd_export_fmu(args) -> int:
 
 def cmd_sweep(args) -> int:
     """Runs a grid of scenarios on Dask, writes DIR/sweep.csv and pictures.
-    Ctrl-C or SIGTERM: one line (points done; rerunning resumes), exit 130."""
-    from drakesync.sweep import SweepInterrupted, parse_axes, run_sweep
+    Ctrl-C or SIGTERM: one line (points done; rerunning resumes; `main`
+    prints it), exit 130 or 143."""
+    from drakesync.sweep import parse_axes, run_sweep
     out_dir = check_output_place(args.out or Path("sweeps") / Path(args.scenario).stem,
                                  label="--out", folder=True)
     restart = {} if args.restart_after is None else {"restart_after": args.restart_after}
-    try:
-        summary = run_sweep(args.scenario, parse_axes(args.set), out_dir,
-                            scheduler=args.scheduler, n_workers=args.workers, **restart,
-                            keep_results=args.keep_results, plots=not args.no_plots,
-                            margin=not args.no_margin)
-    except SweepInterrupted as e:
-        print(f"drakesync: {e}", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    summary = run_sweep(args.scenario, parse_axes(args.set), out_dir,
+                        scheduler=args.scheduler, n_workers=args.workers, **restart,
+                        keep_results=args.keep_results, plots=not args.no_plots,
+                        margin=not args.no_margin)
     counts = ", ".join(f"{n} {status}" for status, n in sorted(summary.statuses.items()))
     written = [summary.csv_path] + ([summary.summary_path] if summary.summary_path else [])
     print(f"{summary.total} points ({counts}); wrote {' and '.join(map(str, written))}")
@@ -234,7 +240,7 @@ def _scenario_arguments(parser: argparse.ArgumentParser, *, run_options: bool = 
         parser.add_argument("--delay", type=float, help="communication.delay (s) on every link")
         if duration:
             parser.add_argument("--duration", type=float, help="simulation.duration (s)")
-        parser.add_argument("--model", choices=_MODELS, help="communication.model")
+        parser.add_argument("--model", choices=_delay_models(), help="communication.model")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -246,6 +252,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
     try:
         return version("drakesync")
     except PackageNotFoundError:        # run from a source tree without installing
@@ -253,6 +260,7 @@ def _version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from drakesync.scenario import ControllerKind, Engine
     parser = _Parser(
         prog="drakesync",
         description="Delayed synchronisation of robot manipulator networks on Drake.")
@@ -294,7 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", metavar="PATH=VALUE",
                    help="override a scenario key (repeatable)")
     p.add_argument("--duration", type=float, help="simulation.duration (s) of every run")
-    p.add_argument("--model", choices=_MODELS, help="communication.model")
+    p.add_argument("--model", choices=_delay_models(), help="communication.model")
     p.add_argument("--out", default="docs/figures", help="output folder (default docs/figures)")
     p.add_argument("--quick", action="store_true",
                    help="short runs (2 s) to check the command, not for the README")
@@ -304,7 +312,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = commands.add_parser("analyze", help="delay margins: the paper's bounds, LMIs, exact")
     _scenario_arguments(p, run_options=False)
-    p.add_argument("--model", choices=_MODELS,
+    p.add_argument("--model", choices=_delay_models(),
                    help="analyse one delay model (default: both)")
     p.add_argument("--out", help="output folder (default results/<scenario name>/analysis/)")
     p.add_argument("--no-simulate", action="store_true",
@@ -375,30 +383,66 @@ def _exit_status(error: DrakesyncError) -> int:
     return next(status for kind, status in EXIT_STATUS if isinstance(error, kind))
 
 
-def _raise_terminated(signum, frame):
-    raise Terminated()
+@contextlib.contextmanager
+def _signals_raised():
+    """SIGINT and SIGTERM raise KeyboardInterrupt (Terminated for SIGTERM)
+    where the program is, so that cleanup runs; yields the list of the
+    signals received, so that whatever the interrupt turns into on its way
+    up (an ImportError from an interrupted import, a compiler that the same
+    Ctrl-C stopped) still ends as that signal's exit.  A signal ignored
+    when the program started (a background job's SIGINT) stays ignored;
+    outside the main thread Python's own handling stays."""
+    received: list[int] = []
+
+    def handler(signum, frame):
+        received.append(signum)
+        raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
+
+    previous = {}
+    with contextlib.suppress(ValueError):           # not the main thread
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            if signal.getsignal(signum) is not signal.SIG_IGN:
+                previous[signum] = signal.signal(signum, handler)
+    try:
+        yield received
+    finally:
+        for signum, old in previous.items():
+            signal.signal(signum, old)
 
 
-def main(argv: list[str] | None = None) -> int:
+def _stopped(error: BaseException, received: list[int]) -> int | None:
+    """The exit status of a command stopped by a signal (its one line
+    printed: "interrupted" or "terminated", with the command's own account
+    where it gave one, e.g. a sweep's points done), else None."""
+    if not received and not isinstance(error, KeyboardInterrupt):
+        return None
+    terminated = received[0] == signal.SIGTERM if received else isinstance(error, Terminated)
+    word = "terminated" if terminated else "interrupted"
+    detail = str(error).removeprefix("interrupted: ") if isinstance(error, KeyboardInterrupt) else ""
+    print(f"drakesync: {word}: {detail}" if detail else f"drakesync: {word}", file=sys.stderr)
+    return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
+
+
+def _run(argv: list[str] | None) -> int:
     args, extra = build_parser().parse_known_args(argv)
     if extra:       # name the command whose options these are not
         args.commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     _configure_logging(args)
-    previous = signal.signal(signal.SIGTERM, _raise_terminated)
-    try:
-        return args.func(args)
-    except DrakesyncError as e:
-        log.error(str(e))
-        return _exit_status(e)
-    except Terminated:
-        print("drakesync: terminated", file=sys.stderr)
-        return EXIT_TERMINATED
-    except KeyboardInterrupt:
-        print("drakesync: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    finally:
-        with contextlib.suppress(ValueError):     # not the main thread
-            signal.signal(signal.SIGTERM, previous)
+    return args.func(args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    with _signals_raised() as received:
+        try:
+            return _run(argv)
+        except BaseException as error:
+            status = _stopped(error, received)
+            if status is not None:
+                return status
+            if not isinstance(error, DrakesyncError):
+                raise
+            log.error(str(error))
+            return _exit_status(error)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""The one Diagram of a scenario: `build_network(scenario) -> NetworkDiagram`.
+"""The one Diagram of a scenario: `build_network(plan) -> NetworkDiagram`.
 
 For every robot i (shown for robot 1 with a neighbour 2):
 
@@ -36,8 +36,10 @@ from drakesync import arm
 from drakesync.controller import SyncController
 from drakesync.network import DESIRED_SIGNALS, Network, link_name, own_history_name, robot_name, system_name
 from drakesync.network_link import NetworkLink
-from drakesync.scenario import Scenario
-from drakesync.schedule import Schedule, make_schedule, ring_depth
+from drakesync.plan import Plan, as_plan
+from drakesync.results import SIGNALS
+from drakesync.scenario import ControllerKind, DelayModel, Scenario
+from drakesync.schedule import Schedule, ring_depth
 from drakesync.trajectory import add_trajectory_source
 
 
@@ -63,6 +65,7 @@ class DelayLine:
 class NetworkDiagram:
     """The built Diagram and handles to its parts, by robot (0-based)."""
 
+    plan: Plan
     scenario: Scenario
     network: Network
     diagram: Diagram
@@ -74,8 +77,6 @@ class NetworkDiagram:
     # One sink of the `SignalLayout` vector behind the Multiplexer
     # `signals`; None with logging=False.
     log: VectorLogSink | None
-    # Keeps the controllers' arm models alive as long as the Diagram.
-    controller_models: list
 
     def set_initial_conditions(self, root_context: Context) -> None:
         """q0, v0 into each plant; every delay line filled with the messages
@@ -114,7 +115,7 @@ class SignalLayout:
 
     n_robots: int
     n_joints: int
-    PER_ROBOT = ("q", "v", "e2", "tau")
+    PER_ROBOT = SIGNALS
 
     @property
     def size(self) -> int:
@@ -160,14 +161,14 @@ def graphviz_text(net: NetworkDiagram, *, max_depth: int) -> str:
 
 
 def build_network(
-    scenario: Scenario,
+    run: Plan | Scenario,
     *,
     log_period: float | None = None,
     logging: bool = True,
     external_trajectory: bool = False,
     signals: bool = False,
 ) -> NetworkDiagram:
-    """Builds the scenario's Diagram.
+    """Builds the Diagram of a plan (a Scenario is prepared first).
 
     log_period: seconds between logged samples (default
       `simulation.log_period`); `logging=False` adds no log sinks.
@@ -177,12 +178,11 @@ def build_network(
       that a caller reads every signal with one `Eval` (the FMU does, once
       per step).
     """
-    network = Network.from_scenario(scenario)
-    schedule = make_schedule(scenario, network)
+    plan = as_plan(run)
+    scenario, network, schedule = plan.scenario, plan.network, plan.schedule
     builder = DiagramBuilder()
     desired = _add_desired(builder, scenario=scenario, external=external_trajectory)
-    robots = [_add_robot(builder, scenario=scenario, network=network, i=i, desired=desired)
-              for i in range(network.n_robots)]
+    robots = [_add_robot(builder, plan=plan, i=i, desired=desired) for i in range(network.n_robots)]
     delays = _add_links(builder, network=network, schedule=schedule,
                         controllers=[r.controller for r in robots])
     log = None
@@ -198,10 +198,10 @@ def build_network(
     diagram = builder.Build()
     diagram.set_name(scenario.name or "network")
     return NetworkDiagram(
-        scenario=scenario, network=network, diagram=diagram,
+        plan=plan, scenario=scenario, network=network, diagram=diagram,
         plants=[r.plant for r in robots], controllers=[r.controller for r in robots],
         inverse_dynamics=[r.inverse_dynamics for r in robots], delays=delays,
-        schedule=schedule, log=log, controller_models=[r.model for r in robots])
+        schedule=schedule, log=log)
 
 
 @dataclasses.dataclass
@@ -211,7 +211,6 @@ class _Robot:
     plant: MultibodyPlant
     controller: System
     inverse_dynamics: InverseDynamics
-    model: tuple          # the controller's (plant, context), kept alive
 
 
 def _add_desired(builder: DiagramBuilder, *, scenario: Scenario, external: bool):
@@ -223,16 +222,17 @@ def _add_desired(builder: DiagramBuilder, *, scenario: Scenario, external: bool)
     return [source.GetOutputPort(name) for name in DESIRED_SIGNALS]
 
 
-def _add_robot(builder: DiagramBuilder, *, scenario: Scenario, network: Network, i: int,
-               desired) -> _Robot:
+def _add_robot(builder: DiagramBuilder, *, plan: Plan, i: int, desired) -> _Robot:
     """robotK.plant, robotK.controller and robotK.inverse_dynamics, wired;
-    the plant's applied force exported as `robotK.tau_ext`."""
-    plant = arm.add_arm(builder, scenario=scenario, robot_index=i)
-    model_plant, model_context = arm.make_controller_model(scenario=scenario, robot_index=i)
+    the plant's applied force exported as `robotK.tau_ext`.  The inverse
+    dynamics uses the plan's controller model of the arm (shared by the
+    robots of one model file; the plan keeps it alive)."""
+    plant = arm.add_arm(builder, scenario=plan.scenario, robot_index=i)
+    model = plan.arm_of(i)
     controller = builder.AddNamedSystem(
-        system_name(i, "controller"), make_controller(network=network, robot_index=i, scenario=scenario))
+        system_name(i, "controller"), make_controller(plan=plan, robot_index=i))
     inv = builder.AddNamedSystem(
-        system_name(i, "inverse_dynamics"), InverseDynamics(model_plant, plant_context=model_context))
+        system_name(i, "inverse_dynamics"), InverseDynamics(model.plant, plant_context=model.context))
     builder.Connect(plant.get_state_output_port(), controller.get_state_input_port())
     builder.Connect(plant.get_state_output_port(), inv.get_input_port_estimated_state())
     builder.Connect(controller.get_vdot_desired_output_port(), inv.get_input_port_desired_acceleration())
@@ -246,7 +246,7 @@ def _add_robot(builder: DiagramBuilder, *, scenario: Scenario, network: Network,
             builder.ExportInput(port, name)
         else:
             builder.ConnectInput(name, port)
-    return _Robot(plant, controller, inv, (model_plant, model_context))
+    return _Robot(plant, controller, inv)
 
 
 def _add_delay(builder: DiagramBuilder, name: str, *, source, sink, steps: int, n: int,
@@ -283,7 +283,7 @@ def _add_links(builder: DiagramBuilder, *, network: Network, schedule: Schedule 
                                       sink=ports[0], steps=link.steps, n=n, period=h,
                                       sender=link.sender,
                                       held=schedule.column((link,)) if link.scheduled else None)
-        if not network.direct and network.model == "paper":
+        if not network.direct and network.model == DelayModel.PAPER:
             lines = network.own_history(i)
             for line in lines:                                            # (28), (29)
                 name = own_history_name(i, line.key, only=len(lines) == 1)
@@ -320,9 +320,9 @@ def _export_robot_outputs(builder: DiagramBuilder, robots: list[_Robot]) -> None
         builder.ExportOutput(r.inverse_dynamics.get_output_port_generalized_force(), system_name(i, "tau"))
 
 
-def make_controller(*, network: Network, robot_index: int, scenario: Scenario):
+def make_controller(*, plan: Plan, robot_index: int):
     """The controller system that `simulation.controller` names."""
-    if scenario.simulation.controller == "compiled":
+    if plan.scenario.simulation.controller == ControllerKind.COMPILED:
         from drakesync.controller_compiled import CompiledSyncController
-        return CompiledSyncController(network=network, robot_index=robot_index)
-    return SyncController(network=network, robot_index=robot_index)
+        return CompiledSyncController(network=plan.network, robot_index=robot_index)
+    return SyncController(network=plan.network, robot_index=robot_index)

@@ -10,6 +10,7 @@ never prints.
 - `RunRefused`: a valid scenario that this run will not do (an engine whose
   assumptions do not hold, a size past the memory limit, a missing tool).
 - `ExportError`: an FMU could not be built (a missing package or tool).
+- `SignalNotLogged`: a Result signal that the run did not log.
 """
 
 from __future__ import annotations
@@ -36,3 +37,8 @@ class RunRefused(ScenarioError):
 class ExportError(DrakesyncError):
     """An FMU export that failed for a reason outside the scenario (a missing
     package or tool, a failed build)."""
+
+
+class SignalNotLogged(DrakesyncError, LookupError):
+    """A Result's signal that its run did not log (`Result.logged` says
+    which it did)."""

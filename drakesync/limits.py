@@ -1,6 +1,6 @@
-"""Size limits of a run, estimated from the scenario before anything is built.
+"""Size limits of a run, checked on its plan before anything is built.
 
-`estimate_memory(scenario) -> MemoryEstimate` counts what a Diagram run
+`Plan.estimate` (`drakesync.plan.estimate_memory`) counts what a Diagram run
 holds for its whole length:
 
 - delay lines: every `DiscreteTimeDelay` (one per directed link, and for the
@@ -8,8 +8,7 @@ holds for its whole length:
   history) keeps (steps + 1)·2n doubles (`drakesync.diagram`), every
   `NetworkLink` of a lossy or jittery link (and its like-aged own-history
   line) its ring: depth·2n doubles, the depth its arrival schedule needs
-  (`drakesync.schedule.ring_depth`; the schedule is drawn here as the run
-  draws it); none when every delay is zero (direct wiring);
+  (`drakesync.schedule.ring_depth`, from the plan's schedule); none when every delay is zero (direct wiring);
 - logs: samples × (4nN + n) doubles, samples = floor(duration / log_period) + 1
   (`NetworkDiagram.log`: q, v, e2, τ per robot, then q_d).
 
@@ -20,92 +19,36 @@ the discrete state for its updates) and 2 for the logs (log_period 1e-5 s for
 1 s: 21 MB of samples, 31 MB more RSS; the sink grows by doubling and the
 result arrays are a copy).
 
-`check_memory(scenario)` raises `RunRefused` when `peak_bytes` passes the
+`check_memory(plan)` raises `RunRefused` when `peak_bytes` passes the
 memory limit:
 DEFAULT_MEMORY_LIMIT_BYTES (4 GiB), or the environment variable
 `DRAKESYNC_MEMORY_LIMIT` (bytes, or a number with kB, MB, GB, KiB, MiB, GiB,
-e.g. `16GiB`).  `check_run_length(scenario)` raises `RunRefused` past
+e.g. `16GiB`).  `check_run_length(plan)` raises `RunRefused` past
 DEFAULT_MAX_STEPS integrator steps (1e7, hours of run time), or the
 environment variable `DRAKESYNC_MAX_STEPS`: a run takes at least
 duration / max_step steps, one per logged sample and, for a delayed network,
 one per communication period (each publish or delay-line update ends a
 step; a logged sample cost about 0.7 ms on paper.yaml).
-`check_limits` does both; the loader does not call them (analysis commands
+`check_limits` does both, the step count first (it needs no schedule); the
+loader does not call them (analysis commands
 need no memory for a run): every caller that is about to run a scenario does.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import os
 import re
 
 from drakesync.errors import RunRefused, UsageError
-from drakesync.network import Network
-from drakesync.scenario import DelayModel, Scenario
-from drakesync.schedule import make_schedule, ring_depth
+from drakesync.plan import MemoryEstimate, Plan, least_steps
 
 DEFAULT_MEMORY_LIMIT_BYTES = 4 * 2**30
 DEFAULT_MAX_STEPS = 10_000_000
 MEMORY_LIMIT_ENV = "DRAKESYNC_MEMORY_LIMIT"
 MAX_STEPS_ENV = "DRAKESYNC_MAX_STEPS"
-BYTES_PER_DOUBLE = 8
-DELAY_LINE_PEAK_FACTOR = 6      # measured, see the module doc
-LOG_PEAK_FACTOR = 2
 
 _UNITS = {"": 1, "b": 1, "kb": 10**3, "mb": 10**6, "gb": 10**9, "tb": 10**12,
           "kib": 2**10, "mib": 2**20, "gib": 2**30, "tib": 2**40}
-
-
-@dataclasses.dataclass(frozen=True)
-class MemoryEstimate:
-    """What a Diagram run of a scenario holds (bytes) and how long it is."""
-
-    delay_line_bytes: int      # every DiscreteTimeDelay's state
-    log_bytes: int             # the logged samples
-    samples: int               # logged samples (t = 0 included)
-    min_steps: int             # integrator steps at least
-
-    @property
-    def total_bytes(self) -> int:
-        """The data itself: delay-line states and logged samples."""
-        return self.delay_line_bytes + self.log_bytes
-
-    @property
-    def peak_bytes(self) -> int:
-        """What the run's process grows by, about (measured factors)."""
-        return DELAY_LINE_PEAK_FACTOR * self.delay_line_bytes + LOG_PEAK_FACTOR * self.log_bytes
-
-
-def estimate_memory(scenario: Scenario) -> MemoryEstimate:
-    """The memory and least number of integrator steps of a Diagram run of
-    `scenario` (see the module doc)."""
-    network = Network.from_scenario(scenario)
-    n, n_robots = network.n_joints, network.n_robots
-    sim = scenario.simulation
-    schedule = make_schedule(scenario, network)
-
-    def slots(steps: int, follows: tuple) -> int:
-        """Messages a line keeps: steps + 1, or its schedule's ring depth."""
-        return ring_depth(schedule.column(follows)) if follows else steps + 1
-
-    lines = []                                   # messages kept by every delay line
-    if not network.direct:
-        lines = [slots(link.steps, (link,) if link.scheduled else ()) for link in network.links]
-        if network.model == DelayModel.PAPER:
-            lines += [slots(line.steps, line.follows)
-                      for i in range(n_robots) for line in network.own_history(i)]
-    samples = math.floor(sim.duration / sim.log_period + 1e-9) + 1
-    signals = 4 * n * n_robots + n
-    steps = max(sim.duration / sim.integrator.max_step, samples - 1)
-    if not network.direct:
-        steps = max(steps, sim.duration / network.period)
-    return MemoryEstimate(
-        delay_line_bytes=sum(slots * 2 * n for slots in lines) * BYTES_PER_DOUBLE,
-        log_bytes=samples * signals * BYTES_PER_DOUBLE,
-        samples=samples,
-        min_steps=math.ceil(steps - 1e-9))
 
 
 def parse_size(text: str) -> int:
@@ -142,19 +85,15 @@ def max_steps() -> int:
         raise UsageError(f"{MAX_STEPS_ENV}={text}: expected a number of steps such as 1e8") from None
 
 
-def _label(scenario: Scenario) -> str:
-    return scenario.source or scenario.name
-
-
-def check_memory(scenario: Scenario, *, limit_bytes: int | None = None) -> MemoryEstimate:
+def check_memory(plan: Plan, *, limit_bytes: int | None = None) -> MemoryEstimate:
     """Raises RunRefused (one line, with the estimate and how to allow it)
     when the estimated peak passes `limit_bytes` (default
     `memory_limit()`); returns the estimate."""
-    estimate = estimate_memory(scenario)
+    estimate = plan.estimate
     limit = memory_limit() if limit_bytes is None else limit_bytes
     if estimate.peak_bytes > limit:
         raise RunRefused(
-            f"{_label(scenario)}: the run would need about {format_size(estimate.peak_bytes)} of"
+            f"{plan.where}: the run would need about {format_size(estimate.peak_bytes)} of"
             f" memory (delay lines {format_size(estimate.delay_line_bytes)} of state, logs"
             f" {format_size(estimate.log_bytes)} for {estimate.samples} samples), past the limit"
             f" of {format_size(limit)}; shorten the delays or the run, raise simulation.log_period,"
@@ -162,23 +101,23 @@ def check_memory(scenario: Scenario, *, limit_bytes: int | None = None) -> Memor
     return estimate
 
 
-def check_run_length(scenario: Scenario, *, limit_steps: int | None = None) -> MemoryEstimate:
+def check_run_length(plan: Plan, *, limit_steps: int | None = None) -> int:
     """Raises RunRefused (one line) when the run needs more than
-    `limit_steps` integrator steps (default `max_steps()`); returns the
-    estimate."""
-    estimate = estimate_memory(scenario)
+    `limit_steps` integrator steps (default `max_steps()`), before anything
+    large (the arrival schedule) is drawn; returns the step count."""
+    steps = least_steps(plan)
     limit = max_steps() if limit_steps is None else limit_steps
-    if estimate.min_steps > limit:
+    if steps > limit:
         raise RunRefused(
-            f"{_label(scenario)}: the run takes at least {estimate.min_steps:.3g} integrator steps"
+            f"{plan.where}: the run takes at least {steps:.3g} integrator steps"
             f" (simulation.duration over the communication period, the log period or max_step),"
             f" past the limit of {limit:.3g}; shorten the run, lengthen the period or the step,"
             f" or set {MAX_STEPS_ENV} to allow it")
-    return estimate
+    return steps
 
 
-def check_limits(scenario: Scenario) -> MemoryEstimate:
-    """`check_memory` and `check_run_length` with the default limits (or the
-    environment's)."""
-    check_memory(scenario)
-    return check_run_length(scenario)
+def check_limits(plan: Plan) -> MemoryEstimate:
+    """`check_run_length`, then `check_memory`, with the default limits (or
+    the environment's)."""
+    check_run_length(plan)
+    return check_memory(plan)

@@ -6,7 +6,8 @@ arrays, the directed links j -> i with their delay in whole communication
 periods (and whether their arrivals follow a schedule: lossy or jittery
 links, `drakesync.schedule`), the own-history lines of the `paper` model, and
 the initial messages m_i = [q_i0, e2_i0] that fill every delay
-line (SPEC.md: constant initial history).
+line (docs/specification.md: constant initial history).  `Network.table`
+holds the links as arrays, the form every engine reads.
 
 Indices are 0-based in code; every name a user sees is 1-based
 (`robot1`, `link 2->1`) and is made here, in one place.
@@ -15,9 +16,12 @@ Indices are 0-based in code; every name a user sees is 1-based
 from __future__ import annotations
 
 import dataclasses
+import functools
 import warnings
 
 import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
 
 from drakesync.scenario import Scenario, gain_matrix, varying_links
 
@@ -109,23 +113,40 @@ def e2_of(beta: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 def components(weights: np.ndarray) -> list[list[int]]:
     """Connected components of the graph, its links taken both ways (lists
-    of robot indices)."""
-    n = len(weights)
-    seen, result = set(), []
-    for start in range(n):
-        if start in seen:
-            continue
-        stack, comp = [start], []
-        seen.add(start)
-        while stack:
-            i = stack.pop()
-            comp.append(i)
-            for j in np.flatnonzero(weights[i] + weights[:, i]):
-                if j not in seen:
-                    seen.add(int(j))
-                    stack.append(int(j))
-        result.append(sorted(comp))
-    return result
+    of robot indices, ascending, ordered by their first robot)."""
+    _, labels = scipy.sparse.csgraph.connected_components(
+        scipy.sparse.csr_array(np.asarray(weights) != 0), directed=True, connection="weak")
+    groups: dict[int, list[int]] = {}
+    for robot, label in enumerate(labels.tolist()):
+        groups.setdefault(label, []).append(robot)
+    return list(groups.values())
+
+
+@dataclasses.dataclass(frozen=True)
+class LinkTable:
+    """`Network.links` as arrays, the form the engines read (L links,
+    sorted by receiver, then sender; N robots).
+
+    sender, receiver, steps (L,) int64: link j -> i and its delay S_ij in
+    periods; beta, weight (L,): β_ij and K_ij; scheduled (L,) bool; ptr
+    (N + 1,) int64: robot i's incoming links are ptr[i]:ptr[i + 1]; longest
+    (N,) int64: S̄_i = max_j S_ij over robot i's incoming links, 0 without
+    any (the line of the Λ_i e2_i term of (29)).
+    """
+
+    sender: np.ndarray
+    receiver: np.ndarray
+    steps: np.ndarray
+    beta: np.ndarray
+    weight: np.ndarray
+    scheduled: np.ndarray
+    ptr: np.ndarray
+    longest: np.ndarray
+
+    @property
+    def max_steps(self) -> int:
+        """The longest delay of any link, periods (0 without links)."""
+        return int(self.steps.max(initial=0))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,7 +157,7 @@ class OwnHistory:
     the fixed links of that length do.  A scheduled line holds the message
     sent at the oldest of the send times that the links `follows` hold at
     each period (one link: like-aged with it), so that the robot compares
-    samples of the same send time (SPEC.md).
+    samples of the same send time (docs/specification.md).
     """
 
     key: int | str                  # steps, a sender's robot name, or OLDEST
@@ -199,6 +220,29 @@ class Network:
             links=links,
         )
 
+    @functools.cached_property
+    def table(self) -> LinkTable:
+        """The links as arrays (`LinkTable`), computed once."""
+        links, N = self.links, self.n_robots
+        receiver = np.array([link.receiver for link in links], dtype=np.int64)
+        sender = np.array([link.sender for link in links], dtype=np.int64)
+        steps = np.array([link.steps for link in links], dtype=np.int64)
+        longest = np.zeros(N, dtype=np.int64)
+        np.maximum.at(longest, receiver, steps)
+        return LinkTable(
+            sender=sender, receiver=receiver, steps=steps,
+            beta=self.beta[receiver, sender].astype(float),
+            weight=self.K[receiver, sender].astype(float),
+            scheduled=np.array([link.scheduled for link in links], dtype=bool),
+            ptr=np.searchsorted(receiver, np.arange(N + 1)).astype(np.int64),
+            longest=longest)
+
+    @property
+    def directed(self) -> bool:
+        """True when K or β is not symmetric (some robot listens to one
+        that does not listen back with the same weight)."""
+        return not (np.array_equal(self.K, self.K.T) and np.array_equal(self.beta, self.beta.T))
+
     @property
     def direct(self) -> bool:
         """True when every link has zero delay and no schedule: direct
@@ -213,10 +257,6 @@ class Network:
     def incoming(self, i: int) -> list[Link]:
         """Links into robot i, by sender."""
         return [link for link in self.links if link.receiver == i]
-
-    def neighbors(self, i: int) -> list[int]:
-        """Senders of robot i's incoming links, ascending."""
-        return [link.sender for link in self.incoming(i)]
 
     def own_history_steps(self, i: int) -> list[int]:
         """Distinct delay lengths (periods) of robot i's incoming links,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import enum
 import json
 import os
 import shutil
@@ -20,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drakesync.errors import UsageError
+from drakesync.errors import SignalNotLogged, UsageError
 from drakesync.scenario import Scenario, scenario_to_dict
 from drakesync.schedule import SCHEDULE_FILE, Schedule
 
@@ -29,29 +30,104 @@ CONVERGED_RAD = 1e-3      # both final errors below: converged
 SETTLED_RAD = 0.01        # settling time: both errors stay below this
 FINAL_WINDOW_S = 1.0      # final errors: max over the last second
 
+# The per-robot signals a run can log, in the one order of the signal vector
+# (`drakesync.diagram.SignalLayout`), the result files and the FMUs.
+SIGNALS = ("q", "v", "e2", "tau")
+
+
+class RunStatus(enum.StrEnum):
+    """How a run ended (docs/specification.md, results and metrics)."""
+
+    CONVERGED = "converged"     # both final errors below CONVERGED_RAD
+    BOUNDED = "bounded"         # ran to the end without converging
+    DIVERGED = "diverged"       # a joint passed DIVERGENCE_RAD (or NaN)
+    FAILED = "failed"           # the run raised (a sweep point's record)
+
 
 @dataclasses.dataclass
-class Result:
-    """A run's samples (arrays are (time, robot, joint)) and metrics.
+class Metrics:
+    """What metrics.json holds besides the scenario (docs/specification.md,
+    results and metrics).  Errors in rad, times in s; fields left None are
+    not written where they are an engine's own (`ENGINE_FIELDS`)."""
 
-    t (T,) s; q (T, N, n) rad; v (T, N, n) rad/s; e2 (T, N, n) rad;
-    tau (T, N, n) N·m; q_d (T, n) rad; `schedule` the arrival schedule
-    the run followed (None: no link scheduled).
+    status: RunStatus
+    final_tracking_error: float
+    final_sync_error: float
+    converged: bool
+    settling_time_s: float | None
+    diverged_at_s: float | None
+    sim_time_s: float
+    engine: str = ""              # a `scenario.Engine` value
+    wall_time_s: float = 0.0      # advancing the run
+    build_time_s: float = 0.0     # building the Diagram, kernels or library
+    output_time_s: float | None = None      # exact, native: torques after the run
+    generate_time_s: float | None = None    # native: code generation
+    compile_time_s: float | None = None     # native: the compiler after it
+    tables_time_s: float | None = None      # native: tables and ds_create
+    cache_hit: bool | None = None           # native: library from the cache
+    integrator: str | None = None           # native: method and steps per period
+
+    ENGINE_FIELDS = ("output_time_s", "generate_time_s", "compile_time_s", "tables_time_s",
+                     "cache_hit", "integrator")
+
+    def to_dict(self) -> dict:
+        """The JSON form (the status as its text)."""
+        doc = dataclasses.asdict(self)
+        doc["status"] = str(self.status)
+        return {k: v for k, v in doc.items() if v is not None or k not in self.ENGINE_FIELDS}
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Result:
+    """A run's samples and metrics.
+
+    `arrays` holds what the run logged: t (T,) s and q_d (T, n) rad, and of
+    the per-robot signals (T, N, n) the ones in `logged` (q rad, v rad/s, e2
+    rad, tau N·m; a native run logs what `signals=` asks for, a sweep keeps
+    none unless asked).  Reading a signal that was not logged raises
+    `SignalNotLogged`.  `schedule` is the arrival schedule the run followed
+    (None: no link scheduled).
     """
 
     scenario: Scenario
-    t: np.ndarray
-    q: np.ndarray
-    v: np.ndarray
-    e2: np.ndarray
-    tau: np.ndarray
-    q_d: np.ndarray
-    metrics: dict
+    metrics: Metrics
+    arrays: dict[str, np.ndarray]
     schedule: Schedule | None = None
 
     @property
-    def status(self) -> str:
-        return self.metrics["status"]
+    def logged(self) -> tuple[str, ...]:
+        """The per-robot signals this result holds, in SIGNALS order."""
+        return tuple(k for k in SIGNALS if k in self.arrays)
+
+    def _array(self, name: str) -> np.ndarray:
+        try:
+            return self.arrays[name]
+        except KeyError:
+            raise SignalNotLogged(f"{self.scenario.name}: this run did not log {name} (it logged"
+                                  f" {', '.join(self.logged) or 'no samples'})") from None
+
+    t = property(lambda self: self._array("t"), doc="(T,) s")
+    q_d = property(lambda self: self._array("q_d"), doc="(T, n) rad")
+    q = property(lambda self: self._array("q"), doc="(T, N, n) rad")
+    v = property(lambda self: self._array("v"), doc="(T, N, n) rad/s")
+    e2 = property(lambda self: self._array("e2"), doc="(T, N, n) rad (5)/(28)")
+    tau = property(lambda self: self._array("tau"), doc="(T, N, n) N·m (7)")
+
+    @property
+    def status(self) -> RunStatus:
+        return self.metrics.status
+
+    def without_arrays(self) -> Result:
+        """The same run with its metrics and schedule only."""
+        return dataclasses.replace(self, arrays={})
+
+
+def make_result(*, scenario: Scenario, metrics: Metrics, t: np.ndarray, q_d: np.ndarray,
+                signals: dict[str, np.ndarray | None], schedule: Schedule | None) -> Result:
+    """A Result from an engine's arrays (a signal given as None was not
+    logged)."""
+    arrays = {"t": t, "q_d": q_d, **{k: a for k, a in signals.items() if a is not None}}
+    return Result(scenario=scenario, metrics=metrics, arrays=arrays, schedule=schedule)
 
 
 def tracking_error(q: np.ndarray, q_d: np.ndarray) -> np.ndarray:
@@ -66,11 +142,11 @@ def sync_error(q: np.ndarray) -> np.ndarray:
 
 def compute_metrics(
     *, t: np.ndarray, q: np.ndarray, q_d: np.ndarray, diverged_at: float | None,
-    sim_time: float | None = None,
-) -> dict:
-    """The metrics of metrics.json (without timings and scenario).
-    `sim_time` (s): the time the engine simulated to, where it ran past the
-    last logged sample (default: that sample's time)."""
+    sim_time: float | None = None, engine: str,
+) -> Metrics:
+    """The metrics of a run from its samples (timings 0 until the engine
+    sets them).  `sim_time` (s): the time the engine simulated to, where it
+    ran past the last logged sample (default: that sample's time)."""
     track, sync = tracking_error(q, q_d), sync_error(q)
     finite = np.isfinite(track) & np.isfinite(sync)
     window = t >= t[-1] - FINAL_WINDOW_S
@@ -83,18 +159,14 @@ def compute_metrics(
     else:
         settling = float(t[above[-1] + 1]) if len(above) else float(t[0])
     if diverged_at is not None:
-        status = "diverged"
+        status = RunStatus.DIVERGED
     else:
-        status = "converged" if converged else "bounded"
-    return {
-        "status": status,
-        "final_tracking_error": final_track,
-        "final_sync_error": final_sync,
-        "converged": bool(converged),
-        "settling_time_s": settling,
-        "diverged_at_s": diverged_at,
-        "sim_time_s": float(t[-1] if sim_time is None or diverged_at is not None else sim_time),
-    }
+        status = RunStatus.CONVERGED if converged else RunStatus.BOUNDED
+    return Metrics(
+        status=status, final_tracking_error=final_track, final_sync_error=final_sync,
+        converged=bool(converged), settling_time_s=settling, diverged_at_s=diverged_at,
+        sim_time_s=float(t[-1] if sim_time is None or diverged_at is not None else sim_time),
+        engine=str(engine))
 
 
 def atomic_write(path: Path, write) -> None:
@@ -196,33 +268,36 @@ def atomic_write_text(path: Path, text: str) -> None:
     atomic_write(Path(path), lambda tmp: Path(tmp).write_text(text))
 
 
-def metrics_document(result: Result) -> dict:
-    """metrics.json's content: the metrics and the scenario as run."""
-    return {**result.metrics, "scenario": scenario_to_dict(result.scenario)}
+def metrics_document(result: Result, *, sweep: dict | None = None) -> dict:
+    """metrics.json's content: the metrics and the scenario as run (and a
+    sweep point's `sweep` section)."""
+    doc = {**result.metrics.to_dict(), "scenario": scenario_to_dict(result.scenario)}
+    return doc if sweep is None else {**doc, "sweep": sweep}
 
 
-def write_result(result: Result, out_dir: str | Path, *, arrays: bool = True) -> None:
-    """Writes DIR/result.npz (unless arrays=False), DIR/metrics.json and,
-    where the run followed one, DIR/schedule.npz."""
+def write_result(result: Result, out_dir: str | Path, *, arrays: bool = True,
+                 sweep: dict | None = None) -> None:
+    """Writes DIR/result.npz (the logged arrays; not with arrays=False or
+    none logged), DIR/metrics.json (with a sweep point's `sweep` section)
+    and, where the run followed one, DIR/schedule.npz."""
     out_dir = Path(out_dir)
     if result.schedule is not None:
         atomic_write(out_dir / SCHEDULE_FILE, result.schedule.save)
-    if arrays:
+    if arrays and result.arrays:
         def write_npz(tmp):
             with open(tmp, "wb") as f:
-                np.savez(f, t=result.t, q=result.q, v=result.v, e2=result.e2,
-                         tau=result.tau, q_d=result.q_d)
+                np.savez(f, **result.arrays)
         atomic_write(out_dir / "result.npz", write_npz)
-
-    atomic_write_text(out_dir / "metrics.json", json.dumps(metrics_document(result), indent=2) + "\n")
+    document = metrics_document(result, sweep=sweep)
+    atomic_write_text(out_dir / "metrics.json", json.dumps(document, indent=2) + "\n")
 
 
 def summary_line(result: Result) -> str:
     m = result.metrics
-    rtf = m["sim_time_s"] / m["wall_time_s"] if m["wall_time_s"] > 0 else float("inf")
-    where = f" at t = {m['diverged_at_s']:.2f} s" if m.get("diverged_at_s") is not None else ""
-    return (f"{result.scenario.name}: {m['status']}{where}; final tracking error"
-            f" {m['final_tracking_error']:.3g} rad, sync error {m['final_sync_error']:.3g} rad;"
-            f" wall {m['wall_time_s']:.2f} s, real-time factor {rtf:.1f}")
+    rtf = m.sim_time_s / m.wall_time_s if m.wall_time_s > 0 else float("inf")
+    where = f" at t = {m.diverged_at_s:.2f} s" if m.diverged_at_s is not None else ""
+    return (f"{result.scenario.name}: {m.status}{where}; final tracking error"
+            f" {m.final_tracking_error:.3g} rad, sync error {m.final_sync_error:.3g} rad;"
+            f" wall {m.wall_time_s:.2f} s, real-time factor {rtf:.1f}")
 
 

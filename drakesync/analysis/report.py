@@ -55,18 +55,14 @@ from pathlib import Path
 import numpy as np
 
 from drakesync.analysis import lmi, plots, spectral, varying
-from drakesync.analysis.linear_model import (
-    DelaySystem,
-    distinct_joints,
-    joint_systems,
-    modal_systems,
-    paper_matrices,
-)
+from drakesync.analysis.linear_model import DelaySystem, distinct_joints, joint_systems, paper_matrices
+from drakesync.analysis.margins import exact_margin
 from drakesync.errors import ScenarioError, UsageError
 from drakesync.network import Network, components, robot_name
+from drakesync.plan import prepare
 from drakesync.results import atomic_write_text
-from drakesync.scenario import Scenario, with_overrides
-from drakesync.simulate import check_engine_assumptions, simulate
+from drakesync.scenario import Engine, Scenario, with_overrides
+from drakesync.simulate import engine_of, simulate
 
 logger = logging.getLogger(__name__)
 
@@ -74,8 +70,6 @@ SCALAR_EXACT = spectral.scalar_margin(-lmi.SCALAR_SYSTEM[0], -lmi.SCALAR_SYSTEM[
 SIM_DURATION_S = 30.0        # length of a margin run
 SIM_ACCURACY = 1e-4          # integrator accuracy of a margin run
 SIM_WIDTH_S = 0.02           # the simulated bracket's target width
-NO_CROSSING_SCAN_S = 10.0    # collocation scan range where no crossing exists
-COLLOCATION_STEPS = 20       # delays of the collocation scan (then refined by bisection)
 LMI_CAP_S = 20.0             # the largest delay an LMI bisection tries
 JENSEN_MAX_UNKNOWNS = 1500   # scalar unknowns of the Jensen LMI beyond which it is not solved
 
@@ -127,64 +121,15 @@ def eq45_bounds(net: Network) -> dict:
             "tau": min(values) if values else None}
 
 
-def modal_margin(system: DelaySystem, *, laplacian: np.ndarray, whole: float | None) -> dict:
-    """The exact margin of `system` as the smallest over its Laplacian
-    modes (`modal_systems`; κ complex on a directed graph), each mode's
-    margin and crossing frequency (signed), and how far it lies from the
-    whole loop's margin `whole` (s); `applicable` False where the loop does
-    not split."""
-    modes = modal_systems(system, laplacian=laplacian)
-    if modes is None:
-        return {"applicable": False, "reason": "the loop does not split into Laplacian modes (unequal"
-                " gains, several delays, or β ≠ K)"}
-    found = [(kappa, spectral.margin_by_crossings(mode)) for kappa, mode in modes]
-    per_mode = [{"kappa": [kappa.real, kappa.imag], "tau": m.tau, "omega": m.omega} for kappa, m in found]
-    finite = [m.tau for _, m in found if m.tau is not None]
-    tau = min(finite) if finite else None
-    diff = (0.0 if tau == whole else math.inf) if tau is None or whole is None else abs(tau - whole)
-    return {"applicable": True, "tau": tau, "per_mode": per_mode, "difference_to_whole_loop": diff}
-
-
-def exact_margin(systems: list[DelaySystem], *, laplacian: np.ndarray | None = None) -> dict:
-    """Item 5 over joints: both methods, their agreement, the crossing, and
-    with `laplacian` (N×N) the margin by Laplacian modes (`modal_margin`)."""
-    per_joint = []
-    for group in distinct_joints(systems):
-        system = systems[group[0]]
-        by_crossing = spectral.margin_by_crossings(system)
-        tau_max = 2.0 * by_crossing.tau if by_crossing.tau else NO_CROSSING_SCAN_S
-        by_colloc = spectral.margin_by_collocation(system, tau_max=tau_max, steps=COLLOCATION_STEPS)
-        if by_crossing.tau is None or by_colloc.tau is None:
-            diff = 0.0 if by_crossing.tau == by_colloc.tau else math.inf
-        else:
-            diff = abs(by_crossing.tau - by_colloc.tau)
-        listed = spectral.crossings(system)[:6] if by_crossing.tau else []
-        per_joint.append({"joints": [k + 1 for k in group], "crossings": by_crossing.as_dict(),
-                          "collocation": by_colloc.as_dict(), "difference": diff,
-                          "all_crossings": [vars(c) for c in listed]})
-        if laplacian is not None:
-            per_joint[-1]["modal"] = modal_margin(system, laplacian=laplacian, whole=by_crossing.tau)
-    finite = [p for p in per_joint if p["crossings"]["tau"] is not None]
-    worst = min(finite, key=lambda p: p["crossings"]["tau"]) if finite else None
-    return {
-        "tau": worst["crossings"]["tau"] if worst else None,
-        "omega": worst["crossings"]["omega"] if worst else None,
-        "stable_for_every_delay": worst is None and all(p["crossings"]["stable_without_delay"]
-                                                        for p in per_joint),
-        "methods_agree_to": max(p["difference"] for p in per_joint),
-        "per_joint": per_joint,
-    }
-
-
 def margin_engine(scenario: Scenario) -> str:
     """The engine of the margin runs: `exact` (the sampled-data engine, the
     same runs as the Diagram to rounding, far faster) where its assumptions
     hold, else `diagram`."""
     try:
-        check_engine_assumptions(with_overrides(scenario, {"simulation.engine": "exact"}))
+        reasons = engine_of(Engine.EXACT).check(prepare(scenario))
     except (ScenarioError, ImportError):
-        return "diagram"
-    return "exact"
+        return Engine.DIAGRAM
+    return Engine.DIAGRAM if reasons else Engine.EXACT
 
 
 def _margin_run(scenario: Scenario, tau: float, *, duration: float, engine: str,

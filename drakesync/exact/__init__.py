@@ -1,4 +1,4 @@
-"""The exact sampled-data engine: `simulate_exact(scenario) -> Result`.
+"""The exact sampled-data engine: `EXACT.run(plan) -> Result`.
 
 Modules: `engine` (the period updates and the run), `kernel` (the Numba
 update loop), `torque` (NumPy code for τ from Drake's symbolic arm).
@@ -48,6 +48,6 @@ logged samples from Drake's symbolic inverse dynamics of each model file,
 compiled once to NumPy code.
 """
 
-from drakesync.exact.engine import check_exact_assumptions, simulate_exact
+from drakesync.exact.engine import EXACT, ExactEngine
 
-__all__ = ["check_exact_assumptions", "simulate_exact"]
+__all__ = ["EXACT", "ExactEngine"]

@@ -8,90 +8,78 @@ import time
 
 import numpy as np
 import scipy.linalg
-from pydrake.multibody.tree import JointIndex
 
-from drakesync import arm
-from drakesync.errors import RunRefused
+from drakesync import timegrid
+from drakesync.engines.base import Engine
 from drakesync.exact.kernel import compile_kernel, run_sampled
 from drakesync.exact.torque import TorqueModel
-from drakesync.network import Network, laplacian
-from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics
-from drakesync.scenario import Scenario, is_multiple
-from drakesync.schedule import make_schedule, ring_depth
+from drakesync.network import laplacian
+from drakesync.plan import Plan
+from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics, make_result
+from drakesync.scenario import DelayModel
+from drakesync.scenario import Engine as EngineName
+from drakesync.schedule import ring_depth
 from drakesync.trajectory import desired, trajectory_parameters
 
 
-def check_exact_assumptions(scenario: Scenario) -> None:
-    """Raises RunRefused (one line) where `engine: exact` would not be
-    exact: model error, joint damping the controller does not model, or a
-    logging period that is not a whole number of communication periods."""
-    _check(scenario, Network.from_scenario(scenario))
+class ExactEngine(Engine):
+    """The exact sampled-data engine (the package docstring gives the
+    equations): the same Result, metrics and status as the Diagram
+    (`engine: exact` in the metrics).
 
-
-def _check(scenario: Scenario, network: Network) -> None:
-    where = scenario.source or scenario.name           # the scenario file
-    if scenario.controller_model.mass_scale != 1.0:
-        raise RunRefused(
-            f"{where}: simulation.engine: exact needs the controller's model equal to the arm"
-            f" (controller_model.mass_scale is {scenario.controller_model.mass_scale});"
-            " use engine: diagram to study model error")
-    sim, h = scenario.simulation, network.period
-    if not network.direct and not is_multiple(sim.log_period, h):
-        raise RunRefused(
-            f"{where}: simulation.log_period: engine exact logs at the communication instants;"
-            f" {sim.log_period} s is not a whole number of periods h = {h} s")
-    for index in arm.robots_by_model(scenario).values():
-        plant, _ = arm.make_controller_model(scenario=scenario, robot_index=index[0])
-        for k in range(plant.num_joints()):
-            joint = plant.get_joint(JointIndex(k))
-            if np.any(joint.default_damping_vector() != 0):
-                raise RunRefused(
-                    f"{where}: robots[{index[0]}].model: joint '{joint.name()}' has damping, which the"
-                    " controller's inverse dynamics does not cancel; use engine: diagram")
-
-
-def simulate_exact(scenario: Scenario) -> Result:
-    """Runs `scenario` on the exact engine; the same Result, metrics and
-    status as `simulate` on the Diagram (`engine: exact` in the metrics).
-
-    `build_time_s` covers the checks, the matrix exponentials, the kernel
-    (Numba, cached on disk) and the torque functions; `wall_time_s` advancing
-    the simulation; `output_time_s` the torques at the logged samples.
+    `build_time_s` covers the matrix exponentials, the kernel (Numba,
+    cached on disk) and the torque functions; `wall_time_s` advancing the
+    simulation; `output_time_s` the torques at the logged samples.
     """
-    start = time.perf_counter()
-    network = Network.from_scenario(scenario)
-    _check(scenario, network)
-    torque = TorqueModel(scenario)
-    if network.direct:
-        run = _DirectRun(scenario, network)
-    else:
-        run = _SampledRun(scenario, network)
-    build_time = time.perf_counter() - start
 
-    start = time.perf_counter()
-    t, q, v, e2, qdd, diverged_at = run.advance()
-    wall_time = time.perf_counter() - start
+    name = EngineName.EXACT
 
-    start = time.perf_counter()
-    tau = torque(q, v, qdd)
-    output_time = time.perf_counter() - start
+    def check(self, plan: Plan) -> list[str]:
+        """Where the engine would not be exact: model error, joint damping
+        the controller does not model, or a logging period that is not a
+        whole number of communication periods."""
+        scenario, where = plan.scenario, plan.where
+        reasons = []
+        if scenario.controller_model.mass_scale != 1.0:
+            reasons.append(
+                f"{where}: simulation.engine: exact needs the controller's model equal to the arm"
+                f" (controller_model.mass_scale is {scenario.controller_model.mass_scale});"
+                " use engine: diagram to study model error")
+        if not plan.network.direct and plan.grid.log_every is None:
+            reasons.append(
+                f"{where}: simulation.log_period: engine exact logs at the communication instants;"
+                f" {scenario.simulation.log_period} s is not a whole number of periods"
+                f" h = {plan.grid.period} s")
+        for model in plan.arms:
+            joint = model.damped_joint()
+            if joint is not None:
+                reasons.append(
+                    f"{where}: robots[{model.robots[0]}].model: joint '{joint}' has damping, which the"
+                    " controller's inverse dynamics does not cancel; use engine: diagram")
+        return reasons
 
-    q_d = desired(scenario, t)[0]
-    metrics = compute_metrics(t=t, q=q, q_d=q_d, diverged_at=diverged_at)
-    metrics["wall_time_s"] = wall_time
-    metrics["build_time_s"] = build_time
-    metrics["output_time_s"] = output_time
-    metrics["engine"] = "exact"
-    return Result(scenario=scenario, t=t, q=q, v=v, e2=e2, tau=tau, q_d=q_d,
-                  metrics=metrics, schedule=run.schedule)
+    def _run(self, plan: Plan) -> Result:
+        start = time.perf_counter()
+        torque = TorqueModel(plan.scenario)
+        run = _DirectRun(plan) if plan.network.direct else _SampledRun(plan)
+        build_time = time.perf_counter() - start
+
+        start = time.perf_counter()
+        t, q, v, e2, qdd, diverged_at = run.advance()
+        wall_time = time.perf_counter() - start
+
+        start = time.perf_counter()
+        tau = torque(q, v, qdd)
+        output_time = time.perf_counter() - start
+
+        q_d = desired(plan.scenario, t)[0]
+        metrics = compute_metrics(t=t, q=q, q_d=q_d, diverged_at=diverged_at, engine=self.name)
+        metrics.wall_time_s, metrics.build_time_s, metrics.output_time_s = wall_time, build_time, output_time
+        return make_result(scenario=plan.scenario, metrics=metrics, t=t, q_d=q_d,
+                           signals={"q": q, "v": v, "e2": e2, "tau": tau}, schedule=plan.schedule)
 
 
-
-
-def _n_samples(scenario: Scenario, period: float) -> int:
-    """Logged samples at 0, period, 2 period, ... ≤ duration (as the
-    Diagram's periodic loggers)."""
-    return int(np.floor(scenario.simulation.duration / period + 1e-9)) + 1
+EXACT = ExactEngine()
 
 
 # --- the sampled network ---------------------------------------------------
@@ -105,28 +93,17 @@ class _SampledRun:
     e2_coef (N, n, 2): e2 = e2_coef[0] x + e2_coef[1] y1 + u_e.
     """
 
-    def __init__(self, scenario: Scenario, network: Network):
+    def __init__(self, plan: Plan):
+        network = plan.network
         N, n, h = network.n_robots, network.n_joints, network.period
-        self._scenario = scenario
-        self._network = network
-        self._local = network.model == "local"
-        p = trajectory_parameters(scenario)
+        self._plan = plan
+        self._local = network.model == DelayModel.LOCAL
+        p = trajectory_parameters(plan.scenario)
         self._traj = np.stack([p["offset"], p["amplitude"], p["frequency"], p["phase"]])
 
-        links = network.links  # sorted by (receiver, sender)
-        self._ptr = np.searchsorted([link.receiver for link in links], np.arange(N + 1))
-        self._sender = np.array([link.sender for link in links], dtype=np.int64)
-        self._steps = np.array([link.steps for link in links], dtype=np.int64)
-        self._beta = np.array([network.beta[link.receiver, link.sender] for link in links])
-        self._weight = np.array([network.K[link.receiver, link.sender] for link in links])
-        self._max_steps = np.array([network.own_history_steps(i)[-1] for i in range(N)],
-                                   dtype=np.int64)
-        # Lost and late messages: the held inputs switch as the schedule says.
-        self.schedule = make_schedule(scenario, network)
-        self._held = (np.zeros((0, len(links)), dtype=np.int64) if self.schedule is None
-                      else self.schedule.held)
-        beta_sum = np.bincount([link.receiver for link in links], self._beta, minlength=N)
-        weight_sum = np.bincount([link.receiver for link in links], self._weight, minlength=N)
+        table = network.table
+        beta_sum = np.bincount(table.receiver, table.beta, minlength=N)
+        weight_sum = np.bincount(table.receiver, table.weight, minlength=N)
 
         kp, kd, lam = network.kp, network.kd, network.lam
         amp, omega = p["amplitude"], p["frequency"]
@@ -159,29 +136,29 @@ class _SampledRun:
         self._gamma = np.ascontiguousarray(E[..., :4, 6:8])
         self._e2_coef = np.ascontiguousarray(np.stack([b, b * amp], axis=-1))
 
-        sim = scenario.simulation
-        self._log_every = int(round(sim.log_period / h))
-        self._n_steps = int(np.floor(sim.duration / h + 1e-9))
+        self._log_every = plan.grid.log_every
+        self._n_steps = plan.grid.n_steps
         self._n_logs = self._n_steps // self._log_every + 1
         compile_kernel()
 
     def advance(self):
         """Runs the kernel: (t, q, v, e2, q̈, diverged_at), arrays (T, N, n)."""
-        net, scenario = self._network, self._scenario
+        plan = self._plan
+        net, scenario, table, held = plan.network, plan.scenario, plan.network.table, plan.held
         N, n, h = net.n_robots, net.n_joints, net.period
         q_d, qd_dot, _ = desired(scenario, np.zeros(1))
         s = np.zeros((N, n, 4))
         s[..., 0] = net.q0 - q_d[0]
         s[..., 1] = net.v0 - qd_dot[0]
-        depth = max(int(self._steps.max()) + 1, ring_depth(self._held))
+        depth = max(table.max_steps + 1, ring_depth(held))
         m0 = net.initial_messages()                                  # (N, 2n)
         q_hist = np.ascontiguousarray(np.broadcast_to(m0[:, :n], (depth, N, n)))
         e2_hist = np.ascontiguousarray(np.broadcast_to(m0[:, n:], (depth, N, n)))
         logs = np.empty((4, self._n_logs, N, n))
         n_logged, diverged_step = run_sampled(
             self._phi, self._phi_y, self._gamma, self._acc, self._e2_coef,
-            self._ptr, self._sender, self._steps, self._held, self._beta, self._weight,
-            self._max_steps, net.lam, self._local, self._bsum_offset, self._traj,
+            table.ptr, table.sender, table.steps, held, table.beta, table.weight,
+            table.longest, net.lam, self._local, self._bsum_offset, self._traj,
             _oscillator(scenario, np.arange(self._n_steps + 1) * h), self._n_steps,
             self._log_every, s, q_hist, e2_hist, logs, DIVERGENCE_RAD)
         t = np.arange(n_logged) * self._log_every * h
@@ -190,7 +167,7 @@ class _SampledRun:
         return t, q, v, e2, qdd, diverged_at
 
 
-def _oscillator(scenario: Scenario, t: np.ndarray) -> np.ndarray:
+def _oscillator(scenario, t: np.ndarray) -> np.ndarray:
     """y = (sin, cos)(ω t + φ) of the trajectory's sine, (T, n, 2)."""
     p = trajectory_parameters(scenario)
     angle = np.outer(t, p["frequency"]) + p["phase"]
@@ -205,13 +182,12 @@ class _DirectRun:
     X = (x, ẋ, z1, z2) of every robot, stepped by Φ = expm(A δ) per logging
     step δ."""
 
-    schedule = None                 # wired directly: no link is scheduled
-
-    def __init__(self, scenario: Scenario, network: Network):
+    def __init__(self, plan: Plan):
+        network = plan.network
         N, n = network.n_robots, network.n_joints
-        self._scenario, self._network = scenario, network
-        self._delta = scenario.simulation.log_period
-        self._n_logs = _n_samples(scenario, self._delta)
+        self._plan = plan
+        self._delta = plan.grid.log_period
+        self._n_logs = timegrid.instants(plan.grid.duration, self._delta)
         L_beta, L_K = laplacian(network.beta), laplacian(network.K)
         eye, zero = np.eye(N), np.zeros((N, N))
         self._A = np.empty((n, 4 * N, 4 * N))
@@ -227,7 +203,7 @@ class _DirectRun:
 
     def advance(self):
         """(t, q, v, e2, q̈, diverged_at), arrays (T, N, n)."""
-        net, scenario = self._network, self._scenario
+        net, scenario = self._plan.network, self._plan.scenario
         N, n, T = net.n_robots, net.n_joints, self._n_logs
         q_d0, qd_dot0, _ = desired(scenario, np.zeros(1))
         X = np.empty((T, n, 4 * N))

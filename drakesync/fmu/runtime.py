@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from drakesync.diagram import SignalLayout, build_network
+from drakesync.engines.diagram import make_simulator
 from drakesync.errors import ScenarioError
 from drakesync.fmu.variables import (
     OUTPUT,
@@ -54,9 +55,10 @@ from drakesync.fmu.variables import (
 )
 from drakesync.limits import check_memory
 from drakesync.network import DESIRED_SIGNALS, system_name
+from drakesync.plan import Plan, prepare
 from drakesync.results import DIVERGENCE_RAD
 from drakesync.scenario import apply_overrides, read_raw, scenario_from_dict, varying_links
-from drakesync.simulate import make_simulator, on_period_grid
+from drakesync.timegrid import snap as on_period_grid
 
 LogFn = Callable[[str, str], None]   # (message, level: "ok" | "warning" | "error")
 # A communication point within this of the FMU's time is the FMU's time (s):
@@ -162,11 +164,12 @@ class NetworkRuntime:
         error message in the log) where a parameter is refused."""
         try:
             scenario = self.scenario()
-            check_memory(scenario)            # the CLI's estimate: RunRefused, a ScenarioError
+            plan = prepare(scenario)
+            check_memory(plan)                # the CLI's estimate: RunRefused, a ScenarioError
         except ScenarioError as e:
             return self._fail(f"parameters refused: {variable_paths(self.spec, str(e))}")
         try:
-            self._build(scenario)
+            self._build(plan)
         except Exception:
             return self._fail("cannot build the Diagram:\n" + traceback.format_exc())
         self.failed = None
@@ -180,9 +183,9 @@ class NetworkRuntime:
         self._log(message, level)
         return False
 
-    def _build(self, scenario) -> None:
+    def _build(self, plan: Plan) -> None:
         external = bool(self.values["external_trajectory"])
-        net = build_network(scenario, logging=False, signals=True, external_trajectory=external)
+        net = build_network(plan, logging=False, signals=True, external_trajectory=external)
         diagram = net.diagram
         self._inputs = [(diagram.GetInputPort(system_name(i, "tau_ext")), names)
                         for i, names in enumerate(self._tau_names)]

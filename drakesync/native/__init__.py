@@ -5,10 +5,11 @@ Modules: `codegen` (each arm model's M(q) and bias terms, printed from
 Drake's symbolic plant through sympy), `core.c` (the closed loop: controllers
 (4)-(7), (28)-(29), message rings, integrator, logging; shaped for an FMU:
 one state struct, ds_step_to, state copy in and out), `build` (the system C
-compiler, the cache), `engine` (`simulate_native`, the ctypes runner).
+compiler, the cache), `engine` (`NATIVE`, the engine object, and the ctypes
+runner `Simulation`).
 docs/native.md describes the integrator, its accuracy and speed.
 """
 
-from drakesync.native.engine import Simulation, check_native_assumptions, program, simulate_native
+from drakesync.native.engine import NATIVE, NativeEngine, Simulation, program
 
-__all__ = ["Simulation", "check_native_assumptions", "program", "simulate_native"]
+__all__ = ["NATIVE", "NativeEngine", "Simulation", "program"]

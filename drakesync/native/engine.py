@@ -1,11 +1,12 @@
 """The native engine's Python side: generating, building and running the C
-closed loop of a scenario (`simulate_native(scenario) -> Result`).
+closed loop of a plan (`NATIVE.run(plan) -> Result`).
 
-`program(scenario)` assembles the C source (one generated function per
+`program(plan)` assembles the C source (one generated function per
 distinct arm model, then `core.c`) and compiles it (cached); `Simulation`
 holds one `ds_sim` of the C core (create, step_to, outputs, state copy in
 and out), which is what an FMU drives; `simulate_native` runs a scenario to
-its logging instants in one C call.
+its logging instants in C calls of at most CHUNK_PERIODS periods (a
+signal, Ctrl-C or SIGTERM, is handled between two).
 """
 
 from __future__ import annotations
@@ -19,13 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
-from drakesync import arm
+from drakesync import timegrid
+from drakesync.engines.base import Engine
 from drakesync.errors import RunRefused
 from drakesync.native import build, codegen
-from drakesync.network import Network
-from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics
-from drakesync.scenario import Scenario
-from drakesync.schedule import Schedule, make_schedule
+from drakesync.plan import Plan, as_plan
+from drakesync.results import DIVERGENCE_RAD, SIGNALS, Result, compute_metrics, make_result
+from drakesync.scenario import DelayModel, Scenario
+from drakesync.scenario import Engine as EngineName
 from drakesync.trajectory import desired, trajectory_parameters
 
 CORE = Path(__file__).with_name("core.c")
@@ -37,6 +39,9 @@ METHODS = {"rk4": 0, "dopri5": 1, "rk6": 2}
 # derivatives) for as much (docs/native.md).
 DEFAULT_METHOD = "rk6"
 DEFAULT_SUBSTEPS = 1
+# Periods advanced by one C call of a run at most: Python handles a pending
+# signal between two (about 0.01-0.3 s of wall time at N = 3-100).
+CHUNK_PERIODS = 20_000
 
 _int_p = ctypes.POINTER(ctypes.c_int)
 _dbl_p = ctypes.POINTER(ctypes.c_double)
@@ -84,21 +89,20 @@ def core_source(n: int) -> str:
     return f"#include <math.h>\n\n#define NJ {n}\n\n{ARM_TERMS};\n\n" + CORE.read_text()
 
 
-def model_source(scenario: Scenario, *, cache: Path | None) -> tuple[str, list[Path], np.ndarray]:
+def model_source(run: Plan | Scenario, *, cache: Path | None) -> tuple[str, list[Path], np.ndarray]:
     """(C source of the arms' terms and `arm_terms`, model files, (N,) model
-    index of each robot): the part generated from Drake's symbolic plants."""
+    index of each robot): the part generated from the plan's arm models."""
+    plan = as_plan(run)
     functions, names, files = [], [], []
-    robot_model = np.zeros(scenario.n_robots, dtype=np.int32)
-    n = scenario.n_joints
-    for index in arm.robots_by_model(scenario).values():
-        model_file = arm.arm_model_file(scenario, index[0])
-        plant, _ = arm.make_controller_model(scenario=scenario, robot_index=index[0])
-        name, text, _ = codegen.model_source(plant=plant, model_file=model_file, n=n, cache=cache)
+    robot_model = np.zeros(plan.network.n_robots, dtype=np.int32)
+    n = plan.network.n_joints
+    for model in plan.arms:
+        name, text = codegen.model_source(plant=model.plant, model_file=model.file)
         if name not in names:
             names.append(name)
             functions.append(text)
-            files.append(model_file)
-        robot_model[index] = names.index(name)
+            files.append(model.file)
+        robot_model[list(model.robots)] = names.index(name)
     cases = "".join(f"    case {k}: {name}(q, v, s, M, b); return;\n"
                     for k, name in enumerate(names[1:], start=1))
     dispatch = (f"{ARM_TERMS}\n{{\n    switch (m) {{\n" + cases
@@ -108,11 +112,12 @@ def model_source(scenario: Scenario, *, cache: Path | None) -> tuple[str, list[P
     return header + "\n".join(functions) + "\n" + dispatch, files, robot_model
 
 
-def generate_source(scenario: Scenario, *, cache: Path | None) -> tuple[str, list[Path], np.ndarray]:
+def generate_source(run: Plan | Scenario, *, cache: Path | None) -> tuple[str, list[Path], np.ndarray]:
     """(C source as one translation unit: the generated part, then the core;
     model files, (N,) model index of each robot)."""
-    model, files, robot_model = model_source(scenario, cache=cache)
-    return model + "\n" + core_source(scenario.n_joints), files, robot_model
+    plan = as_plan(run)
+    model, files, robot_model = model_source(plan, cache=cache)
+    return model + "\n" + core_source(plan.network.n_joints), files, robot_model
 
 
 @functools.cache
@@ -140,30 +145,24 @@ def _load(path: Path) -> ctypes.CDLL:
     return lib
 
 
-def program(scenario: Scenario, *, cache: Path | None = None) -> Program:
-    """Generates (or reads from the cache) and compiles the scenario's C
-    code.  RunRefused where no C compiler is found.  The core compiles in
-    the background while the arms' code is generated (`generate_s`);
-    `compile_s` is the compiler's time after that."""
+def program(run: Plan | Scenario, *, cache: Path | None = None) -> Program:
+    """Generates (or reads from the cache) and compiles the plan's C code
+    (a Scenario is prepared first).  RunRefused where no C compiler is
+    found.  The core compiles in the background while the arms' code is
+    generated (`generate_s`); `compile_s` is the compiler's time after
+    that."""
+    plan = as_plan(run)
     build.require_compiler()
     cache = build.cache_dir() if cache is None else cache
     start = time.perf_counter()
-    core = core_source(scenario.n_joints)
+    core = core_source(plan.network.n_joints)
     with build.ObjectFile(core, cache=cache) as core_object:
-        model, files, robot_model = model_source(scenario, cache=cache)
+        model, files, robot_model = model_source(plan, cache=cache)
         generated = time.perf_counter()
         path, hit = build.compile_library([model, core], cache=cache, started={core: core_object})
     return Program(source=model + "\n" + core, library=_load(path), path=path, models=files,
                    robot_model=robot_model, generate_s=generated - start,
                    compile_s=time.perf_counter() - generated, cache_hit=hit)
-
-
-def _longest_incoming(n_robots: int, receivers: np.ndarray, steps: list[int]) -> np.ndarray:
-    """(N,) S̄_i = max_j S_ij over robot i's incoming links, 0 without any
-    (as `Network.own_history_steps(i)[-1]`, in one pass over the links)."""
-    longest = np.zeros(n_robots, dtype=np.int32)
-    np.maximum.at(longest, receivers, np.asarray(steps, dtype=np.int32))
-    return longest
 
 
 def _ptr(array: np.ndarray, kind):
@@ -174,11 +173,8 @@ def _out(array: np.ndarray | None):
     return None if array is None else _ptr(array, _dbl_p)
 
 
-SIGNALS = ("q", "v", "e2", "tau")     # what `Simulation.run` can log, in its order
-
-
 class Simulation:
-    """One simulation of a scenario's network in the C core, at t = 0.
+    """One simulation of a plan's network in the C core, at t = 0.
 
     Arrays are (N, n): joints in rad, torques in N·m.  `method` 'rk4',
     'dopri5' (Dormand-Prince 5 at a fixed step) or 'rk6' (Butcher's
@@ -189,37 +185,29 @@ class Simulation:
     external torques); `full_dynamics` evaluates both sides in every
     derivative as the Diagram does.
 
-    A scenario with lost or late messages follows its arrival schedule
-    (`schedule`, `drakesync.schedule.make_schedule`: drawn or replayed, over
-    the run's periods; None without one); `step_to` past its last period
-    raises ValueError.
+    A plan with lost or late messages follows its arrival schedule
+    (`Plan.schedule`, over the run's periods); `step_to` past its last
+    period raises ValueError.
     """
 
-    def __init__(self, prog: Program, scenario: Scenario, *, method: str = DEFAULT_METHOD,
+    def __init__(self, prog: Program, run: Plan | Scenario, *, method: str = DEFAULT_METHOD,
                  substeps: int = DEFAULT_SUBSTEPS, full_dynamics: bool = False):
         self._sim = None
-        net = Network.from_scenario(scenario)
+        plan = as_plan(run)
+        net, table = plan.network, plan.network.table
         self.network = net
-        self.schedule: Schedule | None = make_schedule(scenario, net)
+        self.schedule = plan.schedule
         self._lib = prog.library
         N, n = net.n_robots, net.n_joints
-        links = net.links                                   # sorted by (receiver, sender)
-        receivers = np.array([link.receiver for link in links], dtype=np.int64)
-        p = trajectory_parameters(scenario)
+        p = trajectory_parameters(plan.scenario)
         arrays = {
             "model": np.ascontiguousarray(prog.robot_model, dtype=np.int32),
-            "scale": np.full(N, float(scenario.controller_model.mass_scale)),
+            "scale": np.full(N, float(plan.scenario.controller_model.mass_scale)),
             "kp": net.kp, "kd": net.kd, "lam": net.lam,
-            "ptr": np.searchsorted(receivers, np.arange(N + 1)).astype(np.int32),
-            "sender": np.array([link.sender for link in links], dtype=np.int32),
-            "steps": np.array([link.steps for link in links], dtype=np.int32),
-            "beta": np.array([net.beta[link.receiver, link.sender] for link in links]),
-            "weight": np.array([net.K[link.receiver, link.sender] for link in links]),
-            "own_max": _longest_incoming(N, receivers, [link.steps for link in links]),
+            "ptr": table.ptr, "sender": table.sender, "steps": table.steps,
+            "beta": table.beta, "weight": table.weight, "own_max": table.longest,
             "traj": np.stack([p["offset"], p["amplitude"], p["frequency"], p["phase"]]),
-            "q0": net.q0, "v0": net.v0, "m0": net.initial_messages(),
-            "held": (np.zeros((0, len(links)), dtype=np.int64) if self.schedule is None
-                     else self.schedule.held),
+            "q0": net.q0, "v0": net.v0, "m0": net.initial_messages(), "held": plan.held,
         }
         arrays = {k: np.ascontiguousarray(a, dtype=np.int32 if a.dtype.kind == "i" else float)
                   for k, a in arrays.items()}
@@ -229,8 +217,8 @@ class Simulation:
             if arrays[key].size == 0:
                 arrays[key] = np.zeros(1, dtype=arrays[key].dtype)
         depth = int(arrays["steps"].max()) + 1              # ds_create adds the schedule's ages
-        tables = Tables(N, len(links), depth, int(substeps), METHODS[method],
-                        int(net.model == "local"), int(net.direct), int(not full_dynamics),
+        tables = Tables(N, len(net.links), depth, int(substeps), METHODS[method],
+                        int(net.model == DelayModel.LOCAL), int(net.direct), int(not full_dynamics),
                         net.period, DIVERGENCE_RAD,
                         *(_ptr(arrays[f], _int_p if arrays[f].dtype == np.int32 else _dbl_p)
                           for f in ("model", "scale", "kp", "kd", "lam", "ptr", "sender",
@@ -297,8 +285,8 @@ class Simulation:
 
     def outputs(self) -> dict[str, np.ndarray]:
         """q, v, e2, tau (N, n) at the current time."""
-        out = {key: np.empty(self._shape) for key in ("q", "v", "e2", "tau")}
-        self._lib.ds_outputs(self._sim, *(_out(out[k]) for k in ("q", "v", "e2", "tau")))
+        out = {key: np.empty(self._shape) for key in SIGNALS}
+        self._lib.ds_outputs(self._sim, *(_out(out[k]) for k in SIGNALS))
         return out
 
     def get_state(self) -> np.ndarray:
@@ -313,6 +301,43 @@ class Simulation:
         if state.shape != (self._lib.ds_state_size(self._sim),):
             raise ValueError(f"set_state: expected {self._lib.ds_state_size(self._sim)} numbers")
         self._lib.ds_set_state(self._sim, _out(state))
+
+    def _call_run(self, log_t: np.ndarray, torque: np.ndarray | None, logs: dict) -> tuple[int, int]:
+        """One `ds_run` to the instants `log_t` into `logs` (views of the
+        run's arrays, None: not logged); (samples logged, status)."""
+        n_logged = ctypes.c_long(0)
+        n_tau = 0 if torque is None else len(torque)
+        status = self._lib.ds_run(self._sim, len(log_t), _out(log_t), n_tau, _out(torque),
+                                  *(_out(a) for a in logs.values()), ctypes.byref(n_logged))
+        if status < 0:
+            raise ValueError("run: logging instants must be ascending and not in the past" if status == -1
+                             else f"run: {self._refusal(status)}")
+        return n_logged.value, status
+
+    def _run_chunks(self, log_t: np.ndarray, torque: np.ndarray | None, logs: dict) -> tuple[int, int]:
+        """Runs to `log_t` in C calls of at most CHUNK_PERIODS periods (a gap
+        between two instants longer than that is crossed by unlogged stops),
+        so that Python handles signals between them; (samples logged,
+        status of the last call)."""
+        h = self.network.period
+        scratch = {key: None if a is None else np.empty((1, *self._shape)) for key, a in logs.items()}
+        done = 0
+        while done < len(log_t):
+            limit = self.time + CHUNK_PERIODS * h
+            end = int(np.searchsorted(log_t, limit, side="right"))
+            if end == done:                      # a long gap: stop on the way, unlogged
+                stop = np.array([timegrid.snap(np.floor(limit / h) * h, h)])
+                _, status = self._call_run(stop, torque, scratch)
+                if status:                       # diverged: log the next instant and stop
+                    end = done + 1
+                else:
+                    continue
+            logged, status = self._call_run(log_t[done:end], torque,
+                                            {k: None if a is None else a[done:end] for k, a in logs.items()})
+            done += logged
+            if status:
+                return done, status
+        return done, 0
 
     def run(self, log_t: np.ndarray, tau_ext: np.ndarray | None = None, *,
             signals: tuple[str, ...] = SIGNALS):
@@ -331,14 +356,8 @@ class Simulation:
         logs = {key: np.empty((len(log_t), *self._shape)) if key in logged else None
                 for key in ("q", "v", "e2", "vdot")}
         torque = None if tau_ext is None else np.ascontiguousarray(tau_ext, dtype=float)
-        n_tau = 0 if torque is None else len(torque)
-        n_logged = ctypes.c_long(0)
-        status = self._lib.ds_run(self._sim, len(log_t), _out(log_t), n_tau, _out(torque),
-                                  *(_out(a) for a in logs.values()), ctypes.byref(n_logged))
-        if status < 0:
-            raise ValueError("run: logging instants must be ascending and not in the past" if status == -1
-                             else f"run: {self._refusal(status)}")
-        n = n_logged.value
+        n, status = self._run_chunks(log_t, torque, logs)
+
         out = {key: None if a is None else a[:n] for key, a in logs.items()}
         self.output_s = 0.0
         if "tau" in signals:
@@ -349,89 +368,89 @@ class Simulation:
         return [out[key] if key in signals else None for key in SIGNALS], status == 1
 
 
-def log_times(scenario: Scenario) -> np.ndarray:
-    """The logging instants 0, p, 2p, ... ≤ duration (p = log_period), each
-    moved onto the communication grid where within rounding of it."""
-    sim, h = scenario.simulation, scenario.communication.period
-    t = np.arange(int(np.floor(sim.duration / sim.log_period + 1e-9)) + 1) * sim.log_period
-    k = np.round(t / h)
-    return np.where(np.abs(t - k * h) <= 1e-9 * h, k * h, t)
-
-
 TauExt = np.ndarray | Callable[[float], np.ndarray] | None
 
 
-def torque_schedule(scenario: Scenario, tau_ext: TauExt) -> np.ndarray | None:
+def torque_schedule(plan: Plan, tau_ext: TauExt) -> np.ndarray | None:
     """External torques per communication period (periods, N, n) N·m, row k
     held on (t_k, t_{k+1}]: from an array of that shape, or a function of
     t_k returning (N, n) (or anything that broadcasts to it)."""
     if tau_ext is None:
         return None
-    h, N, n = scenario.communication.period, scenario.n_robots, scenario.n_joints
-    periods = int(np.ceil(scenario.simulation.duration / h - 1e-9))
+    h, N, n = plan.grid.period, plan.network.n_robots, plan.network.n_joints
     if callable(tau_ext):
-        return np.stack([np.broadcast_to(tau_ext(k * h), (N, n)) for k in range(periods)])
+        return np.stack([np.broadcast_to(tau_ext(k * h), (N, n)) for k in range(plan.grid.torque_periods)])
     schedule = np.asarray(tau_ext, dtype=float)
     if schedule.ndim != 3 or schedule.shape[1:] != (N, n):
         raise ValueError(f"tau_ext: expected (periods, {N}, {n}), got {schedule.shape}")
     return schedule
 
 
-def check_native_assumptions(scenario: Scenario) -> None:
-    """RunRefused (one line) where the native engine cannot run `scenario`:
-    no C compiler; ScenarioError where an arm model does not load.  (Model
-    error, joint damping, external torques and any logging period are all
-    within its equations.)"""
-    build.require_compiler()
-    for index in arm.robots_by_model(scenario).values():
-        arm.make_controller_model(scenario=scenario, robot_index=index[0])
+def default_substeps(plan: Plan) -> int:
+    """Integrator steps per period: DEFAULT_SUBSTEPS, more where
+    `simulation.integrator.max_step` asks for a shorter step."""
+    return max(DEFAULT_SUBSTEPS, plan.grid.substeps(plan.scenario.simulation.integrator.max_step))
 
 
-def simulate_native(scenario: Scenario, *, tau_ext: TauExt = None, method: str = DEFAULT_METHOD,
-                    substeps: int | None = None, full_dynamics: bool = False,
-                    signals: tuple[str, ...] = SIGNALS) -> Result:
-    """Runs `scenario` on the native engine; the same Result and metrics as
-    the other engines (`engine: native`).
-
-    tau_ext: external torques, None (zero), an array (periods, N, n) N·m held
-    per communication period, or a function of the period's start time t_k
-    (s) giving (N, n).  substeps: integrator steps per period (default
-    DEFAULT_SUBSTEPS, more where `simulation.integrator.max_step` asks for a
-    shorter step).  full_dynamics: see `Simulation`.  signals: what is
-    logged, a subset of SIGNALS (q always: the metrics need it); the
-    Result's other arrays are then None (without "tau" the arms' terms are
-    not evaluated for the log).
+class NativeEngine(Engine):
+    """The generated C core (`core.c` and the arms' code, compiled and
+    cached): the same Result and metrics as the other engines (`engine:
+    native`).
 
     `build_time_s` is code generation, compilation and the network's tables
     (also apart: `generate_time_s`, `compile_time_s`, `cache_hit`,
-    `tables_time_s`: Network, arrays, ds_create); `wall_time_s` the run (the
-    C loop with its logging of q, q̇, e2 and v̇_des), `output_time_s` the
+    `tables_time_s`: arrays and ds_create); `wall_time_s` the run (the C
+    loop with its logging of q, q̇, e2 and v̇_des), `output_time_s` the
     torques computed from them after it (as the exact engine reports them).
     """
-    if substeps is None:
-        h = scenario.communication.period
-        substeps = max(DEFAULT_SUBSTEPS,
-                       int(np.ceil(h / scenario.simulation.integrator.max_step - 1e-9)))
-    prog = program(scenario)
-    start = time.perf_counter()
-    simulation = Simulation(prog, scenario, method=method, substeps=substeps,
-                            full_dynamics=full_dynamics)
-    schedule = torque_schedule(scenario, tau_ext)
-    t = log_times(scenario)
-    tables_s = time.perf_counter() - start
-    start = time.perf_counter()
-    (q, v, e2, tau), diverged = simulation.run(t, schedule, signals=("q", *signals))
-    simulation.close()
-    wall = time.perf_counter() - start - simulation.output_s
-    t = t[: len(q)]
-    q_d = desired(scenario, t)[0]
-    metrics = compute_metrics(t=t, q=q, q_d=q_d, diverged_at=float(t[-1]) if diverged else None)
-    metrics.update({"wall_time_s": wall, "output_time_s": simulation.output_s,
-                    "build_time_s": prog.build_s + tables_s,
-                    "generate_time_s": prog.generate_s, "compile_time_s": prog.compile_s,
-                    "tables_time_s": tables_s,
-                    "cache_hit": prog.cache_hit, "engine": "native",
-                    "integrator": f"{method}, {substeps} steps per period"
-                                  + (", full dynamics" if full_dynamics else "")})
-    return Result(scenario=scenario, t=t, q=q, v=v, e2=e2, tau=tau, q_d=q_d, metrics=metrics,
-                  schedule=simulation.schedule)
+
+    name = EngineName.NATIVE
+
+    def check(self, plan: Plan) -> list[str]:
+        """No C compiler (model error, joint damping, external torques and
+        any logging period are all within its equations); ScenarioError
+        where an arm model does not load."""
+        try:
+            build.require_compiler()
+        except RunRefused as e:
+            return [str(e)]
+        _ = plan.arms          # parsed here: a model file that does not load is one line
+        return []
+
+    def _run(self, plan: Plan, *, tau_ext: TauExt = None, method: str = DEFAULT_METHOD,
+             substeps: int | None = None, full_dynamics: bool = False,
+             signals: tuple[str, ...] = SIGNALS) -> Result:
+        """tau_ext: external torques, None (zero), an array (periods, N, n)
+        N·m held per communication period, or a function of the period's
+        start time t_k (s) giving (N, n).  substeps: integrator steps per
+        period (default `default_substeps`).  full_dynamics: see
+        `Simulation`.  signals: what is logged, a subset of SIGNALS (q
+        always: the metrics need it); the Result holds only those (without
+        "tau" the arms' terms are not evaluated for the log)."""
+        substeps = default_substeps(plan) if substeps is None else substeps
+        prog = program(plan)
+        start = time.perf_counter()
+        simulation = Simulation(prog, plan, method=method, substeps=substeps, full_dynamics=full_dynamics)
+        torques = torque_schedule(plan, tau_ext)
+        t = plan.grid.log_times
+        tables_s = time.perf_counter() - start
+        start = time.perf_counter()
+        arrays, diverged = simulation.run(t, torques, signals=("q", *signals))
+        simulation.close()
+        wall = time.perf_counter() - start - simulation.output_s
+        logged = dict(zip(SIGNALS, arrays))
+        t = t[: len(logged["q"])]
+        q_d = desired(plan.scenario, t)[0]
+        metrics = compute_metrics(t=t, q=logged["q"], q_d=q_d, diverged_at=float(t[-1]) if diverged else None,
+                                  engine=self.name)
+        metrics.wall_time_s, metrics.output_time_s = wall, simulation.output_s
+        metrics.build_time_s = prog.build_s + tables_s
+        metrics.generate_time_s, metrics.compile_time_s = prog.generate_s, prog.compile_s
+        metrics.tables_time_s, metrics.cache_hit = tables_s, prog.cache_hit
+        metrics.integrator = (f"{method}, {substeps} steps per period"
+                              + (", full dynamics" if full_dynamics else ""))
+        return make_result(scenario=plan.scenario, metrics=metrics, t=t, q_d=q_d, signals=logged,
+                           schedule=plan.schedule)
+
+
+NATIVE = NativeEngine()

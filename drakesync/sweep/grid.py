@@ -24,6 +24,8 @@ from pydrake.common.yaml import yaml_load
 
 from drakesync.errors import DrakesyncError, ScenarioError, UsageError
 from drakesync.limits import check_limits
+from drakesync.plan import prepare
+from drakesync.scenario import Engine as EngineName
 from drakesync.scenario import (
     Scenario,
     apply_overrides,
@@ -193,22 +195,23 @@ class Point:
         return describe(self.values)
 
 
-def _engine(scenario: Scenario, *, explicit: bool) -> str:
+def _engine(scenario: Scenario, *, explicit: bool) -> EngineName:
     """The engine a point runs on: the scenario's own where it names one
     (checked), else `choose_engine`'s; a point past the size limits is
     refused either way."""
+    plan = prepare(scenario)
     if explicit:
-        check_runnable(scenario)
+        check_runnable(plan)
         return scenario.simulation.engine
-    check_limits(scenario)
+    check_limits(plan)
     try:
-        return choose_engine(scenario)
+        return choose_engine(plan)
     except DrakesyncError:
         raise
     except Exception:
         # Not a mistake the check knows (a model file that Drake cannot
         # parse): the run itself fails and its failed.json says why.
-        return "diagram"
+        return EngineName.DIAGRAM
 
 
 def make_grid(scenario_path: str | Path, axes: list[Axis]) -> list[Point]:

@@ -24,7 +24,7 @@ from matplotlib.colors import LogNorm  # noqa: E402
 from drakesync.analysis.margins import MarginCache, zero_delay  # noqa: E402
 from drakesync.analysis.varying import largest_extra_periods, schedule_extra_periods  # noqa: E402
 from drakesync.plots import save_figure  # noqa: E402
-from drakesync.results import atomic_write_text  # noqa: E402
+from drakesync.results import RunStatus, atomic_write_text  # noqa: E402
 from drakesync.scenario import LossModel, Scenario  # noqa: E402
 from drakesync.sweep.grid import Axis, Point, format_value, scenario_digest, value_key  # noqa: E402
 from drakesync.sweep.summary import SEED, GroupStats, other_axes  # noqa: E402
@@ -35,15 +35,16 @@ DELAY = "communication.delay"
 HEATMAP_NAME = "sync_error_heatmap.png"
 LINE_NAME = "sync_error.png"
 MARGINS_NAME = "margins.json"
-NOT_A_RESULT = ("failed", "missing")
+NOT_RUN = "missing"              # a grid point with no record yet (not a RunStatus)
+NOT_A_RESULT = (RunStatus.FAILED, NOT_RUN)
 # Units of the swept keys that have one (axis labels).
 UNITS = {"communication.delay": "s", "communication.period": "s", "gains.lambda": "1/s",
          "gains.kp": "1/s²", "gains.kd": "1/s", "simulation.duration": "s",
          "trajectory.amplitude": "rad", "trajectory.frequency": "rad/s"}
-MARK_STYLES = {"diverged": dict(marker="x", color="red", s=60, label="diverged"),
-               "failed": dict(marker="s", facecolors="none", edgecolors="black", s=60,
-                              label="failed"),
-               "missing": dict(marker=".", color="black", s=20, label="not run")}
+MARK_STYLES = {RunStatus.DIVERGED: dict(marker="x", color="red", s=60, label="diverged"),
+               RunStatus.FAILED: dict(marker="s", facecolors="none", edgecolors="black", s=60,
+                                      label="failed"),
+               NOT_RUN: dict(marker=".", color="black", s=20, label="not run")}
 MARGIN_LABEL = "exact delay margin τ* (linearised)"
 
 
@@ -97,7 +98,7 @@ def _positions(axis: Axis):
 
 
 def _status(docs: dict, point: Point) -> str:
-    return docs.get(point.index, {}).get("status", "missing")
+    return docs.get(point.index, {}).get("status", NOT_RUN)
 
 
 def _final(docs: dict, point: Point, key: str) -> float:
@@ -246,12 +247,12 @@ def _plot_line(points, docs, axis: Axis, path: Path, cache) -> Path:
     ax.plot(xs, np.where(sync > 0, sync, np.nan), "o-", label="final synchronisation error")
     ax.plot(xs, np.where(track > 0, track, np.nan), "s--", alpha=0.7,
             label="final tracking error")
-    div = [k for k, st in enumerate(status) if st == "diverged"]
+    div = [k for k, st in enumerate(status) if st == RunStatus.DIVERGED]
     if div:
         ax.scatter([xs[k] for k in div], [sync[k] if np.isfinite(sync[k]) and sync[k] > 0
                                           else np.nanmax(sync) for k in div],
                    marker="x", color="red", s=80, zorder=3, label="diverged")
-    failed = [k for k, st in enumerate(status) if st == "failed"]
+    failed = [k for k, st in enumerate(status) if st == RunStatus.FAILED]
     for k in failed:
         ax.axvline(xs[k], color="black", ls=":", lw=1)
     if failed:

@@ -236,7 +236,7 @@ def _record(future, point: Point, run_dir: Path, *, keep_results: bool) -> dict:
         return record_failure(run_dir, point, _failure_reason(e))
     if "error" in out:
         return record_failure(run_dir, point, out["error"], out.get("traceback", ""))
-    return record_result(run_dir, out["result"], keep_results=keep_results)
+    return record_result(run_dir, out["result"], sweep=out["sweep"], keep_results=keep_results)
 
 
 def _unregister(client: Client) -> None:

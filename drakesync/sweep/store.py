@@ -20,7 +20,7 @@ import io
 import json
 from pathlib import Path
 
-from drakesync.results import Result, atomic_write_text, metrics_document, write_result
+from drakesync.results import Result, RunStatus, atomic_write_text, metrics_document, write_result
 from drakesync.sweep.grid import Axis, Point, format_value
 
 CSV_NAME = "sweep.csv"
@@ -44,13 +44,14 @@ def completed_metrics(run_dir: Path, point: Point, *, keep_results: bool) -> dic
     return doc
 
 
-def record_result(run_dir: Path, result: Result, *, keep_results: bool) -> dict:
-    """Writes a completed point's files; returns its metrics document."""
+def record_result(run_dir: Path, result: Result, *, sweep: dict, keep_results: bool) -> dict:
+    """Writes a completed point's files (`sweep`: its metrics.json's sweep
+    section); returns its metrics document."""
     (run_dir / "failed.json").unlink(missing_ok=True)
     if not keep_results:
         (run_dir / "result.npz").unlink(missing_ok=True)
-    write_result(result, run_dir, arrays=keep_results)
-    return json.loads(json.dumps(metrics_document(result)))
+    write_result(result, run_dir, arrays=keep_results, sweep=sweep)
+    return json.loads(json.dumps(metrics_document(result, sweep=sweep)))
 
 
 def record_failure(run_dir: Path, point: Point, error: str, detail: str = "") -> dict:
@@ -58,7 +59,7 @@ def record_failure(run_dir: Path, point: Point, error: str, detail: str = "") ->
     traceback or other `detail`); returns its document."""
     for name in ("metrics.json", "result.npz"):
         (run_dir / name).unlink(missing_ok=True)
-    doc = {"status": "failed", "error": error, "engine": point.scenario.simulation.engine,
+    doc = {"status": str(RunStatus.FAILED), "error": error, "engine": point.scenario.simulation.engine,
            "sweep": {"point": point.name, "values": point.values, "digest": point.digest},
            "detail": detail}
     atomic_write_text(run_dir / "failed.json", json.dumps(doc, indent=2, default=str) + "\n")

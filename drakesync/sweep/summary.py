@@ -27,13 +27,13 @@ from pathlib import Path
 from typing import Any
 
 from drakesync.errors import UsageError
-from drakesync.results import atomic_write_text
+from drakesync.results import RunStatus, atomic_write_text
 from drakesync.sweep.grid import Axis, Point, format_value, value_key
 
 SEED = "communication.seed"
 SUMMARY_NAME = "summary.csv"
 Z95 = 1.959963984540054         # the two-sided 95 % quantile of the normal distribution
-RESULT_STATUSES = ("converged", "bounded", "diverged")
+RESULT_STATUSES = (RunStatus.CONVERGED, RunStatus.BOUNDED, RunStatus.DIVERGED)
 COLUMNS = ("runs", "converged", "diverged", "failed", "fraction_converged", "fraction_low",
            "fraction_high", "median_settling_time_s", "p90_settling_time_s",
            "worst_final_sync_error")
@@ -103,7 +103,7 @@ def group_stats(values: dict[str, Any], docs: list[dict]) -> GroupStats:
     (`docs`: one per seed that was recorded, results and failures)."""
     results = [d for d in docs if d.get("status") in RESULT_STATUSES]
     statuses = [d["status"] for d in results]
-    runs, converged = len(results), statuses.count("converged")
+    runs, converged = len(results), statuses.count(RunStatus.CONVERGED)
     empty = dict(fraction_converged=None, fraction_low=None, fraction_high=None,
                  median_settling_time_s=None, p90_settling_time_s=None,
                  worst_final_sync_error=None)
@@ -116,8 +116,8 @@ def group_stats(values: dict[str, Any], docs: list[dict]) -> GroupStats:
                      worst_final_sync_error=max(_number(d.get("final_sync_error"))
                                                 for d in results))
     return GroupStats(values=values, runs=runs, converged=converged,
-                      diverged=statuses.count("diverged"),
-                      failed=sum(d.get("status") == "failed" for d in docs), **empty)
+                      diverged=statuses.count(RunStatus.DIVERGED),
+                      failed=sum(d.get("status") == RunStatus.FAILED for d in docs), **empty)
 
 
 def summarize(points: list[Point], docs: dict[int, dict], axes: list[Axis]) -> list[GroupStats]:

@@ -20,7 +20,6 @@ import threading
 import traceback
 from typing import Any, Literal
 
-import numpy as np
 from distributed.core import Status
 from distributed.diagnostics.plugin import WorkerPlugin
 
@@ -65,23 +64,17 @@ def _inject_fault(task: Task) -> None:
             raise RuntimeError(f"injected fault at {fault.path}={format_value(fault.value)}")
 
 
-_NO_ARRAY = np.empty((0,))
-
-
 def run_point(task: Task) -> dict:
-    """Runs one grid point in a worker process.  Returns {"result": Result}
-    (arrays dropped unless kept) or {"error": one line, "traceback": text}
-    when the run raises; a run that diverges is a result, not an error."""
+    """Runs one grid point in a worker process.  Returns {"result": Result
+    (arrays dropped unless kept), "sweep": the point's sweep section} or
+    {"error": one line, "traceback": text} when the run raises; a run that
+    diverges is a result, not an error."""
     try:
         _inject_fault(task)
         result = simulate(task.scenario)
-        if not task.keep_arrays:
-            result = dataclasses.replace(result, t=_NO_ARRAY, q=_NO_ARRAY, v=_NO_ARRAY,
-                                         e2=_NO_ARRAY, tau=_NO_ARRAY, q_d=_NO_ARRAY)
-        result.metrics["sweep"] = {
-            "point": task.name, "values": task.values, "digest": task.digest,
-            "host": socket.gethostname(), "pid": os.getpid()}
-        return {"result": result}
+        sweep = {"point": task.name, "values": task.values, "digest": task.digest,
+                 "host": socket.gethostname(), "pid": os.getpid()}
+        return {"result": result if task.keep_arrays else result.without_arrays(), "sweep": sweep}
     except Exception as e:
         message = " ".join(str(e).split()) or "(no message)"
         return {"error": f"{type(e).__name__}: {message}", "traceback": traceback.format_exc()}
