@@ -1,34 +1,126 @@
-"""The exact delay margin of a scenario, and a file cache of them.
+"""The exact delay margin of the continuous-delay model, and a file cache of them.
 
-`exact_margin(scenario)` is τ* (s) of the linearised closed loop (the
-smallest over the distinct joint systems), the curve the sweep pictures draw
-over their grid.  It takes a few seconds per scenario, so `MarginCache` keeps
-the margins by scenario digest (a plain string the caller computes) in a
-JSON file.  The margin does not depend on the uniform delay: `zero_delay`
-gives the scenario a cache entry stands for.
+`exact_margin(systems, laplacian=)` is τ* (s) of the linearised closed loop
+with continuous delays (linear_model.py), by three methods per distinct
+joint loop: the certified crossing search on the whole loop, the same
+search on each Laplacian mode where the loop splits (`modal_margin`; a
+Laplacian that is not diagonalisable, a Jordan block, still splits: its
+modes are the same eigenvalue's), and collocation.  Where they disagree the
+smallest is reported: a method can miss a crossing (the whole loop's
+characteristic matrix has a root of multiplicity m at a Jordan block, found
+only to about eps^(1/m)), never invent one that makes the loop look more
+stable.
+
+`scenario_margin(scenario)` is that τ* for a scenario (the curve the sweep
+pictures draw over their grid).  It takes a few seconds per scenario, so
+`MarginCache` keeps the margins by scenario digest (a plain string the
+caller computes) in a JSON file.  The margin does not depend on the
+uniform delay: `zero_delay` gives the scenario a cache entry stands for.
+
+The loop that runs is sampled (messages every h, delays whole periods);
+its own margin, which is smaller, is `sampled.sampled_margin`.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from collections.abc import Hashable, Mapping
 from pathlib import Path
 
-from drakesync.analysis.linear_model import distinct_joints, joint_systems
-from drakesync.analysis.spectral import margin_by_crossings
+import numpy as np
+
+from drakesync.analysis import spectral
+from drakesync.analysis.linear_model import DelaySystem, distinct_joints, joint_systems, modal_systems
 from drakesync.network import Network
 from drakesync.results import atomic_write_text
 from drakesync.scenario import Scenario
 
+NO_CROSSING_SCAN_S = 10.0    # collocation scan range where no crossing exists
+COLLOCATION_STEPS = 20       # delays of the collocation scan (then refined by bisection)
 
-def exact_margin(scenario: Scenario) -> float | None:
-    """The exact delay margin τ* (s) of the linearised closed loop, None
+
+def _difference(a: float | None, b: float | None) -> float:
+    """|a − b| of two margins (s), None meaning stable for every delay."""
+    if a is None or b is None:
+        return 0.0 if a == b else math.inf
+    return abs(a - b)
+
+
+def modal_margin(system: DelaySystem, *, laplacian: np.ndarray, whole: float | None) -> dict:
+    """The exact margin of `system` as the smallest over its Laplacian
+    modes (`modal_systems`; κ complex on a directed graph), each mode's
+    margin and crossing frequency (signed), and how far it lies from the
+    whole loop's margin `whole` (s); `applicable` False where the loop does
+    not split."""
+    modes = modal_systems(system, laplacian=laplacian)
+    if modes is None:
+        return {"applicable": False, "reason": "the loop does not split into Laplacian modes (unequal"
+                " gains, several delays, or β ≠ K)"}
+    found = [(kappa, spectral.margin_by_crossings(mode)) for kappa, mode in modes]
+    per_mode = [{"kappa": [kappa.real, kappa.imag], "tau": m.tau, "omega": m.omega} for kappa, m in found]
+    finite = [(m.tau, m.omega) for _, m in found if m.tau is not None]
+    tau, omega = min(finite) if finite else (None, None)
+    return {"applicable": True, "tau": tau, "omega": omega, "per_mode": per_mode,
+            "difference_to_whole_loop": _difference(tau, whole)}
+
+
+def _smallest(candidates: list[tuple[float | None, float | None]]) -> tuple[float | None, float | None]:
+    """The smallest finite (τ, ω) of the methods' answers, (None, None)
+    where every method finds the loop stable for every delay."""
+    finite = [c for c in candidates if c[0] is not None]
+    return min(finite, key=lambda c: c[0]) if finite else (None, None)
+
+
+def _joint_margin(system: DelaySystem, group: list[int], laplacian: np.ndarray | None) -> dict:
+    """Every method's margin of one distinct joint loop and the smallest."""
+    by_crossing = spectral.margin_by_crossings(system)
+    modal = (None if laplacian is None
+             else modal_margin(system, laplacian=laplacian, whole=by_crossing.tau))
+    split = modal is not None and modal["applicable"]
+    guess = _smallest([(by_crossing.tau, None), (modal["tau"] if split else None, None)])[0]
+    by_colloc = spectral.margin_by_collocation(system, tau_max=2.0 * guess if guess else NO_CROSSING_SCAN_S,
+                                               steps=COLLOCATION_STEPS)
+    answers = [(by_crossing.tau, by_crossing.omega), (by_colloc.tau, by_colloc.omega)]
+    if split:
+        answers.append((modal["tau"], modal["omega"]))
+    tau, omega = _smallest(answers)
+    entry = {"joints": [k + 1 for k in group], "tau": tau, "omega": omega,
+             "stable_without_delay": by_crossing.stable_without_delay,
+             "crossings": by_crossing.as_dict(), "collocation": by_colloc.as_dict(),
+             "difference": max(_difference(a[0], b[0]) for a in answers for b in answers),
+             "all_crossings": [vars(c) for c in spectral.crossings(system)[:6]] if by_crossing.tau else []}
+    if modal is not None:
+        entry["modal"] = modal
+    return entry
+
+
+def exact_margin(systems: list[DelaySystem], *, laplacian: np.ndarray | None = None) -> dict:
+    """τ* (s) of the continuous-delay closed loop over joints (`systems`,
+    one per joint): per distinct joint loop every method's margin (crossing
+    search, collocation and, with `laplacian` (N×N), the Laplacian modes),
+    the smallest of them as that loop's `tau`, and how far the methods lie
+    apart (`methods_agree_to`, s; inf where one finds a crossing and
+    another none).  `tau` None: stable for every delay by every method."""
+    per_joint = [_joint_margin(systems[g[0]], g, laplacian) for g in distinct_joints(systems)]
+    finite = [p for p in per_joint if p["tau"] is not None]
+    worst = min(finite, key=lambda p: p["tau"]) if finite else None
+    return {
+        "tau": worst["tau"] if worst else None,
+        "omega": worst["omega"] if worst else None,
+        "stable_for_every_delay": worst is None and all(p["stable_without_delay"] for p in per_joint),
+        "methods_agree_to": max(p["difference"] for p in per_joint),
+        "per_joint": per_joint,
+    }
+
+
+def scenario_margin(scenario: Scenario) -> float | None:
+    """`exact_margin`'s τ* (s) of `scenario`'s continuous-delay loop, None
     where it is stable for every delay."""
-    systems = joint_systems(Network.from_scenario(scenario))
-    margins = [margin_by_crossings(systems[g[0]]).tau for g in distinct_joints(systems)]
-    finite = [float(m) for m in margins if m is not None]
-    return min(finite) if finite else None
+    net = Network.from_scenario(scenario)
+    tau = exact_margin(joint_systems(net), laplacian=net.Kc)["tau"]
+    return None if tau is None else float(tau)
 
 
 def zero_delay(scenario: Scenario) -> Scenario:
@@ -59,7 +151,7 @@ class MarginCache:
         try:
             for key, (digest, scenario) in scenarios.items():
                 if digest not in self._known:
-                    self._known[digest] = exact_margin(scenario)
+                    self._known[digest] = scenario_margin(scenario)
                     changed = True
                 result[key] = self._known[digest]
         finally:

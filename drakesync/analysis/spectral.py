@@ -234,34 +234,55 @@ def _crossing_seeds(system: DelaySystem) -> list[tuple[complex, complex]]:
     return seeds
 
 
+def _newton_step(system: DelaySystem, omega: float, u: float) -> np.ndarray | None:
+    """One Newton step (dω, du) on Δ(iω; u) = 0 in the real unknowns (ω, u):
+    the two real equations are Re and Im of log det's increment; None where
+    Δ is exactly singular (a root) or the step is undefined."""
+    tau = u * system.tau_of_unit
+    s = 1j * omega
+    D = characteristic_matrix(system, s, tau)
+    try:
+        Dinv = np.linalg.inv(D)
+    except np.linalg.LinAlgError:
+        return None
+    # det Δ ≈ det Δ0 (1 + tr(Δ⁻¹ dΔ)): solve tr(Δ⁻¹ ∂Δ/∂ω) dω + tr(Δ⁻¹ ∂Δ/∂u) du = −1
+    dD_domega = 1j * _dDelta_ds(system, s, tau)
+    dD_du = sum((m * s * A * np.exp(-s * m * u) for m, A in zip(system.mults, system.mats)),
+                np.zeros_like(D))
+    a, b = np.trace(Dinv @ dD_domega), np.trace(Dinv @ dD_du)
+    try:
+        return np.linalg.solve(np.array([[a.real, b.real], [a.imag, b.imag]]), [-1.0, 0.0])
+    except np.linalg.LinAlgError:
+        return None
+
+
 def _refine_crossing(system: DelaySystem, omega: float, u: float) -> tuple[float, float, bool]:
-    """Newton on Δ(iω; u) = 0 in the real unknowns (ω, u), u the delay unit;
-    the two real equations are Re and Im of log det's increment."""
-    tau_of_unit = system.tau_of_unit
-    for _ in range(40):
-        tau = u * tau_of_unit
-        s = 1j * omega
-        D = characteristic_matrix(system, s, tau)
-        try:
-            Dinv = np.linalg.inv(D)
-        except np.linalg.LinAlgError:
+    """Newton on Δ(iω; u) = 0 in (ω, u), u the delay unit.  A root of
+    multiplicity m (a Jordan block of the Laplacian: equal modes repeated)
+    makes Newton on log det converge linearly, each step 1 − 1/m of the
+    last: the step is then scaled by m (estimated from that ratio).  Such a
+    root is known only to about eps^(1/m), where the iterates wander: when
+    Newton does not converge, the iterate with the smallest |det Δ| is
+    returned (with False)."""
+    previous, best = None, (np.inf, omega, u)
+    for _ in range(60):
+        step = _newton_step(system, omega, u)
+        if step is None:
             return omega, u, True
-        # det Δ ≈ det Δ0 (1 + tr(Δ⁻¹ dΔ)): solve tr(Δ⁻¹ ∂Δ/∂ω) dω + tr(Δ⁻¹ ∂Δ/∂u) du = −1
-        dD_domega = 1j * _dDelta_ds(system, s, tau)
-        dD_du = sum((m * s * A * np.exp(-s * m * u) for m, A in zip(system.mults, system.mats)),
-                    np.zeros_like(D))
-        a, b = np.trace(Dinv @ dD_domega), np.trace(Dinv @ dD_du)
-        J = np.array([[a.real, b.real], [a.imag, b.imag]])
-        try:
-            step = np.linalg.solve(J, [-1.0, 0.0])
-        except np.linalg.LinAlgError:
-            return omega, u, False
+        size = float(np.hypot(*step))
+        if previous is not None and 0.3 < size / previous < 0.98:
+            step = step * round(1.0 / (1.0 - size / previous))     # multiplicity m
+        previous = size
         # Damp: a Newton step on log det is good only near the root.
         step *= min(1.0, 0.2 * max(abs(omega), 1e-3) / max(abs(step[0]), 1e-300))
         omega, u = omega + step[0], u + step[1]
         if abs(step[0]) < 1e-14 * max(1.0, abs(omega)) and abs(step[1]) < 1e-14 * max(1.0, u):
             return omega, u, True
-    return omega, u, abs(step[0]) < 1e-9 and abs(step[1]) < 1e-9
+        residual = np.linalg.slogdet(characteristic_matrix(system, 1j * omega, u * system.tau_of_unit))[1]
+        best = min(best, (residual, omega, u))
+    if abs(step[0]) < 1e-9 and abs(step[1]) < 1e-9:
+        return omega, u, True
+    return best[1], best[2], False
 
 
 def _crossing_from(system: DelaySystem, z: complex, lam: complex, scale: float) -> Crossing | None:
@@ -277,8 +298,10 @@ def _crossing_from(system: DelaySystem, z: complex, lam: complex, scale: float) 
     u0 = theta / abs(omega)
     if u0 <= 1e-12:
         u0 += 2 * np.pi / abs(omega)
-    omega_r, u_r, ok = _refine_crossing(system, omega, u0)
-    if not ok or omega_r * omega <= 0:
+    # A root of multiplicity m (a Jordan block) is found only to about eps^(1/m): Newton then
+    # stops short of its tolerance, and the singular value below decides.
+    omega_r, u_r, _ = _refine_crossing(system, omega, u0)
+    if omega_r * omega <= 0:
         return None
     period = 2 * np.pi / abs(omega_r)
     u_r = u_r % period

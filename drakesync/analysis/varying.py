@@ -86,20 +86,23 @@ def extra_age_certificate(scenario: Scenario, *, extra_periods: int, model: str 
 def largest_extra_periods(scenario: Scenario, *, model: str | None = None, start: int = 0,
                           limit: int = MAX_BURST_PERIODS) -> int | None:
     """The largest E ≤ limit with `extra_age_certificate` holding (the LMI
-    holds on a range of E: doubling from `start`, then bisection); None
-    where not even E = 0 (the held sample alone) is certified."""
+    holds on a range of E: doubling from `start`, then bisection between
+    the largest E that holds and the smallest that fails); None where not
+    even E = 0 (the held sample alone) is certified."""
     holds = lambda e: bool(extra_age_certificate(scenario, extra_periods=e, model=model)["holds"])  # noqa: E731
-    lo = start
+    lo = min(max(int(start), 0), limit)
     if not holds(lo):
         if lo == 0 or not holds(0):
             return None
-        hi, lo = lo, 0
+        lo, hi = 0, lo
     else:
         hi = max(1, 2 * lo)
         while hi <= limit and holds(hi):
             lo, hi = hi, 2 * hi
         if hi > limit:
-            return lo if lo == limit or not holds(limit) else limit
+            if lo == limit or holds(limit):
+                return limit
+            hi = limit
     while hi - lo > 1:
         mid = (lo + hi) // 2
         lo, hi = (mid, hi) if holds(mid) else (lo, mid)
@@ -109,13 +112,15 @@ def largest_extra_periods(scenario: Scenario, *, model: str | None = None, start
 def schedule_extra_periods(scenario: Scenario) -> int:
     """The largest number of periods, beyond its own delay, by which any
     link's held message is late in the scenario's drawn schedule (jitter and
-    lost runs together; 0 without a schedule)."""
+    lost runs together; 0 without a schedule).  The initial message
+    (`schedule.INITIAL`) counts as sent at t_{−1}, as the engines read it:
+    held while the first messages are lost, it ages as any other."""
     net = Network.from_scenario(scenario)
     schedule = make_schedule(scenario, net)
     if schedule is None:
         return 0
     late = np.arange(schedule.n_periods)[:, None] - schedule.held - schedule.steps[None, :]
-    return int(np.max(late[schedule.held >= 0], initial=0))
+    return int(np.max(late, initial=0))
 
 
 @dataclasses.dataclass
