@@ -55,8 +55,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # as the CLI: idle BLAS thr
 import numpy as np  # noqa: E402 (after the thread setting)
 import oracles  # noqa: E402
 
-from drakesync.native import simulate_native
+from drakesync.native import NATIVE as NATIVE_ENGINE
 from drakesync.random_networks import random_network
+from drakesync.results import RunStatus
 from drakesync.scenario import Scenario, load_scenario
 from drakesync.simulate import simulate
 
@@ -141,13 +142,13 @@ def run_engine(engine: str, scenario: Scenario) -> Run:
     else:
         return _run_oracle(engine, scenario)
     if engine in NATIVE:
-        result, peak = _measured(lambda: simulate_native(variant, **NATIVE[engine]))
+        result, peak = _measured(lambda: NATIVE_ENGINE.run(variant, **NATIVE[engine]))
     else:
         result, peak = _measured(lambda: simulate(variant))
     m = result.metrics
-    if m["status"] == "diverged":
-        raise RuntimeError(f"{engine} diverged at t = {m['diverged_at_s']} s")
-    return Run(result.q, m["wall_time_s"], m["build_time_s"], peak, m.get("output_time_s"))
+    if m.status == RunStatus.DIVERGED:
+        raise RuntimeError(f"{engine} diverged at t = {m.diverged_at_s} s")
+    return Run(result.q, m.wall_time_s, m.build_time_s, peak, m.output_time_s)
 
 
 def _run_oracle(engine: str, scenario: Scenario, *, substeps: int = 1) -> Run:
@@ -297,8 +298,8 @@ def memory_check(scenario: Scenario, engine: str = "exact") -> dict:
                        log_period=MEMORY_CHECK["log_period"])
     result, peak = _measured(lambda: simulate(variant))
     return {**MEMORY_CHECK, "engine": engine, "peak_mb": peak,
-            "wall_time_s": result.metrics["wall_time_s"],
-            "output_time_s": result.metrics.get("output_time_s")}
+            "wall_time_s": result.metrics.wall_time_s,
+            "output_time_s": result.metrics.output_time_s}
 
 
 def _fmt(value, spec, empty="—"):

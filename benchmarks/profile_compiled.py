@@ -28,8 +28,8 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
 from drakesync.diagram import build_network
+from drakesync.engines.diagram import simulator_config
 from drakesync.scenario import Scenario, load_scenario, scenario_from_dict, with_overrides
-from drakesync.simulate import _simulator_config
 
 
 def ring_scenario(n_robots: int, *, delay: float = 0.5, model: str = "paper",
@@ -81,7 +81,7 @@ def _paper_path():
 def run_sim(scenario, duration: float, *, logging: bool = True) -> dict:
     net = build_network(scenario, logging=logging)
     simulator = Simulator(net.diagram)
-    ApplySimulatorConfig(_simulator_config(scenario), simulator)
+    ApplySimulatorConfig(simulator_config(scenario.simulation.integrator), simulator)
     context = simulator.get_mutable_context()
     net.set_initial_conditions(context)
     net.fix_unconnected_inputs(context)

@@ -40,7 +40,8 @@ import os
 import re
 
 from drakesync.errors import RunRefused, UsageError
-from drakesync.plan import MemoryEstimate, Plan, least_steps
+from drakesync.plan import MemoryEstimate, Plan, as_plan, least_steps
+from drakesync.scenario import Scenario
 
 DEFAULT_MEMORY_LIMIT_BYTES = 4 * 2**30
 DEFAULT_MAX_STEPS = 10_000_000
@@ -85,10 +86,12 @@ def max_steps() -> int:
         raise UsageError(f"{MAX_STEPS_ENV}={text}: expected a number of steps such as 1e8") from None
 
 
-def check_memory(plan: Plan, *, limit_bytes: int | None = None) -> MemoryEstimate:
+def check_memory(run: Plan | Scenario, *, limit_bytes: int | None = None) -> MemoryEstimate:
     """Raises RunRefused (one line, with the estimate and how to allow it)
     when the estimated peak passes `limit_bytes` (default
-    `memory_limit()`); returns the estimate."""
+    `memory_limit()`); returns the estimate.  (Every check here takes a
+    Plan, or a Scenario that it prepares.)"""
+    plan = as_plan(run)
     estimate = plan.estimate
     limit = memory_limit() if limit_bytes is None else limit_bytes
     if estimate.peak_bytes > limit:
@@ -101,10 +104,11 @@ def check_memory(plan: Plan, *, limit_bytes: int | None = None) -> MemoryEstimat
     return estimate
 
 
-def check_run_length(plan: Plan, *, limit_steps: int | None = None) -> int:
+def check_run_length(run: Plan | Scenario, *, limit_steps: int | None = None) -> int:
     """Raises RunRefused (one line) when the run needs more than
     `limit_steps` integrator steps (default `max_steps()`), before anything
     large (the arrival schedule) is drawn; returns the step count."""
+    plan = as_plan(run)
     steps = least_steps(plan)
     limit = max_steps() if limit_steps is None else limit_steps
     if steps > limit:
@@ -116,8 +120,9 @@ def check_run_length(plan: Plan, *, limit_steps: int | None = None) -> int:
     return steps
 
 
-def check_limits(plan: Plan) -> MemoryEstimate:
+def check_limits(run: Plan | Scenario) -> MemoryEstimate:
     """`check_run_length`, then `check_memory`, with the default limits (or
     the environment's)."""
+    plan = as_plan(run)
     check_run_length(plan)
     return check_memory(plan)

@@ -214,9 +214,11 @@ class MemoryEstimate:
         return DELAY_LINE_PEAK_FACTOR * self.delay_line_bytes + LOG_PEAK_FACTOR * self.log_bytes
 
 
-def estimate_memory(plan: Plan) -> MemoryEstimate:
+def estimate_memory(run: Plan | Scenario) -> MemoryEstimate:
     """The memory and least number of integrator steps of a Diagram run of
-    the plan (see the module doc; read it as `plan.estimate`)."""
+    the plan (a Scenario is prepared; `drakesync.limits` explains the
+    counts; a plan keeps it as `plan.estimate`)."""
+    plan = as_plan(run)
     network, grid = plan.network, plan.grid
     n, n_robots = network.n_joints, network.n_robots
     schedule = plan.schedule

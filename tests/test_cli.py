@@ -114,8 +114,8 @@ def test_two_runs_into_one_folder_never_mix(tmp_path):
         assert proc.wait(timeout=300) == 0, proc.stderr.read()
     doc = json.loads((out / "metrics.json").read_text())
     with np.load(out / "result.npz") as data:
-        again = compute_metrics(t=data["t"], q=data["q"], q_d=data["q_d"], diverged_at=None)
-    assert again["final_sync_error"] == doc["final_sync_error"]
+        again = compute_metrics(t=data["t"], q=data["q"], q_d=data["q_d"], diverged_at=None, engine="diagram")
+    assert again.final_sync_error == doc["final_sync_error"]
     assert {p.name for p in out.iterdir()} == {"result.npz", "metrics.json", "joints.png",
                                                "tracking_errors.png", "sync_errors.png"}
     assert not [p for p in tmp_path.iterdir() if p.name != "run"]

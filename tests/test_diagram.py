@@ -7,9 +7,9 @@ import pytest
 
 from drakesync.controller import SyncController
 from drakesync.diagram import build_network
+from drakesync.engines.diagram import make_simulator
 from drakesync.network import Network, laplacian
 from drakesync.scenario import load_scenario
-from drakesync.simulate import make_simulator
 
 DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
 PAPER = DIAGRAMS / "paper.yaml"

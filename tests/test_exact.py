@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drakesync.exact import check_exact_assumptions, simulate_exact
+from drakesync.exact import EXACT
 from drakesync.random_networks import random_network
 from drakesync.results import write_result
 from drakesync.scenario import ScenarioError, load_scenario, with_overrides
@@ -33,7 +33,7 @@ def _paper(**overrides):
 
 
 def _assert_agrees(scenario):
-    exact = simulate_exact(scenario)
+    exact = EXACT.run(scenario)
     diagram = simulate(with_overrides(scenario, REFERENCE))
     np.testing.assert_array_equal(exact.t, diagram.t)
     assert np.max(np.abs(exact.q - diagram.q)) < AGREEMENT_RAD
@@ -48,8 +48,8 @@ def _assert_agrees(scenario):
 @pytest.mark.parametrize("model", ["paper", "local"])
 def test_paper_scenario_agrees_with_diagram(model):
     exact = _assert_agrees(_paper(**{"communication.model": model}))
-    assert exact.metrics["engine"] == "exact"
-    assert exact.metrics["wall_time_s"] > 0 and exact.metrics["build_time_s"] > 0
+    assert exact.metrics.engine == "exact"
+    assert exact.metrics.wall_time_s > 0 and exact.metrics.build_time_s > 0
 
 
 def test_random_network_with_per_link_delays_agrees_with_diagram():
@@ -64,8 +64,8 @@ def test_direct_wiring_agrees_with_diagram():
 
 
 def test_coarser_logging_is_a_subsample():
-    fine = simulate_exact(_paper())
-    coarse = simulate_exact(_paper(**{"simulation.log_period": 0.05}))
+    fine = EXACT.run(_paper())
+    coarse = EXACT.run(_paper(**{"simulation.log_period": 0.05}))
     np.testing.assert_allclose(coarse.t, fine.t[::5], atol=1e-12)
     np.testing.assert_array_equal(coarse.q, fine.q[::5])
     np.testing.assert_array_equal(coarse.tau, fine.tau[::5])
@@ -76,16 +76,16 @@ def test_synchronised_start_stays_on_the_trajectory():
     scenario = with_overrides(_paper(), {
         "robots": [{"name": f"robot{i + 1}", "q0": [0.0, 0.0], "v0": [1.0, 1.0]}
                     for i in range(3)]})
-    result = simulate_exact(scenario)
+    result = EXACT.run(scenario)
     assert np.max(np.abs(result.q - result.q_d[:, None, :])) < 1e-12
 
 
 def test_divergence_stops_the_run():
     scenario = _paper(**{"network.weights": [[0, 8, 5], [8, 0, 2], [5, 2, 0]],
                          "communication.delay": 1.0, "simulation.duration": 60.0})
-    result = simulate_exact(scenario)
+    result = EXACT.run(scenario)
     assert result.status == "diverged"
-    assert result.metrics["diverged_at_s"] < 60.0
+    assert result.metrics.diverged_at_s < 60.0
     assert np.max(np.abs(result.q[-1])) > 1e3 and np.all(np.abs(result.q[:-1]) <= 1e3)
 
 
@@ -96,7 +96,7 @@ def test_divergence_stops_the_run():
 def test_refused_where_not_exact(overrides, words):
     scenario = _paper(**overrides, **{"simulation.engine": "exact"})
     with pytest.raises(ScenarioError, match=words) as error:
-        check_exact_assumptions(scenario)
+        EXACT.require(scenario)
     assert "\n" not in str(error.value)
     assert str(error.value).startswith(f"{PAPER}: ")          # names the scenario file
     with pytest.raises(ScenarioError, match=words):

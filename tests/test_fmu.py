@@ -26,9 +26,9 @@ from fmpy import extract, read_model_description  # noqa: E402
 from fmu_masters import Q_NAMES, Master  # noqa: E402
 
 from drakesync.diagram import build_network  # noqa: E402
+from drakesync.engines.diagram import make_simulator  # noqa: E402
 from drakesync.network import system_name  # noqa: E402
 from drakesync.scenario import load_scenario, with_overrides  # noqa: E402
-from drakesync.simulate import make_simulator  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "diagrams" / "paper.yaml"

@@ -26,8 +26,8 @@ from fmpy import extract, read_model_description  # noqa: E402
 from fmu_masters import Q_NAMES, Master, status  # noqa: E402
 
 from drakesync.diagram import build_network  # noqa: E402
+from drakesync.engines.diagram import make_simulator  # noqa: E402
 from drakesync.scenario import load_scenario  # noqa: E402
-from drakesync.simulate import make_simulator  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER = ROOT / "diagrams" / "paper.yaml"

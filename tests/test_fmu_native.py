@@ -30,15 +30,15 @@ from fmpy.validation import validate_fmu  # noqa: E402
 from fmu_masters import LEADER_NAMES, Q_NAMES, Master, master_run, status  # noqa: E402
 
 from drakesync.diagram import build_network  # noqa: E402
+from drakesync.engines.diagram import make_simulator  # noqa: E402
 from drakesync.errors import ScenarioError  # noqa: E402
 from drakesync.fmu import binary, native  # noqa: E402
 from drakesync.fmu.export import export_fmu  # noqa: E402
 from drakesync.fmu.variables import overrides_from_values, spec_for, variable_table  # noqa: E402
 from drakesync.limits import check_memory  # noqa: E402
-from drakesync.native import engine, simulate_native  # noqa: E402
+from drakesync.native import NATIVE, engine  # noqa: E402
 from drakesync.network import system_name  # noqa: E402
 from drakesync.scenario import apply_overrides, load_scenario, read_raw, scenario_from_dict  # noqa: E402
-from drakesync.simulate import make_simulator  # noqa: E402
 from drakesync.trajectory import desired  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -178,7 +178,7 @@ def test_parity_grid_with_the_diagram_fmu(fmus, parity_diagram_fmus, fmi, dt, mo
 def test_equals_the_native_engine(fmus):
     """3 s, paper model, τ = 0.5, external torque per period: the same core
     as `simulate_native`, so equal to 1e-12 rad."""
-    reference = simulate_native(load_scenario(PAPER, overrides={"simulation.duration": 3.0}),
+    reference = NATIVE.run(load_scenario(PAPER, overrides={"simulation.duration": 3.0}),
                                 tau_ext=_torque)
     for fmi in (2, 3):
         m = Master(fmus[fmi], fmi, keep_log=True)
@@ -289,7 +289,7 @@ def test_parameters_read_at_exit_initialization(fmus):
     q = m.run(1.0, H)
     assert status(m.fmu.setReal, [m.vr["robot1.kp"]], [1.0]) == 3
     m.close()
-    assert np.max(np.abs(q - simulate_native(scenario).q[-1].ravel())) < 1e-12
+    assert np.max(np.abs(q - NATIVE.run(scenario).q[-1].ravel())) < 1e-12
 
 
 # --- sequence, inputs, instances ----------------------------------------------

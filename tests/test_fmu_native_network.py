@@ -27,8 +27,9 @@ from test_fmu_native import _build_from_sources, _torque  # noqa: E402
 
 from drakesync.errors import RunRefused  # noqa: E402
 from drakesync.fmu.export import export_fmu  # noqa: E402
-from drakesync.limits import check_memory, estimate_memory  # noqa: E402
-from drakesync.native import simulate_native  # noqa: E402
+from drakesync.limits import check_memory  # noqa: E402
+from drakesync.plan import estimate_memory  # noqa: E402
+from drakesync.native import NATIVE  # noqa: E402
 from drakesync.scenario import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -67,7 +68,7 @@ def _trace(fmu, fmi: int, stop: float, **parameters) -> np.ndarray:
 
 def _engine(stop: float, **overrides) -> np.ndarray:
     """q (samples, 6) of the native engine on paper.yaml with overrides."""
-    result = simulate_native(load_scenario(PAPER, overrides={**overrides, "simulation.duration": stop}))
+    result = NATIVE.run(load_scenario(PAPER, overrides={**overrides, "simulation.duration": stop}))
     return result.q.reshape(len(result.q), -1)
 
 

@@ -21,7 +21,7 @@ from fmu_masters import Master  # noqa: E402
 
 from drakesync.errors import ScenarioError  # noqa: E402
 from drakesync.fmu.export import export_fmu  # noqa: E402
-from drakesync.native import simulate_native  # noqa: E402
+from drakesync.native import NATIVE  # noqa: E402
 from drakesync.network import Network  # noqa: E402
 from drakesync.scenario import load_scenario  # noqa: E402
 from drakesync.schedule import make_schedule  # noqa: E402
@@ -141,7 +141,7 @@ def test_link_delay_parameters_run_as_simulate(ring5):
     diagram = _run(ring5["diagram"], stop=3.0, names=Q5, start_values=start)
     native = _run(ring5["native"], stop=3.0, names=Q5, start_values=start)
     assert np.max(np.abs(diagram - _q(simulate(load_scenario(RING5, overrides=overrides)), Q5))) < 1e-6
-    assert np.max(np.abs(native - _q(simulate_native(load_scenario(RING5, overrides=overrides)), Q5))) < 1e-9
+    assert np.max(np.abs(native - _q(NATIVE.run(load_scenario(RING5, overrides=overrides)), Q5))) < 1e-9
     assert np.max(np.abs(native - diagram)) < 1e-5          # 1.1e-6 here (accuracy 1e-4)
     unedited = _run(ring5["native"], stop=3.0, names=Q5)
     assert np.max(np.abs(unedited - native)) > 1e-2          # the parameter is used
@@ -164,7 +164,7 @@ def test_directed_weights_are_per_ordered_pair(directed):
     diagram = _run(directed["diagram"], stop=2.0, start_values=start)
     native = _run(directed["native"], stop=2.0, start_values=start)
     assert np.max(np.abs(diagram - _q(simulate(load_scenario(PAPER, overrides=overrides)), Q))) < 1e-6
-    assert np.max(np.abs(native - _q(simulate_native(load_scenario(PAPER, overrides=overrides)), Q))) < 1e-9
+    assert np.max(np.abs(native - _q(NATIVE.run(load_scenario(PAPER, overrides=overrides)), Q))) < 1e-9
     assert np.max(np.abs(native - _run(directed["native"], stop=2.0))) > 1e-3
 
 
@@ -216,7 +216,7 @@ def test_native_fmu_draws_the_schedule_of_per_link_delays(ring5):
     """ring5's ten links of 0.10 ... 0.45 s with LOSSY: the native engine's run."""
     native = _run(ring5["native"], stop=3.0, names=Q5, start_values=LOSSY)
     scenario = load_scenario(RING5, overrides={**LOSSY, "simulation.duration": 3.0})
-    assert np.max(np.abs(native - _q(simulate_native(scenario), Q5))) < 1e-9
+    assert np.max(np.abs(native - _q(NATIVE.run(scenario), Q5))) < 1e-9
     assert np.max(np.abs(native - _run(ring5["native"], stop=3.0, names=Q5))) > 1e-3
 
 

@@ -9,19 +9,23 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "drakesync"
 
-# Module (or package) -> floor; a module inside a package takes the
-# package's floor unless named itself.  plots.py sits with the analysis:
-# both the analysis and the sweep pictures build on its figure helpers.
+# Module (or package) -> floor, as ../shared/DESIGN.md's table; a module
+# inside a package takes the package's floor unless named itself.  Where this
+# differs from the table: timegrid sits with the scenario (its checks count
+# periods too), random_networks builds scenarios, network_link is a Drake
+# system like the controllers, plots sits with the analysis (both the
+# analysis and the sweep pictures build on its figure helpers).
 FLOORS = {
     "errors": 0, "style": 0,
-    "scenario": 1, "random_networks": 1,
+    "scenario": 1, "random_networks": 1, "timegrid": 1,
     "network": 2, "arm": 2, "trajectory": 2, "schedule": 2,
-    "controller": 3, "controller_compiled": 3, "limits": 3, "network_link": 3,
-    "diagram": 4, "results": 4,
-    "simulate": 5, "exact": 5, "native": 5,
-    "fmu": 6, "analysis": 6, "plots": 6,
-    "sweep": 7, "animation": 7, "figures": 7,
-    "cli": 8,
+    "plan": 3, "limits": 3,
+    "controller": 4, "controller_compiled": 4, "network_link": 4,
+    "diagram": 5, "results": 5,
+    "engines": 6, "simulate": 6, "exact": 6, "native": 6,
+    "fmu": 7, "analysis": 7, "plots": 7,
+    "sweep": 8, "animation": 8, "figures": 8,
+    "cli": 9,
 }
 
 

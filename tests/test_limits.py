@@ -14,11 +14,11 @@ from drakesync.limits import (
     check_limits,
     check_memory,
     check_run_length,
-    estimate_memory,
     format_size,
     parse_size,
 )
 from drakesync.network_link import NetworkLink
+from drakesync.plan import estimate_memory
 from drakesync.scenario import load_scenario
 
 DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
@@ -104,7 +104,7 @@ def test_tiny_period_is_refused_for_its_length(monkeypatch):
     assert re.search(r"paper\.yaml: the run takes at least 3e\+08 integrator steps .* past the limit of"
                      r" 1e\+07; .* set DRAKESYNC_MAX_STEPS to allow it$", str(info.value))
     monkeypatch.setenv(MAX_STEPS_ENV, "1e9")
-    assert check_run_length(s).min_steps == 300_000_000
+    assert check_run_length(s) == 300_000_000
 
 
 @pytest.mark.parametrize("text, expected", [

@@ -18,11 +18,13 @@ from pydrake.multibody.tree import BodyIndex, MultibodyForces
 
 from drakesync import arm
 from drakesync.diagram import build_network
+from drakesync.engines.diagram import make_simulator
 from drakesync.errors import RunRefused
-from drakesync.native import Simulation, engine, program, simulate_native
+from drakesync.native import NATIVE, Simulation, engine, program
+from drakesync.plan import prepare
 from drakesync.random_networks import random_network
 from drakesync.scenario import load_scenario, scenario_from_dict, scenario_to_dict
-from drakesync.simulate import make_simulator, simulate
+from drakesync.simulate import simulate
 from drakesync.trajectory import desired
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -108,9 +110,9 @@ def load_like(scenario, **simulation):
                                          ("paper_local.yaml", 1.0)])
 def test_paper_scenario_agrees_with_the_diagram(name, delay):
     scenario = _paper(name, **TIGHT, **{"communication.delay": delay})
-    native = simulate_native(scenario)
+    native = NATIVE.run(scenario)
     reference = _diagram(scenario)
-    assert native.metrics["engine"] == "native"
+    assert native.metrics.engine == "native"
     assert _max_diff(native, reference) < DIAGRAM_TOL_RAD
     for key in ("v", "e2"):
         assert np.max(np.abs(getattr(native, key) - getattr(reference, key))) < 1e-5
@@ -136,7 +138,7 @@ def test_other_networks_agree_with_the_diagram(case):
         raw = scenario_to_dict(random_network(10, 4, delay=0.3, per_link_delays=True, duration=1.0))
         raw["simulation"]["integrator"].update(scheme="runge_kutta5", accuracy=1e-10)
         scenario = scenario_from_dict(raw, origin="random10")
-    native = simulate_native(scenario)
+    native = NATIVE.run(scenario)
     assert native.status != "diverged"
     assert _max_diff(native, _diagram(scenario)) < DIAGRAM_TOL_RAD
 
@@ -158,8 +160,8 @@ def test_external_torque_step_agrees_with_the_diagram():
     scenario = _paper(**TIGHT, **{"controller_model.mass_scale": 1.3})
     at, torque = 1.5, np.array([[3.0, -2.0], [0.0, 5.0], [-4.0, 1.0]])
     reference = _diagram_with_torque_step(scenario, at=at, torque=torque)
-    native = simulate_native(scenario, tau_ext=lambda t: torque * (t >= at - 1e-12))
-    free = simulate_native(scenario)
+    native = NATIVE.run(scenario, tau_ext=lambda t: torque * (t >= at - 1e-12))
+    free = NATIVE.run(scenario)
     assert np.max(np.abs(native.q - free.q)) > 1e-2          # the torque moves the arms
     assert np.max(np.abs(native.q - reference)) < DIAGRAM_TOL_RAD
 
@@ -171,7 +173,7 @@ def test_external_torque_step_agrees_with_the_diagram():
                                          ("paper_local.yaml", 1.0)])
 def test_agrees_with_the_exact_engine(name, delay):
     scenario = load_scenario(DIAGRAMS / name, overrides={"communication.delay": delay})
-    native = simulate_native(scenario)
+    native = NATIVE.run(scenario)
     exact = simulate(load_like(scenario, engine="exact"))
     assert _max_diff(native, exact) < EXACT_TOL_RAD
     assert native.status == exact.status != "diverged"
@@ -180,7 +182,7 @@ def test_agrees_with_the_exact_engine(name, delay):
 def test_converges_to_the_exact_engine_at_sixth_order():
     scenario = load_scenario(DIAGRAMS / "paper.yaml")
     exact = simulate(load_like(scenario, engine="exact"))
-    errors = [_max_diff(simulate_native(scenario, substeps=m), exact) for m in (1, 2, 4)]
+    errors = [_max_diff(NATIVE.run(scenario, substeps=m), exact) for m in (1, 2, 4)]
     assert errors[-1] < 1e-11
     for coarse, fine in zip(errors, errors[1:]):
         assert 40 < coarse / fine < 100                       # 2**6 = 64
@@ -193,7 +195,7 @@ def test_step_to_and_state_copy_reproduce_one_run():
     scenario = _paper(**{"controller_model.mass_scale": 1.2, "simulation.duration": 1.0})
     prog = program(scenario)
     whole = Simulation(prog, scenario)
-    (q_run, *_), diverged = whole.run(engine.log_times(scenario))
+    (q_run, *_), diverged = whole.run(prepare(scenario).grid.log_times)
     assert not diverged
     pieces = Simulation(prog, scenario)
     for t in (0.25, 0.5):                     # on the period grid: the same steps
@@ -250,9 +252,9 @@ def test_start_at_and_the_held_leader():
 def test_divergence_stops_the_run():
     strong = [[0, 8, 5], [8, 0, 2], [5, 2, 0]]          # ten times the paper's K
     scenario = _paper(**{"network.weights": strong, "simulation.duration": 30.0})
-    result = simulate_native(scenario)
+    result = NATIVE.run(scenario)
     assert result.status == "diverged"
-    assert result.metrics["diverged_at_s"] == result.t[-1] < 10.0
+    assert result.metrics.diverged_at_s == result.t[-1] < 10.0
     assert np.max(np.abs(result.q[-1])) > 1e3 or not np.all(np.isfinite(result.q[-1]))
     assert np.max(np.abs(result.q[-2])) <= 1e3
 
@@ -261,24 +263,24 @@ def test_signals_left_out_are_not_logged():
     """Logging q alone (what a sweep's metrics need) follows the same run:
     q and the metrics bit for bit, the other signals None."""
     scenario = _paper(**{"simulation.duration": 3.0})
-    every = simulate_native(scenario)
-    q_only = simulate_native(scenario, signals=("q",))
+    every = NATIVE.run(scenario)
+    q_only = NATIVE.run(scenario, signals=("q",))
     np.testing.assert_array_equal(q_only.q, every.q)
     assert q_only.v is q_only.e2 is q_only.tau is None
-    assert q_only.metrics["final_sync_error"] == every.metrics["final_sync_error"]
+    assert q_only.metrics.final_sync_error == every.metrics.final_sync_error
     with pytest.raises(ValueError, match="unknown signals"):
-        simulate_native(scenario, signals=("torque",))
+        NATIVE.run(scenario, signals=("torque",))
     # τ, computed after the run from the logged q, q̇ and v̇_des, is the
     # controller's torque that the core's outputs give at that instant.
     stepped = Simulation(program(scenario), scenario)
     stepped.step_to(every.t[-1])
     np.testing.assert_allclose(every.tau[-1], stepped.outputs()["tau"], rtol=0, atol=1e-12)
-    assert every.metrics["output_time_s"] > 0 and q_only.metrics["output_time_s"] == 0
+    assert every.metrics.output_time_s > 0 and q_only.metrics.output_time_s == 0
 
 
 def test_log_period_off_the_period_grid():
     scenario = _paper(**TIGHT, **{"simulation.log_period": 0.015, "controller_model.mass_scale": 0.8})
-    native = simulate_native(scenario)
+    native = NATIVE.run(scenario)
     assert len(native.t) == int(DIAGRAM_S / 0.015) + 1
     assert _max_diff(native, _diagram(scenario)) < DIAGRAM_TOL_RAD
 
@@ -299,7 +301,7 @@ def test_build_is_cached_across_network_sizes(tmp_path, monkeypatch):
 def test_no_compiler_is_refused_in_one_line(monkeypatch):
     monkeypatch.setenv("CC", "/nonexistent/cc")
     with pytest.raises(RunRefused) as error:
-        simulate_native(_paper())
+        NATIVE.run(_paper())
     message = str(error.value)
     assert "\n" not in message and "engine: diagram" in message and "exact" in message
 
@@ -321,7 +323,7 @@ def test_cancelled_terms_equal_the_full_dynamics():
     scenario = _paper(**{"simulation.duration": 3.0})
     push = np.array([[2.0, -1.0], [0.5, 0.0], [0.0, 3.0]])
     for tau_ext in (None, lambda t: push * (t >= 1.0)):
-        cancelled = simulate_native(scenario, tau_ext=tau_ext)
-        full = simulate_native(scenario, tau_ext=tau_ext, full_dynamics=True)
+        cancelled = NATIVE.run(scenario, tau_ext=tau_ext)
+        full = NATIVE.run(scenario, tau_ext=tau_ext, full_dynamics=True)
         assert _max_diff(cancelled, full) < 1e-12
         np.testing.assert_allclose(cancelled.tau, full.tau, rtol=0, atol=1e-9)

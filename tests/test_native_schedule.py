@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 import test_networks as networks
 
-from drakesync.exact import simulate_exact
-from drakesync.native import Simulation, engine, program, simulate_native
-from drakesync.simulate import check_engine_assumptions, choose_engine, simulate
+from drakesync.exact import EXACT
+from drakesync.native import NATIVE, Simulation, program
+from drakesync.plan import prepare
+from drakesync.simulate import choose_engine, engine_of, simulate
 
 AGREEMENT_RAD = 1e-6
 LOSSY = networks.LOSSY                      # loss 0.3, jitter 0-5 periods, seed 11
@@ -29,7 +30,7 @@ def _cache(tmp_path_factory, monkeypatch):
 
 def _against_exact(scenario):
     """max |Δq|, |Δe2| of the native engine against the exact engine; both runs."""
-    native, exact = simulate_native(scenario), simulate_exact(scenario)
+    native, exact = NATIVE.run(scenario), EXACT.run(scenario)
     np.testing.assert_array_equal(native.t, exact.t)
     np.testing.assert_array_equal(native.schedule.held, exact.schedule.held)
     return np.max(np.abs(native.q - exact.q)), np.max(np.abs(native.e2 - exact.e2)), native, exact
@@ -38,7 +39,7 @@ def _against_exact(scenario):
 def test_hand_schedule_gives_hand_worked_e2(hand_scenario):
     # As tests/test_networks.py: e2_1 logged at t_k is β (q_1 − q_2)(t_m), m
     # the send time held at period k − 1; link 1->2 on time (S = 1).
-    result = simulate_native(hand_scenario)
+    result = NATIVE.run(hand_scenario)
     q = np.concatenate([result.q[:1], result.q])           # q[m + 1] = q(t_m), q(t_{−1}) = q0
     held_1 = np.array([-1] + networks.HAND_HELD_2_TO_1[:-1])
     held_2 = np.maximum(np.arange(11) - 2, -1)
@@ -79,13 +80,13 @@ def test_model_error_with_loss_and_jitter_agrees_with_the_diagram():
     # Where the exact engine is refused: the native engine stands in for it.
     scenario = _paper(**LOSSY, **{"controller_model.mass_scale": 1.3, "simulation.duration": 2.0,
                                   "simulation.engine": "native"})
-    check_engine_assumptions(scenario)
+    engine_of(scenario.simulation.engine).require(scenario)
     assert choose_engine(scenario) == "native"
     native = simulate(scenario)
     diagram = simulate(_paper(**LOSSY, **networks.REFERENCE, **{"controller_model.mass_scale": 1.3,
                                                        "simulation.duration": 2.0}))
     np.testing.assert_array_equal(native.schedule.held, diagram.schedule.held)
-    assert native.metrics["engine"] == "native"
+    assert native.metrics.engine == "native"
     assert np.max(np.abs(native.q - diagram.q)) < AGREEMENT_RAD
     assert np.max(np.abs(native.e2 - diagram.e2)) < AGREEMENT_RAD
 
@@ -93,7 +94,7 @@ def test_model_error_with_loss_and_jitter_agrees_with_the_diagram():
 def test_on_time_schedule_equals_the_fixed_delays_bit_for_bit(tmp_path):
     plain = _paper(**{"simulation.duration": 1.0,
                       "communication.link_delays": [[0, 0.3, 0.5], [0.5, 0, 0.2], [0.1, 0.2, 0]]})
-    a, b = simulate_native(plain), simulate_native(networks._replay_fixed(plain, tmp_path))
+    a, b = NATIVE.run(plain), NATIVE.run(networks._replay_fixed(plain, tmp_path))
     assert a.schedule is None and b.schedule is not None
     for key in ("q", "v", "e2", "tau"):
         np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
@@ -103,7 +104,7 @@ def test_the_run_stops_where_the_schedule_ends():
     scenario = _paper(**LOSSY, **{"simulation.duration": 0.5})
     simulation = Simulation(program(scenario), scenario)
     assert simulation.schedule.n_periods == 51
-    (q, *_), diverged = simulation.run(engine.log_times(scenario))
+    (q, *_), diverged = simulation.run(prepare(scenario).grid.log_times)
     assert len(q) == 51 and not diverged
     assert simulation.step_to(0.51) == 0                   # period 50: the schedule's last
     with pytest.raises(ValueError, match="arrival schedule ends at period 50"):

@@ -17,14 +17,14 @@ from pydrake.systems.primitives import DiscreteTimeDelay
 
 from drakesync.diagram import build_network, graphviz_text
 from drakesync.errors import ScenarioError
-from drakesync.exact import simulate_exact
+from drakesync.exact import EXACT
 from drakesync.network import Network
 from drakesync.network_link import NetworkLink
 from drakesync.random_networks import random_network
 from drakesync.results import write_result
 from drakesync.scenario import load_scenario, scenario_from_dict, with_overrides
 from drakesync.schedule import SCHEDULE_FILE, fixed_send_periods, make_schedule
-from drakesync.simulate import check_engine_assumptions, choose_engine, simulate
+from drakesync.simulate import choose_engine, engine_of, simulate
 
 PAPER = Path(__file__).resolve().parents[1] / "diagrams" / "paper.yaml"
 AGREEMENT_RAD = 1e-6
@@ -42,7 +42,7 @@ def _paper(**overrides):
 
 def _agreement(scenario, *, controller="compiled"):
     """max |Δq|, |Δe2| of the exact engine against the Diagram; both runs."""
-    exact = simulate_exact(scenario)
+    exact = EXACT.run(scenario)
     diagram = simulate(with_overrides(scenario, {**REFERENCE, "simulation.controller": controller}))
     np.testing.assert_array_equal(exact.t, diagram.t)
     np.testing.assert_array_equal(exact.schedule.held, diagram.schedule.held)
@@ -84,7 +84,7 @@ def test_hand_schedule_gives_hand_worked_e2(hand_scenario, engine):
     # send time held at period k − 1, both robots' samples of that time; the
     # initial history (m = −1) is q0.  Logged samples are taken at t_k⁻.
     if engine == "exact":
-        result = simulate_exact(hand_scenario)
+        result = EXACT.run(hand_scenario)
     else:
         result = simulate(with_overrides(hand_scenario, {**REFERENCE, "simulation.controller": engine}))
     q = np.concatenate([result.q[:1], result.q])           # q[m + 1] = q(t_m), q(t_{−1}) = q0
@@ -163,7 +163,7 @@ def test_directed_ten_robot_network_with_loss_and_jitter_agrees():
 
 def test_directed_network_without_loss_agrees():
     scenario = directed_network(10, 4)
-    exact = simulate_exact(scenario)
+    exact = EXACT.run(scenario)
     diagram = simulate(with_overrides(scenario, REFERENCE))
     assert exact.schedule is None and diagram.schedule is None
     assert np.max(np.abs(exact.q - diagram.q)) < AGREEMENT_RAD
@@ -240,32 +240,32 @@ def test_network_links_on_time_equal_the_delay_lines_bit_for_bit(tmp_path, contr
     tolerance = 0.0 if controller == "python" else 1e-12
     for key in ("q", "v", "e2", "tau"):
         np.testing.assert_allclose(getattr(a, key), getattr(b, key), rtol=tolerance, atol=tolerance)
-    np.testing.assert_array_equal(simulate_exact(plain).q, simulate_exact(replay).q)
+    np.testing.assert_array_equal(EXACT.run(plain).q, EXACT.run(replay).q)
 
 
 # --- schedule.npz with the results, replay ---------------------------------
 
 def test_results_carry_schedule_npz_and_replay_it(tmp_path):
     scenario = _paper(**LOSSY, **{"simulation.duration": 2.0})
-    first, again = simulate_exact(scenario), simulate_exact(scenario)
+    first, again = EXACT.run(scenario), EXACT.run(scenario)
     write_result(first, tmp_path / "a")
     write_result(again, tmp_path / "b")
     assert (tmp_path / "a" / SCHEDULE_FILE).read_bytes() == (tmp_path / "b" / SCHEDULE_FILE).read_bytes()
-    other = simulate_exact(with_overrides(scenario, {"communication.seed": 12}))
+    other = EXACT.run(with_overrides(scenario, {"communication.seed": 12}))
     write_result(other, tmp_path / "c")
     assert (tmp_path / "c" / SCHEDULE_FILE).read_bytes() != (tmp_path / "a" / SCHEDULE_FILE).read_bytes()
     assert np.max(np.abs(other.q - first.q)) > 1e-6
-    replay = simulate_exact(with_overrides(scenario, {"communication.schedule":
+    replay = EXACT.run(with_overrides(scenario, {"communication.schedule":
                                                       str(tmp_path / "a" / SCHEDULE_FILE)}))
     np.testing.assert_array_equal(replay.q, first.q)
-    write_result(simulate_exact(_paper(**{"simulation.duration": 1.0})), tmp_path / "plain")
+    write_result(EXACT.run(_paper(**{"simulation.duration": 1.0})), tmp_path / "plain")
     assert not (tmp_path / "plain" / SCHEDULE_FILE).exists()
 
 
 def test_native_engine_accepts_a_schedule():
     # tests/test_native_schedule.py runs it against the exact engine and the Diagram.
     scenario = _paper(**LOSSY, **{"simulation.engine": "native"})
-    check_engine_assumptions(scenario)
+    engine_of(scenario.simulation.engine).require(scenario)
     assert choose_engine(scenario) == "exact"
 
 

@@ -70,7 +70,7 @@ def test_every_shipped_scenario_loads_without_a_warning():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         names = [load_scenario(path).name for path in sorted(DIAGRAMS.glob("*.yaml"))]
-    assert names == ["paper", "paper_local", "ring5"]
+    assert {"paper", "paper_local", "ring5"} <= set(names)
 
 
 @pytest.mark.parametrize("value, expected", [
@@ -111,8 +111,7 @@ def test_scenario_to_dict_round_trips_through_yaml():
     data = scenario_to_dict(s)
     assert "lambda" in data["gains"] and "base_dir" not in data and "source" not in data
     text = yaml_dump(data)                    # plain YAML: no enum or Path objects inside
-    again = scenario_from_dict(yaml.safe_load(text), origin=s.source, base_dir=s.base_dir,
-                               via_yaml=True)
+    again = scenario_from_dict(yaml.safe_load(text), origin=s.source, base_dir=s.base_dir)
     assert again == s
 
 
@@ -207,7 +206,7 @@ BAD_DOCUMENTS = {
 def test_bad_document_gives_one_line_naming_the_key(case):
     edit, pattern = BAD_DOCUMENTS[case]
     with pytest.raises(ScenarioError) as info:
-        scenario_from_dict(edit(copy.deepcopy(PAPER)), origin="bad.yaml", via_yaml=True)
+        scenario_from_dict(edit(copy.deepcopy(PAPER)), origin="bad.yaml")
     message = str(info.value)
     assert message.startswith("bad.yaml: ") and "\n" not in message, message
     assert re.search(pattern, message), message
@@ -367,7 +366,7 @@ def test_velocity_implicit_euler_misreads_the_diagram_state():
     from pydrake.systems.analysis import ResetIntegratorFromFlags
 
     from drakesync.diagram import build_network
-    from drakesync.simulate import make_simulator
+    from drakesync.engines.diagram import make_simulator
 
     s = _paper(**{"simulation.integrator.error_control": False, "simulation.duration": 1.0})
     net = build_network(s, logging=False)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from drakesync.results import compute_metrics, write_result
+from drakesync.results import RunStatus, compute_metrics, write_result
 from drakesync.scenario import load_scenario
 from drakesync.simulate import simulate
 
@@ -101,22 +101,22 @@ def _run(**overrides):
 def test_paper_scenario_converges(delay):
     result = _run(**{"communication.delay": delay})
     assert result.status == "converged"
-    assert result.metrics["final_tracking_error"] < 1e-4
-    assert result.metrics["final_sync_error"] < 1e-4
-    assert 0 < result.metrics["settling_time_s"] < 15
+    assert result.metrics.final_tracking_error < 1e-4
+    assert result.metrics.final_sync_error < 1e-4
+    assert 0 < result.metrics.settling_time_s < 15
 
 
 def test_one_second_delay_converges_in_sixty_seconds():
     result = _run(**{"communication.delay": 1.0, "simulation.duration": 60})
-    assert result.metrics["final_tracking_error"] < 1e-3
-    assert result.metrics["final_sync_error"] < 1e-3
+    assert result.metrics.final_tracking_error < 1e-3
+    assert result.metrics.final_sync_error < 1e-3
 
 
 def test_small_lambda_with_long_delay_diverges(tmp_path):
     result = _run(**{"communication.delay": 1.5, "gains.lambda": 0.5})
     assert result.status == "diverged"
-    assert 0 < result.metrics["diverged_at_s"] < 30
-    assert result.t[-1] <= result.metrics["diverged_at_s"] + 0.011
+    assert 0 < result.metrics.diverged_at_s < 30
+    assert result.t[-1] <= result.metrics.diverged_at_s + 0.011
     write_result(result, tmp_path)
     metrics = json.loads((tmp_path / "metrics.json").read_text())
     assert metrics["status"] == "diverged"
@@ -130,8 +130,8 @@ def test_local_model_keeps_a_tracking_offset():
     result = _run(**{"communication.model": "local"})
     assert result.status == "bounded"
     m = result.metrics
-    assert 0.15 < m["final_tracking_error"] < 0.3
-    assert 0.03 < m["final_sync_error"] < m["final_tracking_error"]
+    assert 0.15 < m.final_tracking_error < 0.3
+    assert 0.03 < m.final_sync_error < m.final_tracking_error
     assert np.all(np.abs(result.q) < 4)
 
 
@@ -140,11 +140,11 @@ def test_metrics_by_hand():
     q_d = np.zeros((len(t), 1))
     q = np.zeros((len(t), 2, 1))
     q[:, 0, 0] = [1, 0.5, 0.02, 0.005, 0.0005, 0.0002, 0.0001]
-    m = compute_metrics(t=t, q=q, q_d=q_d, diverged_at=None)
-    assert m["final_tracking_error"] == 0.0005  # max over t >= 2
-    assert m["final_sync_error"] == 0.0005
-    assert m["settling_time_s"] == 1.5
-    assert m["status"] == "converged"
+    m = compute_metrics(t=t, q=q, q_d=q_d, diverged_at=None, engine="diagram")
+    assert m.final_tracking_error == 0.0005  # max over t >= 2
+    assert m.final_sync_error == 0.0005
+    assert m.settling_time_s == 1.5
+    assert m.status == RunStatus.CONVERGED
 
 
 def test_result_files_are_complete(tmp_path):
@@ -174,4 +174,4 @@ def test_sim_time_is_the_time_simulated_off_the_log_grid():
                                                    "simulation.log_period": 0.05})
     result = simulate(scenario)
     assert result.t[-1] == pytest.approx(0.25)
-    assert result.metrics["sim_time_s"] == pytest.approx(0.255, abs=1e-12)
+    assert result.metrics.sim_time_s == pytest.approx(0.255, abs=1e-12)

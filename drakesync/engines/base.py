@@ -22,9 +22,10 @@ class Engine(abc.ABC):
         naming the scenario file, the key and what to use instead (empty:
         it can).  ScenarioError where an arm model does not load."""
 
-    def require(self, plan: Plan) -> None:
-        """Raises RunRefused with the first reason of `check`, if any."""
-        reasons = self.check(plan)
+    def require(self, run: Plan | Scenario) -> None:
+        """Raises RunRefused with the first reason of `check`, if any (a
+        Scenario is prepared first)."""
+        reasons = self.check(as_plan(run))
         if reasons:
             raise RunRefused(reasons[0])
 
