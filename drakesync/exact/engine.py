@@ -60,7 +60,7 @@ class ExactEngine(Engine):
 
     def _run(self, plan: Plan) -> Result:
         start = time.perf_counter()
-        torque = TorqueModel(plan.scenario)
+        torque = TorqueModel(plan)
         run = _DirectRun(plan) if plan.network.direct else _SampledRun(plan)
         build_time = time.perf_counter() - start
 

@@ -8,9 +8,8 @@ import numpy as np
 from pydrake.multibody.tree import MultibodyForces_
 from pydrake.symbolic import Expression, MakeVectorVariable
 
-from drakesync import arm
 from drakesync.errors import RunRefused
-from drakesync.scenario import Scenario
+from drakesync.plan import Plan
 
 # Elements per array in one chunk of the torque evaluation (bounds memory).
 _TORQUE_CHUNK = 1 << 16
@@ -21,12 +20,12 @@ class TorqueModel:
     code generated from Drake's symbolic inverse dynamics, one function per
     model file."""
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, plan: Plan):
         self._groups = []
-        n = scenario.n_joints
-        for index in arm.robots_by_model(scenario).values():
-            plant, _ = arm.make_controller_model(scenario=scenario, robot_index=index[0])
-            symbolic = plant.ToSymbolic()
+        n = plan.network.n_joints
+        for model in plan.arms:
+            index = list(model.robots)
+            symbolic = model.plant.ToSymbolic()
             context = symbolic.CreateDefaultContext()
             q, v, a = (MakeVectorVariable(n, name) for name in ("q", "v", "a"))
             symbolic.SetPositions(context, q)
@@ -36,7 +35,7 @@ class TorqueModel:
             tau = symbolic.CalcInverseDynamics(context, a, forces)
             self._groups.append((np.array(index), _numpy_function(
                 list(tau), [*q, *v, *a],
-                where=f"{scenario.source or scenario.name}: robots[{index[0]}].model")))
+                where=f"{plan.where}: robots[{index[0]}].model")))
 
     def __call__(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """τ (T, N, n) N·m at samples q, q̇, q̈ (T, N, n)."""
