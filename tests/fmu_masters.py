@@ -153,6 +153,28 @@ class Master:
             self.step(dt, None if torque is None else torque(self.t))
         return self.get(Q_NAMES)
 
+    def step_reporting(self, t: float, dt: float) -> tuple[int, float]:
+        """(status, lastSuccessfulTime) of one doStep from t by dt, called
+        on the FMU's C function (fmpy raises on a Discard and drops the
+        time): FMI 2 through fmi2GetRealStatus(fmi2LastSuccessfulTime),
+        FMI 3 from fmi3DoStep's own argument."""
+        import ctypes
+        lib, c = self.fmu.dll, ctypes.c_void_p(self.fmu.component)
+        if self.fmi == 2:
+            code = lib.fmi2DoStep(c, ctypes.c_double(t), ctypes.c_double(dt), ctypes.c_int(1))
+            last = ctypes.c_double(-1.0)
+            lib.fmi2GetRealStatus(c, ctypes.c_int(2), ctypes.byref(last))   # fmi2LastSuccessfulTime
+            return code, last.value
+        flags = [ctypes.c_bool() for _ in range(3)]
+        last = ctypes.c_double(-1.0)
+        code = lib.fmi3DoStep(c, ctypes.c_double(t), ctypes.c_double(dt), ctypes.c_bool(True),
+                              *(ctypes.byref(f) for f in flags), ctypes.byref(last))
+        return code, last.value
+
+    def time_variable(self) -> float:
+        """FMI 3's independent variable `time` (value reference 0)."""
+        return self.fmu.getFloat64([0])[0]
+
     # --- FMU state -------------------------------------------------------
     def get_state(self):
         return (self.fmu.getFMUstate if self.fmi == 2 else self.fmu.getFMUState)()

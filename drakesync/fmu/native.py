@@ -7,15 +7,24 @@ No Python on the host: the binary (`binaries/linux64/` for FMI 2,
 `<SourceFiles>`, FMI 3 `sources/buildDescription.xml`), one translation
 unit an importing tool compiles with the FMI headers:
 
-    fmi2_glue.c / fmi3_glue.c     the FMI functions (package data, `c/`)
-    glue_common.c                 parameters, stepping, state (package data)
-    network.c                     the native engine's source for the
+    fmi2_glue.c / fmi3_glue.c     the FMI functions (package data, `c/`):
+                                  the one translation unit
+    glue_*.inc                    parameters, stepping, state (package data;
+                                  glue_common.inc says which is what)
+    network.inc                   the native engine's source for the
                                   scenario's arm models (`native.engine`)
-    schedule.c                    the arrival schedule's draw
+    schedule.inc                  the arrival schedule's draw
                                   (drakesync/native/schedule.c)
     model_data.h                  this scenario: constants and the variable
                                   table (written here)
-    fmi2_unsupported.c / fmi3_... every other FMI function: logs, Error
+    fmi2_unsupported.inc / fmi3_. every other FMI function: logs, Error
+
+Only `fmiN_glue.c` is a translation unit (`cc sources/*.c` builds the FMU);
+every name in it but the FMI functions is static, so two of these FMUs
+link into one program and load into one process side by side.  It needs
+libm (`-lm`): FMI 2 cannot say so (FMI 3's build description names it),
+and fmpy's cmake build (`fmpy.build.build_platform_binary`) links none:
+pass `cmake_options={"CMAKE_C_STANDARD_LIBRARIES": "-lm"}` there.
 
 The variables are the Diagram FMU's (`variables.variable_table`, same names,
 kinds, units, start values, descriptions and value references), so a master
@@ -24,7 +33,7 @@ by the C glue with the scenario loader's rules and words (per-link delays
 from their `communication.link_delays_I_J` parameters, each direction of a
 directed graph's weights from its own).  Lossy or jittery links (a nonzero
 `communication.loss` or `communication.jitter`) follow the arrival schedule
-the glue draws at exit-initialization with `schedule.c`, bit for bit the
+the glue draws at exit-initialization with `schedule.inc`, bit for bit the
 Diagram FMU's (`communication.seed`, up to the longer of the bundled
 duration and the master's stop time).  With `external_trajectory = true` the
 inputs `leader.q_d[j]`, `leader.qd_dot[j]`, `leader.qd_ddot[j]` replace the
@@ -73,7 +82,8 @@ PLATFORMS = {2: "linux64", 3: "x86_64-linux"}
 # The binary's compiler flags (also the source FMU's build description):
 # the native engine's, hidden symbols but the FMI functions.
 CFLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-fvisibility=hidden", "-Wall")
-GLUE_FILES = ("glue_common.c",)
+GLUE_FILES = ("glue_common.inc", "glue_messages.inc", "glue_network.inc", "glue_instance.inc",
+              "glue_state.inc")
 KINDS = {PARAMETER: "DS_PARAMETER", INPUT: "DS_INPUT", OUTPUT: "DS_OUTPUT"}
 TYPES = {REAL: "DS_REAL", STRING: "DS_STRING", BOOLEAN: "DS_BOOLEAN", INTEGER: "DS_INTEGER"}
 
@@ -240,10 +250,10 @@ def stage_sources(scenario: Scenario, spec: dict, folder: Path, *, fmi: int) -> 
     files = {
         f"fmi{fmi}_glue.c": glue,
         **{name: _glue_text(name) for name in GLUE_FILES},
-        "network.c": source,
-        "schedule.c": _schedule_text(),
+        "network.inc": source,
+        "schedule.inc": _schedule_text(),
         "model_data.h": "",
-        f"fmi{fmi}_unsupported.c": unsupported(fmi=fmi, defined=set(binary._DEFINED.findall(glue))),
+        f"fmi{fmi}_unsupported.inc": unsupported(fmi=fmi, defined=set(binary._DEFINED.findall(glue))),
     }
     untokened = model_data(scenario, spec, table, token="", robot_model=robot_model)
     digest = hashlib.sha256("\0".join([*files.values(), untokened]).encode()).digest()

@@ -45,7 +45,16 @@
    ds_set_state copy the whole state (one array of doubles), ds_init_at
    starts at a time other than 0, ds_hold_leader holds a desired trajectory
    from outside in place of the sine, ds_desired reads the one in force.
-   No globals. */
+   No globals.
+
+   DS_API is the interface's linkage: empty (exported) in the engine's
+   library, which ctypes loads; an FMU that includes this text defines it
+   `static` first, so that only its FMI functions are global (two FMUs in
+   one process or one link never share an engine). */
+
+#ifndef DS_API
+#define DS_API
+#endif
 
 #include <math.h>
 #include <stdlib.h>
@@ -482,12 +491,12 @@ static int diverged(const ds_sim *S)
 
 /* --- the driver interface ---------------------------------------------- */
 
-int ds_joints(void) { return NJ; }
+DS_API int ds_joints(void) { return NJ; }
 
 /* Puts the network at t = 0: q0, v0, z1 = z2 = 0, every ring slot the
    initial message, the held inputs of the messages sent before t = 0; the
    scenario's sine as the desired trajectory. */
-void ds_init(ds_sim *S)
+DS_API void ds_init(ds_sim *S)
 {
     const ds_tables *tb = &S->tb;
     const int N = tb->n_robots;
@@ -516,7 +525,7 @@ void ds_init(ds_sim *S)
    time is k h and the messages of t_k are sampled by the first step, off
    it the time is t0 and period k counts as sampled (the delay lines keep
    the initial messages until t_{k+1}). */
-void ds_init_at(ds_sim *S, double t0)
+DS_API void ds_init_at(ds_sim *S, double t0)
 {
     const double h = S->tb.h, k = floor(t0 / h + 1e-9);
     const int on_grid = fabs(t0 - k * h) <= 1e-9 * h;
@@ -529,7 +538,7 @@ void ds_init_at(ds_sim *S, double t0)
 /* Holds the desired trajectory d (3, NJ): q_d, q̇_d, q̈_d, constant from
    now until the next call, in place of the scenario's sine; NULL: the sine
    again.  Not part of the state array (as τ_ext: an input of the steps). */
-void ds_hold_leader(ds_sim *S, const double *d)
+DS_API void ds_hold_leader(ds_sim *S, const double *d)
 {
     S->leader_on = d != NULL;
     if (d)
@@ -538,7 +547,7 @@ void ds_hold_leader(ds_sim *S, const double *d)
 
 /* q_d, q̇_d, q̈_d in force at t (s) into d (3, NJ): the held leader where
    one is held, else the scenario's sine at t. */
-void ds_desired(const ds_sim *S, double t, double *d)
+DS_API void ds_desired(const ds_sim *S, double t, double *d)
 {
     if (S->leader_on)
         memcpy(d, S->leader, sizeof S->leader);
@@ -570,7 +579,7 @@ static long ring_depth(const ds_tables *tables, long P)
 
 /* A new simulation of the network `tables` (copied), at t = 0; NULL when
    memory runs out.  Free with ds_free. */
-ds_sim *ds_create(const ds_tables *tables)
+DS_API ds_sim *ds_create(const ds_tables *tables)
 {
     const long P = tables->held ? tables->n_periods : 0;   /* periods of the schedule */
     const long N = tables->n_robots, L = tables->n_links, D = ring_depth(tables, P);
@@ -638,7 +647,7 @@ ds_sim *ds_create(const ds_tables *tables)
     return S;
 }
 
-void ds_free(ds_sim *S)
+DS_API void ds_free(ds_sim *S)
 {
     if (S) {
         free(S->tables_mem);
@@ -647,17 +656,17 @@ void ds_free(ds_sim *S)
     }
 }
 
-double ds_time(const ds_sim *S) { return S->state[0]; }
+DS_API double ds_time(const ds_sim *S) { return S->state[0]; }
 
-long ds_state_size(const ds_sim *S) { return S->state_len; }
+DS_API long ds_state_size(const ds_sim *S) { return S->state_len; }
 
 /* The whole state (time, period, rings, held inputs, x) into out. */
-void ds_get_state(const ds_sim *S, double *out)
+DS_API void ds_get_state(const ds_sim *S, double *out)
 {
     memcpy(out, S->state, (size_t)S->state_len * sizeof(double));
 }
 
-void ds_set_state(ds_sim *S, const double *in)
+DS_API void ds_set_state(ds_sim *S, const double *in)
 {
     memcpy(S->state, in, (size_t)S->state_len * sizeof(double));
 }
@@ -668,7 +677,7 @@ void ds_set_state(ds_sim *S, const double *in)
    t_end; the state stays where it was found), −1 for a t_end in the past,
    −2 for a period past the arrival schedule's last (the run stops at its
    start). */
-int ds_step_to(ds_sim *S, double t_end, const double *tau_ext)
+DS_API int ds_step_to(ds_sim *S, double t_end, const double *tau_ext)
 {
     const ds_tables *tb = &S->tb;
     const double h = tb->h, tol = 1e-9 * h, dt_max = h / tb->substeps;
@@ -726,7 +735,7 @@ static void outputs(ds_sim *S, double *q, double *v, double *e2, double *tau, do
 }
 
 /* q, q̇, e2 and τ at the current time (see outputs). */
-void ds_outputs(ds_sim *S, double *q, double *v, double *e2, double *tau)
+DS_API void ds_outputs(ds_sim *S, double *q, double *v, double *e2, double *tau)
 {
     outputs(S, q, v, e2, tau, NULL);
 }
@@ -741,7 +750,7 @@ void ds_outputs(ds_sim *S, double *q, double *v, double *e2, double *tau)
    written; returns 0, or 1 when a joint passed the bound (the last sample
    written is the first logging instant at or after that), −1 for log
    instants out of order, −2 for log instants past the arrival schedule. */
-int ds_run(ds_sim *S, long n_logs, const double *log_t, long n_tau, const double *tau_ext,
+DS_API int ds_run(ds_sim *S, long n_logs, const double *log_t, long n_tau, const double *tau_ext,
            double *q, double *v, double *e2, double *vdot, long *n_logged)
 {
     const long block = (long)S->tb.n_robots * NJ;
@@ -771,7 +780,7 @@ int ds_run(ds_sim *S, long n_logs, const double *log_t, long n_tau, const double
 
 /* τ = M(q, s_i) v̇_des + b(q, q̇, s_i) (7) of every robot at n samples of
    q, v, vdot (n, N, NJ) into tau (n, N, NJ): what ds_outputs computes. */
-void ds_torques(const ds_sim *S, long n, const double *q, const double *v, const double *vdot,
+DS_API void ds_torques(const ds_sim *S, long n, const double *q, const double *v, const double *vdot,
                 double *tau)
 {
     const ds_tables *tb = &S->tb;
@@ -784,7 +793,7 @@ void ds_torques(const ds_sim *S, long n, const double *q, const double *v, const
 }
 
 /* M(q, s) and b(q, v, s) of arm model m (for tests against Drake). */
-void ds_arm_terms(int m, const double *q, const double *v, double s, double *M, double *b)
+DS_API void ds_arm_terms(int m, const double *q, const double *v, double s, double *M, double *b)
 {
     arm_terms(m, q, v, s, M, b);
 }

@@ -39,7 +39,13 @@
    globals, no output besides the arguments; dss_draw allocates one block
    (the cumulative jitter probabilities) and frees it before returning.
    Every other name is static and starts with dss_ / DSS_, so that this text
-   can follow drakesync/native/core.c in one translation unit. */
+   can follow drakesync/native/core.c in one translation unit; DS_API is
+   the two functions' linkage, as core.c's (empty: exported; an FMU makes
+   them static). */
+
+#ifndef DS_API
+#define DS_API
+#endif
 
 #include <stdint.h>
 #include <stdlib.h>
@@ -73,13 +79,13 @@ typedef struct {
    Returns 0; −1 when memory runs out; −2 for arguments out of range
    (negative sizes, n_periods > INT_MAX, a NULL table that is needed, a
    negative delay or robot).  O(n_periods · n_links · log J) time. */
-int dss_draw(const dss_spec *spec, long n_periods, int *held);
+DS_API int dss_draw(const dss_spec *spec, long n_periods, int *held);
 
 /* The fewest slots of a ring of sent messages (slot m mod depth holds the
    message of t_m) from which every held message of held (n_periods,
    n_links) can be read: 1 + the largest age k − held[k][l], DSS_INITIAL
    counting as sent at t_{−1}; 1 for an empty schedule. */
-long dss_ring_depth(const int *held, long n_periods, int n_links);
+DS_API long dss_ring_depth(const int *held, long n_periods, int n_links);
 
 /* --- Philox4x64-10 (Random123; numpy.random.Philox) -------------------- */
 
@@ -248,7 +254,7 @@ static void dss_draw_link(const dss_spec *spec, int l, long n_periods, const dou
     }
 }
 
-int dss_draw(const dss_spec *spec, long n_periods, int *held)
+DS_API int dss_draw(const dss_spec *spec, long n_periods, int *held)
 {
     double *cumulative = NULL;
     int n_cumulative = 0, l;
@@ -296,7 +302,7 @@ int dss_draw(const dss_spec *spec, long n_periods, int *held)
     return 0;
 }
 
-long dss_ring_depth(const int *held, long n_periods, int n_links)
+DS_API long dss_ring_depth(const int *held, long n_periods, int n_links)
 {
     long k, oldest;                      /* the largest age k − held[k][l] */
     int l;

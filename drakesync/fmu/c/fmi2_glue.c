@@ -1,15 +1,15 @@
 /* drakesync's native FMU: the FMI 2.0 co-simulation functions.
 
-   Each forwards to glue_common.c (this file is the translation unit: it
+   Each forwards to glue_common.inc (this file is the translation unit: it
    includes the shared glue, which includes the engine and the scenario's
    data).  The FMI 2 functions this FMU does not implement (model exchange,
    directional derivatives, input derivatives) are generated at export into
-   fmi2_unsupported.c: each logs and returns fmi2Error. */
+   fmi2_unsupported.inc: each logs and returns fmi2Error. */
 
 #include "fmi2Functions.h"
 
 #define GLUE_VR_BASE 0
-#include "glue_common.c"
+#include "glue_common.inc"
 
 typedef struct {
     Instance *in;
@@ -263,4 +263,4 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boo
     return fmi2OK;
 }
 
-#include "fmi2_unsupported.c"
+#include "fmi2_unsupported.inc"

@@ -5,13 +5,13 @@
    functions this FMU does not implement (model exchange, scheduled
    execution, clocks, event mode, integers other than Int32, binary
    variables, derivatives)
-   are generated at export into fmi3_unsupported.c: each logs and returns
+   are generated at export into fmi3_unsupported.inc: each logs and returns
    fmi3Error (an instantiation function returns NULL). */
 
 #include "fmi3Functions.h"
 
 #define GLUE_VR_BASE 1
-#include "glue_common.c"
+#include "glue_common.inc"
 
 typedef struct {
     Instance *in;
@@ -267,4 +267,4 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoint,
     return (fmi3Status)st;
 }
 
-#include "fmi3_unsupported.c"
+#include "fmi3_unsupported.inc"
