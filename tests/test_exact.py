@@ -111,3 +111,17 @@ def test_engine_exact_through_simulate_writes_the_same_files(tmp_path):
     assert {"wall_time_s", "build_time_s", "status"} <= set(metrics)
     with np.load(tmp_path / "result.npz") as arrays:
         assert arrays["q"].shape == result.q.shape == (301, 3, 2)
+
+
+def test_a_run_in_chunks_is_the_same_run(monkeypatch):
+    """The kernel runs in calls of CHUNK_PERIODS periods (signals are handled
+    between two): 7-period chunks, a schedule and a log every 3 periods give
+    the one-call run bit for bit."""
+    from drakesync.exact import engine
+    scenario = _paper(**{"simulation.duration": 2.0, "simulation.log_period": 0.03,
+                         "communication.loss": 0.3, "communication.seed": 5})
+    whole = EXACT.run(scenario)
+    monkeypatch.setattr(engine, "CHUNK_PERIODS", 7)
+    chunked = EXACT.run(scenario)
+    for key in ("t", "q", "v", "e2", "tau"):
+        np.testing.assert_array_equal(chunked.arrays[key], whole.arrays[key])

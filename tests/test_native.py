@@ -19,7 +19,7 @@ from pydrake.multibody.tree import BodyIndex, MultibodyForces
 from drakesync import arm
 from drakesync.diagram import build_network
 from drakesync.engines.diagram import make_simulator
-from drakesync.errors import RunRefused
+from drakesync.errors import RunRefused, SignalNotLogged
 from drakesync.native import NATIVE, Simulation, engine, program
 from drakesync.plan import prepare
 from drakesync.random_networks import random_network
@@ -261,12 +261,15 @@ def test_divergence_stops_the_run():
 
 def test_signals_left_out_are_not_logged():
     """Logging q alone (what a sweep's metrics need) follows the same run:
-    q and the metrics bit for bit, the other signals None."""
+    q and the metrics bit for bit; the Result says what it logged and
+    refuses the others by name."""
     scenario = _paper(**{"simulation.duration": 3.0})
     every = NATIVE.run(scenario)
     q_only = NATIVE.run(scenario, signals=("q",))
     np.testing.assert_array_equal(q_only.q, every.q)
-    assert q_only.v is q_only.e2 is q_only.tau is None
+    assert q_only.logged == ("q",) and every.logged == ("q", "v", "e2", "tau")
+    with pytest.raises(SignalNotLogged, match=r"^paper: this run did not log tau \(it logged q\)$"):
+        _ = q_only.tau
     assert q_only.metrics.final_sync_error == every.metrics.final_sync_error
     with pytest.raises(ValueError, match="unknown signals"):
         NATIVE.run(scenario, signals=("torque",))
@@ -327,3 +330,23 @@ def test_cancelled_terms_equal_the_full_dynamics():
         full = NATIVE.run(scenario, tau_ext=tau_ext, full_dynamics=True)
         assert _max_diff(cancelled, full) < 1e-12
         np.testing.assert_allclose(cancelled.tau, full.tau, rtol=0, atol=1e-9)
+
+
+def test_a_run_in_chunks_is_the_same_run(monkeypatch):
+    """The C run returns every CHUNK_PERIODS periods (signals are handled
+    between two), stopping unlogged inside a long gap between logged
+    instants: 13-period chunks against a log every 50 periods give the
+    one-call run bit for bit, and a divergence is still cut at the first
+    logged sample past the bound."""
+    scenario = _paper(**{"simulation.duration": 3.0, "simulation.log_period": 0.5})
+    whole = NATIVE.run(scenario)
+    monkeypatch.setattr(engine, "CHUNK_PERIODS", 13)
+    chunked = NATIVE.run(scenario)
+    for key in ("t", "q", "v", "e2", "tau"):
+        np.testing.assert_array_equal(chunked.arrays[key], whole.arrays[key])
+    unstable = _paper(**{"communication.delay": 1.5, "gains.lambda": 0.5, "simulation.duration": 30.0,
+                         "simulation.log_period": 0.5})
+    diverged = NATIVE.run(unstable)
+    assert diverged.status == "diverged"
+    monkeypatch.setattr(engine, "CHUNK_PERIODS", 1_000_000)
+    np.testing.assert_array_equal(NATIVE.run(unstable).q, diverged.q)

@@ -21,6 +21,10 @@ from drakesync.scenario import Engine as EngineName
 from drakesync.schedule import ring_depth
 from drakesync.trajectory import desired, trajectory_parameters
 
+# Periods advanced by one call of the kernel at most: Python handles a
+# pending signal (Ctrl-C, SIGTERM) between two (about 0.05 s at N = 3).
+CHUNK_PERIODS = 50_000
+
 
 class ExactEngine(Engine):
     """The exact sampled-data engine (the package docstring gives the
@@ -155,12 +159,19 @@ class _SampledRun:
         q_hist = np.ascontiguousarray(np.broadcast_to(m0[:, :n], (depth, N, n)))
         e2_hist = np.ascontiguousarray(np.broadcast_to(m0[:, n:], (depth, N, n)))
         logs = np.empty((4, self._n_logs, N, n))
-        n_logged, diverged_step = run_sampled(
-            self._phi, self._phi_y, self._gamma, self._acc, self._e2_coef,
-            table.ptr, table.sender, table.steps, held, table.beta, table.weight,
-            table.longest, net.lam, self._local, self._bsum_offset, self._traj,
-            _oscillator(scenario, np.arange(self._n_steps + 1) * h), self._n_steps,
-            self._log_every, s, q_hist, e2_hist, logs, DIVERGENCE_RAD)
+        u = np.empty((N, n, 2))
+        oscillator = _oscillator(scenario, np.arange(self._n_steps + 1) * h)
+        n_logged, diverged_step = 0, -1
+        # In calls of CHUNK_PERIODS periods: Python handles a signal between two.
+        for k_start in range(0, self._n_steps + 1, CHUNK_PERIODS):
+            n_logged, diverged_step = run_sampled(
+                self._phi, self._phi_y, self._gamma, self._acc, self._e2_coef,
+                table.ptr, table.sender, table.steps, held, table.beta, table.weight,
+                table.longest, net.lam, self._local, self._bsum_offset, self._traj,
+                oscillator, self._n_steps, self._log_every, s, q_hist, e2_hist, logs, DIVERGENCE_RAD,
+                u, k_start, min(k_start + CHUNK_PERIODS, self._n_steps + 1), n_logged)
+            if diverged_step >= 0:
+                break
         t = np.arange(n_logged) * self._log_every * h
         diverged_at = None if diverged_step < 0 else diverged_step * h
         q, v, e2, qdd = (a[:n_logged] for a in logs)

@@ -56,26 +56,31 @@ def _sampled_inputs(k, ptr, sender, steps, held, beta, weight, max_steps, lam, l
 @numba.njit(cache=True)
 def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, held, beta, weight,  # noqa: C901 (one Numba loop)
                  max_steps, lam, local, bsum_offset, traj, oscillator, n_steps, log_every,
-                 s, q_hist, e2_hist, logs, divergence):
-    """Advances the sampled network n_steps periods from t = 0.
+                 s, q_hist, e2_hist, logs, divergence, u, k_start, k_stop, logged):
+    """Runs periods k_start ≤ k < k_stop of a run of n_steps periods from
+    t = 0 (k_stop ≤ n_steps + 1; the whole run is 0, n_steps + 1): at each
+    period the messages of t_k are sampled and logged, then the network
+    advances to t_{k+1} (but after the last).  A run in several calls (a
+    signal is handled between two) is the same run.
 
     held (n_periods ≥ n_steps, n_links) the schedule's held send periods, or
     (0, n_links) for fixed links; s (N, n, 4) the error state, updated in place; q_hist, e2_hist
     (depth, N, n) the message ring, filled with the initial messages; traj
     (4, n) offset, amplitude, ω, φ; logs (4, T, N, n) receives q, q̇, e2, q̈ at
     every log_every-th instant; oscillator (n_steps + 1, n, 2) the
-    trajectory's y = (sin, cos)(ω t_k + φ).  Returns (samples logged, step
-    at which a joint passed `divergence` or −1).
+    trajectory's y = (sin, cos)(ω t_k + φ); u (N, n, 2) the held inputs,
+    kept between calls; `logged` the samples logged before this call.
+    Returns (samples logged, step at which a joint passed `divergence` or
+    −1).
     """
     depth = q_hist.shape[0]
     N, n = lam.shape
-    u = np.empty((N, n, 2))
     s_next = np.empty(4)
-    # Before t = 0 every delay line outputs the initial message.
-    _sampled_inputs(-1, ptr, sender, steps, held, beta, weight, max_steps, lam, local,
-                    bsum_offset, q_hist, e2_hist, u)
-    logged = 0
-    for k in range(n_steps + 1):
+    if k_start == 0:
+        # Before t = 0 every delay line outputs the initial message.
+        _sampled_inputs(-1, ptr, sender, steps, held, beta, weight, max_steps, lam, local,
+                        bsum_offset, q_hist, e2_hist, u)
+    for k in range(k_start, k_stop):
         y = oscillator[k]
         slot = k % depth
         log = k % log_every == 0
@@ -128,4 +133,4 @@ def compile_kernel() -> None:
                  z((N, n, 2)), np.zeros(N + 1, np.int64), z(0, np.int64), z(0, np.int64),
                  z((0, 0), np.int64), z(0), z(0), z(N, np.int64), z((N, n)), False, z((N, n)), z((4, n)),
                  z((1, n, 2)), 0, 1, z((N, n, 4)), z((1, N, n)), z((1, N, n)),
-                 z((4, 1, N, n)), 1e3)
+                 z((4, 1, N, n)), 1e3, z((N, n, 2)), 0, 1, 0)
