@@ -1,110 +1,170 @@
-"""C source of each arm model's dynamics, printed from Drake's symbolic plant.
+"""C source of each arm model's dynamics: the recursive algorithms of
+`drakesync.native.dynamics` traced into straight-line C.
 
-For one model file, with the controller model's mass scale s a symbol (every
-body's mass m becomes s·m, as `arm.make_controller_model` scales them):
+For one model, with the controller model's mass scale s an argument (every
+body's spatial inertia becomes s times its own, as
+`arm.make_controller_model` scales the masses):
 
-    M(q, s)       the mass matrix (`CalcMassMatrix`), n×n
-    b(q, v, s)    inverse dynamics at zero acceleration with the plant's
-                  force elements: C(q, q̇)q̇ − τ_g(q) + D q̇ (gravity and joint
-                  damping, `CalcInverseDynamics(a = 0, force elements)`)
+    M(q, s)       the mass matrix, n×n: composite-rigid-body algorithm
+    b(q, v, s)    C(q, q̇)q̇ − τ_g(q) + D q̇: recursive Newton-Euler at q̈ = 0,
+                  with the joints' damping D
 
 so that the arm moves as M(q, 1) q̈ = τ + τ_ext − b(q, q̇, 1) (1) and the
 controller's inverse dynamics is τ = M(q, s) v̇_des + b(q, q̇, s) (7), the
-same terms as Drake's `InverseDynamics` system.  The expressions go through
-`pydrake.symbolic.to_sympy`, sympy's common-subexpression elimination and its
-C printer into one C function per model:
+same terms as Drake's `InverseDynamics` system.  The algorithms run once in
+Python on tracing scalars (`_Node`): every product or sum of two values
+that are not both numbers becomes one C line, repeated ones are shared, and
+products with the frames' exact zeros and ones vanish, so the code grows
+with the joint count (about 1 000 lines for 7 joints) and builds in well
+under a second.  One C function per model:
 
     static void <name>(const double *q, const double *v, double s,
                        double *M, double *b)      /* M row-major n×n, b n */
 
-Generated text is cached by the hash of the model file, Drake's and sympy's
-versions and this module's own source, so a warm build runs no sympy.
+named by the hash of the model's numeric tables (`ArmTables.digest`), so
+two files of the same arm share one function.
 """
 
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 from pathlib import Path
 
-import numpy as np
+from drakesync.native import dynamics
 
-from drakesync.errors import RunRefused
-from drakesync.native import build
-
-_THIS_SOURCE = Path(__file__).read_bytes()
+_SOURCES = (Path(__file__).read_bytes(), Path(dynamics.__file__).read_bytes())
 
 
-def model_key(model_file: Path) -> str:
-    """Hex digest naming the generated code of `model_file`."""
-    digest = hashlib.sha256()
-    for part in (model_file.read_bytes(), importlib.metadata.version("drake").encode(),
-                 importlib.metadata.version("sympy").encode(), _THIS_SOURCE):
-        digest.update(hashlib.sha256(part).digest())
-    return digest.hexdigest()
+class _Node:
+    """A traced scalar: the index of its line in a `_Trace`."""
+
+    __slots__ = ("trace", "index")
+
+    def __init__(self, trace: _Trace, index: int):
+        self.trace, self.index = trace, index
+
+    def __add__(self, other):
+        return self.trace.op("+", self, other)
+
+    def __radd__(self, other):
+        return self.trace.op("+", other, self)
+
+    def __sub__(self, other):
+        return self.trace.op("-", self, other)
+
+    def __rsub__(self, other):
+        return self.trace.op("-", other, self)
+
+    def __mul__(self, other):
+        return self.trace.op("*", self, other)
+
+    def __rmul__(self, other):
+        return self.trace.op("*", other, self)
+
+    def __neg__(self):
+        return self.trace.op("neg", self, None)
 
 
-def function_name(key: str) -> str:
-    """The C name of a model's function."""
-    return f"arm_{key[:16]}"
+class _Trace:
+    """The lines of a traced computation, each an operation on earlier
+    lines, C inputs (`leaf`) or numbers; equal operations are one line."""
+
+    def __init__(self):
+        self.lines: list[tuple] = []           # (operator, a, b) or ("leaf", text, None)
+        self._seen: dict[tuple, _Node] = {}
+
+    def leaf(self, text: str) -> _Node:
+        return self._add(("leaf", text, None))
+
+    def call(self, function: str, arg: _Node) -> _Node:
+        return self._add(("call", function, arg.index))
+
+    def op(self, operator: str, a, b) -> _Node:
+        key = (operator, self._ref(a), self._ref(b))
+        if operator in "+*" and key[1] > key[2]:
+            key = (operator, key[2], key[1])
+        return self._add(key)
+
+    @staticmethod
+    def _ref(x):
+        if x is None:
+            return ("none", 0.0)
+        return ("node", x.index) if isinstance(x, _Node) else ("const", float(x))
+
+    def _add(self, key: tuple) -> _Node:
+        node = self._seen.get(key)
+        if node is None:
+            node = self._seen[key] = _Node(self, len(self.lines))
+            self.lines.append(key)
+        return node
+
+    def c_body(self, outputs: list[tuple[str, object]]) -> list[str]:
+        """C statements computing `outputs` (C lvalue, traced or number),
+        with only the lines they need."""
+        needed = set()
+        stack = [x.index for _, x in outputs if isinstance(x, _Node)]
+        while stack:
+            k = stack.pop()
+            if k not in needed:
+                needed.add(k)
+                stack += [r[1] for r in self.lines[k][1:] if isinstance(r, tuple) and r[0] == "node"]
+                if self.lines[k][0] == "call":
+                    stack.append(self.lines[k][2])
+        body = [f"    const double t{k} = {self._expression(k)};" for k in sorted(needed)
+                if self.lines[k][0] != "leaf"]
+        return body + [f"    {target} = {self._text(value)};" for target, value in outputs]
+
+    def _expression(self, k: int) -> str:
+        operator, a, b = self.lines[k]
+        if operator == "call":
+            return f"{a}({self._name(b)})"
+        if operator == "neg":
+            return f"-{self._operand(a)}"
+        return f"{self._operand(a)} {operator} {self._operand(b)}"
+
+    def _name(self, k: int) -> str:
+        operator, text, _ = self.lines[k]
+        return text if operator == "leaf" else f"t{k}"
+
+    def _operand(self, ref) -> str:
+        kind, value = ref
+        if kind == "node":
+            return self._name(value)
+        return f"({value!r})" if value < 0 else repr(value)
+
+    def _text(self, value) -> str:
+        return self._name(value.index) if isinstance(value, _Node) else repr(float(value))
 
 
-def symbolic_terms(plant, n: int):
-    """(M (n, n), b (n,), q, v, s): Drake expressions of M(q, s) and
-    b(q, q̇, s) of a finalized double `plant`, and their variables."""
-    from pydrake.multibody.tree import BodyIndex, MultibodyForces_
-    from pydrake.symbolic import Expression, MakeVectorVariable, Variable
-
-    symbolic = plant.ToSymbolic()
-    context = symbolic.CreateDefaultContext()
-    q, v = MakeVectorVariable(n, "q"), MakeVectorVariable(n, "v")
-    s = Variable("s")
-    for index in range(1, symbolic.num_bodies()):
-        body = symbolic.get_body(BodyIndex(index))
-        body.SetMass(context, s * body.default_mass())
-    symbolic.SetPositions(context, q)
-    symbolic.SetVelocities(context, v)
-    mass_matrix = symbolic.CalcMassMatrix(context)
-    forces = MultibodyForces_[Expression](symbolic)
-    symbolic.CalcForceElementsContribution(context, forces)
-    bias = symbolic.CalcInverseDynamics(context, np.zeros(n), forces)
-    return mass_matrix, bias, q, v, s
+def function_name(tables: dynamics.ArmTables) -> str:
+    """The C name of a model's function: the hash of its tables and of the
+    code that prints them."""
+    digest = hashlib.sha256(tables.digest())
+    for source in _SOURCES:
+        digest.update(source)
+    return f"arm_{digest.hexdigest()[:16]}"
 
 
-def _c_function(name: str, plant, n: int, *, where: str) -> str:
-    import sympy
-    from pydrake.symbolic import to_sympy
-
-    mass_matrix, bias, q, v, s = symbolic_terms(plant, n)
-    memo = {s.get_id(): sympy.Symbol("s")}
-    for k in range(n):
-        memo[q[k].get_id()] = sympy.Symbol(f"q[{k}]")
-        memo[v[k].get_id()] = sympy.Symbol(f"v[{k}]")
-    outputs = [f"M[{k}]" for k in range(n * n)] + [f"b[{k}]" for k in range(n)]
-    try:
-        expressions = [to_sympy(e, memo=memo) for e in [*mass_matrix.flatten(), *bias]]
-    except (TypeError, ValueError, NotImplementedError) as e:
-        raise RunRefused(f"{where}: engine native cannot print the arm's dynamics as C"
-                         f" ({type(e).__name__}); use engine: diagram") from None
-    replacements, reduced = sympy.cse(expressions, symbols=sympy.numbered_symbols("t"))
-    body = [f"    const double {symbol} = {sympy.ccode(value)};" for symbol, value in replacements]
-    body += [f"    {out} = {sympy.ccode(value)};" for out, value in zip(outputs, reduced)]
-    return (f"/* M(q, s) and b(q, v, s) of {where} */\n"
-            f"static void {name}(const double *q, const double *v, double s,"
-            f" double *M, double *b)\n{{\n    (void)s; (void)v;\n" + "\n".join(body) + "\n}\n")
+def c_function(name: str, tables: dynamics.ArmTables, *, where: str) -> str:
+    """The C function `name` computing M(q, s) and b(q, v, s) of `tables`."""
+    trace = _Trace()
+    n = tables.n
+    q = [trace.leaf(f"q[{k}]") for k in range(n)]
+    v = [trace.leaf(f"v[{k}]") for k in range(n)]
+    M, b = dynamics.arm_terms(tables, [trace.call("cos", x) for x in q],
+                              [trace.call("sin", x) for x in q], v, trace.leaf("s"))
+    outputs = [(f"M[{r * n + c}]", M[r][c]) for r in range(n) for c in range(n)]
+    outputs += [(f"b[{k}]", b[k]) for k in range(n)]
+    body = trace.c_body(outputs)
+    return (f"/* M(q, s) and b(q, v, s) of {where}: composite-rigid-body and recursive\n"
+            f"   Newton-Euler algorithms over the model's numbers (drakesync.native.dynamics). */\n"
+            f"static void {name}(const double *q, const double *v, double s, double *M, double *b)\n"
+            "{\n    (void)q; (void)v; (void)s;\n" + "\n".join(body) + "\n}\n")
 
 
-def model_source(*, plant, model_file: Path, n: int, cache: Path | None) -> tuple[str, str, bool]:
-    """(C name, C source, generated) of one model's function; `cache` a
-    folder for generated text (None: always generate).  `plant` is the
-    finalized double plant of `model_file` with n joints."""
-    key = model_key(model_file)
-    name = function_name(key)
-    path = None if cache is None else cache / build.MODELS_DIR / f"{key}.c"
-    cached = None if path is None else build.read_cached_text(path)
-    if cached is not None:       # absent or damaged: generated again
-        return name, cached, False
-    source = _c_function(name, plant, n, where=model_file.name)
-    if path is not None:
-        build.write_cached_text(path, source)
-    return name, source, True
+def model_source(*, plant, model_file: Path) -> tuple[str, str]:
+    """(C name, C source) of one model's function; `plant` the finalized
+    double plant of `model_file`."""
+    tables = dynamics.arm_tables(plant, where=model_file.name, engine="native")
+    name = function_name(tables)
+    return name, c_function(name, tables, where=model_file.name)
