@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from drakesync.scenario import Scenario, scenario_from_dict
+from drakesync.scenario import DelayModel, Scenario, scenario_from_dict
 
 MAX_NEIGHBOURS = 4
 WEIGHT_RANGE = (0.05, 0.3)     # K_ij
@@ -50,7 +50,7 @@ def random_network(
     *,
     delay: float = 0.5,
     per_link_delays: bool = False,
-    model: str = "paper",
+    model: DelayModel = DelayModel.PAPER,
     period: float = 0.01,
     duration: float = 30.0,
     n_joints: int = 2,

@@ -382,3 +382,13 @@ def test_velocity_implicit_euler_misreads_the_diagram_state():
         finals[scheme] = net.plants[0].GetPositions(
             net.plants[0].GetMyContextFromRoot(simulator.get_context()))
     assert np.max(np.abs(finals["velocity_implicit_euler"] - finals["runge_kutta3"])) > 1.0
+
+
+def test_data_made_in_code_takes_enum_members_and_gives_plain_yaml():
+    """A StrEnum member (as code passes one) is stored as its plain text,
+    so that the scenario dumps as YAML; a large network builds fast."""
+    from drakesync.random_networks import random_network
+    s = random_network(40, 3, model=DelayModel.LOCAL, duration=1.0)
+    assert type(s.communication.model) is str and s.communication.model == "local"
+    assert "model: local" in yaml_dump(scenario_to_dict(s))
+    assert with_overrides(s, {"gains.lambda": 1.5}).gains.lam == [[1.5]]

@@ -16,7 +16,7 @@ from pathlib import Path
 import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
-from pydrake.common.yaml import yaml_load
+from pydrake.common.yaml import yaml_dump_typed, yaml_load, yaml_load_typed
 
 from drakesync.scenario import (
     Scenario,
@@ -113,9 +113,9 @@ def _load_or_refuse(load):
 
 
 @SETTINGS
-@given(doc=documents(), via_yaml=st.booleans())
-def test_any_mutated_document_loads_or_is_refused_in_one_line(doc, via_yaml):
-    _load_or_refuse(lambda: scenario_from_dict(doc, origin="mutated.yaml", via_yaml=via_yaml))
+@given(doc=documents())
+def test_any_mutated_document_loads_or_is_refused_in_one_line(doc):
+    _load_or_refuse(lambda: scenario_from_dict(doc, origin="mutated.yaml"))
 
 
 PATHS = st.one_of(st.sampled_from(known_paths()),
@@ -139,3 +139,60 @@ def test_any_set_strings_load_or_are_refused_in_one_line(sets):
         except Exception:
             continue                                        # the CLI refuses it before the loader
     _load_or_refuse(lambda: load_scenario(PAPER_YAML, overrides=overrides))
+
+
+# One typed constructor: a valid document gives the same Scenario from its
+# file (`load_scenario`), from its data (`scenario_from_dict`, as sweeps, the
+# FMU runtime and `with_overrides` build them) and through Drake's own typed
+# loader (`yaml_load_typed` of the Scenario's typed dump): the same values
+# of the same Python types (`repr` tells 1 from 1.0 and '1e-1' from 0.1).
+
+positive = st.one_of(st.integers(1, 40), st.floats(0.05, 40.0), st.sampled_from(["1e-1", "2e1"]))
+probability = st.one_of(st.sampled_from([0, 1, "1e-1"]), st.floats(0.0, 1.0))
+
+
+def _matrix(entry):
+    """3×3 with a zero diagonal (entries drawn off it)."""
+    return st.lists(entry, min_size=6, max_size=6).map(
+        lambda v: [[0, v[0], v[1]], [v[2], 0, v[3]], [v[4], v[5], 0]])
+
+
+GAINS = st.one_of(positive, st.lists(positive, min_size=3, max_size=3),
+                  st.lists(st.lists(positive, min_size=2, max_size=2), min_size=3, max_size=3))
+TRAJECTORY = st.one_of(positive, st.lists(positive, min_size=2, max_size=2))
+JITTER = st.one_of(st.none(), st.integers(0, 3), st.sampled_from([[1.0], [0.5, 0.5], [0.25, 0.25, 0.5]]))
+
+
+@st.composite
+def valid_documents(draw):
+    doc = copy.deepcopy(PAPER)
+    for key in ("kp", "kd", "lambda"):
+        doc["gains"][key] = draw(GAINS)
+    for key in ("amplitude", "frequency", "phase", "offset"):
+        doc["trajectory"][key] = draw(TRAJECTORY)
+    doc["network"]["weights"] = draw(_matrix(st.sampled_from([0.2, 0.8, 1, "5e-1"])).filter(
+        lambda K: all(K[i][j] == K[j][i] for i in range(3) for j in range(3))) | st.just(PAPER["network"]
+                                                                                       ["weights"]))
+    comm = doc["communication"]
+    comm["delay"] = draw(st.sampled_from([0, 0.5, 1, "1e-1"]))
+    comm["seed"] = draw(st.integers(0, 2**62) | st.sampled_from([0.0, 3.0, "7"]))
+    comm["loss"] = draw(st.none() | probability | _matrix(probability))
+    comm["jitter"] = draw(JITTER)
+    doc["robots"][0]["v0"] = draw(st.none() | st.lists(positive, min_size=2, max_size=2))
+    doc["simulation"]["integrator"] = {"accuracy": draw(st.sampled_from([1e-3, "1e-5", 0.5])),
+                                       "error_control": draw(st.booleans())}
+    return doc
+
+
+@settings(max_examples=40, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
+@given(doc=valid_documents())
+def test_file_dict_and_drake_typed_load_build_the_same_scenario(doc, tmp_path_factory):
+    path = tmp_path_factory.getbasetemp() / "document.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")            # a jitter or loss on few links warns: not the point
+        from_file = load_scenario(path)
+        from_dict = scenario_from_dict(doc, origin=str(path), base_dir=path.parent)
+    through_drake = yaml_load_typed(schema=Scenario, data=yaml_dump_typed(from_dict))
+    assert repr(from_file) == repr(from_dict) == repr(through_drake)
+    assert isinstance(from_dict.communication.seed, int) and isinstance(from_dict.communication.delay, float)

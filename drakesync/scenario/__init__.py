@@ -6,7 +6,7 @@ every name below is re-exported from the module that defines it.
 """
 
 from drakesync.errors import ScenarioError
-from drakesync.scenario.checks import validate
+from drakesync.scenario.checks import graph_components, is_directed, validate, warn_if_disconnected
 from drakesync.scenario.loading import (
     apply_overrides,
     load_scenario,
@@ -40,15 +40,17 @@ from drakesync.scenario.schema import (
     loss_matrix,
     model_path,
     schedule_path,
+    simulator_config,
     trajectory_vector,
     varying_links,
 )
 
 __all__ = [
-    "INTEGRATORS", "MAX_JITTER_PERIODS", "UNUSABLE_SCHEMES", "Communication", "ControllerKind",
-    "ControllerModel", "DelayModel", "Engine", "Gains", "GilbertElliott", "Integrator", "LossModel",
-    "NetworkConfig", "RobotConfig", "Scenario", "ScenarioError", "Simulation", "Trajectory",
-    "apply_overrides", "gain_matrix", "is_multiple", "jitter_probabilities", "known_paths",
-    "load_scenario", "loss_matrix", "model_path", "read_raw", "scenario_from_dict", "scenario_to_dict",
-    "schedule_path", "trajectory_vector", "validate", "varying_links", "with_overrides",
+    "Communication", "ControllerKind", "ControllerModel", "DelayModel", "Engine", "Gains",
+    "GilbertElliott", "INTEGRATORS", "Integrator", "LossModel", "MAX_JITTER_PERIODS", "NetworkConfig",
+    "RobotConfig", "Scenario", "ScenarioError", "Simulation", "Trajectory", "UNUSABLE_SCHEMES",
+    "apply_overrides", "gain_matrix", "graph_components", "is_directed", "is_multiple",
+    "jitter_probabilities", "known_paths", "load_scenario", "loss_matrix", "model_path", "read_raw",
+    "scenario_from_dict", "scenario_to_dict", "schedule_path", "simulator_config", "trajectory_vector",
+    "validate", "varying_links", "warn_if_disconnected", "with_overrides",
 ]

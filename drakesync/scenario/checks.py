@@ -112,7 +112,7 @@ def _check_robot(scenario: Scenario, k: int, names: set[str]) -> None:
 
 def _check_gains(gains: Gains, n_robots: int, n_joints: int) -> None:
     for key, symbol in (("kp", "Kp"), ("kd", "Kd"), ("lam", "Λ")):
-        path = f"gains.{yaml_key(key)}"
+        path = f"gains.{yaml_key(Gains, key)}"
         value = getattr(gains, key)
         rows = len(value)
         widths = {len(row) for row in value}
@@ -142,16 +142,54 @@ def _check_weights(path: str, value, n: int) -> np.ndarray:
     return m
 
 
+def is_directed(weights, beta=None) -> bool:
+    """True where K or β ((N, N) arrays or nested lists; β None: β = K) is
+    not symmetric: a directed graph (K_ij > 0: robot i listens to robot j)."""
+    return any(m is not None and not np.array_equal(np.asarray(m, float), np.asarray(m, float).T)
+               for m in (weights, beta))
+
+
+def _listens(weights, beta=None) -> np.ndarray:
+    """(N, N) bool: robot i receives from robot j (K_ij > 0 or β_ij > 0)."""
+    listens = np.asarray(weights, float) > 0
+    return listens if beta is None else listens | (np.asarray(beta, float) > 0)
+
+
+def graph_components(weights, beta=None) -> list[list[int]]:
+    """The connected components of the graph of K and β, its links taken
+    both ways: lists of 0-based robot indices, ascending, ordered by their
+    first robot."""
+    import scipy.sparse.csgraph
+
+    _, label = scipy.sparse.csgraph.connected_components(_listens(weights, beta), directed=True,
+                                                         connection="weak")
+    return sorted((np.flatnonzero(label == g).tolist() for g in set(label.tolist())), key=min)
+
+
+def warn_if_disconnected(scenario: Scenario) -> list[list[int]]:
+    """Warns (one line naming the scenario's file) where the graph falls
+    apart into groups that never hear from each other; returns the
+    components (`graph_components`)."""
+    network = scenario.network
+    groups = graph_components(network.weights, network.beta)
+    if len(groups) > 1:
+        names = "; ".join(", ".join(f"robot{i + 1}" for i in group) for group in groups)
+        _warn(scenario, "network.weights", f"the network graph is disconnected ({names}): robots in"
+              " different components cannot synchronise")
+    return groups
+
+
 def _check_network(network: NetworkConfig, n_robots: int) -> None:
     """Weights ≥ 0 with a zero diagonal; an asymmetric K or β (a directed
     graph: K_ij > 0, robot i listens to robot j) needs a spanning tree, a
     robot whose messages reach every robot (a disconnected undirected graph
-    only warns, `Network.warn_if_disconnected`)."""
+    only warns, `warn_if_disconnected`)."""
     K = _check_weights("network.weights", network.weights, n_robots)
-    beta = K if network.beta is None else _check_weights("network.beta", network.beta, n_robots)
-    if np.array_equal(K, K.T) and np.array_equal(beta, beta.T):
+    if network.beta is not None:
+        _check_weights("network.beta", network.beta, n_robots)
+    if not is_directed(K, network.beta):
         return
-    roots = _root_groups((K + beta) > 0)
+    roots = _root_groups(_listens(K, network.beta))
     if len(roots) > 1:
         groups = "; ".join("{" + ", ".join(f"robot{i + 1}" for i in g) + "}" for g in roots)
         path = "network.weights" if network.beta is None else "network.weights, network.beta"
@@ -297,10 +335,7 @@ def _check_controller_model(model: ControllerModel) -> None:
 def _warn_unlinked(scenario: Scenario, key: str, value: np.ndarray) -> None:
     """A per-link `communication.<key>` entry (row sender, column receiver)
     set where no link is."""
-    network = scenario.network
-    listens = np.asarray(network.weights, float) > 0
-    if network.beta is not None:
-        listens |= np.asarray(network.beta, float) > 0
+    listens = _listens(scenario.network.weights, scenario.network.beta)
     unit = " s" if key == "link_delays" else ""
     for i, j in np.argwhere((value != 0) & ~listens.T)[:1]:
         why = ("it is on the diagonal" if i == j else f"robots {i + 1} and {j + 1} are not linked"

@@ -15,18 +15,18 @@ A uniform delay override (`communication.delay` through `apply_overrides`:
 `communication.link_delays`, which set every link's delay themselves.
 """
 
-import copy
 import dataclasses
+import math
 import typing
 from pathlib import Path
 
 import yaml
-from pydrake.common.yaml import yaml_dump, yaml_load_typed
 
 from drakesync.errors import ScenarioError
 from drakesync.scenario.checks import validate
 from drakesync.scenario.schema import (
     MAX_JITTER_PERIODS,
+    Gains,
     Scenario,
     as_number,
     field_types,
@@ -35,59 +35,89 @@ from drakesync.scenario.schema import (
     known_paths,
     optional_of,
     show,
-    yaml_key,
+    yaml_fields,
 )
 
-# The schema stores every gain as a nested list; `_GAIN_KEYS` are normalised
-# on the way in (one number -> [[x]], N numbers -> [[x1], ..., [xN]]).
-_GAIN_KEYS = ("kp", "kd", "lambda")
 
-
-# Keys that must be present in the file (key path -> hint).
-_REQUIRED = {
-    "robots": "a list of robots, each with name and q0",
-    "gains.kp": "a number, N numbers or N lists of n numbers",
-    "gains.kd": "a number, N numbers or N lists of n numbers",
-    "network.weights": "the N×N coupling matrix K (K_ij > 0: robot i listens to robot j)",
-}
-
-
-def _conform(value, schema, path: str):
-    """Checks raw YAML data against a schema type, raising ScenarioError with
-    the key path of the first mismatch; returns the data with numbers written
-    as text (`1e-4`) turned into numbers."""
+def construct(schema, value, path: str = ""):
+    """The typed value of `schema` (a schema dataclass, `X | None`,
+    `list[X]`, float, int, bool or str) built from raw YAML data `value` at
+    key path `path`, checked on the way: ScenarioError naming the key path
+    of the first mismatch.  Numbers written as text (`1e-4`, which YAML 1.1
+    reads as text) become numbers, whole numbers in a float field floats:
+    the types that `pydrake.common.yaml.yaml_load_typed` gives (a test holds
+    the two equal), without its YAML text round trip (minutes for an N×N
+    matrix at N = 1000)."""
     optional = optional_of(schema)
     if optional is not None:
-        return None if value is None else _conform(value, optional, path)
+        return None if value is None else construct(optional, value, path)
     if dataclasses.is_dataclass(schema):
-        return _conform_mapping(value, schema, path)
+        return _construct_dataclass(schema, value, path)
     if typing.get_origin(schema) is list:
-        (item_schema,) = typing.get_args(schema)
-        if not isinstance(value, list):
-            raise ScenarioError(f"{path or 'the file'}: expected a list, got {show(value)}")
-        return [_conform(item, item_schema, f"{path}[{k}]") for k, item in enumerate(value)]
-    return _conform_scalar(value, schema, path or "the file")
+        return _construct_list(schema, value, path)
+    return _construct_scalar(schema, value, path or "the file")
 
 
-def _conform_mapping(value, schema, path: str) -> dict:
+def _construct_dataclass(schema, value, path: str):
+    """A schema dataclass from a mapping of its YAML keys; absent keys take
+    the defaults, except `required` ones (absent sections are built from
+    an empty mapping, so that their required keys are asked for too)."""
+    fields = yaml_fields(schema)
     if not isinstance(value, dict):
-        raise ScenarioError(f"{path or 'the file'}: expected a mapping of keys, got {show(value)}")
-    known = field_types(schema)
+        raise ScenarioError(f"{path or 'the file'}: expected a mapping with {', '.join(fields)},"
+                            f" got {show(value)}")
     prefix = f"{path}." if path else ""
     for key in value:
-        if key not in known:
-            raise ScenarioError(f"{prefix}{key}: unknown key (known here: {', '.join(known)})")
-    return {key: _conform(item, known[key], f"{prefix}{key}") for key, item in value.items()}
+        if key not in fields:
+            raise ScenarioError(f"{prefix}{key}: unknown key (known here: {', '.join(fields)})")
+    built = {}
+    for key, (name, schema_type) in fields.items():
+        if key in value:
+            built[name] = construct(schema_type, value[key], f"{prefix}{key}")
+        elif _required(schema, name):
+            raise ScenarioError(f"{prefix}{key}: missing key ({_required(schema, name)})")
+        elif dataclasses.is_dataclass(schema_type):
+            built[name] = construct(schema_type, {}, f"{prefix}{key}")
+    return schema(**built)
 
 
-def _conform_scalar(value, schema, where: str):
+def _required(schema, name: str) -> str | None:
+    """The hint of a required field (`required` metadata), else None."""
+    return schema.__dataclass_fields__[name].metadata.get("required")
+
+
+def _construct_list(schema, value, path: str) -> list:
+    (item_schema,) = typing.get_args(schema)
+    if not isinstance(value, list):
+        raise ScenarioError(f"{path or 'the file'}: expected a list, got {show(value)}")
+    if item_schema is float:
+        row = _float_row(value)
+        if row is not None:
+            return row
+    return [construct(item_schema, item, f"{path}[{k}]") for k, item in enumerate(value)]
+
+
+def _float_row(values: list) -> list[float] | None:
+    """`values` as floats where all are finite ints and floats (the fast
+    path of an N×N matrix's rows); None otherwise (the item by item path
+    then names the entry that is wrong)."""
+    if not all(type(v) is float or type(v) is int for v in values):
+        return None
+    try:
+        row = [float(v) for v in values]
+    except OverflowError:              # an int past the float range
+        return None
+    return row if math.isfinite(sum(row)) else None
+
+
+def _construct_scalar(schema, value, where: str):
     if schema is float:
         value = as_number(value)
         if not is_number(value):
             raise ScenarioError(f"{where}: expected a number, got {show(value)}")
         if not is_finite(value):
             raise ScenarioError(f"{where}: must be finite, got {show(value)}")
-        return value
+        return float(value)
     if schema is int:
         value = as_number(value)
         if is_number(value) and is_finite(value) and value == int(value):
@@ -98,8 +128,11 @@ def _conform_scalar(value, schema, where: str):
         raise AssertionError(f"schema type {schema} at {where} is not handled")
     if not isinstance(value, expected[0]):
         raise ScenarioError(f"{where}: expected {expected[1]}, got {show(value)}")
-    return value
+    return str(value) if schema is str else value          # a StrEnum member: its plain text
 
+
+# Short forms: the schema stores every gain as N lists of n numbers (or
+# [[x]]), the loss as an N×N matrix (or [[p]]), the trajectory as lists.
 
 def _normalise_gain(value, path: str):
     """One number -> [[x]]; a list of numbers -> [[x1], ...]; nested lists
@@ -117,6 +150,18 @@ def _normalise_gain(value, path: str):
     )
 
 
+def _normalise_loss(value):
+    """One probability p -> [[p]] (every link); an N×N matrix stays."""
+    number = as_number(value)
+    if is_number(number):
+        return [[number]]
+    if value is None or (isinstance(value, list) and all(isinstance(row, list) for row in value)):
+        return value
+    raise ScenarioError(
+        "communication.loss: expected a probability (one number for every link) or an N×N matrix"
+        f" of probabilities (row the sender, column the receiver), got {show(value)}")
+
+
 def _uniform_jitter(value) -> list[float]:
     """`communication.jitter: J` -> J + 1 equal probabilities of 0 ... J
     extra periods."""
@@ -130,50 +175,35 @@ def _uniform_jitter(value) -> list[float]:
 
 
 def _normalise(raw: dict) -> dict:
-    """Brings the raw YAML data to the schema's shapes (see module doc)."""
-    raw = copy.deepcopy(raw)
-    gains = raw.get("gains")
-    if isinstance(gains, dict):
-        for key in _GAIN_KEYS:
+    """The raw data with the short forms written out (a copy of the
+    sections it changes; `raw` is left as it is)."""
+    raw = dict(raw)
+    if isinstance(raw.get("gains"), dict):
+        gains = raw["gains"] = dict(raw["gains"])
+        for key in field_types(Gains):
             if key in gains:
                 gains[key] = _normalise_gain(gains[key], f"gains.{key}")
-    communication = raw.get("communication")
-    if isinstance(communication, dict):
-        if is_number(as_number(communication.get("loss"))):
-            communication["loss"] = [[as_number(communication["loss"])]]
-        if "jitter" in communication and not isinstance(communication["jitter"], list | None):
-            communication["jitter"] = _uniform_jitter(communication["jitter"])
-    trajectory = raw.get("trajectory")
-    if isinstance(trajectory, dict):
-        for key, value in trajectory.items():
-            if is_number(as_number(value)):
-                trajectory[key] = [as_number(value)]
+    if isinstance(raw.get("communication"), dict):
+        comm = raw["communication"] = dict(raw["communication"])
+        if "loss" in comm:
+            comm["loss"] = _normalise_loss(comm["loss"])
+        if "jitter" in comm and not isinstance(comm["jitter"], list | None):
+            comm["jitter"] = _uniform_jitter(comm["jitter"])
+    if isinstance(raw.get("trajectory"), dict):
+        raw["trajectory"] = {key: [as_number(value)] if is_number(as_number(value)) else value
+                             for key, value in raw["trajectory"].items()}
     return raw
-
-
-def _check_required(raw: dict) -> None:
-    """Every key of `_REQUIRED` is present, under sections that are mappings."""
-    for path, hint in _REQUIRED.items():
-        node, schema, walked = raw, Scenario, []
-        for part in path.split("."):
-            if not isinstance(node, dict):
-                keys = ", ".join(field_types(schema))
-                raise ScenarioError(f"{'.'.join(walked)}: expected a mapping with {keys},"
-                                    f" got {show(node)}")
-            if part not in node:
-                raise ScenarioError(f"{path}: missing key ({hint})")
-            node, schema = node[part], field_types(schema)[part]
-            walked.append(part)
 
 
 def apply_overrides(raw: dict, overrides: dict[str, typing.Any]) -> dict:
     """Sets `overrides` (key path -> YAML value) in a copy of raw scenario
-    data.  Unknown paths, data that is not a mapping where a path goes
-    through, and a uniform `communication.delay` on a scenario with
-    `communication.link_delays` raise ScenarioError."""
+    data (the mappings on each path are copied, the rest is shared with
+    `raw`: treat both as read-only).  Unknown paths, data that is not a
+    mapping where a path goes through, and a uniform `communication.delay`
+    on a scenario with `communication.link_delays` raise ScenarioError."""
     if not isinstance(raw, dict):
         raise ScenarioError(f"expected a mapping of keys at the top level, got {show(raw)}")
-    raw = copy.deepcopy(raw)
+    raw = dict(raw)
     valid = known_paths()
     for path, value in overrides.items():
         if path not in valid and not any(p.startswith(path + ".") for p in valid):
@@ -181,16 +211,7 @@ def apply_overrides(raw: dict, overrides: dict[str, typing.Any]) -> dict:
                 f"{path}: unknown key path (e.g. communication.delay,"
                 f" gains.lambda, network.weights)"
             )
-        *parents, leaf = path.split(".")
-        node = raw
-        for depth, part in enumerate(parents):
-            if node.get(part) is None:
-                node[part] = {}
-            node = node[part]
-            if not isinstance(node, dict):
-                raise ScenarioError(f"{'.'.join(parents[:depth + 1])}: expected a mapping of keys,"
-                                    f" got {show(node)} (setting {path})")
-        node[leaf] = value
+        _set_path(raw, path, value)
     if "communication.delay" in overrides and raw["communication"].get("link_delays") is not None:
         raise ScenarioError(
             "communication.delay: a uniform delay (--delay, --compare-delays, a delay sweep) does"
@@ -199,50 +220,30 @@ def apply_overrides(raw: dict, overrides: dict[str, typing.Any]) -> dict:
     return raw
 
 
-def _build(schema, data):
-    """An instance of `schema` from data that `_conform` has checked."""
-    if dataclasses.is_dataclass(schema):
-        types_ = {f.name: t for f, t in zip(dataclasses.fields(schema),
-                                            typing.get_type_hints(schema).values())}
-        return schema(**{name: _build(types_[name], data[yaml_key(name)])
-                         for name in types_ if yaml_key(name) in data})
-    optional = optional_of(schema)
-    if optional is not None:
-        return None if data is None else _build(optional, data)
-    if typing.get_origin(schema) is list:
-        (item_schema,) = typing.get_args(schema)
-        return [_build(item_schema, item) for item in data]
-    return float(data) if schema is float else data
+def _set_path(raw: dict, path: str, value) -> None:
+    """`raw[a][b]... = value` for `path` "a.b...", copying each mapping on
+    the way (an absent or empty section becomes a new mapping)."""
+    *parents, leaf = path.split(".")
+    node = raw
+    for depth, part in enumerate(parents):
+        child = node.get(part)
+        if child is None:
+            child = {}
+        if not isinstance(child, dict):
+            raise ScenarioError(f"{'.'.join(parents[:depth + 1])}: expected a mapping of keys,"
+                                f" got {show(child)} (setting {path})")
+        node[part] = node = dict(child)
+    node[leaf] = value
 
 
-def _typed(raw: dict, *, via_yaml: bool) -> Scenario:
-    """A Scenario from raw data: through `yaml_load_typed` (scenario files),
-    or built directly from the checked data (scenarios made in memory, where
-    a YAML round trip of an N×N matrix costs minutes for N = 1000)."""
-    data = _conform(_normalise(raw), Scenario, "")
-    if not via_yaml:
-        return _build(Scenario, data)
-    gains = data.get("gains", {})
-    if "lambda" in gains:
-        gains["lam"] = gains.pop("lambda")
-    try:
-        return yaml_load_typed(schema=Scenario, data=yaml_dump(data))
-    except (RuntimeError, ValueError, TypeError) as e:
-        raise ScenarioError(str(e).splitlines()[0]) from None
-
-
-def scenario_from_dict(
-    raw: dict, *, origin: str = "<scenario>", base_dir: str = ".", via_yaml: bool = False
-) -> Scenario:
-    """Builds and validates a Scenario from raw YAML data (a dict);
-    `via_yaml` loads it with `yaml_load_typed` (as scenario files are).
-    `origin` (the file, or a label) starts every message and becomes
-    `Scenario.source`."""
+def scenario_from_dict(raw: dict, *, origin: str = "<scenario>", base_dir: str = ".") -> Scenario:
+    """Builds (`construct`) and validates a Scenario from raw YAML data (a
+    dict), as `load_scenario` does from a file's.  `origin` (the file, or a
+    label) starts every message and becomes `Scenario.source`."""
     try:
         if not isinstance(raw, dict):
             raise ScenarioError(f"expected a mapping of keys at the top level, got {show(raw)}")
-        _check_required(raw)
-        scenario = _typed(raw, via_yaml=via_yaml)
+        scenario = construct(Scenario, _normalise(raw))
         if not scenario.name:
             scenario.name = Path(origin).stem
         scenario.base_dir = str(base_dir)
@@ -309,16 +310,24 @@ def load_scenario(
             raw = apply_overrides(raw, overrides)
         except ScenarioError as e:
             raise ScenarioError(f"{path}: {e}") from None
-    return scenario_from_dict(raw, origin=str(path), base_dir=path.parent, via_yaml=True)
+    return scenario_from_dict(raw, origin=str(path), base_dir=path.parent)
 
 
 def scenario_to_dict(scenario: Scenario) -> dict:
-    """The scenario as YAML-ready data (the file's key names)."""
-    data = dataclasses.asdict(scenario)
-    data.pop("base_dir")
-    data.pop("source")
-    data["gains"]["lambda"] = data["gains"].pop("lam")
-    return data
+    """The scenario as YAML-ready data under the file's key names
+    (`construct`'s inverse: `scenario_from_dict(scenario_to_dict(s))` is
+    `s`)."""
+    return _to_data(scenario)
+
+
+def _to_data(value):
+    if dataclasses.is_dataclass(value):
+        return {key: _to_data(getattr(value, name))
+                for key, (name, _) in yaml_fields(type(value)).items()}
+    if isinstance(value, list):
+        nested = value and (isinstance(value[0], list) or dataclasses.is_dataclass(value[0]))
+        return [_to_data(item) for item in value] if nested else list(value)
+    return value
 
 
 def with_overrides(scenario: Scenario, overrides: dict[str, typing.Any]) -> Scenario:

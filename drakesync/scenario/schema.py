@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from pydrake.systems.analysis import GetIntegrationSchemes
+from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 
 class DelayModel(enum.StrEnum):
@@ -81,6 +81,12 @@ INTEGRATORS = tuple(s for s in GetIntegrationSchemes() if s not in UNUSABLE_SCHE
 MAX_JITTER_PERIODS = 10_000
 
 
+# Hints of the keys a file must give (`required` metadata; `yaml_fields`).
+_GAIN_HINT = "a number, N numbers or N lists of n numbers"
+_CHAIN_HINT = ("loss_model gilbert_elliott needs good_to_bad and bad_to_good"
+               " (loss_good 0 and loss_bad 1 unless given)")
+
+
 def choices(choices) -> str:
     return ", ".join(choices)
 
@@ -99,11 +105,13 @@ class RobotConfig:
 
 @dataclass
 class Gains:
-    """Diagonal gains of (7).  The YAML key of `lam` is `lambda` (Λ, 1/s)."""
+    """Diagonal gains of (7).  The YAML key of `lam` is `lambda` (Λ, 1/s;
+    `lambda` is a Python keyword): the field's `key` metadata, read by
+    `yaml_fields`, the one place that maps file keys to fields."""
 
-    kp: list[list[float]] = field(default_factory=list)
-    kd: list[list[float]] = field(default_factory=list)
-    lam: list[list[float]] = field(default_factory=lambda: [[2.0]])
+    kp: list[list[float]] = field(default_factory=list, metadata={"required": _GAIN_HINT})
+    kd: list[list[float]] = field(default_factory=list, metadata={"required": _GAIN_HINT})
+    lam: list[list[float]] = field(default_factory=lambda: [[2.0]], metadata={"key": "lambda"})
 
 
 @dataclass
@@ -111,7 +119,8 @@ class NetworkConfig:
     """Coupling weights K (N×N, symmetric, zero diagonal, ≥ 0) and β of (5)
     (defaults to K)."""
 
-    weights: list[list[float]] = field(default_factory=list)
+    weights: list[list[float]] = field(default_factory=list, metadata={
+        "required": "the N×N coupling matrix K (K_ij > 0: robot i listens to robot j)"})
     beta: list[list[float]] | None = None
 
 
@@ -120,10 +129,12 @@ class GilbertElliott:
     """The two-state burst loss chain, per link and message: good -> bad
     with probability `good_to_bad`, bad -> good with `bad_to_good`; a
     message is lost with `loss_good` in the good state, `loss_bad` in the
-    bad one (the chain starts in its stationary distribution)."""
+    bad one (the chain starts in its stationary distribution).  A file gives
+    `good_to_bad` and `bad_to_good` (an empty block is refused as an absent
+    one is: no default chain ever changes state)."""
 
-    good_to_bad: float = 0.0
-    bad_to_good: float = 1.0
+    good_to_bad: float = field(default=0.0, metadata={"required": _CHAIN_HINT})
+    bad_to_good: float = field(default=1.0, metadata={"required": _CHAIN_HINT})
     loss_good: float = 0.0
     loss_bad: float = 1.0
 
@@ -202,7 +213,8 @@ class ControllerModel:
 @dataclass
 class Scenario:
     name: str = ""
-    robots: list[RobotConfig] = field(default_factory=list)
+    robots: list[RobotConfig] = field(default_factory=list, metadata={
+        "required": "a list of robots, each with name and q0"})
     gains: Gains = field(default_factory=Gains)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     communication: Communication = field(default_factory=Communication)
@@ -223,17 +235,23 @@ class Scenario:
         return len(self.robots[0].q0)
 
 
-def yaml_key(name: str) -> str:
-    return "lambda" if name == "lam" else name
+def yaml_fields(schema) -> dict[str, tuple[str, typing.Any]]:
+    """The file's keys of a schema dataclass: YAML key -> (field name, type),
+    in field order; a field's `key` metadata renames it (`lam` -> `lambda`),
+    `yaml: False` leaves it out (`Scenario.base_dir`, `Scenario.source`)."""
+    hints = typing.get_type_hints(schema)
+    return {f.metadata.get("key", f.name): (f.name, hints[f.name])
+            for f in dataclasses.fields(schema) if f.metadata.get("yaml", True)}
 
 
 def field_types(schema) -> dict[str, typing.Any]:
-    hints = typing.get_type_hints(schema)
-    return {
-        yaml_key(f.name): hints[f.name]
-        for f in dataclasses.fields(schema)
-        if f.metadata.get("yaml", True)
-    }
+    """YAML key -> type of a schema dataclass's file keys."""
+    return {key: schema_type for key, (_, schema_type) in yaml_fields(schema).items()}
+
+
+def yaml_key(schema, name: str) -> str:
+    """The YAML key of field `name` of a schema dataclass."""
+    return next(key for key, (field_name, _) in yaml_fields(schema).items() if field_name == name)
 
 
 def optional_of(schema):
@@ -285,6 +303,15 @@ def _known_paths(schema, prefix="") -> list[str]:
 def known_paths() -> list[str]:
     """Every settable key path, e.g. `communication.delay`."""
     return _known_paths(Scenario)
+
+
+def simulator_config(integrator: Integrator) -> SimulatorConfig:
+    """Drake's `SimulatorConfig` of `simulation.integrator` (the one mapping
+    of its keys onto Drake's names; nothing published per time step)."""
+    return SimulatorConfig(
+        integration_scheme=integrator.scheme, max_step_size=integrator.max_step,
+        accuracy=integrator.accuracy, use_error_control=integrator.error_control,
+        publish_every_time_step=False)
 
 
 def gain_matrix(value: list[list[float]], n_robots: int, n_joints: int) -> np.ndarray:
