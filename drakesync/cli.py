@@ -118,7 +118,8 @@ def cmd_simulate(args) -> int:
     plans = {delay: check_runnable(s) for delay, s in scenarios.items()}
     if args.animate and delays:
         raise UsageError("--animate records one run; leave out --compare-delays")
-    next(iter(plans.values())).network.warn_if_disconnected()
+    from drakesync.scenario import warn_if_disconnected
+    warn_if_disconnected(scenario)           # K and β are every compared run's
     with replaced_folder(out_dir) as staging:
         results = {}
         for delay, plan in plans.items():
