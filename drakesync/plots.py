@@ -98,7 +98,7 @@ def plot_joints(result: Result, path: Path, *, title: str | None = None,
         if ylim is not None:
             ax.set_ylim(*ylim)
     return _finish(fig, axes, path, title or f"{result.scenario.name}: joint positions and"
-                   f" q_d ({delay_label(result)})", diverged_at=result.metrics.get("diverged_at_s"))
+                   f" q_d ({delay_label(result)})", diverged_at=result.metrics.diverged_at_s)
 
 
 def plot_tracking_errors(result: Result, path: Path, *, title: str | None = None) -> Path:
@@ -112,7 +112,7 @@ def plot_tracking_errors(result: Result, path: Path, *, title: str | None = None
         _error_axes(ax, f"joint {k + 1}: q_i − q_d (rad)")
         ax.legend(loc="upper right", fontsize="small")
     return _finish(fig, axes, path, title or f"{result.scenario.name}: tracking (position)"
-                   f" errors ({delay_label(result)})", diverged_at=result.metrics.get("diverged_at_s"))
+                   f" errors ({delay_label(result)})", diverged_at=result.metrics.diverged_at_s)
 
 
 def plot_sync_errors(result: Result, path: Path, *, title: str | None = None) -> Path:
@@ -129,7 +129,7 @@ def plot_sync_errors(result: Result, path: Path, *, title: str | None = None) ->
         if len(pairs) <= 10:
             ax.legend(loc="upper right", fontsize="small", ncol=2)
     return _finish(fig, axes, path, title or f"{result.scenario.name}: synchronisation"
-                   f" errors ({delay_label(result)})", diverged_at=result.metrics.get("diverged_at_s"))
+                   f" errors ({delay_label(result)})", diverged_at=result.metrics.diverged_at_s)
 
 
 def plot_result(result: Result, out_dir: str | Path) -> list[Path]:

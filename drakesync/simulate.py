@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from drakesync.engines.base import Engine
 from drakesync.engines.diagram import DIAGRAM
+from drakesync.errors import ScenarioError
 from drakesync.limits import check_limits
 from drakesync.native import NATIVE
 from drakesync.plan import Plan, as_plan
@@ -52,7 +53,16 @@ def choose_engine(run: Plan | Scenario) -> EngineName:
     where its assumptions hold, else native where a C compiler exists, else
     the Diagram)."""
     plan = as_plan(run)
-    return next(name for name in FASTEST_FIRST if not engine_of(name).check(plan))
+    return next(name for name in FASTEST_FIRST if _can_run(engine_of(name), plan))
+
+
+def _can_run(engine: Engine, plan: Plan) -> bool:
+    """Whether `engine.check` passes; a model file that does not load is a
+    plan no engine but the Diagram tries (the run then says why)."""
+    try:
+        return not engine.check(plan)
+    except ScenarioError:
+        return engine is DIAGRAM
 
 
 def simulate(run: Plan | Scenario, *, progress: bool = False, **options) -> Result:

@@ -31,7 +31,7 @@ def main() -> None:
                                                 "simulation.engine": "exact"}))
         ax.semilogy(result.t, np.maximum(sync_error(result.q), 1e-16), color=color,
                     label=f"loss {loss:g}: {result.status},"
-                    f" settled at {result.metrics['settling_time_s']:.1f} s")
+                    f" settled at {result.metrics.settling_time_s:.1f} s")
     ax.set_xlabel("time t (s)")
     ax.set_ylabel("max_ij |q_i − q_j| (rad)")
     ax.grid(True, which="both", alpha=0.3)
