@@ -1,11 +1,10 @@
 """The native build cache (drakesync/native/build.py) against damage: an
 unusable cache folder falls back to a private one with one warning; a
-damaged cached library, object or generated text is built again, never
-loaded; a compiler that is no compiler is one line naming CC.
+damaged cached library or object is built again, never loaded; a compiler
+that is no compiler is one line naming CC.
 
 The C translation units here are two tiny functions (a build takes a
-fraction of a second); the models' text goes through codegen's cache with
-the sympy generation replaced by a marker."""
+fraction of a second)."""
 
 import ctypes
 import logging
@@ -16,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from drakesync.errors import RunRefused
-from drakesync.native import build, codegen
+from drakesync.native import build
 
 pytestmark = pytest.mark.skipif(shutil.which(os.environ.get("CC", "cc").split()[0]) is None,
                                 reason="no C compiler")
@@ -45,16 +44,11 @@ def _unusable(kind: str, tmp_path: Path) -> str:
     if kind.startswith("/"):
         return kind
     (tmp_path / "drakesync").mkdir()
-    if kind == "file for native/":
-        (tmp_path / "drakesync" / "native").write_text("x")
-    else:
-        (tmp_path / "drakesync" / "native").mkdir()
-        (tmp_path / "drakesync" / "native" / build.MODELS_DIR).write_text("x")
+    (tmp_path / "drakesync" / "native").write_text("x")
     return str(tmp_path)
 
 
-@pytest.mark.parametrize("kind", ["/dev/null", "/proc/nope", "/sys/kernel", "file for native/",
-                                  "file for native/models/"])
+@pytest.mark.parametrize("kind", ["/dev/null", "/proc/nope", "/sys/kernel", "file for native/"])
 def test_unusable_cache_falls_back_with_one_warning(kind, tmp_path, monkeypatch, caplog):
     monkeypatch.setenv("XDG_CACHE_HOME", _unusable(kind, tmp_path))
     with caplog.at_level(logging.WARNING):
@@ -115,39 +109,6 @@ def test_damaged_object_is_compiled_again(damage, tmp_path):
     again, hit = build.compile_library(SOURCES, cache=tmp_path)
     assert (again, hit) == (library, False) and _plus(library) == 43
     assert all(build.is_complete(obj) for obj in tmp_path.glob("*.o"))
-
-
-@pytest.fixture
-def generated(monkeypatch) -> list[str]:
-    """codegen's sympy generation replaced by a marker text; the names of
-    the functions generated."""
-    names = []
-
-    def fake(name, plant, n, *, where):
-        names.append(name)
-        return f"/* {where} */\nstatic void {name}(void) {{}}\n"
-    monkeypatch.setattr(codegen, "_c_function", fake)
-    return names
-
-
-@pytest.mark.parametrize("damage", ["garbage", "empty", "truncated"])
-def test_damaged_model_text_is_generated_again(damage, generated, tmp_path, paper_yaml):
-    first = codegen.model_source(plant=None, model_file=paper_yaml, n=2, cache=tmp_path)
-    (cached,) = (tmp_path / build.MODELS_DIR).glob("*.c")
-    cached.write_bytes(DAMAGE[damage](cached.read_bytes()))
-    again = codegen.model_source(plant=None, model_file=paper_yaml, n=2, cache=tmp_path)
-    assert again == first and first[2] and len(generated) == 2       # generated both times
-    assert codegen.model_source(plant=None, model_file=paper_yaml, n=2, cache=tmp_path) == \
-        (first[0], first[1], False)                                  # then read from the cache
-
-
-def test_model_text_cache_that_cannot_be_written(generated, tmp_path, paper_yaml, caplog):
-    (tmp_path / build.MODELS_DIR).write_text("x")
-    with caplog.at_level(logging.WARNING):
-        name, text, made = codegen.model_source(plant=None, model_file=paper_yaml, n=2, cache=tmp_path)
-    assert made and name in text
-    (warning,) = _warnings(caplog)
-    assert "cannot keep" in warning
 
 
 @pytest.mark.parametrize("cc, words", [('gcc "', ["CC=gcc \"", "No closing quotation"]),

@@ -8,7 +8,7 @@ the same source compiles once per machine,
 whichever scenario or network size asks for it.  Libraries are written under
 a temporary name and renamed, so concurrent builds never load half a file.
 
-Every cached file (object, library, generated text) has its SHA-256 beside
+Every cached file (object, library) has its SHA-256 beside
 it (`<name>.sha256`), written once the file is complete: a file whose digest
 does not match (empty, truncated, overwritten, from a build that was cut
 off) is built again, never loaded.  Where the cache cannot be used (the
@@ -42,7 +42,6 @@ logger = logging.getLogger(__name__)
 # by machines of several kinds (a home directory on a cluster) keeps one
 # library per kind.  The FMU's binary is built for any x86-64 (fmu/native.py).
 FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fPIC")
-MODELS_DIR = "models"           # generated text of the arm models (codegen.py)
 DIGEST_SUFFIX = ".sha256"
 _private: dict[str, Path] = {}  # this process's private cache, once made
 
@@ -54,15 +53,14 @@ def preferred_cache() -> Path:
 
 
 def cache_dir() -> Path:
-    """The folder of cached generated code and libraries: `preferred_cache()`
-    where it and its models folder can be written, else this process's
-    private temporary cache (`private_cache`, one warning)."""
+    """The folder of cached objects and libraries: `preferred_cache()` where
+    it can be written, else this process's private temporary cache
+    (`private_cache`, one warning)."""
     place = preferred_cache()
     try:
-        for folder in (place, place / MODELS_DIR):
-            folder.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryFile(dir=folder):
-                pass
+        place.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=place):
+            pass
     except OSError as e:
         return private_cache(_reason(e, place))
     return place
@@ -135,28 +133,6 @@ def _scratch(cache: Path) -> Path:
         return Path(tempfile.mkdtemp(dir=cache, prefix=".build-"))
     except OSError as e:
         return Path(tempfile.mkdtemp(dir=private_cache(_reason(e, cache)), prefix=".build-"))
-
-
-def read_cached_text(path: Path) -> str | None:
-    """The text of cache entry `path` where it is complete (`is_complete`),
-    else None (absent or damaged: generate it again)."""
-    try:
-        data, recorded = path.read_bytes(), _digest_path(path).read_text()
-    except OSError:
-        return None
-    return data.decode() if recorded == _digest(data) else None
-
-
-def write_cached_text(path: Path, text: str) -> None:
-    """Caches `text` at `path` with its digest; a cache that cannot take it
-    is left as it is (a warning: the text is generated again next time)."""
-    data = text.encode()
-    try:
-        atomic_write(path, lambda tmp: Path(tmp).write_bytes(data))
-        atomic_write(_digest_path(path), lambda tmp: Path(tmp).write_text(_digest(data)))
-    except OSError as e:
-        logger.warning("the native build cache cannot keep %s (%s); it is generated again next time",
-                       path.name, _reason(e, path))
 
 
 def host_cpu() -> str:
