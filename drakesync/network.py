@@ -17,13 +17,10 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import warnings
 
 import numpy as np
-import scipy.sparse
-import scipy.sparse.csgraph
 
-from drakesync.scenario import Scenario, gain_matrix, varying_links
+from drakesync.scenario import DelayModel, Scenario, gain_matrix, is_directed, varying_links
 
 
 def robot_name(i: int) -> str:
@@ -111,17 +108,6 @@ def e2_of(beta: np.ndarray, q: np.ndarray) -> np.ndarray:
     return laplacian(beta) @ q
 
 
-def components(weights: np.ndarray) -> list[list[int]]:
-    """Connected components of the graph, its links taken both ways (lists
-    of robot indices, ascending, ordered by their first robot)."""
-    _, labels = scipy.sparse.csgraph.connected_components(
-        scipy.sparse.csr_array(np.asarray(weights) != 0), directed=True, connection="weak")
-    groups: dict[int, list[int]] = {}
-    for robot, label in enumerate(labels.tolist()):
-        groups.setdefault(label, []).append(robot)
-    return list(groups.values())
-
-
 @dataclasses.dataclass(frozen=True)
 class LinkTable:
     """`Network.links` as arrays, the form the engines read (L links,
@@ -180,7 +166,7 @@ class Network:
     q0: np.ndarray         # (N, n) initial joints, rad
     v0: np.ndarray         # (N, n) initial velocities, rad/s
     period: float          # h, s
-    model: str             # 'paper' or 'local'
+    model: DelayModel      # paper or local
     links: list[Link]      # every directed link, sorted by (receiver, sender)
 
     @classmethod
@@ -241,7 +227,7 @@ class Network:
     def directed(self) -> bool:
         """True when K or β is not symmetric (some robot listens to one
         that does not listen back with the same weight)."""
-        return not (np.array_equal(self.K, self.K.T) and np.array_equal(self.beta, self.beta.T))
+        return is_directed(self.K, self.beta)
 
     @property
     def direct(self) -> bool:
@@ -295,12 +281,3 @@ class Network:
         """(N, 2n): m_i = [q_i0, e2_i0], what every robot sent before t = 0
         while resting at its initial joints."""
         return np.hstack([self.q0, e2_of(self.beta, self.q0)])
-
-    def warn_if_disconnected(self) -> list[list[int]]:
-        comps = components(self.K + self.beta)
-        if len(comps) > 1:
-            names = "; ".join(", ".join(robot_name(i) for i in c) for c in comps)
-            warnings.warn(
-                f"the network graph is disconnected ({names}): robots in"
-                " different components cannot synchronise", stacklevel=2)
-        return comps

@@ -23,7 +23,7 @@ it is a delay:
    model's forcing q_d(t) − q_d(t − τ) is absent), judged by the growth
    rate of the error over the second half of each run.
 
-On a directed graph (K or β not symmetric, `is_directed`) items 1–3 are
+On a directed graph (K or β not symmetric, `Network.directed`) items 1–3 are
 `not_applicable` (they rest on a symmetric K: (16) and Kd − Kc ≻ 0 on
 the paper's Lyapunov function, (41) on (36)'s symmetric Kc, (45) on real
 Laplacian eigenvalues); Kp > 0 is still checked.  `exact.modal` is the
@@ -58,10 +58,10 @@ from drakesync.analysis import lmi, plots, spectral, varying
 from drakesync.analysis.linear_model import DelaySystem, distinct_joints, joint_systems, paper_matrices
 from drakesync.analysis.margins import exact_margin
 from drakesync.errors import ScenarioError, UsageError
-from drakesync.network import Network, components, robot_name
+from drakesync.network import Network, robot_name
 from drakesync.plan import prepare
 from drakesync.results import atomic_write_text
-from drakesync.scenario import Engine, Scenario, with_overrides
+from drakesync.scenario import Engine, Scenario, graph_components, with_overrides
 from drakesync.simulate import engine_of, simulate
 
 logger = logging.getLogger(__name__)
@@ -74,11 +74,6 @@ LMI_CAP_S = 20.0             # the largest delay an LMI bisection tries
 JENSEN_MAX_UNKNOWNS = 1500   # scalar unknowns of the Jensen LMI beyond which it is not solved
 
 
-def is_directed(net: Network) -> bool:
-    """True when K or β is not symmetric (robot i listens to j, not j to i)."""
-    return not (np.array_equal(net.K, net.K.T) and np.array_equal(net.beta, net.beta.T))
-
-
 def not_applicable(what: str) -> dict:
     """The entry of a paper condition that assumes a symmetric K."""
     return {"applicable": False, "tau": None, "capped": False,
@@ -89,7 +84,7 @@ def delay_free_conditions(net: Network) -> dict:
     """Item 1: the delay-free sufficient conditions and their margins
     (Kd − Kc ≻ 0 and (16) `not_applicable` on a directed graph)."""
     kp = {"kp_positive": bool(np.min(net.kp) > 0), "kp_margin": float(np.min(net.kp))}
-    if is_directed(net):
+    if net.directed:
         return kp | not_applicable("Kd − Kc ≻ 0 and (16)")
     Kc = net.Kc                                                            # (15)
     eig = [float(np.min(np.linalg.eigvalsh(np.diag(net.kd[:, k]) - Kc)))
@@ -105,7 +100,7 @@ def delay_free_conditions(net: Network) -> dict:
 def eq45_bounds(net: Network) -> dict:
     """Item 2: τ_c of (45) for every non-zero Laplacian eigenvalue κ > Λ
     (`not_applicable` on a directed graph)."""
-    if is_directed(net):
+    if net.directed:
         return not_applicable("(45)")
     kappas = np.linalg.eigvalsh(net.Kc)
     kappas = kappas[kappas > 1e-12 * max(1.0, float(np.max(np.abs(kappas))))]
@@ -274,7 +269,7 @@ def printed_lmi_report(scenario: Scenario) -> dict:
     """Item 3: (41) as printed on (36)'s matrices, and its soundness check
     (`not_applicable` on a directed graph)."""
     net = Network.from_scenario(scenario)
-    if is_directed(net):
+    if net.directed:
         return not_applicable("(41)")
     groups = {}
     for k in range(net.n_joints):
@@ -294,7 +289,7 @@ def assumptions(scenario: Scenario) -> dict:
     each as a note, also given as a warning."""
     scale = scenario.controller_model.mass_scale
     net = Network.from_scenario(scenario)
-    comps = components(net.K + net.beta)
+    comps = graph_components(net.K, net.beta)
     notes = []
     if scale != 1.0:
         notes.append(f"controller_model.mass_scale = {scale:g} is not used by the analysis: it assumes"
