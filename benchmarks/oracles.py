@@ -1,7 +1,7 @@
 """Two independent oracles of the sampled closed loop: fixed-step RK4 in
 vectorised NumPy and the same loop compiled with Numba.
 
-They integrate the controller's equations as SPEC.md writes them, in the
+They integrate the controller's equations as docs/specification.md writes them, in the
 robots' own coordinates (q, q̇, z1, z2), with q̈_i = v̇_des_i (7) (the
 controller's model is the arm, so inverse dynamics cancels it), and sample
 and hold the messages exactly as the Diagram does: the message sampled at

@@ -29,10 +29,8 @@ term (`Network.own_history`).
 
 from __future__ import annotations
 
-from typing import Protocol
-
 import numpy as np
-from pydrake.systems.framework import BasicVector, InputPort, LeafSystem, OutputPort
+from pydrake.systems.framework import BasicVector, LeafSystem
 
 from drakesync.network import (
     DESIRED_SIGNALS,
@@ -45,19 +43,7 @@ from drakesync.network import (
     neighbor_port_name,
     own_history_port_name,
 )
-
-
-class ControllerPorts(Protocol):
-    """The ports the Diagram wires, the same on both controllers."""
-
-    def get_state_input_port(self) -> InputPort: ...
-    def get_desired_input_ports(self) -> tuple[InputPort, InputPort, InputPort]: ...
-    def get_neighbor_input_ports(self, k: int) -> tuple[InputPort, ...]: ...
-    def get_own_history_input_port(self, key: int | str) -> InputPort: ...
-    def get_q_output_port(self) -> OutputPort: ...
-    def get_e2_output_port(self) -> OutputPort: ...
-    def get_message_output_port(self) -> OutputPort: ...
-    def get_vdot_desired_output_port(self) -> OutputPort: ...
+from drakesync.scenario import DelayModel
 
 
 class SyncController(LeafSystem):
@@ -87,7 +73,7 @@ class SyncController(LeafSystem):
         i = robot_index
         n = self._n = network.n_joints
         self._direct = network.direct
-        self._paper = network.model == "paper"
+        self._paper = network.model == DelayModel.PAPER
         self._kp, self._kd, self._lam = network.kp[i], network.kd[i], network.lam[i]
         incoming = network.incoming(i)
         self._beta = np.array([network.beta[i, link.sender] for link in incoming])

@@ -51,6 +51,7 @@ from drakesync.network import (
     neighbor_port_name,
     own_history_port_name,
 )
+from drakesync.scenario import DelayModel
 
 # A term of a sum over stacked inputs: (input name, first element, n×n gain);
 # the term's value is gain · u[input][first : first + n].  The input name
@@ -80,7 +81,7 @@ class _Equations:
     def __init__(self, network: Network, i: int):
         n = self.n = network.n_joints
         self.direct = network.direct
-        paper = network.model == "paper" and not self.direct
+        paper = network.model == DelayModel.PAPER and not self.direct
         incoming = network.incoming(i)
         self.senders = [link.sender for link in incoming]
         self.own_keys = [line.key for line in network.own_history(i)] if paper else []

@@ -1,5 +1,5 @@
 """Arrival schedules of lost and late messages: which send time each
-receiver holds at each communication period (SPEC.md: lost and late
+receiver holds at each communication period (docs/specification.md: lost and late
 messages).
 
 `Schedule.held` is a plain (n_periods, n_links) integer array over
@@ -28,8 +28,9 @@ from __future__ import annotations
 
 import dataclasses
 import zipfile
+import zlib
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, NoReturn
 
 import numpy as np
 
@@ -186,23 +187,51 @@ def _schedule(held: np.ndarray, network: Network) -> Schedule:
         period=network.period)
 
 
+_SCHEDULE_ARRAYS = ("held", "sender", "receiver", "steps", "period")
+
+
+def _read_schedule_file(path: str | Path, where: str) -> dict[str, np.ndarray]:
+    """The arrays of a `schedule.npz` (module doc), `period` as one float;
+    ScenarioError "not a schedule file: ..." (one line starting with
+    `where`) for a file that is not one: damaged, truncated, empty, a single
+    `.npy`, an array missing, a `period` that is not one number."""
+    def refuse(why: str) -> NoReturn:
+        raise ScenarioError(f"{where}: not a schedule file: {path} ({why})") from None
+
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, EOFError, ValueError, zipfile.BadZipFile) as e:
+        refuse(f"{type(e).__name__}: {e}" if str(e) else "empty or cut short")
+    if not isinstance(data, np.lib.npyio.NpzFile):
+        refuse(f"one {type(data).__name__}, not an .npz archive of {', '.join(_SCHEDULE_ARRAYS)}")
+    with data:
+        missing = [key for key in _SCHEDULE_ARRAYS if key not in data.files]
+        if missing:
+            refuse(f"no {', '.join(missing)} in it")
+        try:
+            arrays = {key: data[key] for key in _SCHEDULE_ARRAYS}
+        except (OSError, EOFError, ValueError, zipfile.BadZipFile, zlib.error) as e:
+            refuse(f"damaged: {type(e).__name__}: {' '.join(str(e).split())}")
+    period = arrays["period"]
+    if period.shape != () or period.dtype.kind not in "fiu":
+        refuse(f"period must be one number in seconds, got {period.dtype} of shape {period.shape}")
+    arrays["period"] = float(period)
+    return arrays
+
+
 def load_schedule(path: str | Path, *, network: Network, n_periods: int, where: str) -> Schedule:
     """A `schedule.npz` for `network`, cut to `n_periods`; ScenarioError
     (one line starting with `where`) unless its links, period and length fit
     and every column is a schedule: INITIAL ≤ held[k] ≤ k − S, never
     decreasing."""
-    try:
-        with np.load(path) as data:
-            arrays = {key: data[key] for key in ("held", "sender", "receiver", "steps", "period")}
-    except (OSError, ValueError, KeyError) as e:
-        raise ScenarioError(f"{where}: {path}: not a schedule file ({e})") from None
+    arrays = _read_schedule_file(path, where)
     expected = _schedule(np.zeros((0, len(network.links))), network)
     held = arrays["held"]
     for key in ("sender", "receiver", "steps"):
         if not np.array_equal(arrays[key], getattr(expected, key)):
             raise ScenarioError(f"{where}: {path}: its links ({key}) are not this scenario's")
-    if not np.isclose(float(arrays["period"]), network.period, rtol=1e-12):
-        raise ScenarioError(f"{where}: {path}: period {float(arrays['period']):g} s, the scenario's"
+    if not np.isclose(arrays["period"], network.period, rtol=1e-12):
+        raise ScenarioError(f"{where}: {path}: period {arrays['period']:g} s, the scenario's"
                             f" is {network.period:g} s")
     if held.ndim != 2 or held.shape[1] != len(network.links) or held.shape[0] < n_periods \
             or not np.issubdtype(held.dtype, np.integer):
@@ -215,6 +244,6 @@ def load_schedule(path: str | Path, *, network: Network, n_periods: int, where: 
     if bad.any():
         k, link = np.argwhere(bad)[0]
         raise ScenarioError(f"{where}: {path}: held[{k}, {link}] = {held[k, link]} is not a send period"
-                            f" that link {network.links[link].name} can hold at period {k}"
+                            f" that {network.links[link].name} can hold at period {k}"
                             " (at least -1, at most k - S, never decreasing)")
     return _schedule(held, network)

@@ -106,7 +106,7 @@ def _controller_context(controller, rng, n):
 
 @pytest.mark.parametrize("model", ["paper", "local", "direct"])
 def test_controller_output_equals_spec_formulas(model):
-    """One evaluation of robot1.controller against SPEC.md written out."""
+    """One evaluation of robot1.controller against docs/specification.md written out."""
     delay = 0.0 if model == "direct" else 0.3
     spec_model = "paper" if model == "direct" else model
     scenario = load_scenario(RING, overrides={

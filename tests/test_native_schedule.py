@@ -1,5 +1,5 @@
 """The native engine under arrival schedules (lost and late messages,
-SPEC.md): the hand-made two-robot schedule against hand-worked e2, agreement
+docs/specification.md): the hand-made two-robot schedule against hand-worked e2, agreement
 with the exact engine and the Diagram (paper scenario with loss 0.3 and
 jitter 0-5 periods, both delay models; Gilbert-Elliott on zero-delay links;
 a directed 10-robot network; model error, which only the Diagram and the

@@ -16,7 +16,7 @@ from drakesync.simulate import simulate
 DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
 PAPER = DIAGRAMS / "paper.yaml"
 
-# The default arm (SPEC.md): uniform rods, m = 1 kg, l = 1 m.
+# The default arm (docs/specification.md): uniform rods, m = 1 kg, l = 1 m.
 M1 = M2 = 1.0
 L1 = L2 = 1.0
 LC1, LC2 = L1 / 2, L2 / 2
@@ -43,7 +43,7 @@ def gravity(q):
 
 
 def delay_free_closed_loop(scenario, mass_scale):
-    """The τ = 0 network of SPEC.md as an ODE in (q, v, z1, z2) per robot."""
+    """The τ = 0 network of docs/specification.md as an ODE in (q, v, z1, z2) per robot."""
     N, n = scenario.n_robots, scenario.n_joints
     K = np.asarray(scenario.network.weights)
     kp = np.asarray(scenario.gains.kp, float).reshape(N, 1)

@@ -30,7 +30,7 @@ once.  y = (sin(ω t + φ), cos(ω t + φ)) is the sine trajectory's oscillator
   current signals), u_e = b_i offset − Σ_j β_ij q_j(t_{k−S_ij}),
   u_c = −Σ_j K_ij e2_j(t_{k−S_ij}).
 
-Sampling follows SPEC.md exactly as the Diagram's `DiscreteTimeDelay`s do: the
+Sampling follows docs/specification.md exactly as the Diagram's `DiscreteTimeDelay`s do: the
 message m_i sampled at t_k is [q_i(t_k), e2_i(t_k⁻)] (the e2 in force just
 before t_k), a link of S periods delivers m(t_{k−S}) on (t_k, t_{k+1}], and
 every message before t = 0 is the initial message.  Logged samples are the

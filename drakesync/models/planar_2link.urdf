@@ -1,5 +1,5 @@
 <?xml version="1.0"?>
-<!-- The default arm of SPEC.md: a planar 2-link arm in the vertical x-z
+<!-- The default arm of docs/specification.md: a planar 2-link arm in the vertical x-z
      plane, revolute joints about -y (positive angle turns +x towards +z),
      uniform rods m = 1 kg, l = 1 m, centre of mass at half length, inertia
      m l^2 / 12 about it; q = 0 points the arm along +x. -->

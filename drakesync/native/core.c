@@ -1,4 +1,4 @@
-/* drakesync native engine: the closed loop of a robot network (SPEC.md).
+/* drakesync native engine: the closed loop of a robot network (docs/specification.md).
 
    This text follows a header that defines NJ (joints per arm) and
    declares arm_terms(m, q, v, s, M, b), M(q, s) (NJ×NJ, row-major) and
@@ -25,13 +25,13 @@
         coupling = Σ K_ij [e2_i − e2_j](t_{k−S_ij}) + Λ e2_i(t_{k−S̄_i});
      local: e2_i = Σ β_ij q_i − Σ β_ij q_j(t_{k−S_ij}),
         coupling = (Σ K_ij + Λ) e2_i − Σ K_ij e2_j(t_{k−S_ij}).
-   Sampling (SPEC.md): at t_k = k h robot i's message [q_i(t_k), e2_i(t_k⁻)]
+   Sampling (docs/specification.md): at t_k = k h robot i's message [q_i(t_k), e2_i(t_k⁻)]
    enters slot k mod depth of its ring; a link of S periods delivers the
    message of t_{k−S} on (t_k, t_{k+1}]; before t = 0 every slot holds the
    initial message.  Under an arrival schedule (lost and late messages,
    ds_tables.held) link l delivers the message of t_m, m = held[k][l], and
    the paper model compares it with the receiver's own message of the same
-   t_m; its Λ e2_i term reads the oldest m the robot holds (m̄ of SPEC.md).
+   t_m; its Λ e2_i term reads the oldest m the robot holds (m̄ of docs/specification.md).
    The held inputs of a period are summed once per period (ds_sim.held);
    inside a period only each robot's own state moves.
 

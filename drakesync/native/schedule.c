@@ -4,7 +4,7 @@
 
    held[k][l] is the send period m whose message the receiver of link l
    holds throughout (t_k, t_{k+1}]; DSS_INITIAL (−1) the initial message
-   that every robot sent before t = 0 (SPEC.md: lost and late messages).
+   that every robot sent before t = 0 (docs/specification.md: lost and late messages).
    A fixed link of S periods holds k − S (DSS_INITIAL while k < S).  A
    scheduled link holds the newest message by send time among those that
    have arrived: message m, unless lost, arrives at period m + S + d_m (d_m
