@@ -20,6 +20,7 @@ from __future__ import annotations
 import gc
 import logging
 import shutil
+import signal
 import subprocess
 import tempfile
 from pathlib import Path
@@ -172,6 +173,22 @@ class ChromiumHung(ChromiumMissing):
     and then on a loaded machine); treated as no Chromium to render with."""
 
 
+class ChromiumFailed(ChromiumMissing):
+    """Headless Chromium ended without a screenshot (it crashes under a
+    memory cap, e.g. exit -5); treated as no Chromium to render with."""
+
+
+def _ending(returncode: int) -> str:
+    """`exit 1`, or `killed by SIGTRAP (exit -5)` for a signal."""
+    if returncode >= 0:
+        return f"exit {returncode}"
+    try:
+        name = signal.Signals(-returncode).name
+    except ValueError:
+        name = f"signal {-returncode}"
+    return f"killed by {name} (exit {returncode})"
+
+
 def chromium_binary() -> str | None:
     for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
         path = shutil.which(name)
@@ -184,7 +201,8 @@ def screenshot(html_path: str | Path, png_path: str | Path, *, size=(1280, 720),
                wait_ms: int = 4000, timeout_s: float = 120.0, attempts: int = 2) -> Path:
     """Renders a local page with headless Chromium (software WebGL) into a
     PNG of `size` pixels.  Raises ChromiumMissing when there is no browser,
-    ChromiumHung when it does not finish.
+    ChromiumHung when it does not finish, ChromiumFailed when it ends
+    without a screenshot.
     Headless Chromium now and then hangs at start-up on a loaded machine:
     each of `attempts` tries gets timeout_s / attempts seconds."""
     binary = chromium_binary()
@@ -203,8 +221,9 @@ def screenshot(html_path: str | Path, png_path: str | Path, *, size=(1280, 720),
             continue
         if png_path.is_file() and png_path.stat().st_size > 0:
             return given
-        tail = " ".join((done.stderr or "").split()[-40:])
-        raise RuntimeError(f"chromium wrote no screenshot (exit {done.returncode}): {tail}")
+        last = ((done.stderr or "").strip().splitlines() or ["no message"])[-1]
+        raise ChromiumFailed(f"headless Chromium wrote no screenshot ({_ending(done.returncode)}:"
+                             f" {' '.join(last.split())[:200]})")
     raise ChromiumHung(f"headless Chromium did not render {html_path.name} in {attempts} tries"
                        f" of {timeout_s / attempts:.0f} s")
 

@@ -83,6 +83,9 @@ def _overrides(args) -> dict:
                          ("controller", "simulation.controller")):
         value = getattr(args, option, None)
         if value is not None:
+            if path in overrides and overrides[path] != value:
+                warnings.warn(f"--{option} {value} wins over --set {path}={overrides[path]}"
+                              f" (both set {path})", stacklevel=2)
             overrides[path] = value
     return overrides
 
@@ -384,60 +387,81 @@ def _exit_status(error: DrakesyncError) -> int:
     return next(status for kind, status in EXIT_STATUS if isinstance(error, kind))
 
 
-@contextlib.contextmanager
-def _signals_raised():
-    """SIGINT and SIGTERM raise KeyboardInterrupt (Terminated for SIGTERM)
-    where the program is, so that cleanup runs; yields the list of the
-    signals received, so that whatever the interrupt turns into on its way
+class _Signals:
+    """SIGINT and SIGTERM while `main` runs.  Before the command starts
+    (`running` False: importing the libraries, reading the arguments,
+    nothing written yet) the program ends at once with its one line: an
+    interrupt inside the initialization of Drake's Python module would print
+    Drake's own traceback.  Once running, the signal is raised where the
+    program is (KeyboardInterrupt, Terminated for SIGTERM) so that cleanup
+    runs, and kept in `received`, so that whatever it turns into on its way
     up (an ImportError from an interrupted import, a compiler that the same
-    Ctrl-C stopped) still ends as that signal's exit.  A signal ignored
-    when the program started (a background job's SIGINT) stays ignored;
-    outside the main thread Python's own handling stays."""
-    received: list[int] = []
+    Ctrl-C stopped) still ends as that signal's exit.  A signal ignored when
+    the program started (a background job's SIGINT) stays ignored; outside
+    the main thread Python's own handling stays."""
 
-    def handler(signum, frame):
-        received.append(signum)
+    def __init__(self):
+        self.received: list[int] = []
+        self.running = False
+        self._previous = {}
+
+    def __enter__(self) -> _Signals:
+        with contextlib.suppress(ValueError):           # not the main thread
+            for signum in (signal.SIGINT, signal.SIGTERM):
+                if signal.getsignal(signum) is not signal.SIG_IGN:
+                    self._previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for signum, old in self._previous.items():
+            signal.signal(signum, old)
+
+    def _handle(self, signum, frame):
+        self.received.append(signum)
+        if not self.running:
+            status, line = _stop_report(signum == signal.SIGTERM, "")
+            os.write(2, f"{line}\n".encode())
+            os._exit(status)
         raise Terminated() if signum == signal.SIGTERM else KeyboardInterrupt()
 
-    previous = {}
-    with contextlib.suppress(ValueError):           # not the main thread
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            if signal.getsignal(signum) is not signal.SIG_IGN:
-                previous[signum] = signal.signal(signum, handler)
-    try:
-        yield received
-    finally:
-        for signum, old in previous.items():
-            signal.signal(signum, old)
+
+def _stop_report(terminated: bool, detail: str) -> tuple[int, str]:
+    """(exit status, one line) of a command stopped by SIGTERM or Ctrl-C;
+    `detail` the command's own account (a sweep's points done) or ''."""
+    word = "terminated" if terminated else "interrupted"
+    return (EXIT_TERMINATED if terminated else EXIT_INTERRUPTED,
+            f"drakesync: {word}: {detail}" if detail else f"drakesync: {word}")
 
 
 def _stopped(error: BaseException, received: list[int]) -> int | None:
     """The exit status of a command stopped by a signal (its one line
-    printed: "interrupted" or "terminated", with the command's own account
-    where it gave one, e.g. a sweep's points done), else None."""
+    printed), else None."""
     if not received and not isinstance(error, KeyboardInterrupt):
         return None
     terminated = received[0] == signal.SIGTERM if received else isinstance(error, Terminated)
-    word = "terminated" if terminated else "interrupted"
     detail = str(error).removeprefix("interrupted: ") if isinstance(error, KeyboardInterrupt) else ""
-    print(f"drakesync: {word}: {detail}" if detail else f"drakesync: {word}", file=sys.stderr)
-    return EXIT_TERMINATED if terminated else EXIT_INTERRUPTED
+    status, line = _stop_report(terminated, detail)
+    print(line, file=sys.stderr)
+    return status
 
 
-def _run(argv: list[str] | None) -> int:
+def _parse(argv: list[str] | None) -> argparse.Namespace:
+    """The arguments (importing the scenario module: NumPy, Drake)."""
     args, extra = build_parser().parse_known_args(argv)
     if extra:       # name the command whose options these are not
         args.commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
     _configure_logging(args)
-    return args.func(args)
+    return args
 
 
 def main(argv: list[str] | None = None) -> int:
-    with _signals_raised() as received:
+    with _Signals() as signals:
+        args = _parse(argv)
+        signals.running = True
         try:
-            return _run(argv)
+            return args.func(args)
         except BaseException as error:
-            status = _stopped(error, received)
+            status = _stopped(error, signals.received)
             if status is not None:
                 return status
             if not isinstance(error, DrakesyncError):

@@ -95,7 +95,8 @@ def plot_paper_figures(results: dict[float, Result], out_dir: str | Path) -> lis
 def render_scene(result: Result, png_path: str | Path, *, t: float = SCENE_TIME_S,
                  size=SCENE_SIZE) -> Path:
     """A still frame of the 3-D scene of `result` at time t, rendered by
-    headless Chromium (raises animation.ChromiumMissing without it)."""
+    headless Chromium (raises animation.ChromiumMissing without one that
+    renders: missing, hung or crashed)."""
     from drakesync.animation import screenshot, write_still_html
     png_path = Path(png_path)
     html = png_path.with_suffix(".html")

@@ -36,6 +36,7 @@ need no memory for a run): every caller that is about to run a scenario does.
 
 from __future__ import annotations
 
+import math
 import os
 import re
 
@@ -52,12 +53,25 @@ _UNITS = {"": 1, "b": 1, "kb": 10**3, "mb": 10**6, "gb": 10**9, "tb": 10**12,
           "kib": 2**10, "mib": 2**20, "gib": 2**30, "tib": 2**40}
 
 
+def parse_limit(name: str, text: str, *, units: dict[str, int], expected: str) -> int:
+    """The limit that environment variable `name` sets to `text`: a number,
+    then optionally a unit of `units` (lower-case name -> factor), worth a
+    finite amount of at least 1 (truncated to a whole number).  UsageError
+    (one line naming the variable; `expected` says what a value looks like)
+    otherwise: `inf`, `1e400`, `-5` and `0.5` are no limits."""
+    match = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*([a-zA-Z]*)\s*", text)
+    if not match or match.group(2).lower() not in units:
+        raise UsageError(f"{name}={text}: expected {expected}")
+    value = float(match.group(1)) * units[match.group(2).lower()]
+    if not 1 <= value < math.inf:
+        problem = "not a finite number" if value == math.inf else "less than 1"
+        raise UsageError(f"{name}={text}: {problem}; expected {expected}")
+    return int(value)
+
+
 def parse_size(text: str) -> int:
     """Bytes from `4294967296`, `4GiB`, `4.5 GB` (UsageError otherwise)."""
-    match = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*([a-zA-Z]*)\s*", text)
-    if not match or match.group(2).lower() not in _UNITS:
-        raise UsageError(f"{MEMORY_LIMIT_ENV}={text}: expected bytes or a size such as 16GiB")
-    return int(float(match.group(1)) * _UNITS[match.group(2).lower()])
+    return parse_limit(MEMORY_LIMIT_ENV, text, units=_UNITS, expected="bytes or a size such as 16GiB")
 
 
 def format_size(n_bytes: float) -> str:
@@ -80,10 +94,7 @@ def max_steps() -> int:
     text = os.environ.get(MAX_STEPS_ENV)
     if text is None:
         return DEFAULT_MAX_STEPS
-    try:
-        return int(float(text))
-    except ValueError:
-        raise UsageError(f"{MAX_STEPS_ENV}={text}: expected a number of steps such as 1e8") from None
+    return parse_limit(MAX_STEPS_ENV, text, units={"": 1}, expected="a number of steps such as 1e8")
 
 
 def check_memory(run: Plan | Scenario, *, limit_bytes: int | None = None) -> MemoryEstimate:

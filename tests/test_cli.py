@@ -4,6 +4,7 @@ bad values; a run's folder holds one run; SIGTERM and Ctrl-C leave nothing
 half-written."""
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -133,3 +134,45 @@ def test_signal_mid_run_leaves_nothing_half_written(tmp_path, signum, status, wo
     assert proc.returncode == status, err
     assert _one_line(err) == f"drakesync: {word}"
     assert list(tmp_path.iterdir()) == []           # no folder, no hidden temporary file
+
+
+@pytest.mark.parametrize("name, value", [
+    ("DRAKESYNC_MAX_STEPS", "inf"), ("DRAKESYNC_MAX_STEPS", "1e400"), ("DRAKESYNC_MAX_STEPS", "-5"),
+    ("DRAKESYNC_MAX_STEPS", "0.5"), ("DRAKESYNC_MEMORY_LIMIT", "1e400"), ("DRAKESYNC_MEMORY_LIMIT", "-5"),
+    ("DRAKESYNC_MEMORY_LIMIT", "0.5"),
+])
+def test_limit_variable_that_is_no_limit_is_refused_naming_it(name, value, paper_yaml, tmp_path,
+                                                               monkeypatch, capsys):
+    """The variable itself is refused (it was an OverflowError, or every run
+    refused "past the limit of -5")."""
+    monkeypatch.setenv(name, value)
+    assert main(["simulate", str(paper_yaml), *SHORT, "--out", str(tmp_path / "run")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert line.startswith(f"drakesync: error: {name}={value}: ") and "expected" in line
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("value, words", [('gcc "', "No closing quotation"), ("true", "wrote no")])
+def test_cc_that_is_no_compiler_is_one_line_naming_it(value, words, paper_yaml, tmp_path, monkeypatch,
+                                                       capsys):
+    monkeypatch.setenv("CC", value)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    assert main(["simulate", str(paper_yaml), *SHORT, "--engine", "native", "--out",
+                 str(tmp_path / "run")]) == 2
+    line = _one_line(capsys.readouterr().err)
+    assert f"CC={value}" in line and words in line
+
+
+def test_figures_skip_the_scene_when_chromium_crashes(paper_yaml, tmp_path, monkeypatch, capsys):
+    """A Chromium killed by a signal (SIGTRAP, exit -5, as under a memory
+    cap) is as no Chromium: scene.png skipped with a note."""
+    fake = tmp_path / "bin" / "chromium"
+    fake.parent.mkdir()
+    fake.write_text("#!/bin/sh\necho 'Received signal 5' >&2\nkill -TRAP $$\n")
+    fake.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{fake.parent}:{os.environ['PATH']}")
+    out = tmp_path / "figures"
+    assert main(["figures", str(paper_yaml), "--duration", "0.3", "--out", str(out)]) == 0
+    (note,) = [line for line in capsys.readouterr().err.splitlines() if "scene.png" in line]
+    assert note.startswith("drakesync: warning: skipped scene.png:") and "SIGTRAP (exit -5)" in note
+    assert (out / "fig04_joints.png").is_file() and not (out / "scene.png").exists()

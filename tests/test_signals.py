@@ -1,0 +1,105 @@
+"""Ctrl-C and SIGTERM at any instant of the command line: exit 130 or 143
+with one line on stderr, no traceback.
+
+The command runs as a subprocess in a session of its own (a signal to its
+process group is what Ctrl-C on a terminal does).  The signal is sent at a
+moment the test sees, not after a fixed sleep: a shared library of NumPy or
+Drake mapped into the process (its imports are running, inside `main`), the
+C compiler started by a cold native build, a sweep's cluster up."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+pytestmark = pytest.mark.skipif(not Path("/proc/self/maps").is_file(), reason="needs Linux /proc")
+
+WAIT_S = 180            # for a busy 2-core machine
+STATUS = {signal.SIGINT: (130, "interrupted"), signal.SIGTERM: (143, "terminated")}
+
+
+def _start(argv: list[str], **env) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "drakesync.cli", *argv], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            env={**os.environ, **env})
+
+
+def _wait_until(proc: subprocess.Popen, seen) -> None:
+    deadline = time.monotonic() + WAIT_S
+    while not seen():
+        assert proc.poll() is None, f"ended before the signal: {proc.stderr.read()}"
+        assert time.monotonic() < deadline, "never got there"
+        time.sleep(0.005)
+
+
+def _mapped(proc: subprocess.Popen, library: str):
+    def seen() -> bool:
+        try:
+            return library in Path(f"/proc/{proc.pid}/maps").read_text()
+        except OSError:
+            return False
+    return seen
+
+
+def _compiling(proc: subprocess.Popen):
+    def seen() -> bool:
+        try:
+            return bool(psutil.Process(proc.pid).children())
+        except psutil.Error:
+            return False
+    return seen
+
+
+def _stopped_in_one_line(proc: subprocess.Popen, signum: int, *, group: bool = False) -> str:
+    (os.killpg if group else os.kill)(proc.pid, signum)
+    _, err = proc.communicate(timeout=WAIT_S)
+    status, word = STATUS[signum]
+    lines = err.strip().splitlines()
+    assert proc.returncode == status and len(lines) == 1 and lines[0].startswith(f"drakesync: {word}"), err
+    return lines[0]
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.parametrize("library", ["_multiarray_umath", "libdrake.so"])
+def test_signal_during_start_up_imports(library, signum, paper_yaml, tmp_path):
+    proc = _start(["simulate", str(paper_yaml), "--duration", "1", "--out", str(tmp_path / "run")])
+    _wait_until(proc, _mapped(proc, library))
+    _stopped_in_one_line(proc, signum)
+    assert not (tmp_path / "run").exists()
+
+
+def test_ctrl_c_while_a_cold_native_build_compiles(paper_yaml, tmp_path):
+    proc = _start(["simulate", str(paper_yaml), "--engine", "native", "--duration", "1",
+                   "--out", str(tmp_path / "run")], XDG_CACHE_HOME=str(tmp_path / "cache"))
+    _wait_until(proc, _compiling(proc))
+    _stopped_in_one_line(proc, signal.SIGINT, group=True)
+    assert not (tmp_path / "run").exists()
+
+
+def _until_line(proc: subprocess.Popen, words: str) -> list[str]:
+    """stderr's lines up to the one holding `words`."""
+    lines = []
+    while not lines or words not in lines[-1]:
+        line = proc.stderr.readline()
+        assert line, f"ended before '{words}': {''.join(lines)}"
+        lines.append(line)
+    return lines
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("signum, group", [(signal.SIGTERM, False), (signal.SIGINT, True)])
+def test_signal_to_a_running_sweep(signum, group, paper_yaml, tmp_path):
+    """SIGTERM exits 143 as the README says (it was 130, "interrupted"); a
+    Ctrl-C to the whole group (the workers too) is one line, no Dask
+    traceback from the workers' shutdown."""
+    proc = _start(["sweep", str(paper_yaml), "--set", "communication.delay=0,0.5,1",
+                   "--set", "simulation.duration=60", "--workers", "2", "--no-plots", "--no-margin",
+                   "--out", str(tmp_path / "sweep")])
+    _until_line(proc, "running on a local Dask cluster")
+    line = _stopped_in_one_line(proc, signum, group=group)
+    assert "run the same sweep again to resume" in line
