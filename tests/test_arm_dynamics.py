@@ -17,6 +17,7 @@ from pydrake.multibody.tree import BodyIndex, MultibodyForces
 
 from drakesync.errors import RunRefused
 from drakesync.native import build, codegen, dynamics
+from drakesync.scenario import Engine
 
 RTOL = 1e-10
 SHIPPED = ["planar_2link.urdf", "ur5e.urdf", "iiwa14.urdf", "iiwa14_payload_5kg.urdf"]
@@ -49,7 +50,7 @@ def compiled(repo_root, tmp_path_factory):
     plants, parts = {}, ["#include <math.h>\n"]
     for k, name in enumerate(SHIPPED + TEST_ARMS):
         plants[name] = _plant(_model_path(repo_root, name))
-        tables = dynamics.arm_tables(plants[name], where=name, engine="native")
+        tables = dynamics.arm_tables(plants[name], where=name, engine=Engine.NATIVE)
         function = codegen.function_name(tables)
         parts.append(codegen.c_function(function, tables, where=name))
         parts.append(f"void terms{k}(const double *q, const double *v, double s, double *M, double *b)"
@@ -132,7 +133,7 @@ def test_numpy_inverse_dynamics_matches_multibody_plant(repo_root, name):
     """τ = M q̈ + b from `dynamics.torques` on arrays of samples (as the
     exact engine evaluates it) against CalcInverseDynamics, sample by sample."""
     plant = _plant(_model_path(repo_root, name))
-    tables = dynamics.arm_tables(plant, where=name, engine="exact")
+    tables = dynamics.arm_tables(plant, where=name, engine=Engine.EXACT)
     n = plant.num_velocities()
     rng = np.random.default_rng(11)
     q, v, vdot = (rng.uniform(-3, 3, (5, n)) for _ in range(3))
@@ -146,7 +147,7 @@ def test_a_prismatic_joint_is_refused_in_one_line(repo_root):
     plant = _plant(repo_root / "tests/models/prismatic_2joint.urdf")
     with pytest.raises(RunRefused, match=r"^arm\.urdf: engine native supports revolute and fixed joints;"
                                          r" joint 'slide' is prismatic; use engine: diagram$"):
-        dynamics.arm_tables(plant, where="arm.urdf", engine="native")
+        dynamics.arm_tables(plant, where="arm.urdf", engine=Engine.NATIVE)
 
 
 def test_c_code_grows_linearly_per_joint_pair(compiled):
@@ -155,7 +156,7 @@ def test_c_code_grows_linearly_per_joint_pair(compiled):
     lines = {}
     for name in ("planar_2link.urdf", "iiwa14.urdf"):
         plant, _ = compiled[name]
-        tables = dynamics.arm_tables(plant, where=name, engine="native")
+        tables = dynamics.arm_tables(plant, where=name, engine=Engine.NATIVE)
         lines[name] = codegen.c_function("f", tables, where=name).count("\n")
     assert lines["iiwa14.urdf"] < 2500
     assert lines["planar_2link.urdf"] < 120

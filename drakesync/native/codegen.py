@@ -31,6 +31,7 @@ import hashlib
 from pathlib import Path
 
 from drakesync.native import dynamics
+from drakesync.scenario import Engine
 
 _SOURCES = (Path(__file__).read_bytes(), Path(dynamics.__file__).read_bytes())
 
@@ -80,10 +81,35 @@ class _Trace:
         return self._add(("call", function, arg.index))
 
     def op(self, operator: str, a, b) -> _Node:
+        a, b, operator = self._fold_negation(operator, a, b)
+        if operator == "same":
+            return a
         key = (operator, self._ref(a), self._ref(b))
         if operator in "+*" and key[1] > key[2]:
             key = (operator, key[2], key[1])
         return self._add(key)
+
+    def _negated(self, x):
+        """y where x is the traced −y, else None."""
+        if isinstance(x, _Node) and self.lines[x.index][0] == "neg":
+            return _Node(self, self.lines[x.index][1][1])
+        return None
+
+    def _fold_negation(self, operator: str, a, b):
+        """(a, b, operator) with a negated operand folded in: −(−y) = y
+        ("same"), a + (−y) = a − y, a − (−y) = a + y, c·(−y) = (−c)·y."""
+        na, nb = self._negated(a), self._negated(b)
+        if operator == "neg" and na is not None:
+            return na, None, "same"
+        if operator in "+-" and nb is not None:
+            return a, nb, "-" if operator == "+" else "+"
+        if operator == "+" and na is not None:
+            return b, na, "-"
+        if operator == "*" and na is not None and not isinstance(b, _Node):
+            return -float(b), na, "*"
+        if operator == "*" and nb is not None and not isinstance(a, _Node):
+            return -float(a), nb, "*"
+        return a, b, operator
 
     @staticmethod
     def _ref(x):
@@ -165,6 +191,6 @@ def c_function(name: str, tables: dynamics.ArmTables, *, where: str) -> str:
 def model_source(*, plant, model_file: Path) -> tuple[str, str]:
     """(C name, C source) of one model's function; `plant` the finalized
     double plant of `model_file`."""
-    tables = dynamics.arm_tables(plant, where=model_file.name, engine="native")
+    tables = dynamics.arm_tables(plant, where=model_file.name, engine=Engine.NATIVE)
     name = function_name(tables)
     return name, c_function(name, tables, where=model_file.name)

@@ -165,11 +165,12 @@ def _reflected_inertias(plant) -> dict[int, float]:
     return found
 
 
-def arm_tables(plant, *, where: str, engine: str) -> ArmTables:
-    """The tables of a finalized double `plant` at its default parameters.
-    RunRefused (one line naming `where` and the joint) for a joint that is
-    neither revolute nor welded (`engine` names who refuses)."""
-    context = plant.CreateDefaultContext()
+def arm_tables(plant, *, where: str, engine: str, context=None) -> ArmTables:
+    """The tables of a finalized double `plant`, its masses and inertias
+    those of `context` (None: the plant's defaults).  RunRefused (one line
+    naming `where` and the joint) for a joint that is neither revolute nor
+    welded (`engine` names who refuses)."""
+    context = plant.CreateDefaultContext() if context is None else context
     tree = _Tree(plant, context)
     movable = sorted((j for j in _joints(plant) if j.num_velocities() > 0),
                      key=lambda j: j.velocity_start())
