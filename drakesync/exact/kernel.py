@@ -54,7 +54,22 @@ def _sampled_inputs(k, ptr, sender, steps, held, beta, weight, max_steps, lam, l
 
 
 @numba.njit(cache=True)
-def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, held, beta, weight,  # noqa: C901 (one Numba loop)
+def _log_sample(out, q, e2, s, y, u, acc, amp, omega):
+    """One joint's logged q, q̇, e2, q̈ into out (4,): q̈ = q̈_d + ẍ from the
+    row `acc` (8,) over the error state s (4,), y (2,) and the inputs u (2,)."""
+    out[0] = q
+    out[1] = s[1] + amp * omega * y[1]
+    out[2] = e2
+    qdd = -amp * omega * omega * y[0]
+    for c in range(4):
+        qdd += acc[c] * s[c]
+    for c in range(2):
+        qdd += acc[4 + c] * y[c] + acc[6 + c] * u[c]
+    out[3] = qdd
+
+
+@numba.njit(cache=True)
+def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, held, beta, weight,
                  max_steps, lam, local, bsum_offset, traj, oscillator, n_steps, log_every,
                  s, q_hist, e2_hist, logs, divergence, u, k_start, k_stop, logged):
     """Runs periods k_start ≤ k < k_stop of a run of n_steps periods from
@@ -73,8 +88,6 @@ def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, held, beta,
     Returns (samples logged, step at which a joint passed `divergence` or
     −1).
     """
-    depth = q_hist.shape[0]
-    N, n = lam.shape
     s_next = np.empty(4)
     if k_start == 0:
         # Before t = 0 every delay line outputs the initial message.
@@ -82,28 +95,9 @@ def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, held, beta,
                         bsum_offset, q_hist, e2_hist, u)
     for k in range(k_start, k_stop):
         y = oscillator[k]
-        slot = k % depth
         log = k % log_every == 0
-        diverged = False
-        for i in range(N):
-            for j in range(n):
-                amp, omega = traj[1, j], traj[2, j]
-                q = s[i, j, 0] + traj[0, j] + amp * y[j, 0]
-                e2 = e2_coef[i, j, 0] * s[i, j, 0] + e2_coef[i, j, 1] * y[j, 0] + u[i, j, 0]
-                q_hist[slot, i, j] = q              # message m_i = [q_i(t_k), e2_i(t_k⁻)]
-                e2_hist[slot, i, j] = e2
-                if not abs(q) <= divergence:
-                    diverged = True
-                if log:
-                    logs[0, logged, i, j] = q
-                    logs[1, logged, i, j] = s[i, j, 1] + amp * omega * y[j, 1]
-                    logs[2, logged, i, j] = e2
-                    qdd = -amp * omega * omega * y[j, 0]             # q̈ = q̈_d + ẍ
-                    for c in range(4):
-                        qdd += acc[i, j, c] * s[i, j, c]
-                    for c in range(2):
-                        qdd += acc[i, j, 4 + c] * y[j, c] + acc[i, j, 6 + c] * u[i, j, c]
-                    logs[3, logged, i, j] = qdd
+        diverged = _sample(k, s, y, u, traj, e2_coef, acc, q_hist, e2_hist,
+                           logs, logged if log else -1, divergence)
         if log:
             logged += 1
         if diverged:
@@ -112,16 +106,46 @@ def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, held, beta,
             break
         _sampled_inputs(k, ptr, sender, steps, held, beta, weight, max_steps, lam, local,
                         bsum_offset, q_hist, e2_hist, u)
-        for i in range(N):
-            for j in range(n):
-                for r in range(4):
-                    s_next[r] = (phi[i, j, r, 0] * s[i, j, 0] + phi[i, j, r, 1] * s[i, j, 1]
-                                 + phi[i, j, r, 2] * s[i, j, 2] + phi[i, j, r, 3] * s[i, j, 3]
-                                 + phi_y[i, j, r, 0] * y[j, 0] + phi_y[i, j, r, 1] * y[j, 1]
-                                 + gamma[i, j, r, 0] * u[i, j, 0] + gamma[i, j, r, 1] * u[i, j, 1])
-                for r in range(4):
-                    s[i, j, r] = s_next[r]
+        _advance(phi, phi_y, gamma, s, y, u, s_next)
     return logged, -1
+
+
+@numba.njit(cache=True, inline="always")
+def _sample(k, s, y, u, traj, e2_coef, acc, q_hist, e2_hist, logs, row, divergence):
+    """Period k's messages m_i = [q_i(t_k), e2_i(t_k⁻)] into slot k mod
+    depth of the ring, and the logged sample into logs[:, row] (row −1:
+    not logged); True where a joint passed `divergence`."""
+    slot = k % q_hist.shape[0]
+    N, n = s.shape[0], s.shape[1]
+    diverged = False
+    for i in range(N):
+        for j in range(n):
+            amp, omega = traj[1, j], traj[2, j]
+            q = s[i, j, 0] + traj[0, j] + amp * y[j, 0]
+            e2 = e2_coef[i, j, 0] * s[i, j, 0] + e2_coef[i, j, 1] * y[j, 0] + u[i, j, 0]
+            q_hist[slot, i, j] = q
+            e2_hist[slot, i, j] = e2
+            if not abs(q) <= divergence:
+                diverged = True
+            if row >= 0:
+                _log_sample(logs[:, row, i, j], q, e2, s[i, j], y[j], u[i, j], acc[i, j], amp, omega)
+    return diverged
+
+
+@numba.njit(cache=True, inline="always")
+def _advance(phi, phi_y, gamma, s, y, u, s_next):
+    """The exact period update s ← Φ s + Φ_y y + Γ u of every (robot, joint)
+    block, in place."""
+    N, n = s.shape[0], s.shape[1]
+    for i in range(N):
+        for j in range(n):
+            for r in range(4):
+                s_next[r] = (phi[i, j, r, 0] * s[i, j, 0] + phi[i, j, r, 1] * s[i, j, 1]
+                             + phi[i, j, r, 2] * s[i, j, 2] + phi[i, j, r, 3] * s[i, j, 3]
+                             + phi_y[i, j, r, 0] * y[j, 0] + phi_y[i, j, r, 1] * y[j, 1]
+                             + gamma[i, j, r, 0] * u[i, j, 0] + gamma[i, j, r, 1] * u[i, j, 1])
+            for r in range(4):
+                s[i, j, r] = s_next[r]
 
 
 def compile_kernel() -> None:
