@@ -160,3 +160,50 @@ def test_c_code_grows_linearly_per_joint_pair(compiled):
         lines[name] = codegen.c_function("f", tables, where=name).count("\n")
     assert lines["iiwa14.urdf"] < 2500
     assert lines["planar_2link.urdf"] < 120
+
+
+# --- the arm scenarios in the three engines -------------------------------------
+
+TIGHT = {"simulation.integrator.scheme": "runge_kutta5", "simulation.integrator.accuracy": 1e-10}
+SHORT_S = 0.6           # past every link's delay (≤ 0.3 s): the coupling acts
+
+
+@pytest.fixture
+def _cache(tmp_path_factory, monkeypatch):
+    """Native builds into one fresh cache of this session."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.getbasetemp() / "xdg-cache"))
+
+
+def _run(path, engine, **overrides):
+    from drakesync.scenario import load_scenario
+    from drakesync.simulate import simulate
+    return simulate(load_scenario(path, overrides={"simulation.duration": SHORT_S,
+                                                   "simulation.engine": engine, **overrides}))
+
+
+@pytest.mark.parametrize("name", ["arms7.yaml", "arms6.yaml"])
+def test_arm_scenarios_agree_in_the_three_engines(diagrams_dir, name, _cache):
+    """q of the native and exact engines and of a tight Diagram, and the
+    torques the exact engine computes after its run (NumPy RNEA) against
+    the Diagram's controller (Drake's InverseDynamics)."""
+    if build.compiler() is None:
+        pytest.skip("no C compiler")
+    diagram = _run(diagrams_dir / name, Engine.DIAGRAM, **TIGHT)
+    native = _run(diagrams_dir / name, Engine.NATIVE)
+    exact = _run(diagrams_dir / name, Engine.EXACT)
+    assert np.abs(native.q - exact.q).max() < 1e-8
+    assert np.abs(native.q - diagram.q).max() < 1e-7
+    assert np.abs(exact.tau - diagram.tau).max() < 1e-6 * np.abs(diagram.tau).max()
+    assert np.abs(native.tau - diagram.tau).max() < 1e-6 * np.abs(diagram.tau).max()
+
+
+def test_arms7_with_model_error_native_agrees_with_the_diagram(diagrams_dir, _cache):
+    """mass_scale 1.3: the arms' M and b in every derivative of the native
+    engine (the traced C at s = 1.3 and s = 1) against the Diagram."""
+    if build.compiler() is None:
+        pytest.skip("no C compiler")
+    error = {"controller_model.mass_scale": 1.3}
+    diagram = _run(diagrams_dir / "arms7.yaml", Engine.DIAGRAM, **TIGHT, **error)
+    native = _run(diagrams_dir / "arms7.yaml", Engine.NATIVE, **error)
+    assert np.abs(native.q - _run(diagrams_dir / "arms7.yaml", Engine.NATIVE).q).max() > 1e-4
+    assert np.abs(native.q - diagram.q).max() < 1e-7
