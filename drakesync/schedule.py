@@ -201,7 +201,7 @@ def _read_schedule_file(path: str | Path, where: str) -> dict[str, np.ndarray]:
     try:
         data = np.load(path, allow_pickle=False)
     except (OSError, EOFError, ValueError, zipfile.BadZipFile) as e:
-        refuse(f"{type(e).__name__}: {e}" if str(e) else "empty or cut short")
+        refuse("empty or cut short" if isinstance(e, EOFError) else f"{type(e).__name__}: {e}")
     if not isinstance(data, np.lib.npyio.NpzFile):
         refuse(f"one {type(data).__name__}, not an .npz archive of {', '.join(_SCHEDULE_ARRAYS)}")
     with data:

@@ -137,7 +137,8 @@ def test_disconnected_graph_warns_and_runs(tmp_path):
                              capture_output=True, text=True, env={**os.environ,
                                                                   "PYTHONPATH": str(ROOT)})
     assert process.returncode == 0, process.stderr
-    assert "disconnected" in process.stderr and "cannot synchronise" in process.stderr
+    assert (f"drakesync: warning: {path}: network.weights: the network graph is disconnected"
+            " (robot1, robot2; robot3): robots in different components cannot synchronise") in process.stderr
     assert (tmp_path / "out" / "metrics.json").is_file()
 
 
@@ -164,6 +165,24 @@ LOADER_CASES = {
                                 ["velocity_implicit_euler cannot be used here", "implicit_euler"]),
     "log period past the run": (PAPER_TEXT, ["--duration", "0.2", "--set", "simulation.log_period=0.5"],
                                 ["simulation.log_period: 0.5 s is not shorter than simulation.duration"]),
+    # Issue 23: the loss in its normal form is one number; a named negative jitter entry; the
+    # burst chain's keys asked for alike when the block is empty or absent; a relative accuracy.
+    "loss text": (PAPER_TEXT, ["--set", "communication.loss=abc"],
+                  ["communication.loss: expected a probability (one number for every link)", "'abc'"]),
+    "loss true": (PAPER_TEXT, ["--set", "communication.loss=true"],
+                  ["communication.loss: expected a probability", "got True"]),
+    "loss flat list": (PAPER_TEXT, ["--set", "communication.loss=[0.1, 0.2, 0.3]"],
+                       ["communication.loss: expected a probability", "N×N matrix"]),
+    "negative jitter": (PAPER_TEXT, ["--set", "communication.jitter=[1.5, -0.5]"],
+                        ["communication.jitter[1]: -0.5 is negative"]),
+    "empty gilbert_elliott": (PAPER_TEXT, ["--set", "communication.loss_model=gilbert_elliott",
+                                           "--set", "communication.gilbert_elliott={}"],
+                              ["communication.gilbert_elliott.good_to_bad: missing key"]),
+    "absent gilbert_elliott": (PAPER_TEXT, ["--set", "communication.loss_model=gilbert_elliott"],
+                               ["communication.gilbert_elliott: missing key",
+                                "needs good_to_bad and bad_to_good"]),
+    "accuracy 10": (PAPER_TEXT, ["--set", "simulation.integrator.accuracy=10"],
+                    ["simulation.integrator.accuracy: must be in (0, 1), got 10"]),
 }
 
 
@@ -198,3 +217,114 @@ def test_loader_refusal_exits_2_with_one_line(case, loader_outcomes):
     assert len(lines) == 1 and "Traceback" not in stderr, stderr
     for word in LOADER_CASES[case][2]:
         assert word in lines[0], lines[0]
+
+
+def test_delay_option_and_set_say_which_wins(tmp_path):
+    """`--delay` beside `--set communication.delay=...`: one warning names
+    the winner (--delay); 0.505 s, off the period grid, shows that it is
+    what the loader read."""
+    path = tmp_path / "paper.yaml"
+    path.write_text(PAPER_TEXT)
+    options = ["--no-plots", "--set", "communication.delay=1", "--delay", "0.505"]
+    process = subprocess.run(DRAKESYNC + ["simulate", str(path)] + options, capture_output=True, text=True,
+                             cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert process.returncode == 2 and "Traceback" not in process.stderr
+    assert process.stderr.splitlines() == [
+        "drakesync: warning: --delay 0.505 wins over --set communication.delay=1"
+        " (both set communication.delay)",
+        f"drakesync: error: {path}: communication.delay: 0.505 s is not a whole number of communication"
+        " periods h = 0.01 s"]
+
+
+# Damaged `communication.schedule` files (issue 23): one line "not a schedule
+# file: ...", exit 2.  Each case writes SCHEDULE (the file the scenario
+# replays) from the bytes of a good schedule.npz.
+
+def _flip_in_held(good: bytes) -> bytes:
+    """A byte in the middle of held.npy's compressed data flipped."""
+    import io
+    import zipfile
+    info = zipfile.ZipFile(io.BytesIO(good)).getinfo("held.npy")
+    start = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)
+    data = bytearray(good)
+    data[start + info.compress_size // 2] ^= 0xFF
+    return bytes(data)
+
+
+def _resaved(**replace):
+    def damage(good: bytes) -> bytes:
+        import io
+
+        import numpy as np
+        arrays = dict(np.load(io.BytesIO(good)))
+        arrays.update(replace)
+        buffer = io.BytesIO()
+        np.savez(buffer, **{k: v for k, v in arrays.items() if v is not None})
+        return buffer.getvalue()
+    return damage
+
+
+def _single_npy(good: bytes) -> bytes:
+    import io
+
+    import numpy as np
+    buffer = io.BytesIO()
+    np.save(buffer, np.load(io.BytesIO(good))["held"])
+    return buffer.getvalue()
+
+
+SCHEDULE_CASES = {
+    "truncated": (lambda good: good[: len(good) // 2], ["BadZipFile"]),
+    "100-byte head": (lambda good: good[:100], ["BadZipFile"]),
+    "flipped byte in held.npy": (_flip_in_held, ["damaged"]),
+    "npy under the npz name": (_single_npy, ["one ndarray, not an .npz archive of held"]),
+    "empty": (lambda good: b"", ["empty or cut short"]),
+    "period of shape (2,)": (_resaved(period=[0.01, 0.01]), ["period must be one number", "(2,)"]),
+    "period as text": (_resaved(period="0.01"), ["period must be one number", "<U4"]),
+    "held missing": (_resaved(held=None), ["no held in it"]),
+}
+
+
+@pytest.fixture(scope="module")
+def schedule_outcomes(tmp_path_factory):
+    import copy
+
+    from drakesync.network import Network
+    from drakesync.scenario import with_overrides
+    from drakesync.schedule import make_schedule
+    tmp = tmp_path_factory.mktemp("schedules")
+    data = copy.deepcopy(PAPER)
+    data["simulation"]["duration"] = 0.2
+    data["communication"]["delay"] = 0.1
+    (tmp / "lossy.yaml").write_text(yaml.safe_dump(data))
+    from drakesync.scenario import load_scenario
+    lossy = with_overrides(load_scenario(tmp / "lossy.yaml"), {"communication.loss": 0.2})
+    make_schedule(lossy, Network.from_scenario(lossy)).save(tmp / "good.npz")
+    good = (tmp / "good.npz").read_bytes()
+    running = {}
+    for k, (case, (damage, _)) in enumerate(SCHEDULE_CASES.items()):
+        (tmp / f"s{k}.npz").write_bytes(damage(good))
+        scenario = tmp / f"s{k}.yaml"
+        scenario.write_text(yaml.safe_dump({**data, "communication": {**data["communication"],
+                                                                      "schedule": f"s{k}.npz"}}))
+        running[case] = (f"s{k}.npz", subprocess.Popen(
+            DRAKESYNC + ["simulate", str(scenario), "--no-plots", "--out", str(tmp / f"out{k}")],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp,
+            env={**os.environ, "PYTHONPATH": str(ROOT)}))
+    results = {}
+    for case, (name, process) in running.items():
+        stdout, stderr = process.communicate(timeout=300)
+        results[case] = (name, process.returncode, stderr)
+    assert not list(tmp.glob("out*")), "a refused scenario must write nothing"
+    return results
+
+
+@pytest.mark.parametrize("case", list(SCHEDULE_CASES))
+def test_damaged_schedule_file_exits_2_with_one_line(case, schedule_outcomes):
+    name, code, stderr = schedule_outcomes[case]
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in stderr, stderr
+    assert "communication.schedule: not a schedule file: " in lines[0] and name in lines[0], lines[0]
+    for word in SCHEDULE_CASES[case][1]:
+        assert word in lines[0], lines[0]
+    assert code == 2

@@ -26,11 +26,14 @@ from drakesync.scenario import (
     ScenarioError,
     apply_overrides,
     gain_matrix,
+    graph_components,
+    is_directed,
     known_paths,
     load_scenario,
     read_raw,
     scenario_from_dict,
     scenario_to_dict,
+    warn_if_disconnected,
     with_overrides,
 )
 
@@ -199,6 +202,29 @@ BAD_DOCUMENTS = {
     "name with NUL": (_set(["name"], "a\0b"), r"name: 'a\\x00b' must be a plain file name"),
     "model with NUL": (_set(["robots", 0, "model"], "a\0b.urdf"), r"robots\[0\]\.model: no such model file"),
     "top level a list": (lambda data: [1, 2], r"expected a mapping of keys at the top level, got \[1, 2\]"),
+    # Issue 23: an empty burst chain is refused as an absent one is (it never lost a message).
+    "empty gilbert_elliott": (_set(["communication"], {"loss_model": "gilbert_elliott",
+                                                       "gilbert_elliott": {}}),
+                              r"communication\.gilbert_elliott\.good_to_bad: missing key \(loss_model"
+                              r" gilbert_elliott needs good_to_bad and bad_to_good"),
+    "half a gilbert_elliott": (_set(["communication"], {"loss_model": "gilbert_elliott",
+                                                        "gilbert_elliott": {"good_to_bad": 0.1}}),
+                               r"communication\.gilbert_elliott\.bad_to_good: missing key"),
+    "absent gilbert_elliott": (_set(["communication"], {"loss_model": "gilbert_elliott"}),
+                               r"communication\.gilbert_elliott: missing key \(loss_model gilbert_elliott"
+                               r" needs good_to_bad and bad_to_good"),
+    "accuracy 10": (_set(["simulation", "integrator"], {"accuracy": 10}),
+                    r"simulation\.integrator\.accuracy: must be in \(0, 1\), got 10: the target relative"),
+    "loss text": (_set(["communication", "loss"], "abc"),
+                  r"communication\.loss: expected a probability \(one number for every link\) or an N×N"
+                  r" matrix of probabilities .*, got 'abc'$"),
+    "loss true": (_set(["communication", "loss"], True),
+                  r"communication\.loss: expected a probability .* got True$"),
+    "loss flat list": (_set(["communication", "loss"], [0.1, 0.2, 0.3]),
+                       r"communication\.loss: expected a probability .* got \[0\.1, 0\.2, 0\.3\]$"),
+    "negative jitter": (_set(["communication", "jitter"], [1.5, -0.5]),
+                        r"communication\.jitter\[1\]: -0\.5 is negative: the probabilities of 0, 1, \.\.\."
+                        r" extra periods must be ≥ 0 and sum to 1$"),
 }
 
 
@@ -315,6 +341,12 @@ def test_uniform_delay_with_link_delays_is_refused():
     ({"network.weights": [[0, 0.8, 0], [0.8, 0, 0.2], [0, 0.2, 0]],
       "communication.link_delays": [[0, 0.1, 0.3], [0.1, 0, 0.1], [0, 0.1, 0]]},
      r"communication\.link_delays\[0\]\[2\]: 0\.3 s is ignored: robots 1 and 3 are not linked"),
+    # Issue 23: keys that nothing reads.
+    ({"communication.link_delays": [[0, 0.1, 0.1], [0.1, 0, 0.1], [0.1, 0.1, 0]]},
+     r"communication\.delay: 0\.5 s is not read: communication\.link_delays set every link's delay"),
+    ({"communication.seed": 7},
+     r"communication\.seed: not read: no link is lossy or jittery .* every seed gives the same run"),
+    ({"communication.seed": 7, "communication.jitter": [1.0]}, r"communication\.seed: not read"),
 ])
 def test_probably_unmeant_values_warn_in_one_line(overrides, pattern):
     with pytest.warns(UserWarning) as record:
@@ -323,6 +355,61 @@ def test_probably_unmeant_values_warn_in_one_line(overrides, pattern):
     assert any(re.search(pattern, m) for m in messages), messages
     assert all("\n" not in m and m.startswith(f"{PAPER_YAML}: ") for m in messages)
     assert s.name == "paper"
+
+
+def _messages(load) -> list[str]:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        load()
+    return [str(w.message) for w in caught]
+
+
+def test_a_seed_that_draws_something_does_not_warn():
+    for overrides in ({"communication.seed": 7, "communication.loss": 0.1},
+                      {"communication.seed": 7, "communication.jitter": 1},
+                      {"communication.seed": 7, "communication.loss_model": "gilbert_elliott",
+                       "communication.gilbert_elliott": {"good_to_bad": 0.1, "bad_to_good": 0.5}}):
+        assert _messages(lambda overrides=overrides: _paper(**overrides)) == [], overrides
+
+
+def test_a_replayed_schedule_leaves_loss_jitter_and_seed_unread(tmp_path):
+    replay = {"communication.schedule": str(tmp_path / "schedule.npz")}
+    (tmp_path / "schedule.npz").write_bytes(b"")       # read by the run, not by the loader
+    assert _messages(lambda: _paper(**replay)) == []
+    messages = _messages(lambda: _paper(**replay, **{"communication.loss": 0.1, "communication.jitter": 2,
+                                                      "communication.seed": 3}))
+    assert [m.split(": ")[1] for m in messages] == ["communication.loss", "communication.jitter",
+                                                    "communication.seed"]
+    assert all(m.startswith(f"{PAPER_YAML}: ") and "not read: communication.schedule replays" in m
+               and "\n" not in m for m in messages), messages
+
+
+def test_one_robot_with_a_loss_is_told_it_has_no_links():
+    raw = {"robots": [{"name": "solo", "q0": [0.5, 0.5]}], "gains": {"kp": 10, "kd": 10},
+           "network": {"weights": [[0]]}, "communication": {"loss": 0.5}, "simulation": {"duration": 1}}
+    messages = _messages(lambda: scenario_from_dict(raw, origin="solo.yaml"))
+    assert messages == ["solo.yaml: communication.loss: 0.5 is ignored: a network of one robot has no links"]
+
+
+def test_disconnected_graph_warning_names_the_file():
+    s = _paper(**{"network.weights": [[0, 0.8, 0], [0.8, 0, 0], [0, 0, 0]]})
+    with pytest.warns(UserWarning) as record:
+        assert warn_if_disconnected(s) == [[0, 1], [2]]
+    assert [str(w.message) for w in record] == [
+        f"{PAPER_YAML}: network.weights: the network graph is disconnected (robot1, robot2; robot3): robots"
+        " in different components cannot synchronise"]
+    assert _messages(lambda: warn_if_disconnected(_paper())) == []
+
+
+@pytest.mark.parametrize("weights, beta, directed, components", [
+    ([[0, 1], [1, 0]], None, False, [[0, 1]]),
+    ([[0, 1], [0, 0]], None, True, [[0, 1]]),                  # robot 1 listens to robot 2
+    ([[0, 1], [1, 0]], [[0, 1], [0, 0]], True, [[0, 1]]),      # K symmetric, β not
+    ([[0, 0, 0], [0, 0, 2], [0, 2, 0]], None, False, [[0], [1, 2]]),
+])
+def test_is_directed_and_graph_components(weights, beta, directed, components):
+    assert is_directed(weights, beta) is directed
+    assert graph_components(weights, beta) == components
 
 
 # Model files.

@@ -17,6 +17,7 @@ import numpy as np
 
 from drakesync.errors import ScenarioError
 from drakesync.scenario.schema import (
+    CHAIN_HINT,
     INTEGRATORS,
     MAX_JITTER_PERIODS,
     UNUSABLE_SCHEMES,
@@ -38,6 +39,7 @@ from drakesync.scenario.schema import (
     model_path,
     schedule_path,
     show,
+    varying_links,
     yaml_key,
 )
 
@@ -238,29 +240,34 @@ def _check_loss(comm: Communication, n_robots: int) -> None:
     if comm.loss_model not in tuple(LossModel):
         _fail("communication.loss_model", f"unknown loss model {show(comm.loss_model)}"
               f" (use one of: {choices(LossModel)})")
-    burst = comm.loss_model == LossModel.GILBERT_ELLIOTT
-    if burst and comm.gilbert_elliott is None:
-        _fail("communication.gilbert_elliott", "missing key (loss_model gilbert_elliott needs"
-              " good_to_bad, bad_to_good, loss_good, loss_bad)")
-    if not burst and comm.gilbert_elliott is not None:
+    if comm.loss_model == LossModel.GILBERT_ELLIOTT:
+        _check_chain(comm)
+    elif comm.gilbert_elliott is not None:
         _fail("communication.gilbert_elliott", "is only read with loss_model: gilbert_elliott"
               f" (loss_model is {comm.loss_model})")
-    if burst and comm.loss is not None:
+    if comm.loss is None:
+        return
+    loss = np.asarray(comm.loss, dtype=float) if len(comm.loss) == 1 and len(comm.loss[0]) == 1 \
+        else _check_matrix("communication.loss", comm.loss, n_robots)
+    for i, j in np.argwhere(~((loss >= 0) & (loss <= 1)))[:1]:
+        where = "communication.loss" if loss.shape == (1, 1) else f"communication.loss[{i}][{j}]"
+        _check_probability(where, loss[i, j])
+
+
+def _check_chain(comm: Communication) -> None:
+    """`loss_model: gilbert_elliott`: the chain given (as a file must give
+    its `good_to_bad` and `bad_to_good`), probabilities, a chain that moves."""
+    chain = comm.gilbert_elliott
+    if chain is None:
+        _fail("communication.gilbert_elliott", f"missing key ({CHAIN_HINT})")
+    if comm.loss is not None:
         _fail("communication.loss", "loss_model gilbert_elliott draws the losses from"
               " communication.gilbert_elliott: leave out communication.loss")
-    if comm.loss is not None:
-        loss = np.asarray(comm.loss, dtype=float) if len(comm.loss) == 1 and len(comm.loss[0]) == 1 \
-            else _check_matrix("communication.loss", comm.loss, n_robots)
-        for i, j in np.argwhere(~((loss >= 0) & (loss <= 1)))[:1]:
-            where = "communication.loss" if loss.shape == (1, 1) else f"communication.loss[{i}][{j}]"
-            _check_probability(where, loss[i, j])
-    if burst:
-        chain = comm.gilbert_elliott
-        for key in ("good_to_bad", "bad_to_good", "loss_good", "loss_bad"):
-            _check_probability(f"communication.gilbert_elliott.{key}", getattr(chain, key))
-        if chain.good_to_bad + chain.bad_to_good == 0:
-            _fail("communication.gilbert_elliott", "good_to_bad and bad_to_good are both 0:"
-                  " the chain never changes state (give one of them > 0)")
+    for key in ("good_to_bad", "bad_to_good", "loss_good", "loss_bad"):
+        _check_probability(f"communication.gilbert_elliott.{key}", getattr(chain, key))
+    if chain.good_to_bad + chain.bad_to_good == 0:
+        _fail("communication.gilbert_elliott", "good_to_bad and bad_to_good are both 0:"
+              " the chain never changes state (give one of them > 0)")
 
 
 def _check_jitter(jitter: list[float] | None) -> None:
@@ -270,7 +277,10 @@ def _check_jitter(jitter: list[float] | None) -> None:
     if len(p) == 0 or len(p) > MAX_JITTER_PERIODS + 1:
         _fail("communication.jitter", f"needs 1 to {MAX_JITTER_PERIODS + 1} probabilities"
               " (of 0, 1, ... extra periods)")
-    if np.any(p < 0) or abs(p.sum() - 1) > 1e-9:
+    for k in np.flatnonzero(p < 0)[:1]:
+        _fail(f"communication.jitter[{k}]", f"{p[k]:g} is negative: the probabilities of 0, 1, ..."
+              " extra periods must be ≥ 0 and sum to 1")
+    if abs(p.sum() - 1) > 1e-9:
         _fail("communication.jitter", f"the probabilities of 0, 1, ... extra periods must be"
               f" ≥ 0 and sum to 1 (they sum to {p.sum():g})")
 
@@ -321,8 +331,9 @@ def _check_integrator(integ: Integrator) -> None:
     if integ.scheme not in INTEGRATORS:
         _fail("simulation.integrator.scheme", f"unknown scheme {show(integ.scheme)}"
               f" (use one of: {choices(INTEGRATORS)})")
-    if integ.accuracy <= 0:
-        _fail("simulation.integrator.accuracy", "must be positive")
+    if not 0 < integ.accuracy < 1:
+        _fail("simulation.integrator.accuracy", f"must be in (0, 1), got {integ.accuracy:g}: the"
+              " target relative accuracy of error-controlled schemes (e.g. 1e-4)")
     if integ.max_step <= 0:
         _fail("simulation.integrator.max_step", "must be positive")
 
@@ -335,8 +346,13 @@ def _check_controller_model(model: ControllerModel) -> None:
 def _warn_unlinked(scenario: Scenario, key: str, value: np.ndarray) -> None:
     """A per-link `communication.<key>` entry (row sender, column receiver)
     set where no link is."""
-    listens = _listens(scenario.network.weights, scenario.network.beta)
     unit = " s" if key == "link_delays" else ""
+    if scenario.n_robots == 1:
+        for i, j in np.argwhere(value != 0)[:1]:
+            _warn(scenario, f"communication.{key}", f"{value[i, j]:g}{unit} is ignored: a network of"
+                  " one robot has no links")
+        return
+    listens = _listens(scenario.network.weights, scenario.network.beta)
     for i, j in np.argwhere((value != 0) & ~listens.T)[:1]:
         why = ("it is on the diagonal" if i == j else f"robots {i + 1} and {j + 1} are not linked"
                if not listens[i, j] else f"robot {j + 1} does not listen to robot {i + 1}")
@@ -345,7 +361,8 @@ def _warn_unlinked(scenario: Scenario, key: str, value: np.ndarray) -> None:
 
 def _warn_timing(scenario: Scenario) -> None:
     """Warnings for a valid scenario: delays and periods past the end of the
-    run, `link_delays` entries where no link is, a duration off the log grid."""
+    run, per-link entries where no link is, keys that are not read, a
+    duration off the log grid."""
     comm, sim = scenario.communication, scenario.simulation
     delays = np.asarray(comm.link_delays if comm.link_delays is not None else comm.delay, float)
     if np.max(delays) > sim.duration:
@@ -359,7 +376,28 @@ def _warn_timing(scenario: Scenario) -> None:
         value = getattr(comm, key)
         if value is not None and len(value) == scenario.n_robots:
             _warn_unlinked(scenario, key, np.asarray(value, float))
+    _warn_unread(scenario)
     if not is_multiple(sim.duration, sim.log_period):
         last = math.floor(sim.duration / sim.log_period + 1e-9) * sim.log_period
         _warn(scenario, "simulation.duration", f"{sim.duration:g} s is not a whole number of"
               f" log periods ({sim.log_period:g} s): the last sample is at {last:g} s")
+
+
+def _warn_unread(scenario: Scenario) -> None:
+    """Communication keys that nothing reads: `delay` beside `link_delays`;
+    the loss, jitter and seed beside a replayed `schedule`; a seed where no
+    link is lossy or jittery."""
+    comm = scenario.communication
+    if comm.link_delays is not None and comm.delay != 0:
+        _warn(scenario, "communication.delay", f"{comm.delay:g} s is not read: communication.link_delays"
+              " set every link's delay (leave delay out)")
+    if comm.schedule is not None:
+        given = {"loss": comm.loss is not None, "jitter": comm.jitter is not None, "seed": comm.seed != 0,
+                 "gilbert_elliott": comm.gilbert_elliott is not None}
+        for key in (key for key, is_given in given.items() if is_given):
+            _warn(scenario, f"communication.{key}", f"not read: communication.schedule replays"
+                  f" {show(comm.schedule)}, whose arrivals are drawn already (leave {key} out)")
+    elif comm.seed != 0 and not np.any(varying_links(comm, scenario.n_robots)):
+        _warn(scenario, "communication.seed", "not read: no link is lossy or jittery"
+              " (communication.loss, communication.jitter, loss_model gilbert_elliott), so every seed"
+              " gives the same run")

@@ -83,7 +83,7 @@ MAX_JITTER_PERIODS = 10_000
 
 # Hints of the keys a file must give (`required` metadata; `yaml_fields`).
 _GAIN_HINT = "a number, N numbers or N lists of n numbers"
-_CHAIN_HINT = ("loss_model gilbert_elliott needs good_to_bad and bad_to_good"
+CHAIN_HINT = ("loss_model gilbert_elliott needs good_to_bad and bad_to_good"
                " (loss_good 0 and loss_bad 1 unless given)")
 
 
@@ -133,8 +133,8 @@ class GilbertElliott:
     `good_to_bad` and `bad_to_good` (an empty block is refused as an absent
     one is: no default chain ever changes state)."""
 
-    good_to_bad: float = field(default=0.0, metadata={"required": _CHAIN_HINT})
-    bad_to_good: float = field(default=1.0, metadata={"required": _CHAIN_HINT})
+    good_to_bad: float = field(default=0.0, metadata={"required": CHAIN_HINT})
+    bad_to_good: float = field(default=1.0, metadata={"required": CHAIN_HINT})
     loss_good: float = 0.0
     loss_bad: float = 1.0
 
