@@ -12,6 +12,7 @@ import pytest
 import yaml
 
 from drakesync.analysis import lmi, plots, spectral
+from drakesync.analysis import report as report_module
 from drakesync.analysis.linear_model import DelaySystem, closed_loop
 from drakesync.analysis.report import (
     analyze,
@@ -21,6 +22,7 @@ from drakesync.analysis.report import (
     format_table,
     simulated_margin,
 )
+from drakesync.analysis.sampled import sampled_margin
 from drakesync.network import Network
 from drakesync.scenario import load_scenario, with_overrides
 from drakesync.simulate import simulate
@@ -108,16 +110,31 @@ def test_linear_model_matches_exact_engine_decay():
 
 
 @pytest.mark.slow
-def test_simulated_bracket_contains_exact_margin():
+def test_simulated_bracket_agrees_with_the_sampled_margin():
+    """The runs simulate the sampled loop: at Λ = 1 their bracket holds its
+    last stable delay (109 periods) and first unstable one (110)."""
     s = load_scenario(PAPER, overrides={"gains.lambda": 1.0})
     exact = spectral.margin_by_crossings(paper_system(lam=1.0))
-    sim = bracket_check(simulated_margin(s, guess=exact.tau, omega=exact.omega, duration=16.0,
-                                         engine="diagram"), exact.tau)
+    margin = sampled_margin(Network.from_scenario(s)).as_dict()
+    assert (margin["periods"], margin["unstable_periods"]) == (109, 110)
+    sim = bracket_check(simulated_margin(s, guess=1.10, omega=exact.omega, duration=16.0,
+                                         engine="diagram"), margin)
     lo, hi = sim["bracket"]
     assert hi - lo <= 0.02 + 1e-12
-    assert sim["contains_exact"]
+    assert sim["agrees"] and sim["disagreement"] == 0.0
     assert len(sim["runs"]) <= 3
     assert {r["tau"]: r["unstable"] for r in sim["runs"]}[lo] is False
+
+
+def test_bracket_check_reports_disagreement():
+    """A bracket whose stable end lies past the sampled loop's first
+    unstable delay disagrees, by how far (the issue's directed example:
+    [1.49, 1.51] against a margin of 1.15 s)."""
+    margin = {"tau": 1.15, "unstable_periods": 116, "period": 0.01}
+    sim = bracket_check({"bracket": [1.49, 1.51], "period": 0.01}, margin)
+    assert sim["agrees"] is False and sim["disagreement"] == pytest.approx(0.34)
+    assert "DISAGREES with the sampled margin by 0.34 s" in report_module._simulated_cell(sim)
+    assert bracket_check({"bracket": [1.15, 1.16], "period": 0.01}, margin)["agrees"]
 
 
 def test_eq45_on_hand_computed_graph():
@@ -212,6 +229,8 @@ def test_analyze_writes_report_and_plots(tmp_path, monkeypatch):
     assert 0 < r["jensen_lmi"]["tau"] < exact < r["eq45"]["tau"]   # sound below, (45) above
     assert r["printed_lmi"]["soundness"]["unsound"]
     assert r["stable_at_scenario_delay"]                            # τ = 0.5 s < margin
+    assert (r["sampled"]["periods"], r["sampled"]["unstable_periods"]) == (109, 110)
+    assert "109 periods (1.09 s); unstable at 110 (1.10 s)" in format_table(report)
     saved = json.loads((tmp_path / "analysis.json").read_text())
     assert saved["models"]["paper"]["exact"]["tau"] == pytest.approx(exact)
     assert saved["assumptions"]["exact_cancellation"]
@@ -224,7 +243,7 @@ def test_analyze_writes_report_and_plots(tmp_path, monkeypatch):
     assert "test system x' = −0.5·x − 1·x(t − τ) (not the scenario's)" in table.splitlines()[-1]
     # Λ = 3 is stable for every delay: hatched, and no margin point drawn at the top edge.
     legend, lines = figures["stability_chart.png"]
-    assert {"stable (τ < τ*), 'paper'", "stable for every delay, 'paper'"} <= set(legend)
+    assert {"stable (τ < τ*, continuous delays), 'paper'", "stable for every delay, 'paper'"} <= set(legend)
     assert math.isnan(lines[0][2]) and lines[0][1] == pytest.approx(exact)
 
 

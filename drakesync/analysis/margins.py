@@ -73,37 +73,41 @@ def _smallest(candidates: list[tuple[float | None, float | None]]) -> tuple[floa
     return min(finite, key=lambda c: c[0]) if finite else (None, None)
 
 
-def _joint_margin(system: DelaySystem, group: list[int], laplacian: np.ndarray | None) -> dict:
+def _joint_margin(system: DelaySystem, group: list[int], laplacian: np.ndarray | None,
+                  collocation: bool) -> dict:
     """Every method's margin of one distinct joint loop and the smallest."""
     by_crossing = spectral.margin_by_crossings(system)
     modal = (None if laplacian is None
              else modal_margin(system, laplacian=laplacian, whole=by_crossing.tau))
-    split = modal is not None and modal["applicable"]
-    guess = _smallest([(by_crossing.tau, None), (modal["tau"] if split else None, None)])[0]
-    by_colloc = spectral.margin_by_collocation(system, tau_max=2.0 * guess if guess else NO_CROSSING_SCAN_S,
-                                               steps=COLLOCATION_STEPS)
-    answers = [(by_crossing.tau, by_crossing.omega), (by_colloc.tau, by_colloc.omega)]
-    if split:
+    answers = [(by_crossing.tau, by_crossing.omega)]
+    if modal is not None and modal["applicable"]:
         answers.append((modal["tau"], modal["omega"]))
-    tau, omega = _smallest(answers)
-    entry = {"joints": [k + 1 for k in group], "tau": tau, "omega": omega,
-             "stable_without_delay": by_crossing.stable_without_delay,
-             "crossings": by_crossing.as_dict(), "collocation": by_colloc.as_dict(),
-             "difference": max(_difference(a[0], b[0]) for a in answers for b in answers),
-             "all_crossings": [vars(c) for c in spectral.crossings(system)[:6]] if by_crossing.tau else []}
+    entry = {"joints": [k + 1 for k in group], "stable_without_delay": by_crossing.stable_without_delay,
+             "crossings": by_crossing.as_dict()}
+    if collocation:
+        guess = _smallest(answers)[0]
+        by_colloc = spectral.margin_by_collocation(
+            system, tau_max=2.0 * guess if guess else NO_CROSSING_SCAN_S, steps=COLLOCATION_STEPS)
+        answers.append((by_colloc.tau, by_colloc.omega))
+        entry["collocation"] = by_colloc.as_dict()
+    entry["tau"], entry["omega"] = _smallest(answers)
+    entry["difference"] = max(_difference(a[0], b[0]) for a in answers for b in answers)
+    entry["all_crossings"] = [vars(c) for c in spectral.crossings(system)[:6]] if by_crossing.tau else []
     if modal is not None:
         entry["modal"] = modal
     return entry
 
 
-def exact_margin(systems: list[DelaySystem], *, laplacian: np.ndarray | None = None) -> dict:
+def exact_margin(systems: list[DelaySystem], *, laplacian: np.ndarray | None = None,
+                 collocation: bool = True) -> dict:
     """τ* (s) of the continuous-delay closed loop over joints (`systems`,
     one per joint): per distinct joint loop every method's margin (crossing
-    search, collocation and, with `laplacian` (N×N), the Laplacian modes),
-    the smallest of them as that loop's `tau`, and how far the methods lie
-    apart (`methods_agree_to`, s; inf where one finds a crossing and
-    another none).  `tau` None: stable for every delay by every method."""
-    per_joint = [_joint_margin(systems[g[0]], g, laplacian) for g in distinct_joints(systems)]
+    search, with `collocation` collocation and, with `laplacian` (N×N), the
+    Laplacian modes), the smallest of them as that loop's `tau`, and how
+    far the methods lie apart (`methods_agree_to`, s; inf where one finds
+    a crossing and another none).  `tau` None: stable for every delay by
+    every method."""
+    per_joint = [_joint_margin(systems[g[0]], g, laplacian, collocation) for g in distinct_joints(systems)]
     finite = [p for p in per_joint if p["tau"] is not None]
     worst = min(finite, key=lambda p: p["tau"]) if finite else None
     return {

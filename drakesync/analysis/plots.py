@@ -2,9 +2,12 @@
 
 - `rightmost.png`: the rightmost characteristic root's real part (1/s)
   against the delay τ (s), one panel per delay model, with the paper's
-  bound (45), the printed LMI (41), the Jensen LMI and the exact margin.
+  bound (45), the printed LMI (41), the Jensen LMI, the exact margin of the
+  continuous-delay model and the sampled loop's last stable delay (the
+  loop the engines run: `sampled.py`).
 - `stability_chart.png`: the (Λ, τ) plane for the scenario's other gains:
-  the exact margin τ*(Λ) per delay model, the region below it shaded (stable),
+  the continuous-delay model's exact margin τ*(Λ) per delay model (the
+  sampled loop's lies up to a few periods below), the region below it shaded (stable),
   the Λ where the loop is stable for every delay hatched over the whole
   height (no margin line there), and (45).
 """
@@ -18,6 +21,7 @@ import numpy as np
 
 from drakesync.analysis import spectral
 from drakesync.analysis.linear_model import distinct_joints, joint_systems
+from drakesync.analysis.margins import exact_margin
 from drakesync.network import Network
 from drakesync.plots import save_figure
 from drakesync.scenario import Scenario, with_overrides
@@ -25,13 +29,16 @@ from drakesync.scenario import Scenario, with_overrides
 CHART_LAMBDAS = np.linspace(0.25, 4.0, 16)   # Λ grid of the stability chart, 1/s
 CURVE_POINTS = 40                            # delays per rightmost-root curve
 CURVE_NODES = 16                             # collocation nodes per rightmost root of a curve
+EXACT_MARK = "exact margin (continuous delays)"
+SAMPLED_MARK = "sampled loop: last stable delay"
 
 
 def _marks(r: dict) -> list[tuple[str, float | None, str]]:
     """(name, delay (s) or None, colour) of each bound drawn; the paper's
     bounds left out where not applicable (a directed graph)."""
     marks = [("eq. (45)", r["eq45"], "tab:orange"), ("printed LMI (41)", r["printed_lmi"], "tab:red"),
-             ("Jensen LMI", r["jensen_lmi"], "tab:green"), ("exact margin", r["exact"], "black")]
+             ("Jensen LMI", r["jensen_lmi"], "tab:green"), (EXACT_MARK, r["exact"], "black"),
+             (SAMPLED_MARK, r["sampled"], "tab:purple")]
     return [(name, entry["tau"], color) for name, entry, color in marks
             if entry.get("applicable") is not False]
 
@@ -52,7 +59,7 @@ def rightmost_plot(scenario: Scenario, report: dict, path: Path) -> None:
         ax.axhline(0.0, color="grey", lw=0.8)
         for k, (name, tau, color) in enumerate(_marks(r)):
             if tau is None:
-                none = "stable for every delay" if name == "exact margin" else "none"
+                none = "stable for every delay" if name in (EXACT_MARK, SAMPLED_MARK) else "none"
                 ax.plot([], [], color=color, ls=":", label=f"{name}: {none}")
             elif tau <= tau_end:
                 ax.axvline(tau, color=color, ls="--", lw=1.2, label=f"{name}: {tau:.3f} s")
@@ -70,15 +77,15 @@ def rightmost_plot(scenario: Scenario, report: dict, path: Path) -> None:
 
 
 def _chart_margins(scenario: Scenario, model: str) -> np.ndarray:
-    """The exact margin τ* (s) at each Λ of CHART_LAMBDAS; NaN where the
-    loop is stable for every delay."""
+    """The exact margin τ* (s) of the continuous-delay model at each Λ of
+    CHART_LAMBDAS (crossing search and Laplacian modes, the smaller); NaN
+    where the loop is stable for every delay."""
     margins = []
     for lam in CHART_LAMBDAS:
-        s = with_overrides(scenario, {"communication.model": model, "gains.lambda": float(lam)})
-        systems = joint_systems(Network.from_scenario(s), model=model)
-        taus = [spectral.margin_by_crossings(systems[g[0]]).tau for g in distinct_joints(systems)]
-        finite = [t for t in taus if t is not None]
-        margins.append(min(finite) if finite else np.nan)
+        net = Network.from_scenario(with_overrides(scenario, {"communication.model": model,
+                                                              "gains.lambda": float(lam)}))
+        tau = exact_margin(joint_systems(net, model=model), laplacian=net.Kc, collocation=False)["tau"]
+        margins.append(np.nan if tau is None else tau)
     return np.array(margins)
 
 
@@ -98,9 +105,11 @@ def stability_chart(scenario: Scenario, report: dict, path: Path) -> None:
     top = 1.3 * top if top > 0 else 5.0
     for (model, margins), hatch in zip(curves.items(), ("//", "\\\\")):
         finite = np.isfinite(margins)
-        line, = ax.plot(CHART_LAMBDAS, margins, marker="o", ms=3, label=f"exact margin τ*, '{model}'")
+        line, = ax.plot(CHART_LAMBDAS, margins, marker="o", ms=3,
+                        label=f"exact margin τ* (continuous delays), '{model}'")
         ax.fill_between(CHART_LAMBDAS, 0, np.where(finite, margins, 0.0), where=finite,
-                        color=line.get_color(), alpha=0.12, label=f"stable (τ < τ*), '{model}'")
+                        color=line.get_color(), alpha=0.12,
+                        label=f"stable (τ < τ*, continuous delays), '{model}'")
         _hatch_every_delay(ax, ~finite, color=line.get_color(), hatch=hatch,
                            label=f"stable for every delay, '{model}'")
     net = Network.from_scenario(scenario)

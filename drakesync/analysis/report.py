@@ -57,6 +57,7 @@ import numpy as np
 from drakesync.analysis import lmi, plots, spectral, varying
 from drakesync.analysis.linear_model import DelaySystem, distinct_joints, joint_systems, paper_matrices
 from drakesync.analysis.margins import exact_margin
+from drakesync.analysis.sampled import sampled_margin
 from drakesync.errors import ScenarioError, UsageError
 from drakesync.network import Network, robot_name
 from drakesync.plan import prepare
@@ -188,13 +189,19 @@ def simulated_margin(scenario: Scenario, *, guess: float, omega: float | None = 
             "runs": [runs[k] for k in sorted(runs)], "duration": duration, "engine": engine}
 
 
-def bracket_check(sim: dict, exact_tau: float) -> dict:
-    """Adds `contains_exact`: the bracket, widened by h on each side (the
-    sampled loop's margin differs from the continuous one by up to h),
-    contains the exact margin."""
+def bracket_check(sim: dict, sampled: dict) -> dict:
+    """Adds `agrees`: the simulated bracket [stable, unstable] (s) holds the
+    sampled loop's exact margin (the same loop the runs simulate: its
+    last stable and first unstable delay lie inside), and `disagreement`
+    (s): how far a bracket end lies on the wrong side of them (0 where it
+    agrees; None without a bracket or a finite sampled margin)."""
     bracket, h = sim["bracket"], sim["period"]
-    sim["contains_exact"] = bool(bracket is not None and bracket[0] - h - 1e-12
-                                 <= exact_tau <= bracket[1] + h + 1e-12)
+    if bracket is None or sampled.get("unstable_periods") is None:
+        sim["agrees"], sim["disagreement"] = None, None
+        return sim
+    stable, unstable = sampled["tau"], sampled["unstable_periods"] * h
+    miss = max(0.0, bracket[0] - stable, unstable - bracket[1])
+    sim["agrees"], sim["disagreement"] = bool(miss <= 1e-9), miss
     return sim
 
 
@@ -224,6 +231,8 @@ def _model_report(scenario: Scenario, model: str, *, simulate_margin: bool, prin
     logger.info(f"analyze: {model} model: exact margin ({first.dim} states,"
                 f" {len(first.mults)} delays, {len(distinct_joints(systems))} distinct joint loops)")
     exact = exact_margin(systems, laplacian=net.Kc)
+    logger.info(f"analyze: {model} model: the sampled loop's margin")
+    sampled = sampled_margin(net, model=model, guess=exact["tau"]).as_dict()
     logger.info(f"analyze: {model} model: Jensen LMI")
     jensen = jensen_report(systems, guess=exact["tau"])
     tau_s = float(np.max([link.delay for link in net.links], initial=0.0))
@@ -235,20 +244,39 @@ def _model_report(scenario: Scenario, model: str, *, simulate_margin: bool, prin
         "printed_lmi": printed,
         "jensen_lmi": jensen,
         "exact": exact,
+        "sampled": sampled,
         "scenario_delay": tau_s,
-        "scenario_spectral_abscissa": abscissa,
-        "stable_at_scenario_delay": bool(abscissa < 0),
+        "continuous_spectral_abscissa": abscissa,
+        "stable_at_scenario_delay": sampled["stable_at_scenario_delay"],
     }
     if net.scheduled:
         logger.info(f"analyze: {model} model: interval LMI for the varying message ages")
         report["varying"] = varying_report(s, model=model)
-    if simulate_margin and exact["tau"] is not None and exact["tau"] > 0:
-        logger.info(f"analyze: {model} model: simulated margin (up to 12 runs of {SIM_DURATION_S:g} s)")
-        report["simulated"] = bracket_check(
-            simulated_margin(s, guess=exact["tau"], omega=exact["omega"]), exact["tau"])
-    elif simulate_margin:
-        report["simulated"] = {"bracket": None, "note": "no finite exact margin to bracket"}
+    if simulate_margin:
+        report["simulated"] = _simulated_report(s, exact=exact, sampled=sampled)
     return report
+
+
+def _simulated_report(scenario: Scenario, *, exact: dict, sampled: dict) -> dict:
+    """Item 6 where the sampled loop has a finite margin: the runs (one
+    uniform delay; per-link delays are dropped, so the margin they are
+    checked against is that of the uniform loop) start from it and their
+    bracket is checked against it (`bracket_check`; not where the runs
+    follow a schedule of lost or late messages, which the margin is not
+    about)."""
+    net = Network.from_scenario(scenario)
+    if len({link.steps for link in net.links}) > 1:
+        uniform = with_overrides(scenario, {"communication.link_delays": None})
+        sampled = sampled_margin(Network.from_scenario(uniform), guess=exact["tau"]).as_dict()
+    if sampled["unstable_periods"] is None:
+        return {"bracket": None, "note": "no unstable delay of the sampled loop to bracket"}
+    logger.info(f"analyze: simulated margin (up to 12 runs of {SIM_DURATION_S:g} s)")
+    sim = simulated_margin(scenario, guess=sampled["unstable_periods"] * sampled["period"],
+                           omega=exact["omega"])
+    if net.scheduled:
+        return sim | {"agrees": None, "disagreement": None,
+                      "note": "the runs follow the scenario's schedule (loss, jitter); the margin is nominal"}
+    return bracket_check(sim, sampled)
 
 
 def varying_report(scenario: Scenario, *, model: str) -> dict:
@@ -366,21 +394,49 @@ def table_rows(report: dict) -> list[tuple[str, list[str]]]:
         d["tau"], capped=d["capped"])))
     row("Jensen LMI (sound) [s]", lambda r: "not solved (too large)" if "skipped" in r["jensen_lmi"]
         else _fmt_tau(r["jensen_lmi"]["tau"], capped=r["jensen_lmi"]["capped"]))
-    row("exact margin [s]", lambda r: _fmt_tau(r["exact"]["tau"], none="stable for every delay"))
+    row("exact margin, continuous delays [s]", lambda r: _fmt_tau(r["exact"]["tau"],
+                                                                 none="stable for every delay"))
     row("crossing frequency [rad/s]", lambda r: (
         "—" if r["exact"]["omega"] is None else f"{r['exact']['omega']:.4f}"))
     if all("modal" in p for m in models for p in models[m]["exact"]["per_joint"]):
         row("exact margin by Laplacian modes [s]", lambda r: _modal_cell(r["exact"]["per_joint"]))
+    row("sampled loop (what runs): stable up to", lambda r: _sampled_cell(r["sampled"]))
+    row("stable at the scenario's delay (sampled)", lambda r: _verdict_cell(r))
     if all("varying" in models[m] for m in models):
         row("interval LMI: largest extra age [periods]", lambda r: _varying_cell(r["varying"]))
         row("schedule's worst extra age [periods]", lambda r: (
             f"{r['varying']['schedule_extra_periods']}"
             f" ({'covered' if r['varying']['schedule_covered'] else 'not covered'})"))
     if all("simulated" in models[m] for m in models):
-        row("simulated bracket [s]", lambda r: (
-            "—" if r["simulated"].get("bracket") is None
-            else "[{:.2f}, {:.2f}]".format(*r["simulated"]["bracket"])))
+        row("simulated bracket [s]", lambda r: _simulated_cell(r["simulated"]))
     return rows
+
+
+def _sampled_cell(m: dict) -> str:
+    """The sampled margin in periods and seconds, and where it fails."""
+    if m["stable_for_every_delay"]:
+        return f"every delay (small gain {m['gain']:.3g} < 1)"
+    if m["unstable_periods"] is None:
+        return f"≥ {m['periods']} periods ({m['tau']:.2f} s; scanned, none unstable)"
+    h = m["period"]
+    return (f"{m['periods']} periods ({m['tau']:.2f} s); unstable at {m['unstable_periods']}"
+            f" ({m['unstable_periods'] * h:.2f} s)")
+
+
+def _verdict_cell(r: dict) -> str:
+    verdict = r["stable_at_scenario_delay"]
+    text = "undecided" if verdict is None else str(verdict)
+    return f"{text} ({r['scenario_delay']:g} s)"
+
+
+def _simulated_cell(sim: dict) -> str:
+    if sim.get("bracket") is None:
+        return "—"
+    cell = "[{:.2f}, {:.2f}]".format(*sim["bracket"])
+    if sim.get("agrees") is None:
+        return cell
+    return cell + (" (agrees)" if sim["agrees"] else
+                   f" (DISAGREES with the sampled margin by {sim['disagreement']:.2f} s)")
 
 
 def _varying_cell(v: dict) -> str:
