@@ -159,6 +159,7 @@ def _delete(path):
 BAD_DOCUMENTS = {
     "missing key": (_delete(["gains", "kp"]), r"gains\.kp: missing key"),
     "unknown key": (_set(["gains", "kdd"], 3), r"gains\.kdd: unknown key \(known here: kp, kd, lambda\)"),
+    "key with a newline": (_set(["gains", "k\np"], 3), r"gains\.'k\\np': unknown key"),
     "section not a mapping": (_set(["gains"], 5), r"gains: expected a mapping with kp, kd, lambda, got 5"),
     "robots not a list": (_set(["robots"], "abc"), r"robots: expected a list, got 'abc'"),
     "text for number": (_set(["communication", "delay"], "half"),

@@ -280,9 +280,11 @@ def _check_jitter(jitter: list[float] | None) -> None:
     for k in np.flatnonzero(p < 0)[:1]:
         _fail(f"communication.jitter[{k}]", f"{p[k]:g} is negative: the probabilities of 0, 1, ..."
               " extra periods must be ≥ 0 and sum to 1")
-    if abs(p.sum() - 1) > 1e-9:
+    with np.errstate(over="ignore"):
+        total = p.sum()
+    if abs(total - 1) > 1e-9:
         _fail("communication.jitter", f"the probabilities of 0, 1, ... extra periods must be"
-              f" ≥ 0 and sum to 1 (they sum to {p.sum():g})")
+              f" ≥ 0 and sum to 1 (they sum to {total:g})")
 
 
 def _check_link_delays(comm: Communication, n_robots: int) -> None:

@@ -69,7 +69,8 @@ def _construct_dataclass(schema, value, path: str):
     prefix = f"{path}." if path else ""
     for key in value:
         if key not in fields:
-            raise ScenarioError(f"{prefix}{key}: unknown key (known here: {', '.join(fields)})")
+            name = key if isinstance(key, str) and key.isprintable() and key else show(key)
+            raise ScenarioError(f"{prefix}{name}: unknown key (known here: {', '.join(fields)})")
     built = {}
     for key, (name, schema_type) in fields.items():
         if key in value:
