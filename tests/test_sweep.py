@@ -373,8 +373,9 @@ def test_guarded_sweep_script_passes_the_check(tmp_path):
     (signal.SIGTERM, False),
 ])
 def test_interrupt_ends_the_sweep_at_once(tmp_path, signum, group):
-    """A local cluster sweep stopped after its first point: exit within 5 s,
-    one line (points done, rerunning resumes), no traceback."""
+    """A local cluster sweep stopped after its first point: exit within 5 s
+    with 128 + the signal (130 for Ctrl-C, 143 for SIGTERM, as the README
+    says), one line (points done, rerunning resumes), no traceback."""
     out = tmp_path / "s"
     command = [str(BIN / "drakesync"), *([] if group else ["-q"]), "sweep", str(PAPER),
                "--out", str(out), "--workers", "1", "--no-plots",
@@ -396,13 +397,14 @@ def test_interrupt_ends_the_sweep_at_once(tmp_path, signum, group):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    assert proc.returncode == 130, stderr
+    assert proc.returncode == 128 + signum, stderr
     assert elapsed < 5.0
     assert "Traceback" not in stderr and stdout == ""
     lines = stderr.splitlines()
     assert all(line.startswith("drakesync: ") for line in lines), stderr
     if not group:
         assert len(lines) == 1, stderr      # -q: that line only
-    assert lines[-1].startswith("drakesync: interrupted: ")
+    assert lines[-1].startswith("drakesync: interrupted: " if signum == signal.SIGINT
+                                else "drakesync: terminated: ")
     assert "of 3 points done" in lines[-1] and "again to resume" in lines[-1]
     assert len(read_csv(out / "sweep.csv")) >= 1

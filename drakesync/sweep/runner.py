@@ -13,6 +13,7 @@ running the sweep again resumes it.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import dataclasses
 import logging
@@ -113,11 +114,7 @@ def run_sweep(scenario_path: str | Path, axes: list[Axis], out_dir: str | Path, 
     out_dir = Path(out_dir)
     check_output_place(out_dir, folder=True)
     runs = out_dir / RUNS_DIR
-    docs: dict[int, dict] = {}
-    for point in points:
-        doc = completed_metrics(runs / point.name, point, keep_results=keep_results)
-        if doc is not None:
-            docs[point.index] = doc
+    docs = _completed(points, runs, keep_results=keep_results)
     todo = [p for p in points if p.index not in docs]
     skipped = len(docs)
     logger.info("sweep: %d points, %d already complete, %d to run", len(points), skipped, len(todo))
@@ -143,13 +140,22 @@ def run_sweep(scenario_path: str | Path, axes: list[Axis], out_dir: str | Path, 
     if interrupted:
         raise SweepInterrupted(f"interrupted: {len(rows)} of {len(points)} points done"
                                f" (in {csv_path}); run the same sweep again to resume")
-    statuses: dict[str, int] = {}
-    for row in rows:
-        statuses[row["status"]] = statuses.get(row["status"], 0) + 1
+    statuses = dict(collections.Counter(row["status"] for row in rows))
     pictures = _pictures(points, docs, axes, out_dir, margin=margin) if plots else []
     return SweepSummary(out_dir=out_dir, total=len(points), skipped=skipped, ran=len(todo),
                         statuses=statuses, csv_path=csv_path, pictures=pictures,
                         summary_path=summary_path)
+
+
+def _completed(points: list[Point], runs: Path, *, keep_results: bool) -> dict[int, dict]:
+    """The metrics documents of the points already complete (resume), by
+    point index."""
+    docs = {}
+    for point in points:
+        doc = completed_metrics(runs / point.name, point, keep_results=keep_results)
+        if doc is not None:
+            docs[point.index] = doc
+    return docs
 
 
 def _pictures(points: list[Point], docs: dict, axes: list[Axis], out_dir: Path, *,
