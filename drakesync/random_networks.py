@@ -70,11 +70,13 @@ def random_network(
     for i, j in random_graph(n_robots, rng):
         weights[i, j] = weights[j, i] = round(float(rng.uniform(*WEIGHT_RANGE)), 3)
     q0 = rng.uniform(*Q0_RANGE_RAD, size=(n_robots, n_joints)).round(3)
-    communication = {"delay": delay, "period": period, "model": model}
-    if per_link_delays:
+    communication = {"period": period, "model": model}
+    if per_link_delays:                # every link's own delay (communication.delay is not read)
         max_steps = int(round(delay / period))
         steps = rng.integers(0, max_steps + 1, size=(n_robots, n_robots))
         communication["link_delays"] = (steps * period * (weights > 0)).round(9).tolist()
+    else:
+        communication["delay"] = delay
     raw = {
         "name": f"random{n_robots}-seed{seed}",
         "robots": [{"name": f"robot{i + 1}", "q0": q0[i].tolist()} for i in range(n_robots)],

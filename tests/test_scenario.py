@@ -480,3 +480,11 @@ def test_data_made_in_code_takes_enum_members_and_gives_plain_yaml():
     assert type(s.communication.model) is str and s.communication.model == "local"
     assert "model: local" in yaml_dump(scenario_to_dict(s))
     assert with_overrides(s, {"gains.lambda": 1.5}).gains.lam == [[1.5]]
+
+
+def test_random_networks_with_per_link_delays_do_not_warn():
+    from drakesync.random_networks import random_network
+    s = _messages(lambda: random_network(10, 7, delay=0.3, per_link_delays=True, duration=1.0))
+    assert s == []
+    t = random_network(10, 7, delay=0.3, per_link_delays=True, duration=1.0)
+    assert t.communication.delay == 0.0 and np.max(t.communication.link_delays) <= 0.3
