@@ -29,8 +29,11 @@ environment variable `DRAKESYNC_MAX_STEPS`: a run takes at least
 duration / max_step steps, one per logged sample and, for a delayed network,
 one per communication period (each publish or delay-line update ends a
 step; a logged sample cost about 0.7 ms on paper.yaml).
-`check_limits` does both, the step count first (it needs no schedule); the
-loader does not call them (analysis commands
+`check_limits` does both, the step count first (it needs no schedule), and
+warns (`warn_if_long`) when a Diagram run will take more than LONG_RUN_S of
+wall time by the costs measured on paper.yaml: DIAGRAM_SAMPLE_S per logged
+sample, DIAGRAM_STEP_S per integrator step and robot.  The loader does not
+call them (analysis commands
 need no memory for a run): every caller that is about to run a scenario does.
 """
 
@@ -39,15 +42,20 @@ from __future__ import annotations
 import math
 import os
 import re
+import warnings
 
 from drakesync.errors import RunRefused, UsageError
 from drakesync.plan import MemoryEstimate, Plan, as_plan, least_steps
+from drakesync.scenario import Engine as EngineName
 from drakesync.scenario import Scenario
 
 DEFAULT_MEMORY_LIMIT_BYTES = 4 * 2**30
 DEFAULT_MAX_STEPS = 10_000_000
 MEMORY_LIMIT_ENV = "DRAKESYNC_MEMORY_LIMIT"
 MAX_STEPS_ENV = "DRAKESYNC_MAX_STEPS"
+LONG_RUN_S = 60.0               # warn before a Diagram run expected to take longer
+DIAGRAM_SAMPLE_S = 0.7e-3       # a logged sample (paper.yaml, measured)
+DIAGRAM_STEP_S = 25e-6          # an integrator step, per robot (paper.yaml, RK3: about 75 µs for 3)
 
 _UNITS = {"": 1, "b": 1, "kb": 10**3, "mb": 10**6, "gb": 10**9, "tb": 10**12,
           "kib": 2**10, "mib": 2**20, "gib": 2**30, "tib": 2**40}
@@ -131,9 +139,23 @@ def check_run_length(run: Plan | Scenario, *, limit_steps: int | None = None) ->
     return steps
 
 
+def warn_if_long(plan: Plan) -> float:
+    """The expected wall time (s) of a Diagram run of the plan; a warning
+    (one line, the scenario file first) where it passes LONG_RUN_S."""
+    expected = (plan.grid.n_samples * DIAGRAM_SAMPLE_S
+                + least_steps(plan) * plan.network.n_robots * DIAGRAM_STEP_S)
+    if plan.scenario.simulation.engine == EngineName.DIAGRAM and expected > LONG_RUN_S:
+        warnings.warn(f"{plan.where}: this Diagram run takes at least {least_steps(plan):.3g} integrator"
+                      f" steps and logs {plan.grid.n_samples:.3g} samples: expect about"
+                      f" {expected / 60:.0f} minutes (a longer simulation.log_period, or engine: exact"
+                      " or native, is faster)", stacklevel=2)
+    return expected
+
+
 def check_limits(run: Plan | Scenario) -> MemoryEstimate:
     """`check_run_length`, then `check_memory`, with the default limits (or
-    the environment's)."""
+    the environment's); then `warn_if_long`."""
     plan = as_plan(run)
     check_run_length(plan)
+    warn_if_long(plan)
     return check_memory(plan)

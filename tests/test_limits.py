@@ -123,3 +123,20 @@ def test_bad_limit_is_a_usage_error(text, monkeypatch):
 
 def test_format_size():
     assert [format_size(b) for b in (800, 12 * 2**10, 1.5 * 2**30)] == ["800 B", "12 KiB", "1.5 GiB"]
+
+
+def test_a_long_diagram_run_is_announced():
+    """log_period 1e-6 s for 1 s: a million samples at 0.7 ms each on the
+    Diagram, said up front (the step count is known); the paper run and the
+    fast engines are not."""
+    from drakesync.limits import warn_if_long
+    from drakesync.plan import prepare
+    long = {"simulation.duration": 1.0, "simulation.log_period": 1e-6}
+    with pytest.warns(UserWarning, match=r"paper\.yaml: this Diagram run takes at least 1e\+06 integrator"
+                                         r" steps and logs 1e\+06 samples: expect about 13 minutes"):
+        assert warn_if_long(prepare(_paper(**long, **{"simulation.engine": "diagram"}))) > 600
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert warn_if_long(prepare(_paper(**{"simulation.engine": "diagram"}))) < 10
+        warn_if_long(prepare(_paper(**long, **{"simulation.engine": "native"})))
