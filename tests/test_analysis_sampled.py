@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from drakesync.analysis import sampled
+from drakesync.analysis import report, sampled
 from drakesync.network import Network
 from drakesync.scenario import load_scenario, with_overrides
 from drakesync.simulate import simulate
@@ -165,3 +165,22 @@ def test_exact_engine_diverges_one_period_past_the_sampled_margin(paper_yaml):
     assert runs[90].metrics.diverged_at_s is None
     error = np.abs(runs[90].q - runs[90].q_d[:, None, :]).max(axis=(1, 2))
     assert error[-1] < error[0]
+
+
+@pytest.mark.parametrize("overrides, expected", [
+    # Directed: the bracket was [1.49, 1.51] (a fitted rate −0.0004/s at 1.49 s, the true one +0.059/s).
+    ({"network.weights": [[0, 1.97, 0], [0, 0, 1.59], [0.1, 0.57, 0]], "gains.lambda": 1.46}, (114, 115)),
+    # A leader chain with only robot 3 displaced: the critical mode was never excited ([1.38, 1.40]).
+    ({"network.weights": [[0, 0, 0], [2, 0, 0], [0, 1.75, 0]], "gains.kp": 15, "gains.kd": 20,
+      "gains.lambda": 1.0, "robots": [{"name": "robot1", "q0": [0, 0]}, {"name": "robot2", "q0": [0, 0]},
+                                      {"name": "robot3", "q0": [1, 1]}]}, (111, 112)),
+])
+def test_simulated_bracket_excites_every_mode(paper_yaml, overrides, expected):
+    """The margin runs start from positions that excite every mode and run
+    600 s on the exact engine: the bracket is the sampled loop's margin."""
+    s = load_scenario(paper_yaml, overrides=overrides)
+    margin = sampled.sampled_margin(Network.from_scenario(s)).as_dict()
+    assert (margin["periods"], margin["unstable_periods"]) == expected
+    sim = report.bracket_check(report.simulated_margin(s, guess=expected[1] * 0.01), margin)
+    assert sim["bracket"] == pytest.approx([expected[0] * 0.01, expected[1] * 0.01])
+    assert sim["agrees"] and report._simulated_cell(sim).endswith("(agrees)")

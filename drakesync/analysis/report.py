@@ -68,7 +68,7 @@ from drakesync.simulate import engine_of, simulate
 logger = logging.getLogger(__name__)
 
 SCALAR_EXACT = spectral.scalar_margin(-lmi.SCALAR_SYSTEM[0], -lmi.SCALAR_SYSTEM[1])
-SIM_DURATION_S = 30.0        # length of a margin run
+SIM_DURATION_S = {Engine.DIAGRAM: 30.0, Engine.EXACT: 600.0}   # length of a margin run, by engine
 SIM_ACCURACY = 1e-4          # integrator accuracy of a margin run
 SIM_WIDTH_S = 0.02           # the simulated bracket's target width
 LMI_CAP_S = 20.0             # the largest delay an LMI bisection tries
@@ -128,16 +128,31 @@ def margin_engine(scenario: Scenario) -> str:
     return Engine.DIAGRAM if reasons else Engine.EXACT
 
 
+def exciting_positions(scenario: Scenario) -> list[dict]:
+    """The robots with initial positions that excite every mode of the loop
+    (a fixed draw in ±[0.5, 1.5] rad per robot and joint: no eigenvector
+    of the Laplacian is left out, as a leader chain with one robot
+    displaced leaves its critical mode)."""
+    rng = np.random.default_rng(0)
+    robots = []
+    for robot in scenario.robots:
+        q0 = rng.uniform(0.5, 1.5, len(robot.q0)) * rng.choice([-1.0, 1.0], len(robot.q0))
+        robots.append({"name": robot.name, "q0": q0.tolist(),
+                       **({"model": robot.model} if robot.model is not None else {})})
+    return robots
+
+
 def _margin_run(scenario: Scenario, tau: float, *, duration: float, engine: str,
                 window: float) -> dict:
-    """One homogeneous run at uniform delay τ (s): the growth rate (1/s) of
-    max |q − q_d| over the second half, fitted to its maxima over windows
-    of `window` s (at least one oscillation period)."""
+    """One homogeneous run at uniform delay τ (s) from `exciting_positions`
+    at rest: the growth rate (1/s) of max |q − q_d| over the second half,
+    fitted to its maxima over windows of `window` s (at least one
+    oscillation period)."""
     s = with_overrides(scenario, {"simulation.engine": engine,
         "communication.delay": tau, "communication.link_delays": None,
         "trajectory.amplitude": 0.0, "simulation.duration": duration,
         "simulation.log_period": scenario.communication.period,
-        "simulation.integrator.accuracy": SIM_ACCURACY})
+        "simulation.integrator.accuracy": SIM_ACCURACY, "robots": exciting_positions(scenario)})
     result = simulate(s)
     if result.status == "diverged":
         return {"tau": tau, "growth_rate": math.inf, "unstable": True, "status": "diverged"}
@@ -155,7 +170,7 @@ def _margin_run(scenario: Scenario, tau: float, *, duration: float, engine: str,
 
 
 def simulated_margin(scenario: Scenario, *, guess: float, omega: float | None = None,
-                     duration: float = SIM_DURATION_S, width: float = SIM_WIDTH_S,
+                     duration: float | None = None, width: float = SIM_WIDTH_S,
                      max_runs: int = 12, engine: str | None = None) -> dict:
     """Item 6: the largest stable and smallest unstable delays (multiples
     of h) found by runs, starting from the h-grid points around `guess` (s)
@@ -164,6 +179,7 @@ def simulated_margin(scenario: Scenario, *, guess: float, omega: float | None = 
     `engine`: 'diagram' or 'exact' (default: `margin_engine`)."""
     h = scenario.communication.period
     engine = engine or margin_engine(scenario)
+    duration = duration or SIM_DURATION_S[engine]
     window = 2 * math.pi / omega if omega else 2.0
     runs: dict[int, dict] = {}
 
@@ -270,7 +286,7 @@ def _simulated_report(scenario: Scenario, *, exact: dict, sampled: dict) -> dict
         sampled = sampled_margin(Network.from_scenario(uniform), guess=exact["tau"]).as_dict()
     if sampled["unstable_periods"] is None:
         return {"bracket": None, "note": "no unstable delay of the sampled loop to bracket"}
-    logger.info(f"analyze: simulated margin (up to 12 runs of {SIM_DURATION_S:g} s)")
+    logger.info("analyze: simulated margin (up to 12 runs)")
     sim = simulated_margin(scenario, guess=sampled["unstable_periods"] * sampled["period"],
                            omega=exact["omega"])
     if net.scheduled:
