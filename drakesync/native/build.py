@@ -8,8 +8,8 @@ the same source compiles once per machine,
 whichever scenario or network size asks for it.  Libraries are written under
 a temporary name and renamed, so concurrent builds never load half a file.
 
-Every cached file (object, library) has its SHA-256 beside
-it (`<name>.sha256`), written once the file is complete: a file whose digest
+Every cached file (object, library) has its SHA-256 beside it
+(`<name>.sha256`), written once the file is complete: a file whose digest
 does not match (empty, truncated, overwritten, from a build that was cut
 off) is built again, never loaded.  Where the cache cannot be used (the
 variable names no folder that can be written, a file or a folder stands
