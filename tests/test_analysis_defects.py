@@ -3,12 +3,14 @@ blocks) that the whole-loop crossing search missed, and the certificate's
 bookkeeping of extra ages (bisection from a large start, the initial
 message, total loss)."""
 
+import json
+
 import numpy as np
 import pytest
 
 from drakesync.analysis import spectral, varying
 from drakesync.analysis.linear_model import closed_loop, joint_systems, modal_systems
-from drakesync.analysis.margins import exact_margin, scenario_margin
+from drakesync.analysis.margins import ExtraAgeCache, age_scenario, exact_margin, scenario_margin
 from drakesync.analysis.report import analyze, format_table
 from drakesync.network import Network
 from drakesync.scenario import load_scenario
@@ -125,3 +127,29 @@ def test_analyze_table_says_total_loss_is_not_covered(monkeypatch, paper_yaml):
     report = analyze(s, models=("paper",), simulate_margin=False)
     assert report["models"]["paper"]["varying"]["within"] == 0.0
     assert "191 (not covered)" in format_table(report)
+
+
+def test_monte_carlo_share_at_total_loss_is_zero(tmp_path, paper_yaml):
+    """A sweep with loss 1.0 drew its cells "≥1.00 certified": every seed
+    holds the initial message for the whole run, so none is covered."""
+    from drakesync.sweep import pictures
+    from drakesync.sweep.grid import make_grid, parse_axes, scenario_digest
+    from drakesync.sweep.summary import summarize
+    axes = parse_axes(["communication.seed=1:3:1", "communication.loss=1.0", "simulation.duration=2"])
+    points = make_grid(paper_yaml, axes)
+    digest = scenario_digest(age_scenario(points[0].scenario))
+    (tmp_path / pictures.CERTIFICATES_NAME).write_text(json.dumps({digest: 6}))
+    assert pictures.certified_shares(points, summarize(points, {}, axes), tmp_path) == [(6, 0.0)]
+
+
+def test_extra_age_cache_computes_once(tmp_path, monkeypatch, paper_yaml):
+    calls = []
+    monkeypatch.setattr(varying, "largest_extra_periods", lambda s: calls.append(s) or 7)
+    lossy = load_scenario(paper_yaml, overrides={"communication.loss": 0.3, "communication.seed": 4})
+    base = age_scenario(lossy)
+    assert base.communication.loss is None and base.communication.seed == 0
+    path = tmp_path / "certificates.json"
+    assert ExtraAgeCache(path).largest("d1", lossy) == 7
+    assert ExtraAgeCache(path).largest("d1", lossy) == 7          # from the file
+    assert len(calls) == 1 and calls[0] == base
+    assert json.loads(path.read_text()) == {"d1": 7}

@@ -187,6 +187,7 @@ def test_certified_share_of_seeds(tmp_path):
     """With the largest certified extra age E already in
     DIR/certificates.json, the share per point is the share of its seeds
     whose drawn schedules never hold a message more than E periods late."""
+    from drakesync.analysis.margins import age_scenario
     from drakesync.analysis.varying import schedule_extra_periods
     from drakesync.sweep.grid import scenario_digest
     axes = parse_axes(["communication.seed=1:6:1", "communication.loss=0,0.5",
@@ -196,7 +197,7 @@ def test_certified_share_of_seeds(tmp_path):
                   if p.values["communication.loss"] == 0.5)
     assert len(late) == 6 and late[0] >= 1 and late[0] < late[-1]
     extra = late[2]                  # at least 3 of the 6 seeds within, not all
-    digest = scenario_digest(pictures._age_scenario(points[0].scenario))
+    digest = scenario_digest(age_scenario(points[0].scenario))
     (tmp_path / pictures.CERTIFICATES_NAME).write_text(json.dumps({digest: extra}))
     lossless, lossy = pictures.certified_shares(points, summarize(points, {}, axes), tmp_path)
     assert lossless == (extra, 1.0)

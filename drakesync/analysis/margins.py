@@ -16,6 +16,8 @@ pictures draw over their grid).  It takes a few seconds per scenario, so
 `MarginCache` keeps the margins by scenario digest (a plain string the
 caller computes) in a JSON file.  The margin does not depend on the
 uniform delay: `zero_delay` gives the scenario a cache entry stands for.
+`ExtraAgeCache` does the same for the interval LMI's largest certified
+extra age (varying.py), which the Monte Carlo pictures draw.
 
 The loop that runs is sampled (messages every h, delays whole periods);
 its own margin, which is smaller, is `sampled.sampled_margin`.
@@ -25,17 +27,20 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 from collections.abc import Hashable, Mapping
 from pathlib import Path
 
 import numpy as np
 
-from drakesync.analysis import spectral
+from drakesync.analysis import spectral, varying
 from drakesync.analysis.linear_model import DelaySystem, distinct_joints, joint_systems, modal_systems
 from drakesync.network import Network
 from drakesync.results import atomic_write_text
-from drakesync.scenario import Scenario
+from drakesync.scenario import LossModel, Scenario
+
+logger = logging.getLogger(__name__)
 
 NO_CROSSING_SCAN_S = 10.0    # collocation scan range where no crossing exists
 COLLOCATION_STEPS = 20       # delays of the collocation scan (then refined by bisection)
@@ -133,10 +138,9 @@ def zero_delay(scenario: Scenario) -> Scenario:
         scenario.communication, delay=0.0))
 
 
-class MarginCache:
-    """Exact delay margins (s; None: stable for every delay) by scenario
-    digest, kept in the JSON file `path` so that a rerun does not compute
-    them again."""
+class _JsonCache:
+    """Values by scenario digest (a plain string the caller computes), kept
+    in the JSON file `path` so that a rerun does not compute them again."""
 
     def __init__(self, path: Path):
         self._path = Path(path)
@@ -144,21 +148,52 @@ class MarginCache:
             known = json.loads(self._path.read_text())
         except (OSError, ValueError):
             known = {}
-        self._known: dict[str, float | None] = known if isinstance(known, dict) else {}
+        self._known: dict = known if isinstance(known, dict) else {}
 
-    def margins(self, scenarios: Mapping[Hashable, tuple[str, Scenario]]
-                ) -> dict[Hashable, float | None]:
-        """τ* per key (any plain value) of `scenarios` (key -> (digest,
-        scenario)): from the file where it has the digest, else computed,
-        and the file updated."""
+    def _values(self, items: Mapping[Hashable, tuple[str, Scenario]], compute) -> dict:
+        """compute(scenario) per key of `items` (key -> (digest, scenario)):
+        from the file where it has the digest, else computed, and the file
+        updated (also when a later computation fails)."""
         result, changed = {}, False
         try:
-            for key, (digest, scenario) in scenarios.items():
+            for key, (digest, scenario) in items.items():
                 if digest not in self._known:
-                    self._known[digest] = scenario_margin(scenario)
+                    self._known[digest] = compute(scenario)
                     changed = True
                 result[key] = self._known[digest]
         finally:
             if changed:
                 atomic_write_text(self._path, json.dumps(self._known, indent=2) + "\n")
         return result
+
+
+class MarginCache(_JsonCache):
+    """Exact delay margins of the continuous-delay model (s; None: stable
+    for every delay), `scenario_margin`, by scenario digest."""
+
+    def margins(self, scenarios: Mapping[Hashable, tuple[str, Scenario]]
+                ) -> dict[Hashable, float | None]:
+        """τ* per key (any plain value) of `scenarios` (key -> (digest,
+        scenario))."""
+        return self._values(scenarios, scenario_margin)
+
+
+def age_scenario(scenario: Scenario) -> Scenario:
+    """`scenario` without its loss, jitter and seed: the largest certified
+    extra age E (periods) depends on none of them."""
+    return dataclasses.replace(scenario, communication=dataclasses.replace(
+        scenario.communication, loss=None, jitter=None, seed=0,
+        loss_model=LossModel.BERNOULLI.value, gilbert_elliott=None, schedule=None))
+
+
+class ExtraAgeCache(_JsonCache):
+    """The largest extra age E (periods; None: not even 0) the interval LMI
+    certifies (`varying.largest_extra_periods`, minutes on the paper
+    scenario), by the digest of the scenario's `age_scenario`."""
+
+    def largest(self, digest: str, scenario: Scenario) -> int | None:
+        """E of `age_scenario(scenario)`, whose digest is `digest`."""
+        def compute(base: Scenario) -> int | None:
+            logger.info("certifying the varying message ages (interval LMI, bisection)")
+            return varying.largest_extra_periods(base)
+        return self._values({None: (digest, age_scenario(scenario))}, compute)[None]

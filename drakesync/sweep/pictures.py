@@ -9,8 +9,6 @@ DIR/fraction_converged_heatmap.png over two other keys).
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import logging
 from pathlib import Path
 
@@ -21,11 +19,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.colors import LogNorm  # noqa: E402
 
-from drakesync.analysis.margins import MarginCache, zero_delay  # noqa: E402
-from drakesync.analysis.varying import largest_extra_periods, schedule_extra_periods  # noqa: E402
+from drakesync.analysis.margins import ExtraAgeCache, MarginCache, age_scenario, zero_delay  # noqa: E402
+from drakesync.analysis.varying import schedule_extra_periods  # noqa: E402
 from drakesync.plots import save_figure  # noqa: E402
-from drakesync.results import RunStatus, atomic_write_text  # noqa: E402
-from drakesync.scenario import LossModel, Scenario  # noqa: E402
+from drakesync.results import RunStatus  # noqa: E402
 from drakesync.sweep.grid import Axis, Point, format_value, scenario_digest, value_key  # noqa: E402
 from drakesync.sweep.summary import SEED, GroupStats, other_axes  # noqa: E402
 
@@ -332,8 +329,8 @@ def plot_monte_carlo(points: list[Point], groups: list[GroupStats], axes: list[A
     key is the delay or the jitter, the line where the longest delay
     reaches the exact constant-delay margin τ* is drawn (`margin`), and
     `certificate`: the share of each point's seeds that the interval LMI
-    certifies (`certified_shares`, a lower bound; E cached in
-    DIR/certificates.json).  Returns the PNGs written."""
+    certifies (`certified_shares`: covered by the certificate, not a bound
+    on the fraction converged; E cached in DIR/certificates.json).  Returns the PNGs written."""
     swept = [a for a in other_axes(axes) if len(a.values) > 1]
     if len(swept) not in (1, 2):
         logger.info("note: no fraction-converged picture for %d swept keys besides %s"
@@ -383,7 +380,8 @@ def _draw_line_boundary(ax, points, axis: Axis, cache, xs) -> None:
 def _certificate_label(shares) -> str:
     extras = sorted({e for e, _ in shares if e is not None})
     ages = "/".join(map(str, extras)) or "none"
-    return f"certified share of seeds (interval LMI: ages ≤ delay + {ages} periods), a lower bound"
+    return (f"covered share of seeds (c): schedules with ages ≤ delay + {ages} periods, where the interval"
+            " LMI certifies the nominal loop exponentially stable (not a bound on the fraction converged)")
 
 
 def _plot_fraction_line(points, groups, axis: Axis, path: Path, cache, shares) -> Path:
@@ -433,7 +431,7 @@ def _cell_texts(groups, shares, ax_x: Axis, ax_y: Axis, ox, oy) -> dict:
             continue
         text = f"{g.fraction_converged:.2f}"
         if shares is not None and shares[k][1] is not None:
-            text += f"\n≥{shares[k][1]:.2f}"
+            text += f"\nc {shares[k][1]:.2f}"
         texts[row[value_key(g.values[ax_y.path])], col[value_key(g.values[ax_x.path])]] = text
     return texts
 
@@ -453,7 +451,7 @@ def _plot_fraction_heatmap(points, groups, swept, path: Path, cache, shares) -> 
             ax.text(0.5 * (xe[c] + xe[c + 1]), 0.5 * (ye[r] + ye[r + 1]), text, ha="center",
                     va="center", fontsize=8)
         if shares is not None:
-            ax.plot([], [], " ", label="≥: " + _certificate_label(shares))
+            ax.plot([], [], " ", label=_certificate_label(shares))
     ax.set_xlim(xe[0], xe[-1])
     ax.set_ylim(ye[0], ye[-1])
     for key_axis, other, horizontal in ((ax_x, ax_y, True), (ax_y, ax_x, False)):
@@ -473,45 +471,25 @@ def _plot_fraction_heatmap(points, groups, swept, path: Path, cache, shares) -> 
     return save_figure(fig, path)
 
 
-def _age_scenario(scenario: Scenario) -> Scenario:
-    """`scenario` without its loss, jitter and seed: the largest certified
-    extra age E (periods) depends on none of them."""
-    return dataclasses.replace(scenario, communication=dataclasses.replace(
-        scenario.communication, loss=None, jitter=None, seed=0,
-        loss_model=LossModel.BERNOULLI.value, gilbert_elliott=None, schedule=None))
-
-
-def _largest_extra_age(scenario: Scenario, path: Path) -> int | None:
-    """`analysis.varying.largest_extra_periods` of `scenario` (minutes on
-    the paper scenario), cached by digest in the JSON file `path`."""
-    base = _age_scenario(scenario)
-    digest = scenario_digest(base)
-    try:
-        known = json.loads(path.read_text())
-    except (OSError, ValueError):
-        known = {}
-    if digest not in known:
-        logger.info("certifying the varying message ages (interval LMI, bisection: minutes)")
-        known[digest] = largest_extra_periods(base)
-        atomic_write_text(path, json.dumps(known, indent=2) + "\n")
-    return known[digest]
-
-
 def certified_shares(points: list[Point], groups: list[GroupStats], out_dir: Path) -> list:
     """Per group: (E, share of its seeds whose drawn schedules never age a
     message more than E periods beyond its link's delay), E the largest
-    extra age the interval LMI certifies (`analysis.varying`): each such
-    run is certified stable, so the share is a lower bound on the fraction
-    converged (within the run's duration).  (None, None) where nothing is
-    certified or a run is not scheduled by the seed."""
+    extra age the interval LMI certifies (`analysis.varying`, cached in
+    DIR/certificates.json): for each such schedule the nominal loop is
+    exponentially stable.  Not a bound on the fraction converged (the
+    `local` model's forcing q_d(t) − q_d(t − τ) never vanishes) nor a
+    certificate for the loss rate.  (None, None) where nothing is certified
+    or a run is not scheduled by the seed."""
     members: dict[str, list[Point]] = {}
     for point in points:
         members.setdefault(value_key({k: point.values[k] for k in groups[0].values}), []).append(point)
+    cache = ExtraAgeCache(out_dir / CERTIFICATES_NAME)
     shares = []
     for group in groups:
         seeds = members[value_key(group.values)]
-        extra = _largest_extra_age(seeds[0].scenario, out_dir / CERTIFICATES_NAME)
-        if extra is None or seeds[0].scenario.communication.schedule is not None:
+        first = seeds[0].scenario
+        extra = cache.largest(scenario_digest(age_scenario(first)), first)
+        if extra is None or first.communication.schedule is not None:
             shares.append((extra, None))
             continue
         within = [schedule_extra_periods(p.scenario) <= extra for p in seeds]
