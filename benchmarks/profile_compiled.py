@@ -28,8 +28,7 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
 from drakesync.diagram import build_network
-from drakesync.engines.diagram import simulator_config
-from drakesync.scenario import Scenario, load_scenario, scenario_from_dict, with_overrides
+from drakesync.scenario import Scenario, load_scenario, scenario_from_dict, simulator_config, with_overrides
 
 
 def ring_scenario(n_robots: int, *, delay: float = 0.5, model: str = "paper",

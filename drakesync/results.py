@@ -147,7 +147,17 @@ def compute_metrics(
     """The metrics of a run from its samples (timings 0 until the engine
     sets them).  `sim_time` (s): the time the engine simulated to, where it
     ran past the last logged sample (default: that sample's time)."""
-    track, sync = tracking_error(q, q_d), sync_error(q)
+    return metrics_from_errors(t=t, track=tracking_error(q, q_d), sync=sync_error(q),
+                               diverged_at=diverged_at, sim_time=sim_time, engine=engine)
+
+
+def metrics_from_errors(
+    *, t: np.ndarray, track: np.ndarray, sync: np.ndarray, diverged_at: float | None,
+    sim_time: float | None = None, engine: str,
+) -> Metrics:
+    """`compute_metrics` from the run's error curves (T,) rad: `track`
+    (`tracking_error`) and `sync` (`sync_error`), as a batched engine
+    computes them."""
     finite = np.isfinite(track) & np.isfinite(sync)
     window = t >= t[-1] - FINAL_WINDOW_S
     final_track = float(np.max(track[window])) if finite[window].all() else float("inf")
@@ -164,9 +174,16 @@ def compute_metrics(
         status = RunStatus.CONVERGED if converged else RunStatus.BOUNDED
     return Metrics(
         status=status, final_tracking_error=final_track, final_sync_error=final_sync,
-        converged=bool(converged), settling_time_s=settling, diverged_at_s=diverged_at,
-        sim_time_s=float(t[-1] if sim_time is None or diverged_at is not None else sim_time),
+        converged=bool(converged), settling_time_s=_as_written(settling),
+        diverged_at_s=_as_written(diverged_at),
+        sim_time_s=_as_written(t[-1] if sim_time is None or diverged_at is not None else sim_time),
         engine=str(engine))
+
+
+def _as_written(t: float | None) -> float | None:
+    """A time on the run's grid (k·h, k·p: 706 × 0.01 = 7.0600000000000005)
+    as a user writes it (7.06): rounded to 12 significant digits."""
+    return None if t is None else float(f"{float(t):.12g}")
 
 
 def atomic_write(path: Path, write) -> None:

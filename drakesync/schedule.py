@@ -34,6 +34,7 @@ from typing import BinaryIO, NoReturn
 
 import numpy as np
 
+from drakesync import timegrid
 from drakesync.errors import ScenarioError
 from drakesync.network import Link, Network
 from drakesync.scenario import LossModel, Scenario, jitter_probabilities, loss_matrix, schedule_path
@@ -153,20 +154,15 @@ def draw_link(scenario: Scenario, link: Link, n_periods: int) -> np.ndarray:
     return held_send_periods(lost=lost, extra=extra, steps=link.steps, n_periods=n_periods)
 
 
-def n_periods_of(scenario: Scenario) -> int:
-    """Periods k = 0 ... floor(duration / h): every update of a run."""
-    sim, h = scenario.simulation, scenario.communication.period
-    return int(np.floor(sim.duration / h + 1e-9)) + 1
-
-
 def make_schedule(scenario: Scenario, network: Network, *, n_periods: int | None = None) -> Schedule | None:
     """The scenario's arrival schedule over `n_periods` periods (default:
-    the run's, `n_periods_of`): replayed from `communication.schedule`, or
+    the run's, periods 0 … floor(duration / h)): replayed from `communication.schedule`, or
     drawn; None when no link is scheduled (every engine then runs exactly as
     without a schedule)."""
     if not network.scheduled:
         return None
-    n_periods = n_periods_of(scenario) if n_periods is None else n_periods
+    if n_periods is None:
+        n_periods = timegrid.instants(scenario.simulation.duration, scenario.communication.period)
     path = schedule_path(scenario)
     if path is not None:
         return load_schedule(path, network=network, n_periods=n_periods,

@@ -22,7 +22,7 @@ from drakesync.network import Network
 from drakesync.network_link import NetworkLink
 from drakesync.random_networks import random_network
 from drakesync.results import write_result
-from drakesync.scenario import load_scenario, scenario_from_dict, with_overrides
+from drakesync.scenario import load_scenario, scenario_from_dict, warn_if_disconnected, with_overrides
 from drakesync.schedule import SCHEDULE_FILE, fixed_send_periods, make_schedule
 from drakesync.simulate import choose_engine, engine_of, simulate
 
@@ -185,13 +185,13 @@ def test_leader_follower_chain_is_accepted_without_a_warning():
     assert [link.name for link in network.links] == ["link 1->2", "link 2->3"]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert network.warn_if_disconnected() == [[0, 1, 2]]
+        assert warn_if_disconnected(scenario) == [[0, 1, 2]]
 
 
 def test_disconnected_undirected_graph_still_warns():
     scenario = _paper(**{"network.weights": [[0, 0.8, 0], [0.8, 0, 0], [0, 0, 0]]})
     with pytest.warns(UserWarning, match="disconnected"):
-        Network.from_scenario(scenario).warn_if_disconnected()
+        warn_if_disconnected(scenario)
 
 
 # --- nothing changes without the new keys ----------------------------------
@@ -280,11 +280,13 @@ def test_native_engine_accepts_a_schedule():
     ({"communication.seed": -3}, r"communication.seed: must be a whole number in \[0, 2\^63\)"),
     ({"communication.loss_model": "burst"}, "unknown loss model 'burst'"),
     ({"communication.loss_model": "gilbert_elliott"}, "communication.gilbert_elliott: missing key"),
-    ({"communication.gilbert_elliott.good_to_bad": 0.1}, "only read with loss_model: gilbert_elliott"),
+    ({"communication.gilbert_elliott.good_to_bad": 0.1, "communication.gilbert_elliott.bad_to_good": 0.5},
+     "only read with loss_model: gilbert_elliott"),
     ({"communication.loss_model": "gilbert_elliott", "communication.loss": 0.1,
-      "communication.gilbert_elliott.good_to_bad": 0.1}, "leave out communication.loss"),
-    ({"communication.loss_model": "gilbert_elliott", "communication.gilbert_elliott.bad_to_good": 0},
-     "never changes state"),
+      "communication.gilbert_elliott.good_to_bad": 0.1, "communication.gilbert_elliott.bad_to_good": 0.5},
+     "leave out communication.loss"),
+    ({"communication.loss_model": "gilbert_elliott", "communication.gilbert_elliott.good_to_bad": 0,
+      "communication.gilbert_elliott.bad_to_good": 0}, "never changes state"),
     ({"communication.schedule": "missing.npz"}, "communication.schedule: no such schedule file"),
 ])
 def test_bad_communication_keys(overrides, words):

@@ -175,3 +175,13 @@ def test_sim_time_is_the_time_simulated_off_the_log_grid():
     result = simulate(scenario)
     assert result.t[-1] == pytest.approx(0.25)
     assert result.metrics.sim_time_s == pytest.approx(0.255, abs=1e-12)
+
+
+def test_metric_times_are_written_as_a_user_writes_them(tmp_path):
+    """706 periods of 0.01 s end at 7.0600000000000005 in floating point: the
+    metrics say 7.06."""
+    result = _run(**{"simulation.duration": 7.06, "simulation.engine": "exact"})
+    assert result.metrics.sim_time_s == 7.06 and result.metrics.settling_time_s is not None
+    assert repr(result.metrics.settling_time_s) == f"{result.metrics.settling_time_s:.12g}"
+    write_result(result, tmp_path)
+    assert '"sim_time_s": 7.06,' in (tmp_path / "metrics.json").read_text()

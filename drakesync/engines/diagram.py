@@ -13,7 +13,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
-from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from tqdm import tqdm
 
 from drakesync import timegrid
@@ -22,19 +22,10 @@ from drakesync.engines.base import Engine
 from drakesync.plan import Plan
 from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics, make_result
 from drakesync.scenario import Engine as EngineName
-from drakesync.scenario import Integrator
+from drakesync.scenario import simulator_config
 
 CHECK_PERIOD_S = 0.1      # simulated time between divergence checks
 PROGRESS_DELAY_S = 2.0    # a run shorter than this shows no progress bar
-
-
-def simulator_config(integrator: Integrator) -> SimulatorConfig:
-    """Drake's SimulatorConfig of `simulation.integrator` (the one mapping
-    of its keys; publishing is left to the log sinks)."""
-    return SimulatorConfig(
-        integration_scheme=integrator.scheme, max_step_size=integrator.max_step,
-        accuracy=integrator.accuracy, use_error_control=integrator.error_control,
-        publish_every_time_step=False)
 
 
 def make_simulator(net: NetworkDiagram) -> Simulator:

@@ -34,7 +34,6 @@ from drakesync.scenario.schema import (
     Simulation,
     Trajectory,
     gain_matrix,
-    is_multiple,
     jitter_probabilities,
     known_paths,
     loss_matrix,
@@ -44,6 +43,7 @@ from drakesync.scenario.schema import (
     trajectory_vector,
     varying_links,
 )
+from drakesync.timegrid import is_multiple
 
 __all__ = [
     "Communication", "ControllerKind", "ControllerModel", "DelayModel", "Engine", "Gains",

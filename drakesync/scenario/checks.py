@@ -9,7 +9,6 @@ where there is no link, a duration off the log grid) give one-line
 `warnings.warn`s that name the scenario's file.
 """
 
-import math
 import warnings
 from pathlib import Path
 
@@ -35,13 +34,13 @@ from drakesync.scenario.schema import (
     Trajectory,
     choices,
     gain_matrix,
-    is_multiple,
     model_path,
     schedule_path,
     show,
     varying_links,
     yaml_key,
 )
+from drakesync.timegrid import instants, is_multiple
 
 
 def _fail(path: str, what: str):
@@ -380,7 +379,7 @@ def _warn_timing(scenario: Scenario) -> None:
             _warn_unlinked(scenario, key, np.asarray(value, float))
     _warn_unread(scenario)
     if not is_multiple(sim.duration, sim.log_period):
-        last = math.floor(sim.duration / sim.log_period + 1e-9) * sim.log_period
+        last = (instants(sim.duration, sim.log_period) - 1) * sim.log_period
         _warn(scenario, "simulation.duration", f"{sim.duration:g} s is not a whole number of"
               f" log periods ({sim.log_period:g} s): the last sample is at {last:g} s")
 

@@ -361,12 +361,3 @@ def schedule_path(scenario: Scenario) -> Path | None:
     scenario's folder (None: drawn from the seed)."""
     schedule = scenario.communication.schedule
     return None if schedule is None else Path(scenario.base_dir) / schedule
-
-
-def is_multiple(value, period: float):
-    """True where `value` (a number or an array) is a whole number of
-    periods (to 1e-9 relative)."""
-    value = np.asarray(value, dtype=float)
-    with np.errstate(over="ignore", invalid="ignore"):
-        steps = np.round(value / period)
-        return np.abs(steps * period - value) <= 1e-9 * np.maximum(1.0, np.abs(value))
