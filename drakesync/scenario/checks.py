@@ -9,6 +9,7 @@ where there is no link, a duration off the log grid) give one-line
 `warnings.warn`s that name the scenario's file.
 """
 
+import math
 import warnings
 from pathlib import Path
 
@@ -37,6 +38,7 @@ from drakesync.scenario.schema import (
     model_path,
     schedule_path,
     show,
+    trajectory_vector,
     varying_links,
     yaml_key,
 )
@@ -65,6 +67,21 @@ def validate(scenario: Scenario) -> None:
     _check_simulation(scenario.simulation)
     _check_controller_model(scenario.controller_model)
     _warn_timing(scenario)
+    _warn_aliased(scenario)
+
+
+def _warn_aliased(scenario: Scenario) -> None:
+    """q_d faster than the messages can carry: a joint frequency ω above the
+    Nyquist frequency π/h of the communication period h (the sampled
+    messages alias it, and the Diagram's integrator crawls)."""
+    omega = trajectory_vector(scenario.trajectory.frequency, scenario.n_joints)
+    amplitude = trajectory_vector(scenario.trajectory.amplitude, scenario.n_joints)
+    nyquist = math.pi / scenario.communication.period
+    fast = np.flatnonzero((omega > nyquist) & (amplitude != 0))
+    if len(fast):
+        _warn(scenario, "trajectory.frequency", f"{omega[fast[0]]:g} rad/s (joint {fast[0] + 1}) is above"
+              f" the Nyquist frequency π/h = {nyquist:.4g} rad/s of communication.period: the sampled"
+              " messages cannot follow q_d, and a Diagram run takes minutes")
 
 
 def _check_name(name: str) -> None:
