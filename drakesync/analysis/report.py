@@ -15,13 +15,24 @@ it is a delay:
    (margin 2.418 s), named as such in the report.
 4. `jensen_lmi`: the sound Jensen LMI (lmi.py) on the model's closed loop
    (`skipped` with the reason where it has over JENSEN_MAX_UNKNOWNS unknowns).
-5. `exact`: the exact margin of the linear closed loop (linear_model.py)
-   by the certified crossing search and, independently, by collocation; the
-   crossing frequency ω (rad/s); None where stable for every delay.
+5. `exact`: the exact margin of the continuous-delay model of the linear
+   closed loop (linear_model.py; margins.py): the certified crossing search,
+   the Laplacian modes where the loop splits, and collocation, the smallest
+   of them reported; the crossing frequency ω (rad/s); None where stable
+   for every delay.
+   `sampled`: the exact margin of the sampled loop the engines run
+   (sampled.py): the largest whole number of periods at which it is stable
+   for that delay and every shorter one, in periods and seconds, and the
+   first unstable one.  `stable_at_scenario_delay` is the sampled loop's
+   verdict at the scenario's own delays (`continuous_spectral_abscissa` is
+   the continuous model's rightmost root there, for comparison).
 6. `simulated`: a bracket [stable, unstable] of delays (multiples of h) from
    `simulate` runs of the homogeneous loop (q_d held still, so the `local`
-   model's forcing q_d(t) − q_d(t − τ) is absent), judged by the growth
-   rate of the error over the second half of each run.
+   model's forcing q_d(t) − q_d(t − τ) is absent) from positions that
+   excite every mode, judged by the growth rate of the error over the
+   second half of each run (600 s on the exact engine, 30 s on the
+   Diagram); `agrees`: the bracket holds the sampled margin, else
+   `disagreement` (s), printed in the table.
 
 On a directed graph (K or β not symmetric, `Network.directed`) items 1–3 are
 `not_applicable` (they rest on a symmetric K: (16) and Kd − Kc ≻ 0 on
@@ -35,7 +46,9 @@ Laplacian eigenvalue κ (`linear_model.modal_systems`), where it splits
    interval LMI (varying.py) for message ages in [S h, (S + E + 1) h] per
    link: the largest extra age E (periods) it certifies, the longest lost
    run that leaves beside the jitter J, and the scenario's own schedule's
-   worst extra age (`schedule_extra_periods`), covered or not.
+   worst extra age (`schedule_extra_periods`), covered or not.  It
+   certifies the nominal loop exponentially stable for every schedule
+   within those ages (`certifies`), not a loss rate and not convergence.
 
 `assumptions`: the linear model assumes an exact controller model and
 every margin is for that nominal loop; a scenario's `controller_model.mass_scale`
@@ -72,6 +85,8 @@ SIM_DURATION_S = {Engine.DIAGRAM: 30.0, Engine.EXACT: 600.0}   # length of a mar
 SIM_ACCURACY = 1e-4          # integrator accuracy of a margin run
 SIM_WIDTH_S = 0.02           # the simulated bracket's target width
 LMI_CAP_S = 20.0             # the largest delay an LMI bisection tries
+CERTIFIES = ("uniform exponential stability of the nominal loop for every schedule whose message ages"
+             " stay within certified_ages_s, however they switch; not a loss rate, not convergence")
 JENSEN_MAX_UNKNOWNS = 1500   # scalar unknowns of the Jensen LMI beyond which it is not solved
 
 
@@ -305,6 +320,7 @@ def varying_report(scenario: Scenario, *, model: str) -> dict:
     ages = (None if cert.extra_periods is None
             else [min(delays), max(delays) + (cert.extra_periods + 1) * h])   # s, over the links
     return cert.as_dict() | {"period": h, "certified_ages_s": ages, "schedule_extra_periods": late,
+                             "certifies": CERTIFIES,
                              "schedule_covered": bool(cert.extra_periods is not None
                                                       and late <= cert.extra_periods)}
 
@@ -419,7 +435,7 @@ def table_rows(report: dict) -> list[tuple[str, list[str]]]:
     row("sampled loop (what runs): stable up to", lambda r: _sampled_cell(r["sampled"]))
     row("stable at the scenario's delay (sampled)", lambda r: _verdict_cell(r))
     if all("varying" in models[m] for m in models):
-        row("interval LMI: largest extra age [periods]", lambda r: _varying_cell(r["varying"]))
+        row("interval LMI: any switching of ages ≤ S+E [E]", lambda r: _varying_cell(r["varying"]))
         row("schedule's worst extra age [periods]", lambda r: (
             f"{r['varying']['schedule_extra_periods']}"
             f" ({'covered' if r['varying']['schedule_covered'] else 'not covered'})"))

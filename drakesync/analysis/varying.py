@@ -18,8 +18,19 @@ realisation at once.
   S h plus up to `extra_periods` periods plus the hold.
 - `loss_certificate(scenario, seeds=)`: the longest lost run B the LMI
   certifies beside the scenario's jitter J, and the share of the seeds whose
-  drawn schedules stay within it (every run of those is certified stable:
-  a lower bound on the Monte Carlo fraction converged, for the sweep summary).
+  drawn schedules stay within it.
+
+What the certificate says: the nominal loop (the linear model, no model
+error) is uniformly exponentially stable for every schedule whose message
+ages stay within [S h, (S + E + 1) h], however they switch.  It is not about
+a loss rate (a Bernoulli or Gilbert–Elliott schedule exceeds any E at some
+point of a long enough run; a statement for a rate would be a mean-square
+or almost-sure result for the jump-linear system the schedule defines), and
+not about convergence: under the `local` model the forcing q_d(t) −
+q_d(t − τ) never vanishes where ages vary, so a covered run can be stable
+and still keep a tracking error (loss 0.1, seed 1: every seed covered, none
+converges).  So the covered share is not a bound on the Monte Carlo fraction
+converged.
 """
 
 from __future__ import annotations
@@ -128,7 +139,8 @@ class LossCertificate:
     """The longest lost run `burst` (periods; None: none certified) that
     the interval LMI certifies beside jitter J = `jitter`, as the largest
     extra age `extra_periods` = J + burst; `within`: the share of `seeds`
-    whose drawn schedules never exceed it (each of those runs certified)."""
+    whose drawn schedules never exceed it (the nominal loop exponentially
+    stable for each of those schedules; module doc)."""
 
     jitter: int
     extra_periods: int | None
