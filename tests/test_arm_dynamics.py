@@ -53,14 +53,14 @@ def compiled(repo_root, tmp_path_factory):
         tables = dynamics.arm_tables(plants[name], where=name, engine=Engine.NATIVE)
         function = codegen.function_name(tables)
         parts.append(codegen.c_function(function, tables, where=name))
-        parts.append(f"void terms{k}(const double *q, const double *v, double s, double *M, double *b)"
-                     f" {{ {function}(q, v, s, M, b); }}\n")
+        parts.append(f"void terms{k}(const double *q, const double *v, double s, double *M, double *b,"
+                     f" double *M1, double *b1) {{ {function}(q, v, s, M, b, M1, b1); }}\n")
     library, _ = build.compile_library(["\n".join(parts)], cache=tmp_path_factory.mktemp("arm-dynamics"))
     lib = ctypes.CDLL(str(library))
     out = {}
     for k, name in enumerate(SHIPPED + TEST_ARMS):
         function = getattr(lib, f"terms{k}")
-        function.argtypes = [_dbl_p, _dbl_p, ctypes.c_double, _dbl_p, _dbl_p]
+        function.argtypes = [_dbl_p, _dbl_p, ctypes.c_double, _dbl_p, _dbl_p, _dbl_p, _dbl_p]
         out[name] = (plants[name], function)
     return out
 
@@ -96,11 +96,12 @@ def _forward(plant, context, tau):
 
 
 def _call(function, q, v, scale):
-    """(M (n, n), b (n,)) from a generated function."""
+    """(M (n, n), b (n,)) at `scale` and at 1 from one call of a generated
+    function."""
     n = len(q)
-    M, b = np.empty(n * n), np.empty(n)
-    function(*(x.ctypes.data_as(_dbl_p) for x in (q, v)), scale, *(x.ctypes.data_as(_dbl_p) for x in (M, b)))
-    return M.reshape(n, n), b
+    out = [np.empty(n * n), np.empty(n), np.empty(n * n), np.empty(n)]
+    function(*(x.ctypes.data_as(_dbl_p) for x in (q, v)), scale, *(x.ctypes.data_as(_dbl_p) for x in out))
+    return out[0].reshape(n, n), out[1], out[2].reshape(n, n), out[3]
 
 
 def _close(actual, reference):
@@ -110,22 +111,23 @@ def _close(actual, reference):
 @pytest.mark.parametrize("name", SHIPPED + TEST_ARMS)
 def test_generated_c_matches_multibody_plant(compiled, name):
     """M(q, s) and b(q, q̇, s) of the generated C at random states and mass
-    scales, and the forward dynamics M⁻¹(τ − b) at s = 1."""
+    scales, the same call's M(q, 1) and b(q, q̇, 1), and the forward
+    dynamics M(q, 1)⁻¹(τ − b(q, q̇, 1))."""
     plant, function = compiled[name]
     n = plant.num_velocities()
     rng = np.random.default_rng(7)
     for _ in range(8):
         q, v, tau = rng.uniform(-3, 3, n), rng.uniform(-4, 4, n), rng.uniform(-20, 20, n)
         scale = rng.uniform(0.5, 2.0)
+        M, b, M1, b1 = _call(function, q, v, scale)
         M_ref, b_ref, _ = _reference(plant, _scaled_context(plant, scale), q, v, np.zeros(n))
-        M, b = _call(function, q, v, scale)
         _close(M, M_ref)
         _close(b, b_ref)
         context = _scaled_context(plant, 1.0)
-        plant.SetPositions(context, q)
-        plant.SetVelocities(context, v)
-        M, b = _call(function, q, v, 1.0)
-        _close(np.linalg.solve(M, tau - b), _forward(plant, context, tau))
+        M_ref, b_ref, _ = _reference(plant, context, q, v, np.zeros(n))
+        _close(M1, M_ref)
+        _close(b1, b_ref)
+        _close(np.linalg.solve(M1, tau - b1), _forward(plant, context, tau))
 
 
 @pytest.mark.parametrize("name", SHIPPED + TEST_ARMS)

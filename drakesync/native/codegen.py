@@ -19,7 +19,8 @@ with the joint count (about 1 000 lines for 7 joints) and builds in well
 under a second.  One C function per model:
 
     static void <name>(const double *q, const double *v, double s,
-                       double *M, double *b)      /* M row-major n×n, b n */
+                       double *M, double *b,      /* M row-major n×n, b n */
+                       double *M1, double *b1)    /* NULL, or the same at s = 1 */
 
 named by the hash of the model's numeric tables (`ArmTables.digest`), so
 two files of the same arm share one function.
@@ -124,11 +125,12 @@ class _Trace:
             self.lines.append(key)
         return node
 
-    def c_body(self, outputs: list[tuple[str, object]]) -> list[str]:
+    def c_body(self, outputs: list[tuple[str, object]], *, guard: str = "1",
+               guarded: list[tuple[str, object]] = ()) -> list[str]:
         """C statements computing `outputs` (C lvalue, traced or number),
-        with only the lines they need."""
+        then `guarded` ones under `if (guard)`, with only the lines they need."""
         needed = set()
-        stack = [x.index for _, x in outputs if isinstance(x, _Node)]
+        stack = [x.index for _, x in [*outputs, *guarded] if isinstance(x, _Node)]
         while stack:
             k = stack.pop()
             if k not in needed:
@@ -138,7 +140,12 @@ class _Trace:
                     stack.append(self.lines[k][2])
         body = [f"    const double t{k} = {self._expression(k)};" for k in sorted(needed)
                 if self.lines[k][0] != "leaf"]
-        return body + [f"    {target} = {self._text(value)};" for target, value in outputs]
+        body += [f"    {target} = {self._text(value)};" for target, value in outputs]
+        if guarded:
+            body += [f"    if ({guard}) {{"]
+            body += [f"        {target} = {self._text(value)};" for target, value in guarded]
+            body += ["    }"]
+        return body
 
     def _expression(self, k: int) -> str:
         operator, a, b = self.lines[k]
@@ -172,20 +179,27 @@ def function_name(tables: dynamics.ArmTables) -> str:
 
 
 def c_function(name: str, tables: dynamics.ArmTables, *, where: str) -> str:
-    """The C function `name` computing M(q, s) and b(q, v, s) of `tables`."""
+    """The C function `name` computing M(q, s) and b(q, v, s) of `tables`,
+    and where M1 is not NULL also M(q, 1) and b(q, v, 1) into M1, b1 (the
+    arm itself under model error: the same recursions, scaled once more)."""
     trace = _Trace()
     n = tables.n
     q = [trace.leaf(f"q[{k}]") for k in range(n)]
     v = [trace.leaf(f"v[{k}]") for k in range(n)]
-    M, b = dynamics.arm_terms(tables, [trace.call("cos", x) for x in q],
-                              [trace.call("sin", x) for x in q], v, trace.leaf("s"))
-    outputs = [(f"M[{r * n + c}]", M[r][c]) for r in range(n) for c in range(n)]
-    outputs += [(f"b[{k}]", b[k]) for k in range(n)]
-    body = trace.c_body(outputs)
-    return (f"/* M(q, s) and b(q, v, s) of {where}: composite-rigid-body and recursive\n"
-            f"   Newton-Euler algorithms over the model's numbers (drakesync.native.dynamics). */\n"
-            f"static void {name}(const double *q, const double *v, double s, double *M, double *b)\n"
-            "{\n    (void)q; (void)v; (void)s;\n" + "\n".join(body) + "\n}\n")
+    cos_q, sin_q = [trace.call("cos", x) for x in q], [trace.call("sin", x) for x in q]
+
+    def outputs(M_name: str, b_name: str, s) -> list[tuple[str, object]]:
+        M, b = dynamics.arm_terms(tables, cos_q, sin_q, v, s)
+        return ([(f"{M_name}[{r * n + c}]", M[r][c]) for r in range(n) for c in range(n)]
+                + [(f"{b_name}[{k}]", b[k]) for k in range(n)])
+
+    body = trace.c_body(outputs("M", "b", trace.leaf("s")), guard="M1", guarded=outputs("M1", "b1", 1.0))
+    return (f"/* M(q, s) and b(q, v, s) of {where} (and at s = 1 into M1, b1 where M1 is not NULL):\n"
+            f"   composite-rigid-body and recursive Newton-Euler algorithms over the model's numbers\n"
+            f"   (drakesync.native.dynamics). */\n"
+            f"static void {name}(const double *q, const double *v, double s, double *M, double *b,\n"
+            f"{' ' * (13 + len(name))}double *M1, double *b1)\n"
+            "{\n    (void)q; (void)v; (void)s; (void)b1;\n" + "\n".join(body) + "\n}\n")
 
 
 def model_source(*, plant, model_file: Path) -> tuple[str, str]:

@@ -1,9 +1,10 @@
 /* drakesync native engine: the closed loop of a robot network (docs/specification.md).
 
    This text follows a header that defines NJ (joints per arm) and
-   declares arm_terms(m, q, v, s, M, b), M(q, s) (NJ×NJ, row-major) and
-   b(q, v, s) (NJ) of arm model m, which the generated part defines
-   (drakesync/native/codegen.py prints them from Drake's symbolic plant):
+   declares arm_terms(m, q, v, s, M, b, M1, b1), M(q, s) (NJ×NJ, row-major)
+   and b(q, v, s) (NJ) of arm model m, and where M1 is not NULL M(q, 1) and
+   b(q, v, 1) into M1, b1, which the generated part defines
+   (drakesync/native/codegen.py traces them from recursive algorithms):
    the engine compiles the two as separate units, an FMU as one.
    Nothing here depends on the network: sizes, gains, links and delays are
    the run-time tables of ds_tables, so one compiled library serves every
@@ -275,8 +276,11 @@ static inline void robot(const ds_sim *S, int i, const double *d, const double *
        τ − b = M v̇_des exactly, so q̈ = v̇_des + M⁻¹ τ_ext: the terms are
        evaluated only for τ and a pushed arm. */
     const int cancel = tb->cancel && s == 1.0;
+    /* Under model error one call also gives the arm's own terms (s = 1). */
+    const int both = dxi && !cancel && s != 1.0;
+    double M1[NJ * NJ], b1[NJ];
     if (tau_i || !cancel || pushed)
-        arm_terms(tb->model[i], q, v, s, M, b);
+        arm_terms(tb->model[i], q, v, s, M, b, both ? M1 : NULL, both ? b1 : NULL);
     if (tau_i || !cancel) {
         torque(M, b, vdot, tau);                                                 /* τ (7) */
         for (int r = 0; r < NJ; r++)
@@ -294,11 +298,9 @@ static inline void robot(const ds_sim *S, int i, const double *d, const double *
         for (int r = 0; r < NJ; r++)
             rhs[r] += vdot[r];
     } else {
-        if (s != 1.0)
-            arm_terms(tb->model[i], q, v, 1.0, M, b);
         for (int r = 0; r < NJ; r++)
-            rhs[r] -= b[r];
-        solve_spd(M, rhs);                                                        /* q̈ (1) */
+            rhs[r] -= both ? b1[r] : b[r];
+        solve_spd(both ? M1 : M, rhs);                                            /* q̈ (1) */
     }
     for (int j = 0; j < NJ; j++) {
         dxi[j] = v[j];
@@ -787,7 +789,7 @@ DS_API void ds_torques(const ds_sim *S, long n, const double *q, const double *v
     double M[NJ * NJ], b[NJ];
     for (long e = 0; e < n * tb->n_robots; e++) {
         const int i = (int)(e % tb->n_robots);
-        arm_terms(tb->model[i], q + e * NJ, v + e * NJ, tb->scale[i], M, b);
+        arm_terms(tb->model[i], q + e * NJ, v + e * NJ, tb->scale[i], M, b, NULL, NULL);
         torque(M, b, vdot + e * NJ, tau + e * NJ);
     }
 }
@@ -795,5 +797,5 @@ DS_API void ds_torques(const ds_sim *S, long n, const double *q, const double *v
 /* M(q, s) and b(q, v, s) of arm model m (for tests against Drake). */
 DS_API void ds_arm_terms(int m, const double *q, const double *v, double s, double *M, double *b)
 {
-    arm_terms(m, q, v, s, M, b);
+    arm_terms(m, q, v, s, M, b, NULL, NULL);
 }

@@ -51,7 +51,8 @@
 #endif
 /* The generated arm models' dispatch: a later definition without `static`
    keeps the internal linkage this first declaration gives it (C99 6.2.2). */
-static void arm_terms(int m, const double *q, const double *v, double s, double *M, double *b);
+static void arm_terms(int m, const double *q, const double *v, double s, double *M, double *b,
+                      double *M1, double *b1);
 
 #include "network.inc"
 #include "schedule.inc"
