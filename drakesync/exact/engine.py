@@ -5,17 +5,26 @@ package docstring gives the equations)."""
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 
 import numpy as np
 import scipy.linalg
 
 from drakesync import timegrid
 from drakesync.engines.base import Engine
-from drakesync.exact.kernel import compile_kernel, run_sampled
+from drakesync.exact.draws import draw_held
+from drakesync.exact.kernel import compile_kernel, run_sampled, run_seeds
 from drakesync.exact.torque import TorqueModel
 from drakesync.network import laplacian
 from drakesync.plan import Plan
-from drakesync.results import DIVERGENCE_RAD, Result, compute_metrics, make_result
+from drakesync.results import (
+    DIVERGENCE_RAD,
+    Metrics,
+    Result,
+    compute_metrics,
+    make_result,
+    metrics_from_errors,
+)
 from drakesync.scenario import DelayModel
 from drakesync.scenario import Engine as EngineName
 from drakesync.schedule import ring_depth
@@ -83,6 +92,37 @@ class ExactEngine(Engine):
                            signals={"q": q, "v": v, "e2": e2, "tau": tau}, schedule=plan.schedule)
 
 
+    def run_seeds(self, plan: Plan, seeds: Sequence[int]) -> list[Metrics]:
+        """The metrics of the plan's scenario with `communication.seed` set
+        to each of `seeds`, in one call of the kernel (the matrices built
+        once, the schedules drawn in one call, no torques): each equal to
+        `run`'s for that seed.  The plan's schedule must be drawn
+        (`batches`).  `build_time_s` and `wall_time_s` are the batch's
+        shares per run."""
+        self.require(plan)
+        if not self.batches(plan):
+            raise ValueError(f"{plan.where}: run_seeds needs a schedule drawn from the seed")
+        start = time.perf_counter()
+        run = _SampledRun(plan)
+        held = draw_held(plan, np.asarray(seeds, dtype=np.uint64))
+        build_time = time.perf_counter() - start
+        start = time.perf_counter()
+        curves = run.advance_seeds(held)
+        wall_time = time.perf_counter() - start
+        metrics = []
+        for t, track, sync, diverged_at in curves:
+            m = metrics_from_errors(t=t, track=track, sync=sync, diverged_at=diverged_at, engine=self.name)
+            m.wall_time_s, m.build_time_s = wall_time / len(curves), build_time / len(curves)
+            metrics.append(m)
+        return metrics
+
+    @staticmethod
+    def batches(plan: Plan) -> bool:
+        """Whether `run_seeds` runs the plan: a sampled network whose
+        schedule is drawn from `communication.seed` (not replayed)."""
+        return plan.network.scheduled and plan.scenario.communication.schedule is None
+
+
 EXACT = ExactEngine()
 
 
@@ -145,30 +185,44 @@ class _SampledRun:
         self._n_logs = self._n_steps // self._log_every + 1
         compile_kernel()
 
-    def advance(self):
-        """Runs the kernel: (t, q, v, e2, q̈, diverged_at), arrays (T, N, n)."""
-        plan = self._plan
-        net, scenario, table, held = plan.network, plan.scenario, plan.network.table, plan.held
-        N, n, h = net.n_robots, net.n_joints, net.period
-        q_d, qd_dot, _ = desired(scenario, np.zeros(1))
-        s = np.zeros((N, n, 4))
+    def _initial(self):
+        """The error state s (N, n, 4) at t = 0 and the initial messages
+        m0 (N, 2n)."""
+        net = self._plan.network
+        q_d, qd_dot, _ = desired(self._plan.scenario, np.zeros(1))
+        s = np.zeros((net.n_robots, net.n_joints, 4))
         s[..., 0] = net.q0 - q_d[0]
         s[..., 1] = net.v0 - qd_dot[0]
-        depth = max(table.max_steps + 1, ring_depth(held))
-        m0 = net.initial_messages()                                  # (N, 2n)
+        return s, net.initial_messages()
+
+    def _arguments(self):
+        """The kernel's arguments before and after `held`, shared by every
+        run of the plan."""
+        plan = self._plan
+        net, table = plan.network, plan.network.table
+        oscillator = _oscillator(plan.scenario, np.arange(self._n_steps + 1) * net.period)
+        head = (self._phi, self._phi_y, self._gamma, self._acc, self._e2_coef,
+                table.ptr, table.sender, table.steps)
+        tail = (table.beta, table.weight, table.longest, net.lam, self._local, self._bsum_offset,
+                self._traj, oscillator, self._n_steps, self._log_every)
+        return head, tail
+
+    def advance(self):
+        """Runs the kernel: (t, q, v, e2, q̈, diverged_at), arrays (T, N, n)."""
+        net, held = self._plan.network, self._plan.held
+        N, n, h = net.n_robots, net.n_joints, net.period
+        s, m0 = self._initial()
+        depth = max(net.table.max_steps + 1, ring_depth(held))
         q_hist = np.ascontiguousarray(np.broadcast_to(m0[:, :n], (depth, N, n)))
         e2_hist = np.ascontiguousarray(np.broadcast_to(m0[:, n:], (depth, N, n)))
         logs = np.empty((4, self._n_logs, N, n))
         u = np.empty((N, n, 2))
-        oscillator = _oscillator(scenario, np.arange(self._n_steps + 1) * h)
+        head, tail = self._arguments()
         n_logged, diverged_step = 0, -1
         # In calls of CHUNK_PERIODS periods: Python handles a signal between two.
         for k_start in range(0, self._n_steps + 1, CHUNK_PERIODS):
             n_logged, diverged_step = run_sampled(
-                self._phi, self._phi_y, self._gamma, self._acc, self._e2_coef,
-                table.ptr, table.sender, table.steps, held, table.beta, table.weight,
-                table.longest, net.lam, self._local, self._bsum_offset, self._traj,
-                oscillator, self._n_steps, self._log_every, s, q_hist, e2_hist, logs, DIVERGENCE_RAD,
+                *head, held, *tail, s, q_hist, e2_hist, logs, DIVERGENCE_RAD,
                 u, k_start, min(k_start + CHUNK_PERIODS, self._n_steps + 1), n_logged)
             if diverged_step >= 0:
                 break
@@ -176,6 +230,24 @@ class _SampledRun:
         diverged_at = None if diverged_step < 0 else diverged_step * h
         q, v, e2, qdd = (a[:n_logged] for a in logs)
         return t, q, v, e2, qdd, diverged_at
+
+    def advance_seeds(self, held: np.ndarray) -> list[tuple]:
+        """Runs the kernel once per schedule of held (B, n_periods, L):
+        per run (t (T,) s, tracking error (T,) rad, sync error (T,) rad,
+        diverged_at s or None), each equal to `advance`'s under that
+        schedule."""
+        plan = self._plan
+        h, B, T = plan.network.period, held.shape[0], self._n_logs
+        s0, m0 = self._initial()
+        depth = max(plan.network.table.max_steps + 1, ring_depth(held.transpose(1, 0, 2)))
+        t = np.arange(T) * self._log_every * h
+        q_d = desired(plan.scenario, t)[0]
+        track, sync = np.empty((B, T)), np.empty((B, T))
+        n_logged, diverged = np.empty(B, dtype=np.int64), np.empty(B, dtype=np.int64)
+        head, tail = self._arguments()
+        run_seeds(*head, held, *tail, s0, m0, depth, q_d, DIVERGENCE_RAD, track, sync, n_logged, diverged)
+        return [(t[:c], track[b, :c], sync[b, :c], None if diverged[b] < 0 else int(diverged[b]) * h)
+                for b, c in enumerate(n_logged.tolist())]
 
 
 def _oscillator(scenario, t: np.ndarray) -> np.ndarray:

@@ -158,3 +158,63 @@ def compile_kernel() -> None:
                  z((0, 0), np.int64), z(0), z(0), z(N, np.int64), z((N, n)), False, z((N, n)), z((4, n)),
                  z((1, n, 2)), 0, 1, z((N, n, 4)), z((1, N, n)), z((1, N, n)),
                  z((4, 1, N, n)), 1e3, z((N, n, 2)), 0, 1, 0)
+    run_seeds(z((N, n, 4, 4)), z((N, n, 4, 2)), z((N, n, 4, 2)), z((N, n, 8)),
+              z((N, n, 2)), np.zeros(N + 1, np.int64), z(0, np.int64), z(0, np.int64),
+              z((1, 1, 0), np.int64), z(0), z(0), z(N, np.int64), z((N, n)), False, z((N, n)), z((4, n)),
+              z((1, n, 2)), 0, 1, z((N, n, 4)), z((N, 2 * n)), 1, z((1, n)), 1e3, z((1, 1)), z((1, 1)),
+              z(1, np.int64), z(1, np.int64))
+
+
+@numba.njit(cache=True)
+def run_seeds(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, held, beta, weight,
+              max_steps, lam, local, bsum_offset, traj, oscillator, n_steps, log_every,
+              s0, m0, depth, q_d, divergence, track, sync, n_logged, diverged):
+    """`run_sampled` over a batch of B arrival schedules: the same network,
+    matrices and initial state, one held (B, n_periods, n_links) schedule
+    per run, each run the one `run_sampled` gives alone.
+
+    s0 (N, n, 4) the initial error state; m0 (N, 2n) the initial messages;
+    depth the message ring's slots (at least every run's `ring_depth`);
+    q_d (T, n) the desired joints at the logged instants.  Fills, per run
+    b: track[b], sync[b] (T,) rad the tracking and synchronisation errors
+    of its logged samples (`drakesync.results.tracking_error`,
+    `sync_error`; NaN where a joint is NaN), n_logged[b] its samples and
+    diverged[b] the step at which it passed `divergence` (−1: never).
+    """
+    N, n = s0.shape[0], s0.shape[1]
+    logs = np.empty((4, track.shape[1], N, n))
+    s, u = np.empty((N, n, 4)), np.empty((N, n, 2))
+    q_hist, e2_hist = np.empty((depth, N, n)), np.empty((depth, N, n))
+    for b in range(held.shape[0]):
+        s[:] = s0
+        for slot in range(depth):
+            for i in range(N):
+                for j in range(n):
+                    q_hist[slot, i, j] = m0[i, j]
+                    e2_hist[slot, i, j] = m0[i, n + j]
+        n_logged[b], diverged[b] = run_sampled(
+            phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, held[b], beta, weight, max_steps,
+            lam, local, bsum_offset, traj, oscillator, n_steps, log_every, s, q_hist, e2_hist, logs,
+            divergence, u, 0, n_steps + 1, 0)
+        _errors(logs[0], q_d, n_logged[b], track[b], sync[b])
+
+
+@numba.njit(cache=True, inline="always")
+def _errors(q, q_d, count, track, sync):
+    """track, sync (T,) ← max |q_i − q_d| and max_j (max_i q − min_i q)
+    over the first `count` samples of q (T, N, n) (NaN propagates, as
+    NumPy's max)."""
+    N, n = q.shape[1], q.shape[2]
+    for t in range(count):
+        worst_track, worst_sync = 0.0, 0.0
+        for j in range(n):
+            high, low = q[t, 0, j], q[t, 0, j]
+            for i in range(N):
+                x = q[t, i, j]
+                e = abs(x - q_d[t, j])
+                worst_track = e if (e > worst_track or e != e) else worst_track
+                high = x if (x > high or x != x) else high
+                low = x if (x < low or x != x) else low
+            spread = high - low
+            worst_sync = spread if (spread > worst_sync or spread != spread) else worst_sync
+        track[t], sync[t] = worst_track, worst_sync
