@@ -188,12 +188,13 @@ def c_function(name: str, tables: dynamics.ArmTables, *, where: str) -> str:
     v = [trace.leaf(f"v[{k}]") for k in range(n)]
     cos_q, sin_q = [trace.call("cos", x) for x in q], [trace.call("sin", x) for x in q]
 
-    def outputs(M_name: str, b_name: str, s) -> list[tuple[str, object]]:
-        M, b = dynamics.arm_terms(tables, cos_q, sin_q, v, s)
+    (M, b), (M1, b1) = dynamics.arm_terms(tables, cos_q, sin_q, v, [trace.leaf("s"), 1.0])
+
+    def outputs(M, b, M_name: str, b_name: str) -> list[tuple[str, object]]:
         return ([(f"{M_name}[{r * n + c}]", M[r][c]) for r in range(n) for c in range(n)]
                 + [(f"{b_name}[{k}]", b[k]) for k in range(n)])
 
-    body = trace.c_body(outputs("M", "b", trace.leaf("s")), guard="M1", guarded=outputs("M1", "b1", 1.0))
+    body = trace.c_body(outputs(M, b, "M", "b"), guard="M1", guarded=outputs(M1, b1, "M1", "b1"))
     return (f"/* M(q, s) and b(q, v, s) of {where} (and at s = 1 into M1, b1 where M1 is not NULL):\n"
             f"   composite-rigid-body and recursive Newton-Euler algorithms over the model's numbers\n"
             f"   (drakesync.native.dynamics). */\n"

@@ -19,7 +19,10 @@ vectors as (angular, linear) pairs of 3-vectors in body coordinates):
     mass_matrix        the composite-rigid-body algorithm: M(q) of bodies only
 
 and `arm_terms` assembles the terms of (1) and (7) as the native core wants
-them, M(q, s) = s M_rb(q) + diag(ρ) and b(q, q̇, s) = s (C q̇ − τ_g) + D q̇,
+them, for one or more mass scales from one pass of the recursions:
+
+    M(q, s) = s M_rb(q) + diag(ρ),   b(q, q̇, s) = s (C q̇ − τ_g) + D q̇
+
 with s the controller model's mass scale (it scales every body's spatial
 inertia, as `arm.make_controller_model` does), ρ the actuators' reflected
 inertias and D the joint damping.
@@ -376,17 +379,22 @@ def mass_matrix(tables: ArmTables, poses):
     return M
 
 
-def arm_terms(tables: ArmTables, cos_q, sin_q, v, s):
-    """(M (n×n nested lists), b (n)) of (1) and (7): M(q, s) = s M_rb(q) +
-    diag(ρ), b(q, q̇, s) = s (C q̇ − τ_g) + D q̇ (module docstring)."""
+def arm_terms(tables: ArmTables, cos_q, sin_q, v, scales) -> list:
+    """[(M (n×n nested lists), b (n)) for each mass scale s in `scales`] of
+    (1) and (7): M(q, s) = s M_rb(q) + diag(ρ), b(q, q̇, s) = s (C q̇ − τ_g)
+    + D q̇ (module docstring), from one pass of the recursions."""
     poses = kinematics(tables, cos_q, sin_q)
     bias = inverse_dynamics(tables, poses, v, [0.0] * tables.n)
-    M = [[mul(s, x) for x in row] for row in mass_matrix(tables, poses)]
-    b = []
-    for k, j in enumerate(tables.joints):
-        M[k][k] = add(M[k][k], j.reflected_inertia)
-        b.append(add(mul(s, bias[k]), mul(j.damping, v[k])))
-    return M, b
+    rigid = mass_matrix(tables, poses)
+    terms = []
+    for s in scales:
+        M = [[mul(s, x) for x in row] for row in rigid]
+        b = []
+        for k, j in enumerate(tables.joints):
+            M[k][k] = add(M[k][k], j.reflected_inertia)
+            b.append(add(mul(s, bias[k]), mul(j.damping, v[k])))
+        terms.append((M, b))
+    return terms
 
 
 def torques(tables: ArmTables, q, v, vdot):
