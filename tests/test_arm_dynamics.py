@@ -3,8 +3,8 @@ MultibodyPlant: the C that codegen traces from them (M, b of (1) and (7),
 with the mass scale of the controller model) and the NumPy inverse dynamics
 the exact engine's torques use, at random states, for the shipped arms and
 the test arms (damping, welds in the chain and at the flange, geared
-actuators, joint frames away from the child's origin); and what they
-refuse."""
+actuators, joint frames away from the child's origin, a branched tree);
+and what they refuse."""
 
 import ctypes
 
@@ -21,7 +21,8 @@ from drakesync.scenario import Engine
 
 RTOL = 1e-10
 SHIPPED = ["planar_2link.urdf", "ur5e.urdf", "iiwa14.urdf", "iiwa14_payload_5kg.urdf"]
-TEST_ARMS = ["damped_3joint.urdf", "welded_geared_3joint.urdf", "offset_joints_2link.sdf"]
+TEST_ARMS = ["damped_3joint.urdf", "welded_geared_3joint.urdf", "offset_joints_2link.sdf",
+             "branched_3joint.urdf"]
 _dbl_p = ctypes.POINTER(ctypes.c_double)
 
 

@@ -190,8 +190,10 @@ def arm_tables(plant, *, where: str, engine: str, context=None) -> ArmTables:
         X_CM = joint.frame_on_child().GetFixedPoseInBodyFrame()
         rotation, position, motion = _revolute_tables(X_RF, X_CM, np.asarray(joint.revolute_axis()))
         mass, h, inertia = _group_inertia(tree, joint.child_body())
+        parent = index_of.get(int(parent_root.index()), -1)
+        assert parent < len(tables), "Drake numbers velocities from the root outwards"
         tables.append(JointTable(
-            parent=index_of.get(int(parent_root.index()), -1), rotation=rotation, position=position,
+            parent=parent, rotation=rotation, position=position,
             motion=motion, mass=mass, first_moment=h, inertia=inertia,
             damping=float(joint.default_damping()),
             reflected_inertia=float(reflected.get(int(joint.index()), 0.0))))
