@@ -200,7 +200,7 @@ def c_function(name: str, tables: dynamics.ArmTables, *, where: str) -> str:
             f"   (drakesync.native.dynamics). */\n"
             f"static void {name}(const double *q, const double *v, double s, double *M, double *b,\n"
             f"{' ' * (13 + len(name))}double *M1, double *b1)\n"
-            "{\n    (void)q; (void)v; (void)s; (void)b1;\n" + "\n".join(body) + "\n}\n")
+            "{\n    (void)q; (void)v; (void)s;\n" + "\n".join(body) + "\n}\n")
 
 
 def model_source(*, plant, model_file: Path) -> tuple[str, str]:

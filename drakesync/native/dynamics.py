@@ -154,8 +154,7 @@ def _group_inertia(tree: _Tree, root) -> tuple[float, np.ndarray, np.ndarray]:
         X_RB = plant.CalcRelativeTransform(tree.context, root.body_frame(), body.body_frame())
         M_BBo_R = body.CalcSpatialInertiaInBodyFrame(tree.context).ReExpress(X_RB.rotation())
         total += M_BBo_R.Shift(-X_RB.translation())
-    mass = total.get_mass()
-    return (mass, mass * np.asarray(total.get_com()),
+    return (total.get_mass(), np.asarray(total.CalcComMoment()),
             np.asarray(total.CalcRotationalInertia().CopyToFullMatrix3()))
 
 
