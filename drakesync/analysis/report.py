@@ -49,6 +49,8 @@ Laplacian eigenvalue κ (`linear_model.modal_systems`), where it splits
    worst extra age (`schedule_extra_periods`), covered or not.  It
    certifies the nominal loop exponentially stable for every schedule
    within those ages (`certifies`), not a loss rate and not convergence.
+   `mean_square` (jump.py): for Bernoulli loss without jitter, whether the
+   loop is mean-square stable at the scenario's loss rate.
 
 `assumptions`: the linear model assumes an exact controller model and
 every margin is for that nominal loop; a scenario's `controller_model.mass_scale`
@@ -67,7 +69,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drakesync.analysis import lmi, plots, spectral, varying
+from drakesync.analysis import jump, lmi, plots, spectral, varying
 from drakesync.analysis.linear_model import DelaySystem, distinct_joints, joint_systems, paper_matrices
 from drakesync.analysis.margins import exact_margin
 from drakesync.analysis.sampled import sampled_margin
@@ -320,7 +322,7 @@ def varying_report(scenario: Scenario, *, model: str) -> dict:
     ages = (None if cert.extra_periods is None
             else [min(delays), max(delays) + (cert.extra_periods + 1) * h])   # s, over the links
     return cert.as_dict() | {"period": h, "certified_ages_s": ages, "schedule_extra_periods": late,
-                             "certifies": CERTIFIES,
+                             "certifies": CERTIFIES, "mean_square": jump.mean_square_report(scenario),
                              "schedule_covered": bool(cert.extra_periods is not None
                                                       and late <= cert.extra_periods)}
 
@@ -439,6 +441,8 @@ def table_rows(report: dict) -> list[tuple[str, list[str]]]:
         row("schedule's worst extra age [periods]", lambda r: (
             f"{r['varying']['schedule_extra_periods']}"
             f" ({'covered' if r['varying']['schedule_covered'] else 'not covered'})"))
+        row("mean-square stable (Bernoulli loss rate)",
+            lambda r: _mean_square_cell(r["varying"]["mean_square"]))
     if all("simulated" in models[m] for m in models):
         row("simulated bracket [s]", lambda r: _simulated_cell(r["simulated"]))
     return rows
@@ -469,6 +473,12 @@ def _simulated_cell(sim: dict) -> str:
         return cell
     return cell + (" (agrees)" if sim["agrees"] else
                    f" (DISAGREES with the sampled margin by {sim['disagreement']:.2f} s)")
+
+
+def _mean_square_cell(m: dict) -> str:
+    if not m["applicable"]:
+        return "not computed (see JSON)"
+    return f"{m['stable']} (ρ = {m['radius']:.6f}, E|x|² rate {m['rate_per_s']:+.3g}/s)"
 
 
 def _varying_cell(v: dict) -> str:

@@ -64,7 +64,7 @@ SCAN_CAP_S = 10.0             # how far (s) the scan goes where no unstable dela
 MODAL_TOL = 1e-9              # relative size of a Schur-basis entry below the diagonal that counts as 0
 
 
-def _robot_blocks(network: Network, *, joint: int, model: str) -> tuple[np.ndarray, np.ndarray]:
+def robot_blocks(network: Network, *, joint: int, model: str) -> tuple[np.ndarray, np.ndarray]:
     """Φ (N, 3, 3) and Γ (N, 3, 2) of one period per robot: X_{k+1} = Φ X_k +
     Γ (u_e, u_c)_k on X = (x, ẋ, w) (module doc)."""
     N, h = network.n_robots, network.period
@@ -229,7 +229,7 @@ def sampled_loop(network: Network, *, joint: int, model: str | None = None,
     keyed (sender, receiver); default the network's own)."""
     model = model or network.model
     steps = steps or {(link.sender, link.receiver): link.steps for link in network.links}
-    phi, gamma = _robot_blocks(network, joint=joint, model=model)
+    phi, gamma = robot_blocks(network, joint=joint, model=model)
     He, Hc = input_polys(network, steps=steps, model=model, joint=joint)
     modes = (_split(phi, gamma, He, Hc, laplacian(network.K)) if np.array_equal(network.K, network.beta)
              else None)
@@ -288,7 +288,7 @@ def ray(network: Network) -> tuple[dict[tuple[int, int], int], int]:
     return {key: s // unit for key, s in steps.items()}, unit
 
 
-def _distinct_joints(network: Network) -> list[int]:
+def distinct_gain_joints(network: Network) -> list[int]:
     """One joint per distinct set of gains (the loops of equal gains are equal)."""
     seen, joints = set(), []
     for k in range(network.n_joints):
@@ -306,7 +306,7 @@ def unstable_at(network: Network, n: int, *, model: str | None = None) -> int | 
     mults, _ = ray(network)
     counts = [unstable_roots(sampled_loop(network, joint=k, model=model,
                                           steps={key: m * n for key, m in mults.items()}))
-              for k in _distinct_joints(network)]
+              for k in distinct_gain_joints(network)]
     return None if any(c is None for c in counts) else int(sum(counts))
 
 
@@ -322,7 +322,7 @@ def small_gain(network: Network, *, model: str | None = None) -> float:
     mults, _ = ray(network)
     theta = np.unique(np.concatenate([np.linspace(0.0, np.pi, 20_001), np.geomspace(1e-7, 1e-2, 2_001)]))
     worst = 0.0
-    for k in _distinct_joints(network):
+    for k in distinct_gain_joints(network):
         loop = sampled_loop(network, joint=k, model=model, steps={key: 2 * m for key, m in mults.items()})
         if loop.open_unstable().any():
             return math.inf

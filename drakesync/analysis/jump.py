@@ -1,0 +1,189 @@
+"""Mean-square stability of the sampled loop under Bernoulli packet loss.
+
+With Bernoulli loss and no jitter, message m of link l = (j → i) arrives at
+period m + S_l with probability 1 − p_l, independently of everything else,
+and the receiver keeps the newest one it has (`drakesync.schedule`).  Hold,
+per link, the values of the message it uses (a register R_l: the sender's
+x_j and e2_j at the send time and, for the `paper` model, the receiver's
+own like-aged x_i, e2_i), and keep the last S_max periods of every robot's
+messages in a ring: at period k each link's register is reloaded from the
+ring (message k − S_l) when it arrives (σ_l = 1) and kept when it is lost
+(σ_l = 0).  The loop is then the jump-linear system
+
+    ξ_{k+1} = A_σ ξ_k,   σ ∈ {0, 1}^L drawn independently every period,
+
+on ξ = (X (3N: x, ẋ, w per robot, as in sampled.py), u_e of the last
+period (N), the ring of x and e2 (2N·S_max), the registers), with one period
+of the sampled loop (sampled.py's Φ, Γ) in each A_σ.  It is mean-square
+stable (E|ξ_k|² → 0 for every initial state) exactly when the spectral
+radius of the second-moment map Q ↦ Σ_σ P(σ) A_σ Q A_σᵀ is below 1
+(O. L. V. Costa, M. D. Fragoso, R. P. Marques, Discrete-Time Markov Jump
+Linear Systems, Springer 2005, ch. 3, for independent modes).  That is a
+statement for the loss *rate*, unlike the interval LMI (varying.py), which
+holds for every schedule within an age range.
+
+The `paper` model's Λ_i e2_i term reads robot i's oldest held message: with
+one incoming link that is the link's register; with several, which one is
+oldest depends on the ages, which this state does not hold, so such graphs
+are refused (`JumpNotApplicable`), as are jitter and Gilbert–Elliott loss.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import numpy as np
+import scipy.sparse.linalg
+
+from drakesync.analysis.sampled import distinct_gain_joints, robot_blocks
+from drakesync.errors import UsageError
+from drakesync.network import Network
+from drakesync.scenario import LossModel, Scenario, jitter_probabilities, loss_matrix
+
+POWER_TOL = 1e-10      # ARPACK tolerance on the second-moment map's dominant eigenvalues
+EIGENVALUES = 6        # how many ARPACK finds (the largest is the radius: one alone may be missed)
+MAX_STATES = 400       # entries of the jump-linear state beyond which the second-moment map is not formed
+
+
+class JumpNotApplicable(UsageError):
+    """The scenario's schedule is not an independent per-period loss."""
+
+
+@dataclasses.dataclass
+class _Layout:
+    """Indices of ξ's parts (module doc)."""
+
+    N: int
+    S_max: int
+    links: list
+
+    @property
+    def size(self) -> int:
+        return 4 * self.N + 2 * self.N * self.S_max + 4 * len(self.links)
+
+    def X(self, i: int, c: int) -> int:
+        return 3 * i + c
+
+    def ue(self, i: int) -> int:
+        return 3 * self.N + i
+
+    def ring(self, kind: int, d: int, i: int) -> int:
+        """kind 0: x, 1: e2; d = 1..S_max periods ago."""
+        return 4 * self.N + (kind * self.S_max + d - 1) * self.N + i
+
+    def register(self, link: int, part: int) -> int:
+        """part 0: x_i, 1: x_j, 2: e2_i, 3: e2_j (i the receiver)."""
+        return 4 * self.N + 2 * self.N * self.S_max + 4 * link + part
+
+
+def _check(scenario: Scenario, network: Network) -> None:
+    comm = scenario.communication
+    where = scenario.source or scenario.name
+    if comm.loss_model == LossModel.GILBERT_ELLIOTT or comm.schedule is not None:
+        raise JumpNotApplicable(f"{where}: communication: mean-square stability is computed for Bernoulli"
+                                " loss only (no Gilbert–Elliott chain, no replayed schedule)")
+    if np.flatnonzero(jitter_probabilities(comm) > 0)[-1] > 0:
+        raise JumpNotApplicable(f"{where}: communication.jitter: mean-square stability is computed without"
+                                " jitter (late messages overtake in an order this state does not hold)")
+    if network.model != "local" and any(len(network.incoming(i)) > 1 for i in range(network.n_robots)):
+        raise JumpNotApplicable(f"{where}: network.weights: the paper model's Λ e2 term reads the oldest"
+                                " held message, which with several incoming links depends on the ages;"
+                                " use the local model or one incoming link per robot")
+    if any(link.steps < 1 for link in network.links):
+        raise JumpNotApplicable(f"{where}: communication.delay: every link needs at least one period")
+
+
+def _message(L: _Layout, kind: int, d: int, i: int, now: np.ndarray) -> np.ndarray:
+    """The row of robot i's x (kind 0) or e2 (kind 1) sent d periods ago."""
+    return now[kind][i] if d == 0 else np.eye(L.size)[L.ring(kind, d, i)]
+
+
+def _inputs(L: _Layout, network: Network, lam: np.ndarray, registers: np.ndarray) -> tuple:
+    """Rows of u_e, u_c (N each) from the register rows (4 per link)."""
+    local = network.model == "local"
+    ue, uc = np.zeros((L.N, L.size)), np.zeros((L.N, L.size))
+    for k, link in enumerate(L.links):
+        i, j = link.receiver, link.sender
+        beta, K = network.beta[i, j], network.K[i, j]
+        xi, xj, ei, ej = registers[4 * k: 4 * k + 4]
+        ue[i] += -beta * xj if local else beta * (xi - xj)                    # (28)
+        uc[i] += -K * ej if local else K * (ei - ej)                          # (29)
+        if not local:
+            uc[i] += lam[i] * ei                                  # Λ_i e2_i (29): the only link's is oldest
+    return ue, uc
+
+
+def jump_matrices(network: Network, *, joint: int) -> tuple[list[np.ndarray], _Layout]:
+    """A_σ for every σ ∈ {0, 1}^L (L links, `Network.links` order; σ_l = 1:
+    link l's message of this period arrives), itertools.product order."""
+    N = network.n_robots
+    L = _Layout(N=N, S_max=max(link.steps for link in network.links), links=list(network.links))
+    phi, gamma = robot_blocks(network, joint=joint, model=network.model)
+    lam = network.lam[:, joint]
+    b = network.beta.sum(axis=1) if network.model == "local" else np.zeros(N)
+    eye = np.eye(L.size)
+    now_x = np.array([eye[L.X(i, 0)] for i in range(N)])
+    now_e = np.array([b[i] * eye[L.X(i, 0)] + eye[L.ue(i)] for i in range(N)])   # e2(t_k⁻) = b x + u_e(k−1)
+    mats = []
+    for sigma in itertools.product((0, 1), repeat=len(L.links)):
+        registers = []
+        for k, link in enumerate(L.links):
+            i, j, S = link.receiver, link.sender, link.steps
+            fresh = [_message(L, kind, S, r, (now_x, now_e)) for kind, r in ((0, i), (0, j), (1, i), (1, j))]
+            registers += fresh if sigma[k] else [eye[L.register(k, p)] for p in range(4)]
+        registers = np.array(registers)
+        ue, uc = _inputs(L, network, lam, registers)
+        A = np.zeros((L.size, L.size))
+        for i in range(N):
+            rows = [L.X(i, c) for c in range(3)]
+            A[rows] = phi[i] @ eye[rows] + np.outer(gamma[i][:, 0], ue[i]) + np.outer(gamma[i][:, 1], uc[i])
+            A[L.ue(i)] = ue[i]
+            A[L.ring(0, 1, i)], A[L.ring(1, 1, i)] = now_x[i], now_e[i]
+            for d in range(2, L.S_max + 1):
+                A[L.ring(0, d, i)], A[L.ring(1, d, i)] = eye[L.ring(0, d - 1, i)], eye[L.ring(1, d - 1, i)]
+        for k in range(len(L.links)):
+            A[[L.register(k, p) for p in range(4)]] = registers[4 * k: 4 * k + 4]
+        mats.append(A)
+    return mats, L
+
+
+def mean_square_radius(scenario: Scenario, *, joint: int = 0) -> float:
+    """The spectral radius of the second-moment map (module doc) of joint
+    `joint`'s loop under the scenario's Bernoulli loss: below 1 is
+    mean-square stable.  Raises JumpNotApplicable for other schedules."""
+    network = Network.from_scenario(scenario)
+    _check(scenario, network)
+    mats, L = jump_matrices(network, joint=joint)
+    n = L.size
+    if n > MAX_STATES:
+        raise JumpNotApplicable(f"{scenario.source or scenario.name}: communication.delay: the jump-linear"
+                                f" state has {n} entries (limit {MAX_STATES}): too long a delay for it")
+    loss = loss_matrix(scenario.communication, network.n_robots)
+    p = [loss[link.sender, link.receiver] for link in L.links]
+    probs = [float(np.prod([p[k] if s == 0 else 1.0 - p[k] for k, s in enumerate(sigma)]))
+             for sigma in itertools.product((0, 1), repeat=len(L.links))]
+    used = [(w, A) for w, A in zip(probs, mats) if w > 0]
+
+    def apply(q):
+        Q = q.reshape(n, n)
+        return sum(w * (A @ Q @ A.T) for w, A in used).ravel()
+
+    op = scipy.sparse.linalg.LinearOperator((n * n, n * n), matvec=apply, dtype=float)
+    values = scipy.sparse.linalg.eigs(op, k=EIGENVALUES, which="LM", tol=POWER_TOL, v0=np.eye(n).ravel(),
+                                      return_eigenvectors=False)
+    return float(np.max(np.abs(values)))
+
+
+def mean_square_report(scenario: Scenario) -> dict:
+    """The mean-square verdict over the distinct joint loops: the largest
+    radius, its rate ln(ρ)/h (1/s: E|ξ|² grows or decays as e^{rate·t}) and
+    `stable` (ρ < 1); `applicable` False with the reason where the schedule
+    is not an independent per-period Bernoulli loss (module doc)."""
+    network = Network.from_scenario(scenario)
+    try:
+        radius = max(mean_square_radius(scenario, joint=k) for k in distinct_gain_joints(network))
+    except JumpNotApplicable as e:
+        return {"applicable": False, "reason": str(e)}
+    return {"applicable": True, "radius": radius, "rate_per_s": float(np.log(radius) / network.period),
+            "stable": bool(radius < 1.0)}

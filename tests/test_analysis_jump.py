@@ -1,0 +1,74 @@
+"""Mean-square stability of the sampled loop under Bernoulli loss (issue 21
+item 4): the jump-linear system against the deterministic sampled margin
+and against Monte Carlo runs of the exact engine."""
+
+import numpy as np
+import pytest
+
+from drakesync.analysis import jump, sampled
+from drakesync.network import Network
+from drakesync.scenario import load_scenario, with_overrides
+from drakesync.simulate import simulate
+
+TWO_ROBOTS = {"robots": [{"name": "robot1", "q0": [1.0, 1.0]}, {"name": "robot2", "q0": [-1.0, -1.0]}],
+              "network.weights": [[0, 3.0], [3.0, 0]], "gains.kp": 15, "gains.kd": 20, "gains.lambda": 1.0}
+
+
+def two_robots(paper_yaml, **overrides):
+    return load_scenario(paper_yaml, overrides=TWO_ROBOTS | overrides)
+
+
+@pytest.mark.parametrize("delay, unstable", [(0.26, False), (0.27, True)])
+def test_every_message_arriving_is_the_sampled_loop(paper_yaml, delay, unstable):
+    """σ = all arrive: the jump system's map has the sampled loop's verdict
+    (stable up to 26 periods, unstable from 27)."""
+    net = Network.from_scenario(two_robots(paper_yaml, **{"communication.delay": delay}))
+    mats, _ = jump.jump_matrices(net, joint=0)
+    radius = np.max(np.abs(np.linalg.eigvals(mats[-1])))
+    assert bool(radius > 1) is unstable
+    assert (sampled.unstable_roots(sampled.sampled_loop(net, joint=0)) > 0) is unstable
+
+
+def _monte_carlo_rate(scenario, seeds: int) -> float:
+    """The growth rate (1/s) of the mean over seeds of |q − q_d|², fitted
+    over the second half of the runs (exact engine, homogeneous loop)."""
+    base = with_overrides(scenario, {"trajectory.amplitude": 0.0, "simulation.engine": "exact",
+                                     "simulation.duration": 20.0, "simulation.log_period": 0.1})
+    squares = []
+    for seed in range(1, seeds + 1):
+        run = simulate(with_overrides(base, {"communication.seed": seed}))
+        squares.append(((run.q - run.q_d[:, None, :]) ** 2).sum(axis=(1, 2)))
+    mean = np.mean(squares, axis=0)
+    t = np.arange(len(mean)) * 0.1
+    late = t >= 10.0
+    return float(np.polyfit(t[late], np.log(mean[late]), 1)[0])
+
+
+@pytest.mark.parametrize("delay, loss, stable", [(0.2, 0.5, True), (0.25, 0.9, False)])
+def test_mean_square_rate_against_monte_carlo(paper_yaml, delay, loss, stable):
+    """ln(ρ)/h is the growth rate of E|x|²: 200 seeds of the exact engine
+    give it to 0.05/s, mean-square stable (−1.459/s) or not (+0.481/s: no
+    run diverges in 20 s, the mean square grows)."""
+    s = two_robots(paper_yaml, **{"communication.delay": delay, "communication.loss": loss})
+    report = jump.mean_square_report(s)
+    assert report["applicable"] and report["stable"] is stable
+    assert _monte_carlo_rate(s, 200) == pytest.approx(report["rate_per_s"], abs=0.05)
+
+
+def test_mean_square_refuses_what_it_cannot_model(paper_yaml):
+    paper = load_scenario(paper_yaml, overrides={"communication.loss": 0.2})   # two links into each robot
+    assert "oldest held message" in jump.mean_square_report(paper)["reason"]
+    jitter = two_robots(paper_yaml, **{"communication.delay": 0.1, "communication.jitter": 2})
+    assert "communication.jitter" in jump.mean_square_report(jitter)["reason"]
+    local = load_scenario(paper_yaml, overrides={"communication.loss": 0.2, "communication.model": "local",
+                                                 "communication.delay": 0.05})
+    assert jump.mean_square_report(local)["applicable"]
+
+
+def test_analyze_reports_the_mean_square_verdict(monkeypatch, paper_yaml):
+    from drakesync.analysis import report, varying
+    monkeypatch.setattr(varying, "largest_extra_periods", lambda *a, **k: 3)
+    s = two_robots(paper_yaml, **{"communication.delay": 0.25, "communication.loss": 0.9})
+    result = report.analyze(s, models=("paper",), simulate_margin=False)
+    assert result["models"]["paper"]["varying"]["mean_square"]["stable"] is False
+    assert "False (ρ = 1.004825, E|x|² rate +0.481/s)" in report.format_table(result)
