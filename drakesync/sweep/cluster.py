@@ -7,6 +7,15 @@ point with it, and retries a point whose worker died once
 (LOCAL_ALLOWED_FAILURES).  Its worker processes are spawned: each imports
 the caller's main script again, which must therefore keep the sweep under
 `if __name__ == "__main__":` (checked before the cluster starts).
+
+Its shutdown says nothing: the worker processes' own logs are silenced
+(WORKER_LOG_LEVEL; a point's error is the point's result, a worker's death
+the runner's record), and from the moment the cluster starts closing so are
+Dask's and asyncio's loggers here (workers stopped in the middle of a point
+make the scheduler log every message it could no longer send,
+`CommClosedError`).  Ctrl-C in the middle of a call to the cluster makes
+distributed's event loop log an error of its own (`_SyncCancelNoise`):
+dropped too, with a local cluster or a remote scheduler.
 """
 
 from __future__ import annotations
@@ -14,6 +23,7 @@ from __future__ import annotations
 import ast
 import asyncio
 import contextlib
+import gc
 import logging
 import os
 import sys
@@ -27,6 +37,8 @@ from drakesync.errors import UsageError
 LOCAL_ALLOWED_FAILURES = 1      # a point whose worker dies runs at most twice
 CONNECT_TIMEOUT = "20s"
 DASK_LOG_LEVEL = logging.ERROR  # of Dask's own loggers while a local cluster runs here
+WORKER_LOG_LEVEL = logging.CRITICAL     # of the local cluster's worker processes' own logs
+SHUTDOWN_LOGGERS = ("distributed", "asyncio", "tornado")    # silenced while the cluster closes
 INTERRUPT_CLOSE_S = 0.5         # a worker's time to stop after Ctrl-C before it is killed
 
 
@@ -111,9 +123,69 @@ def _quiet_dask():
         dask_logger.setLevel(previous)
 
 
+class _SyncCancelNoise(logging.Filter):
+    """Drops the error that distributed's `sync` logs when Ctrl-C comes
+    before the call it waits for has started: its `cancel` callback reads
+    a future not made yet (NameError, "Exception in callback
+    functools.partial(<function sync.<locals>.cancel ...>)")."""
+
+    LOGGERS = ("tornado.application", "asyncio")    # the callback runs on tornado's loop over asyncio's
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "sync.<locals>.cancel" not in record.getMessage()
+
+
+@contextlib.contextmanager
+def _no_sync_cancel_noise():
+    noise = _SyncCancelNoise()
+    for name in _SyncCancelNoise.LOGGERS:
+        logging.getLogger(name).addFilter(noise)
+    try:
+        yield
+    finally:
+        for name in _SyncCancelNoise.LOGGERS:
+            logging.getLogger(name).removeFilter(noise)
+
+
+class _QuietShutdown:
+    """`SHUTDOWN_LOGGERS` here silenced (CRITICAL only) from `begin()`, the
+    start of a local cluster's shutdown, to the exit of this context."""
+
+    def __init__(self):
+        self._levels: dict[str, int] = {}
+
+    def begin(self) -> None:
+        for name in SHUTDOWN_LOGGERS:
+            logger = logging.getLogger(name)
+            self._levels.setdefault(name, logger.level)
+            logger.setLevel(max(logger.level, logging.CRITICAL))
+
+    def __enter__(self) -> _QuietShutdown:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        gc.collect()        # asyncio logs a future's unretrieved error when it is collected
+        for name, level in self._levels.items():
+            logging.getLogger(name).setLevel(level)
+
+
 async def _close_workers_now(cluster: LocalCluster) -> None:
     await asyncio.gather(*(nanny.close(timeout=INTERRUPT_CLOSE_S)
                            for nanny in list(cluster.workers.values())), return_exceptions=True)
+
+
+def _remote_client(scheduler: str):
+    """A Client of the existing scheduler at `scheduler` (a generator for
+    `dask_client`); UsageError (one line) where it cannot connect."""
+    try:
+        client = Client(scheduler, timeout=CONNECT_TIMEOUT)
+    except (OSError, TimeoutError, ValueError) as e:
+        message = " ".join(str(e).split())
+        raise UsageError(f"--scheduler {scheduler}: cannot connect ({message})") from None
+    try:
+        yield client
+    finally:
+        client.close()
 
 
 @contextlib.contextmanager
@@ -121,34 +193,31 @@ def dask_client(scheduler: str | None = None, *, n_workers: int | None = None,
                 dashboard: bool = True):
     """A Dask Client: connected to `scheduler`, or to a LocalCluster of
     `n_workers` processes (default one per core), one thread each, that is
-    shut down on exit.  `dashboard`: serve the local cluster's dashboard (on
-    a free port)."""
+    shut down on exit, quietly (see the module doc).  `dashboard`: serve
+    the local cluster's dashboard (on a free port)."""
     if scheduler:
-        try:
-            client = Client(scheduler, timeout=CONNECT_TIMEOUT)
-        except (OSError, TimeoutError, ValueError) as e:
-            message = " ".join(str(e).split())
-            raise UsageError(f"--scheduler {scheduler}: cannot connect ({message})") from None
-        try:
-            yield client
-        finally:
-            client.close()
+        with _no_sync_cancel_noise():
+            yield from _remote_client(scheduler)
         return
     check_main_guarded()
     with contextlib.ExitStack() as stack:
+        stack.enter_context(_no_sync_cancel_noise())
         stack.enter_context(_quiet_dask())
+        quiet = stack.enter_context(_QuietShutdown())
         with dask.config.set({"distributed.scheduler.allowed-failures": LOCAL_ALLOWED_FAILURES,
                               "distributed.scheduler.worker-saturation": 1.0}):
             cluster = stack.enter_context(LocalCluster(
                 n_workers=n_workers or default_workers(), threads_per_worker=1, processes=True,
                 dashboard_address=":0" if dashboard else None,  # a free port: no clash
-                silence_logs=DASK_LOG_LEVEL))
+                silence_logs=WORKER_LOG_LEVEL))
         client = stack.enter_context(Client(cluster))
+        stack.callback(quiet.begin)         # the first thing of the shutdown
         try:
             yield client
         except KeyboardInterrupt:
             # A worker in the middle of a point would finish it first (Drake
             # does not stop mid-run): stop every worker now.
+            quiet.begin()
             cluster.sync(_close_workers_now, cluster)
             raise
 
