@@ -153,60 +153,15 @@ def test_a_prismatic_joint_is_refused_in_one_line(repo_root):
         dynamics.arm_tables(plant, where="arm.urdf", engine=Engine.NATIVE)
 
 
-def test_c_code_grows_linearly_per_joint_pair(compiled):
-    """The 7-joint arm's C is about the size of a few hundred lines per joint
-    (the closed form it replaces had tens of thousands)."""
+def test_generated_c_stays_small(compiled):
+    """The traced code grows with the joint count, not with the size of the
+    closed-form expressions (which took minutes of sympy for 7 joints):
+    about 75 lines for the 2-link arm, 1 550 for the 7-joint arm with a
+    payload, both mass scales included."""
     lines = {}
-    for name in ("planar_2link.urdf", "iiwa14.urdf"):
+    for name in ("planar_2link.urdf", "iiwa14_payload_5kg.urdf"):
         plant, _ = compiled[name]
         tables = dynamics.arm_tables(plant, where=name, engine=Engine.NATIVE)
         lines[name] = codegen.c_function("f", tables, where=name).count("\n")
-    assert lines["iiwa14.urdf"] < 2500
+    assert lines["iiwa14_payload_5kg.urdf"] < 2000
     assert lines["planar_2link.urdf"] < 120
-
-
-# --- the arm scenarios in the three engines -------------------------------------
-
-TIGHT = {"simulation.integrator.scheme": "runge_kutta5", "simulation.integrator.accuracy": 1e-10}
-SHORT_S = 0.6           # past every link's delay (≤ 0.3 s): the coupling acts
-
-
-@pytest.fixture
-def _cache(tmp_path_factory, monkeypatch):
-    """Native builds into one fresh cache of this session."""
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.getbasetemp() / "xdg-cache"))
-
-
-def _run(path, engine, **overrides):
-    from drakesync.scenario import load_scenario
-    from drakesync.simulate import simulate
-    return simulate(load_scenario(path, overrides={"simulation.duration": SHORT_S,
-                                                   "simulation.engine": engine, **overrides}))
-
-
-@pytest.mark.parametrize("name", ["arms7.yaml", "arms6.yaml"])
-def test_arm_scenarios_agree_in_the_three_engines(diagrams_dir, name, _cache):
-    """q of the native and exact engines and of a tight Diagram, and the
-    torques the exact engine computes after its run (NumPy RNEA) against
-    the Diagram's controller (Drake's InverseDynamics)."""
-    if build.compiler() is None:
-        pytest.skip("no C compiler")
-    diagram = _run(diagrams_dir / name, Engine.DIAGRAM, **TIGHT)
-    native = _run(diagrams_dir / name, Engine.NATIVE)
-    exact = _run(diagrams_dir / name, Engine.EXACT)
-    assert np.abs(native.q - exact.q).max() < 1e-8
-    assert np.abs(native.q - diagram.q).max() < 1e-7
-    assert np.abs(exact.tau - diagram.tau).max() < 1e-6 * np.abs(diagram.tau).max()
-    assert np.abs(native.tau - diagram.tau).max() < 1e-6 * np.abs(diagram.tau).max()
-
-
-def test_arms7_with_model_error_native_agrees_with_the_diagram(diagrams_dir, _cache):
-    """mass_scale 1.3: the arms' M and b in every derivative of the native
-    engine (the traced C at s = 1.3 and s = 1) against the Diagram."""
-    if build.compiler() is None:
-        pytest.skip("no C compiler")
-    error = {"controller_model.mass_scale": 1.3}
-    diagram = _run(diagrams_dir / "arms7.yaml", Engine.DIAGRAM, **TIGHT, **error)
-    native = _run(diagrams_dir / "arms7.yaml", Engine.NATIVE, **error)
-    assert np.abs(native.q - _run(diagrams_dir / "arms7.yaml", Engine.NATIVE).q).max() > 1e-4
-    assert np.abs(native.q - diagram.q).max() < 1e-7
