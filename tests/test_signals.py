@@ -4,7 +4,7 @@ with one line on stderr, no traceback.
 The command runs as a subprocess in a session of its own (a signal to its
 process group is what Ctrl-C on a terminal does).  The signal is sent at a
 moment the test sees, not after a fixed sleep: a shared library of NumPy or
-Drake mapped into the process (its imports are running, inside `main`), the
+Drake mapped into the process (its import is running, inside `main`), the
 C compiler started by a cold native build, a sweep's cluster up."""
 
 import os
@@ -65,8 +65,11 @@ def _stopped_in_one_line(proc: subprocess.Popen, signum: int, *, group: bool = F
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-@pytest.mark.parametrize("library", ["_multiarray_umath", "libdrake.so"])
-def test_signal_during_start_up_imports(library, signum, paper_yaml, tmp_path):
+@pytest.mark.parametrize("library", ["_multiarray_umath", "libdrake.so", "pydrake/multibody/plant"])
+def test_signal_during_imports(library, signum, paper_yaml, tmp_path):
+    """NumPy and Drake load while the arguments are read, Drake's multibody
+    module once the command runs (it was an ImportError, "initialization
+    failed")."""
     proc = _start(["simulate", str(paper_yaml), "--duration", "1", "--out", str(tmp_path / "run")])
     _wait_until(proc, _mapped(proc, library))
     _stopped_in_one_line(proc, signum)
