@@ -95,14 +95,15 @@ def _until_line(proc: subprocess.Popen, words: str) -> list[str]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("signum, group", [(signal.SIGTERM, False), (signal.SIGINT, True)])
-def test_signal_to_a_running_sweep(signum, group, paper_yaml, tmp_path):
-    """SIGTERM exits 143 as the README says (it was 130, "interrupted"); a
-    Ctrl-C to the whole group (the workers too) is one line, no Dask
-    traceback from the workers' shutdown."""
+def test_ctrl_c_to_a_sweep_in_its_first_points_is_one_line(paper_yaml, tmp_path):
+    """Ctrl-C to the whole group (the workers too) while the first points
+    run: one line, none of Dask's shutdown noise (CommClosedError from the
+    workers, the scheduler's failed messages, distributed's sync-cancel
+    error: 2 of 4 tries before).  tests/test_sweep.py checks the exit
+    statuses after a completed point."""
     proc = _start(["sweep", str(paper_yaml), "--set", "communication.delay=0,0.5,1",
                    "--set", "simulation.duration=60", "--workers", "2", "--no-plots", "--no-margin",
                    "--out", str(tmp_path / "sweep")])
     _until_line(proc, "running on a local Dask cluster")
-    line = _stopped_in_one_line(proc, signum, group=group)
+    line = _stopped_in_one_line(proc, signal.SIGINT, group=True)
     assert "run the same sweep again to resume" in line
