@@ -185,3 +185,20 @@ def test_metric_times_are_written_as_a_user_writes_them(tmp_path):
     assert repr(result.metrics.settling_time_s) == f"{result.metrics.settling_time_s:.12g}"
     write_result(result, tmp_path)
     assert '"sim_time_s": 7.06,' in (tmp_path / "metrics.json").read_text()
+
+
+@pytest.mark.parametrize("engine, overrides", [
+    ("exact", {}), ("exact", {"communication.model": "local"}), ("exact", {"communication.delay": 0.0}),
+    ("native", {}), ("diagram", {}),
+])
+def test_weights_of_1e300_diverge_without_a_numpy_word(engine, overrides):
+    """Issue 23: the run diverges at once and says so in its status; no
+    'overflow encountered' warning, no traceback (the Diagram's plant refuses
+    the NaN torque: a divergence too)."""
+    import warnings
+    huge = [[0, 1e300, 0], [1e300, 0, 1e300], [0, 1e300, 0]]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        result = _run(**{"network.weights": huge, "simulation.duration": 1.0, "simulation.engine": engine,
+                         **overrides})
+    assert result.status == "diverged" and result.metrics.diverged_at_s <= 0.1

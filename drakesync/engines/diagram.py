@@ -26,6 +26,7 @@ from drakesync.scenario import simulator_config
 
 CHECK_PERIOD_S = 0.1      # simulated time between divergence checks
 PROGRESS_DELAY_S = 2.0    # a run shorter than this shows no progress bar
+NAN_INPUT = "Detected NaN in the actuation input port"    # MultibodyPlant's words
 
 
 def make_simulator(net: NetworkDiagram) -> Simulator:
@@ -79,9 +80,10 @@ def _advance(net: NetworkDiagram, simulator: Simulator, *, progress: bool) -> fl
                 bar.update(context.get_time() - bar.n)
                 if _joints_diverged(net, context):
                     return context.get_time()
-        except RuntimeError:
-            # The integrator gives up on a state that has blown up.
-            if not _joints_diverged(net, context, relaxed=True):
+        except RuntimeError as e:
+            # The integrator gives up on a state that has blown up, or the
+            # plant refuses a torque that has (NaN: weights of 1e300).
+            if not (_joints_diverged(net, context, relaxed=True) or NAN_INPUT in str(e)):
                 raise
             return context.get_time()
     return None

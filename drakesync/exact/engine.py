@@ -72,18 +72,21 @@ class ExactEngine(Engine):
         return reasons
 
     def _run(self, plan: Plan) -> Result:
-        start = time.perf_counter()
-        torque = TorqueModel(plan)
-        run = _DirectRun(plan) if plan.network.direct else _SampledRun(plan)
-        build_time = time.perf_counter() - start
+        # A network that blows up (weights of 1e300) overflows in its
+        # matrices and torques: the run says so (status diverged), not NumPy.
+        with np.errstate(over="ignore", invalid="ignore"):
+            start = time.perf_counter()
+            torque = TorqueModel(plan)
+            run = _DirectRun(plan) if plan.network.direct else _SampledRun(plan)
+            build_time = time.perf_counter() - start
 
-        start = time.perf_counter()
-        t, q, v, e2, qdd, diverged_at = run.advance()
-        wall_time = time.perf_counter() - start
+            start = time.perf_counter()
+            t, q, v, e2, qdd, diverged_at = run.advance()
+            wall_time = time.perf_counter() - start
 
-        start = time.perf_counter()
-        tau = torque(q, v, qdd)
-        output_time = time.perf_counter() - start
+            start = time.perf_counter()
+            tau = torque(q, v, qdd)
+            output_time = time.perf_counter() - start
 
         q_d = desired(plan.scenario, t)[0]
         metrics = compute_metrics(t=t, q=q, q_d=q_d, diverged_at=diverged_at, engine=self.name)
