@@ -4,10 +4,16 @@ Each robot is its own continuous `MultibodyPlant` (time_step 0) named
 `robotK.plant`, its root link welded to the world at its base position.  The
 controller's own model of the arm is a second, free-standing plant with its
 masses scaled (`controller_model.mass_scale`), used by `InverseDynamics`.
+
+Limits (docs/specification.md, "Limits"): no engine applies a model's joint
+position limits or effort limits (the computed torque (7) acts as it is), so
+the Diagram's plants drop Drake's clamp of the actuation at the effort
+limits; `passed_limits` says, once per model, where a run went past them.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +21,7 @@ from pydrake.geometry import IllustrationProperties, Rgba, Role
 from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.multibody.tree import BodyIndex
+from pydrake.multibody.tree import BodyIndex, JointActuatorIndex, JointIndex
 from pydrake.systems.framework import Context, DiagramBuilder
 
 from drakesync.network import robot_name, system_name
@@ -66,8 +72,8 @@ def _check_joints(plant: MultibodyPlant, n_joints: int, *, where: str, model_fil
     if counts != (n_joints, n_joints, n_joints):
         raise ScenarioError(
             f"{where}: model '{model_file.name}' has {counts[0]} positions,"
-            f" {counts[1]} velocities and {counts[2]} actuators; the scenario's"
-            f" q0 needs {n_joints} actuated joints")
+            f" {counts[1]} velocities and {counts[2]} actuators; every robot needs"
+            f" {n_joints} actuated joints, as many as its q0 has (synchronisation is joint by joint)")
 
 
 def base_position(robot_index: int) -> np.ndarray:
@@ -94,6 +100,9 @@ def add_arm(
     instance = _parse_arm(plant, model_file, base_position=base_position(robot_index),
                           where=where, prefix=robot_name(robot_index))
     _check_joints(plant, scenario.n_joints, where=where, model_file=model_file)
+    # Drake's plant clamps the actuation at the effort limits; the other
+    # engines and the controller (7) do not, so neither does the Diagram.
+    plant.RemoveAllJointActuatorEffortLimits()
     if scene_graph is not None:
         _colour_visuals(plant, instance, scene_graph, robot_color(robot_index))
         builder.Connect(plant.get_geometry_pose_output_port(),
@@ -130,3 +139,75 @@ def make_controller_model(
             body = plant.get_body(BodyIndex(index))
             body.SetMass(context, scale * body.default_mass())
     return plant, context
+
+
+# --- the models' limits (docs/specification.md, "Limits") ---------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class JointLimits:
+    """The limits a model declares, per joint in velocity order: `names`,
+    position limits `lower`, `upper` (n,) rad and effort limits `effort`
+    (n,) N·m; ±inf where it declares none."""
+
+    names: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+    effort: np.ndarray
+
+
+def joint_limits(plant: MultibodyPlant) -> JointLimits:
+    """The limits of a finalized plant's model (its parsed values, before
+    `add_arm` drops the effort limits)."""
+    n = plant.num_velocities()
+    names = [""] * n
+    for k in range(plant.num_joints()):
+        joint = plant.get_joint(JointIndex(k))
+        for j in range(joint.velocity_start(), joint.velocity_start() + joint.num_velocities()):
+            names[j] = joint.name()
+    effort = np.full(n, np.inf)
+    for k in range(plant.num_actuators()):
+        actuator = plant.get_joint_actuator(JointActuatorIndex(k))
+        effort[actuator.joint().velocity_start()] = actuator.effort_limit()
+    return JointLimits(names=tuple(names), lower=plant.GetPositionLowerLimits(),
+                       upper=plant.GetPositionUpperLimits(), effort=effort)
+
+
+def _first_past(values: np.ndarray, low: np.ndarray, high: np.ndarray):
+    """(sample, robot, joint) of the earliest entry of `values` (T, R, n)
+    outside [low, high] (n,), or None."""
+    past = np.flatnonzero((values < low) | (values > high))
+    return np.unravel_index(past[0], values.shape) if past.size else None
+
+
+def _bound(low: float, high: float, unit: str) -> str:
+    return f"±{high:.4g} {unit}" if -low == high else f"[{low:.4g}, {high:.4g}] {unit}"
+
+
+def passed_limits(*, arms, where: str, t: np.ndarray, q: np.ndarray,
+                  tau: np.ndarray | None) -> list[str]:
+    """One line per arm model (`Plan.arms`) whose robots' logged q (T, N, n)
+    rad or τ (T, N, n) N·m (None: not logged) went past a limit the model
+    declares: the robot's `robots[i].model` key, the first joint past its
+    position limit and the first past its effort limit, with the time.  No
+    engine applies the limits (module doc); this is what says so."""
+    lines = []
+    for model in arms:
+        robots = np.asarray(model.robots)
+        limits = joint_limits(model.plant)
+        found = [("position", q, limits.lower, limits.upper, "rad")]
+        if tau is not None:
+            found.append(("effort", tau, -limits.effort, limits.effort, "N·m"))
+        parts, first_robot = [], None
+        for kind, values, low, high, unit in found:
+            hit = _first_past(values[:, robots], low, high)
+            if hit is None:
+                continue
+            k, r, j = (int(x) for x in hit)
+            first_robot = robots[r] if first_robot is None else first_robot
+            parts.append(f"joint '{limits.names[j]}' passes its {kind} limit {_bound(low[j], high[j], unit)}"
+                         f" ({robot_name(int(robots[r]))}, t = {float(t[k]):.4g} s)")
+        if parts:
+            lines.append(f"{where}: robots[{first_robot}].model: {'; '.join(parts)}: no engine applies"
+                         " a model's joint position or effort limits (docs/specification.md, Limits)")
+    return lines

@@ -45,10 +45,13 @@ def _delay_file(delay: float) -> str:
 
 def run_delays(scenario: Scenario, delays=PAPER_DELAYS, *, duration: float | None = None,
                progress: bool = True) -> dict[float, Result]:
-    """One run of `scenario` per delay (communication.delay on every link)."""
+    """One run of `scenario` per delay (communication.delay on every link;
+    a scenario's `communication.link_delays` give way to it)."""
     results = {}
     for delay in delays:
         overrides = {"communication.delay": float(delay)}
+        if scenario.communication.link_delays is not None:
+            overrides["communication.link_delays"] = None
         if duration is not None:
             overrides["simulation.duration"] = float(duration)
         result = simulate(with_overrides(scenario, overrides), progress=progress)

@@ -158,6 +158,28 @@ class Plan:
             index[list(model.robots)] = k
         return index
 
+    def model_key(self, model: ArmModel) -> str:
+        """`<scenario file>: robots[i].model` of the first robot that loads
+        `model`: what a message about the model starts with."""
+        return f"{self.where}: robots[{model.robots[0]}].model"
+
+    def unsupported_joints(self, *, engine: str) -> list[str]:
+        """One line per arm model with a joint that the recursive dynamics
+        of the native and exact engines (`drakesync.native.dynamics`:
+        revolute and fixed joints) does not take; `engine` names who
+        refuses."""
+        from drakesync.errors import RunRefused
+        from drakesync.native import dynamics
+
+        reasons = []
+        for model in self.arms:
+            try:
+                dynamics.arm_tables(model.plant, context=model.context, where=self.model_key(model),
+                                    engine=engine)
+            except RunRefused as e:
+                reasons.append(str(e))
+        return reasons
+
     def arm_of(self, i: int) -> ArmModel:
         """Robot i's arm model."""
         return self.arms[int(self.robot_model[i])]

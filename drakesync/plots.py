@@ -28,6 +28,8 @@ from drakesync.style import DELAY_COLORS, DESIRED_STYLE, DIVERGED_STYLE, PAIR_CO
 FIGSIZE = (8.0, 5.0)              # inches: 960 × 600 px at DPI
 COMPARISON_FIGSIZE = (10.0, 7.0)  # inches: 1200 × 840 px at DPI
 DPI = 120
+PANEL_HEIGHT = 1.3                # inches per joint panel past FIGSIZE's height (6-7 joints)
+LEGEND_EVERY_PANEL = 3            # more joints than this: the legend on the first panel only
 
 
 def figure_pixels(figsize=FIGSIZE) -> tuple[int, int]:
@@ -56,9 +58,18 @@ def save_figure(fig, path: Path) -> Path:
 
 
 def _panels(n_joints: int, figsize=FIGSIZE):
+    """One panel per joint, the figure taller than `figsize` where the
+    panels need it."""
+    figsize = (figsize[0], max(figsize[1], PANEL_HEIGHT * n_joints))
     fig, axes = plt.subplots(n_joints, 1, figsize=figsize, sharex=True, squeeze=False,
                              layout="constrained")
     return fig, axes[:, 0]
+
+
+def _legend(ax, k: int, n_joints: int, **options) -> None:
+    """Panel k's legend: on every panel of a few joints, on the first of many."""
+    if k == 0 or n_joints <= LEGEND_EVERY_PANEL:
+        ax.legend(fontsize="small", **options)
 
 
 def _error_axes(ax, ylabel: str) -> None:
@@ -74,18 +85,20 @@ def _finish(fig, axes, path: Path, title: str, *, diverged_at: float | None = No
         for ax in axes:
             ax.axvline(diverged_at, label=f"diverged at {diverged_at:.2f} s", **DIVERGED_STYLE)
         axes[0].legend(loc="best", fontsize="small", ncol=2)
+    if len(axes) > LEGEND_EVERY_PANEL:          # many short panels: "joint k" above the quantity
+        for ax in axes:
+            ax.set_ylabel(ax.get_ylabel().replace(": ", "\n", 1))
     axes[-1].set_xlabel("time t (s)")
     fig.suptitle(title)
     return save_figure(fig, path)
 
 
-def _joint_lines(ax, result: Result, k: int, *, legend: bool = True) -> None:
+def _joint_lines(ax, result: Result, k: int) -> None:
     for i in range(result.q.shape[1]):
         ax.plot(result.t, result.q[:, i, k], color=robot_color(i), label=robot_name(i))
     ax.plot(result.t, result.q_d[:, k], label="q_d (desired)", **DESIRED_STYLE)
     ax.grid(True, alpha=0.3)
-    if legend:
-        ax.legend(loc="best", fontsize="small", ncol=2)
+    _legend(ax, k, result.q.shape[2], loc="best", ncol=2)
 
 
 def plot_joints(result: Result, path: Path, *, title: str | None = None,
@@ -110,7 +123,7 @@ def plot_tracking_errors(result: Result, path: Path, *, title: str | None = None
             ax.plot(result.t, err[:, i, k], color=robot_color(i),
                     label=f"{robot_name(i)}: q{k + 1} − q_d{k + 1}")
         _error_axes(ax, f"joint {k + 1}: q_i − q_d (rad)")
-        ax.legend(loc="upper right", fontsize="small")
+        _legend(ax, k, len(axes), loc="upper right")
     return _finish(fig, axes, path, title or f"{result.scenario.name}: tracking (position)"
                    f" errors ({delay_label(result)})", diverged_at=result.metrics.diverged_at_s)
 
@@ -127,7 +140,7 @@ def plot_sync_errors(result: Result, path: Path, *, title: str | None = None) ->
                     label=f"{robot_name(i)} − {robot_name(j)}")
         _error_axes(ax, f"joint {k + 1}: q_i − q_j (rad)")
         if len(pairs) <= 10:
-            ax.legend(loc="upper right", fontsize="small", ncol=2)
+            _legend(ax, k, len(axes), loc="upper right", ncol=2)
     return _finish(fig, axes, path, title or f"{result.scenario.name}: synchronisation"
                    f" errors ({delay_label(result)})", diverged_at=result.metrics.diverged_at_s)
 

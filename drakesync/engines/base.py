@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import abc
+import warnings
 
+from drakesync import arm
 from drakesync.errors import RunRefused
 from drakesync.plan import Plan, as_plan
 from drakesync.results import Result
@@ -34,8 +36,21 @@ class Engine(abc.ABC):
         `options` are the engine's own (keyword-only)."""
         plan = as_plan(run)
         self.require(plan)
-        return self._run(plan, **options)
+        result = self._run(plan, **options)
+        warn_passed_limits(plan, result)
+        return result
 
     @abc.abstractmethod
     def _run(self, plan: Plan, **options) -> Result:
         """The run itself, on a plan that passed `check`."""
+
+
+def warn_passed_limits(plan: Plan, result: Result) -> None:
+    """Warns once per arm model whose robots went past the model's joint
+    position or effort limits in `result` (`arm.passed_limits`: no engine
+    applies them)."""
+    if "q" not in result.logged:
+        return
+    tau = result.tau if "tau" in result.logged else None
+    for line in arm.passed_limits(arms=plan.arms, where=plan.where, t=result.t, q=result.q, tau=tau):
+        warnings.warn(line, stacklevel=3)

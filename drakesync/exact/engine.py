@@ -50,7 +50,8 @@ class ExactEngine(Engine):
     def check(self, plan: Plan) -> list[str]:
         """Where the engine would not be exact: model error, joint damping
         the controller does not model, or a logging period that is not a
-        whole number of communication periods."""
+        whole number of communication periods; and a joint its torques'
+        recursive dynamics does not take (neither revolute nor fixed)."""
         scenario, where = plan.scenario, plan.where
         reasons = []
         if scenario.controller_model.mass_scale != 1.0:
@@ -69,7 +70,7 @@ class ExactEngine(Engine):
                 reasons.append(
                     f"{where}: robots[{model.robots[0]}].model: joint '{joint}' has damping, which the"
                     " controller's inverse dynamics does not cancel; use engine: diagram")
-        return reasons
+        return reasons + plan.unsupported_joints(engine=self.name)
 
     def _run(self, plan: Plan) -> Result:
         # A network that blows up (weights of 1e300) overflows in its

@@ -90,7 +90,7 @@ def core_source(n: int) -> str:
     return f"#include <math.h>\n\n#define NJ {n}\n\n{ARM_TERMS};\n\n" + CORE.read_text()
 
 
-def model_source(run: Plan | Scenario, *, cache: Path | None) -> tuple[str, list[Path], np.ndarray]:
+def model_source(run: Plan | Scenario) -> tuple[str, list[Path], np.ndarray]:
     """(C source of the arms' terms and `arm_terms`, model files, (N,) model
     index of each robot): the part generated from the plan's arm models."""
     plan = as_plan(run)
@@ -117,7 +117,7 @@ def generate_source(run: Plan | Scenario, *, cache: Path | None) -> tuple[str, l
     """(C source as one translation unit: the generated part, then the core;
     model files, (N,) model index of each robot)."""
     plan = as_plan(run)
-    model, files, robot_model = model_source(plan, cache=cache)
+    model, files, robot_model = model_source(plan)
     return model + "\n" + core_source(plan.network.n_joints), files, robot_model
 
 
@@ -158,7 +158,7 @@ def program(run: Plan | Scenario, *, cache: Path | None = None) -> Program:
     start = time.perf_counter()
     core = core_source(plan.network.n_joints)
     with build.ObjectFile(core, cache=cache) as core_object:
-        model, files, robot_model = model_source(plan, cache=cache)
+        model, files, robot_model = model_source(plan)
         generated = time.perf_counter()
         path, hit = build.compile_library([model, core], cache=cache, started={core: core_object})
     return Program(source=model + "\n" + core, library=_load(path), path=path, models=files,
@@ -408,15 +408,15 @@ class NativeEngine(Engine):
     name = EngineName.NATIVE
 
     def check(self, plan: Plan) -> list[str]:
-        """No C compiler (model error, joint damping, external torques and
-        any logging period are all within its equations); ScenarioError
-        where an arm model does not load."""
+        """No C compiler, or a joint other than revolute and fixed (model
+        error, joint damping, external torques and any logging period are
+        all within its equations); ScenarioError where an arm model does not
+        load.  Nothing is built."""
         try:
             build.require_compiler()
         except RunRefused as e:
             return [str(e)]
-        _ = plan.arms          # parsed here: a model file that does not load is one line
-        return []
+        return plan.unsupported_joints(engine=self.name)
 
     def _run(self, plan: Plan, *, tau_ext: TauExt = None, method: str = DEFAULT_METHOD,
              substeps: int | None = None, full_dynamics: bool = False,

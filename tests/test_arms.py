@@ -1,0 +1,176 @@
+"""The 6- and 7-joint arm scenarios (diagrams/arms6.yaml, arms7.yaml) in
+every engine, both FMUs and the commands; heterogeneous networks (model
+files of one joint count); the models' limits (docs/specification.md,
+"Limits": no engine applies them, one warning per model says where a run
+passed them); what is refused, in one line, before anything is built."""
+
+import warnings
+
+import numpy as np
+import pytest
+import yaml
+
+from drakesync.cli import main
+from drakesync.errors import RunRefused
+from drakesync.native import build
+from drakesync.plan import prepare
+from drakesync.scenario import Engine, load_scenario
+from drakesync.simulate import choose_engine, engine_of, simulate
+
+TIGHT = {"simulation.integrator.scheme": "runge_kutta5", "simulation.integrator.accuracy": 1e-10}
+SHORT_S = 0.6           # past every link's delay (≤ 0.3 s): the coupling acts
+LIMITS = "no engine applies a model's joint position or effort limits"
+
+needs_compiler = pytest.mark.skipif(build.compiler() is None, reason="no C compiler")
+
+
+@pytest.fixture(autouse=True)
+def _cache(tmp_path_factory, monkeypatch):
+    """Native builds into one fresh cache of this module's session."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path_factory.getbasetemp() / "xdg-cache"))
+
+
+def _run(path, engine, **overrides):
+    """(Result, the limit warnings' texts) of a run of `path`."""
+    scenario = load_scenario(path, overrides={"simulation.duration": SHORT_S,
+                                              "simulation.engine": engine, **overrides})
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = simulate(scenario)
+    return result, [str(w.message) for w in caught if LIMITS in str(w.message)]
+
+
+def _two_arms(repo_root, tmp_path, models=("iiwa14.urdf", "iiwa14_payload_5kg.urdf"), q0=None):
+    """robots 1 and 3 of arms7 (or `models` with `q0`) as a 2-robot
+    scenario file: one link each way, delays 0.1 and 0.2 s."""
+    raw = yaml.safe_load((repo_root / "diagrams/arms7.yaml").read_text())
+    robots = [raw["robots"][0], raw["robots"][2]]
+    for k, (robot, model) in enumerate(zip(robots, models)):
+        robot["model"] = str(repo_root / "drakesync/models" / model)
+        if q0 is not None:
+            robot["q0"] = q0[k]
+    raw.update(name="two_arms", robots=robots)
+    raw["network"]["weights"] = [[0.0, 0.5], [0.5, 0.0]]
+    raw["communication"]["link_delays"] = [[0.0, 0.1], [0.2, 0.0]]
+    path = tmp_path / "two_arms.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return path
+
+
+# --- the three engines ------------------------------------------------------------
+
+
+@needs_compiler
+@pytest.mark.parametrize("name", ["arms7.yaml", "arms6.yaml"])
+def test_arm_scenarios_agree_in_the_three_engines(diagrams_dir, name):
+    """q of the native and exact engines and of a tight Diagram, the
+    torques of each against the Diagram's controller (Drake's
+    InverseDynamics), and no limit passed (the scenarios stay within
+    them)."""
+    diagram, w_diagram = _run(diagrams_dir / name, Engine.DIAGRAM, **TIGHT)
+    native, w_native = _run(diagrams_dir / name, Engine.NATIVE)
+    exact, w_exact = _run(diagrams_dir / name, Engine.EXACT)
+    assert np.abs(native.q - exact.q).max() < 1e-8
+    assert np.abs(native.q - diagram.q).max() < 1e-7
+    scale = np.abs(diagram.tau).max()
+    assert np.abs(exact.tau - diagram.tau).max() < 1e-6 * scale
+    assert np.abs(native.tau - diagram.tau).max() < 1e-6 * scale
+    assert w_diagram == w_native == w_exact == []
+
+
+@needs_compiler
+def test_arms7_with_model_error_native_agrees_with_the_diagram(diagrams_dir):
+    """mass_scale 1.3: the arms' M and b in every derivative of the native
+    engine (the traced C at s = 1.3 and s = 1) against the Diagram."""
+    error = {"controller_model.mass_scale": 1.3}
+    diagram, _ = _run(diagrams_dir / "arms7.yaml", Engine.DIAGRAM, **TIGHT, **error)
+    native, _ = _run(diagrams_dir / "arms7.yaml", Engine.NATIVE, **error)
+    nominal, _ = _run(diagrams_dir / "arms7.yaml", Engine.NATIVE)
+    assert np.abs(native.q - nominal.q).max() > 1e-4
+    assert np.abs(native.q - diagram.q).max() < 1e-7
+
+
+# --- limits -------------------------------------------------------------------------
+
+
+@needs_compiler
+def test_no_engine_clamps_at_the_effort_limits_and_each_says_so_once_per_model(repo_root, tmp_path):
+    """Gains that ask joint 1 of both arms for more than its 320 N·m: the Diagram (whose
+    MultibodyPlant would clamp the actuation at the limit) runs the same
+    unclamped loop as the exact and native engines, and every engine warns once per
+    model file, naming the robot's model key and the joint."""
+    path = _two_arms(repo_root, tmp_path)
+    runs = {engine: _run(path, engine, **{"gains.kp": 1000, "simulation.duration": 0.2}, **TIGHT)
+            for engine in Engine}
+    diagram, exact, native = (runs[engine][0] for engine in (Engine.DIAGRAM, Engine.EXACT, Engine.NATIVE))
+    assert np.abs(diagram.tau[:, :, 0]).max() > 1.5 * 320
+    assert np.abs(exact.q - diagram.q).max() < 1e-7
+    assert np.abs(exact.tau - diagram.tau).max() < 1e-6 * np.abs(diagram.tau).max()
+    assert np.abs(native.q - exact.q).max() < 1e-6          # one RK6 step a period at Kp = 1000
+    for engine, (_, lines) in runs.items():
+        assert len(lines) == 2, engine
+        for k, line in enumerate(lines):
+            assert line.startswith(f"{path}: robots[{k}].model: joint 'joint1' passes its effort"
+                                   f" limit ±320 N·m (robot{k + 1}, t = 0 s)"), line
+
+
+@pytest.mark.parametrize("engine", list(Engine))
+def test_a_position_limit_passed_warns_once_naming_the_model_and_joint(repo_root, tmp_path, engine):
+    """Robot 2 starts with joint 2 at 2.2 rad, past the iiwa's ±120° (2.094
+    rad), with gains low enough for the torques to stay within the effort
+    limits: one warning, for robot 2's model, whatever the engine."""
+    if engine == Engine.NATIVE and build.compiler() is None:
+        pytest.skip("no C compiler")
+    q0 = [[0.9, 0.6, 0.3, -0.9, 1.0, 1.1, 1.3], [0.75, 2.2, 0.65, -0.8, 0.9, 1.2, 1.2]]
+    path = _two_arms(repo_root, tmp_path, q0=q0)
+    _, lines = _run(path, engine, **{"simulation.duration": 0.3, "gains.kp": 1, "gains.kd": 2})
+    assert lines == [f"{path}: robots[1].model: joint 'joint2' passes its position limit ±2.094 rad"
+                     f" (robot2, t = 0 s): {LIMITS} (docs/specification.md, Limits)"]
+
+
+# --- heterogeneous networks and what is refused -----------------------------------------
+
+
+def test_different_joint_counts_are_refused_in_one_line(repo_root, tmp_path, capsys):
+    """A 7-joint and a 6-joint arm: with 7 angles in q0 the model is refused
+    (its key, its joint count), with 6 the q0 is; exit status 2, one line."""
+    seven = [0.9, 0.6, 0.3, -0.9, 1.0, 1.1, 1.3]
+    for q0, key, words in (
+            ([seven, seven], "robots[1].model", "model 'ur5e.urdf' has 6 positions, 6 velocities and 6"
+             " actuators; every robot needs 7 actuated joints, as many as its q0 has (synchronisation"
+             " is joint by joint)"),
+            ([seven, seven[:6]], "robots[1].q0", "has 6 angles, robot 1 has 7")):
+        path = _two_arms(repo_root, tmp_path, models=("iiwa14.urdf", "ur5e.urdf"), q0=q0)
+        assert main(["simulate", str(path), "--engine", "exact", "--no-plots",
+                     "--out", str(tmp_path / "out")]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1, err
+        assert f"{path.name}: {key}" in err and words in err, err
+
+
+def test_native_and_exact_refuse_a_prismatic_joint_before_building(repo_root, tmp_path, monkeypatch):
+    """A prismatic joint: both engines' `check` names the robot's model key
+    and the joint, nothing is compiled, and the sweep's choice is the
+    Diagram."""
+    model = tmp_path / "slider.urdf"       # tests/models/prismatic_2joint.urdf, actuated
+    model.write_text((repo_root / "tests/models/prismatic_2joint.urdf").read_text().replace(
+        "</robot>", "".join(f'<transmission type="SimpleTransmission" name="t_{j}"><actuator name="m_{j}"/>'
+                            f'<joint name="{j}"/><mechanicalReduction>1</mechanicalReduction></transmission>'
+                            for j in ("turn", "slide")) + "</robot>"))
+    raw = {"name": "slider", "robots": [{"name": "a", "q0": [0.1, 0.2], "model": str(model)},
+                                        {"name": "b", "q0": [0.0, 0.1], "model": str(model)}],
+        "gains": {"kp": 10, "kd": 20, "lambda": 2}, "network": {"weights": [[0, 1], [1, 0]]},
+        "simulation": {"duration": 0.1}}
+    path = tmp_path / "slider.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    monkeypatch.setattr(build, "compile_library", lambda *a, **k: pytest.fail("compiled"))
+    plan = prepare(load_scenario(path))
+    for engine in (Engine.NATIVE, Engine.EXACT):
+        reasons = engine_of(engine).check(plan)
+        if engine == Engine.NATIVE and build.compiler() is None:
+            continue
+        assert reasons == [f"{path}: robots[0].model: engine {engine} supports revolute and fixed joints;"
+                           " joint 'slide' is prismatic; use engine: diagram"]
+        with pytest.raises(RunRefused):
+            engine_of(engine).run(plan)
+    assert choose_engine(plan) == Engine.DIAGRAM
