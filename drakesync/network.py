@@ -43,6 +43,30 @@ def link_name(sender: int, receiver: int) -> str:
 # q_d (rad), q̇_d (rad/s), q̈_d (rad/s²), n each.
 DESIRED_SIGNALS = ("q_d", "qd_dot", "qd_ddot")
 
+# The FMUs' owner of the leader inputs (`leader.q_d[1]`) and the Diagram's
+# output port of every logged signal (`SignalLayout` order).
+LEADER = "leader"
+SIGNALS_PORT = "signals"
+
+
+def joint_signal_name(owner: str | None, signal: str, joint: int) -> str:
+    """A per-joint signal as a user sees it (the FMU variables, the
+    `signals` elements): `robot1.tau_ext[1]` (owner `robot_name(0)`),
+    `leader.q_d[1]` (owner LEADER), `q_d[1]` (owner None); joint 0-based in,
+    1-based out."""
+    return f"{owner + '.' if owner else ''}{signal}[{joint + 1}]"
+
+
+def robot_signal_names(n_robots: int, signal: str, n_joints: int) -> list[list[str]]:
+    """(N, n) `robotK.<signal>[j]` of every robot and joint."""
+    return [[joint_signal_name(robot_name(i), signal, j) for j in range(n_joints)] for i in range(n_robots)]
+
+
+def leader_signal_names(n_joints: int) -> list[list[str]]:
+    """(3, n) `leader.q_d[j]`, `leader.qd_dot[j]`, `leader.qd_ddot[j]`:
+    the FMUs' external desired trajectory, DESIRED_SIGNALS order."""
+    return [[joint_signal_name(LEADER, key, j) for j in range(n_joints)] for key in DESIRED_SIGNALS]
+
 # The ports every controller declares (SyncController and
 # CompiledSyncController); a neighbour's and the own-history ports are named
 # by the two functions below.

@@ -210,3 +210,108 @@ def master_run(path, fmi: int, stop: float, dt: float, torque: Callable | None =
     finally:
         m.close()
 
+
+
+# --- a C master (no Python in its process) ---------------------------------------
+
+C_MASTER = r"""
+#include <dlfcn.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "fmi%(v)sFunctions.h"
+/* master BINARY RESOURCES_URI TOKEN VR MODE: MODE run (10 steps of 0.01 s,
+   prints "q <value of VR>"), state (a state saved, serialized, read back,
+   restored; the instance freed with its states left) or fail (an
+   instantiation expected to fail).  The FMU's log goes to stdout. */
+#if %(v)s == 2
+static void logger(fmi2ComponentEnvironment e, fmi2String n, fmi2Status s, fmi2String c, fmi2String m, ...) {
+    (void)e; (void)n; printf("log [%%d] %%s: %%s\n", (int)s, c, m);
+}
+#define CALL(name) ((name##TYPE *)dlsym(lib, #name))
+#else
+static void logger(fmi3InstanceEnvironment e, fmi3Status s, fmi3String c, fmi3String m) {
+    (void)e; printf("log [%%d] %%s: %%s\n", (int)s, c, m);
+}
+#define CALL(name) ((name##TYPE *)dlsym(lib, #name))
+#endif
+#define CHECK(x) \
+    do { int st_ = (x); if (st_ > 1) { printf("status %%d at %%s\n", st_, #x); return 1; } } while (0)
+int main(int argc, char **argv) {
+    if (argc != 6) return 2;
+    void *lib = dlopen(argv[1], RTLD_NOW | RTLD_LOCAL);
+    if (lib == NULL) { printf("dlopen: %%s\n", dlerror()); return 2; }
+    const unsigned vr = (unsigned)atoi(argv[4]);
+    const char *mode = argv[5];
+    double t = 0.0, q = 0.0;
+#if %(v)s == 2
+    static fmi2CallbackFunctions functions = {logger, calloc, free, NULL, NULL};
+    fmi2Component c = CALL(fmi2Instantiate)("net", fmi2CoSimulation, argv[3], argv[2], &functions,
+                                            fmi2False, fmi2False);
+#else
+    fmi3Instance c = CALL(fmi3InstantiateCoSimulation)("net", argv[3], argv[2], fmi3False, fmi3False,
+                                                       fmi3False, fmi3False, NULL, 0, NULL, logger, NULL);
+#endif
+    if (c == NULL) { printf("instance failed\n"); return strcmp(mode, "fail") == 0 ? 0 : 1; }
+#if %(v)s == 2
+    CHECK(CALL(fmi2SetupExperiment)(c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
+    CHECK(CALL(fmi2EnterInitializationMode)(c));
+    CHECK(CALL(fmi2ExitInitializationMode)(c));
+    for (int k = 0; k < 10; k++, t += 0.01) CHECK(CALL(fmi2DoStep)(c, t, 0.01, fmi2True));
+    if (strcmp(mode, "state") == 0) {
+        fmi2FMUstate saved = NULL, back = NULL;
+        size_t size = 0;
+        CHECK(CALL(fmi2GetFMUstate)(c, &saved));
+        CHECK(CALL(fmi2SerializedFMUstateSize)(c, saved, &size));
+        fmi2Byte *bytes = malloc(size);
+        CHECK(CALL(fmi2SerializeFMUstate)(c, saved, bytes, size));
+        CHECK(CALL(fmi2DeSerializeFMUstate)(c, bytes, size, &back));
+        CHECK(CALL(fmi2SetFMUstate)(c, back));
+        free(bytes);
+    }
+    const fmi2ValueReference ref = vr;
+    CHECK(CALL(fmi2GetReal)(c, &ref, 1, &q));
+    CALL(fmi2Terminate)(c);
+    CALL(fmi2FreeInstance)(c);
+#else
+    CHECK(CALL(fmi3EnterInitializationMode)(c, fmi3False, 0.0, 0.0, fmi3False, 0.0));
+    CHECK(CALL(fmi3ExitInitializationMode)(c));
+    for (int k = 0; k < 10; k++, t += 0.01) {
+        fmi3Boolean a, b, e;
+        double last;
+        CHECK(CALL(fmi3DoStep)(c, t, 0.01, fmi3True, &a, &b, &e, &last));
+    }
+    if (strcmp(mode, "state") == 0) {
+        fmi3FMUState saved = NULL, back = NULL;
+        size_t size = 0;
+        CHECK(CALL(fmi3GetFMUState)(c, &saved));
+        CHECK(CALL(fmi3SerializedFMUStateSize)(c, saved, &size));
+        fmi3Byte *bytes = malloc(size);
+        CHECK(CALL(fmi3SerializeFMUState)(c, saved, bytes, size));
+        CHECK(CALL(fmi3DeserializeFMUState)(c, bytes, size, &back));
+        CHECK(CALL(fmi3SetFMUState)(c, back));
+        free(bytes);
+    }
+    const fmi3ValueReference ref = vr;
+    CHECK(CALL(fmi3GetFloat64)(c, &ref, 1, &q, 1));
+    CALL(fmi3Terminate)(c);
+    CALL(fmi3FreeInstance)(c);
+#endif
+    printf("q %%.17g\n", q);
+    return 0;
+}
+"""
+
+
+def build_c_master(folder, fmi: int):
+    """The C master of `C_MASTER` for FMI `fmi`, compiled into folder (no
+    libpython, no libm in it)."""
+    import subprocess
+    from pathlib import Path
+
+    import fmpy
+    source, master = Path(folder) / f"master{fmi}.c", Path(folder) / f"master{fmi}"
+    source.write_text(C_MASTER % {"v": fmi})
+    subprocess.run(["cc", f"-I{Path(fmpy.__file__).parent / 'c-code'}", "-o", str(master), str(source)],
+                   check=True)
+    return master

@@ -103,8 +103,7 @@ def test_call_sequence_is_checked(fmus, fmi):
         assert status(m.fmu.doStep, 0.05, H) == 3             # a gap
         assert status(m.set, "communication.delay", 0.3) == 3  # fixed after initialization
         assert status(m.fmu.doStep, H, H) == 0                # the instance is unharmed
-        corrupt = m.deserialize(b"{not json")
-        assert status(m.set_state, corrupt) == 3
+        assert status(m.deserialize, b"{not json") == 3           # refused at once (issue 22)
         assert status(m.fmu.doStep, 2 * H, H) == 0
     finally:
         m.close()

@@ -20,8 +20,8 @@ import yaml
 
 fmpy = pytest.importorskip("fmpy")
 
-from fmpy import extract  # noqa: E402
-from fmu_masters import Master, status  # noqa: E402
+from fmpy import extract, read_model_description  # noqa: E402
+from fmu_masters import Master, build_c_master, status  # noqa: E402
 
 from drakesync.fmu import binary, native  # noqa: E402
 from drakesync.scenario import read_raw  # noqa: E402
@@ -40,9 +40,9 @@ def _unzip(fmu: Path, folder: Path) -> Path:
 def _plain_build(unzipped: Path, fmi: int, *defines: str) -> Path:
     """The binary of `cc -shared -fPIC sources/*.c -lm` (no visibility
     flags: what a master's build gives), in place of the shipped one."""
-    ident = next((unzipped / "binaries" / native.PLATFORMS[fmi]).glob("*.so")).stem
-    target = unzipped / "binaries" / native.PLATFORMS[fmi] / f"{ident}.so"
-    run = _cc("-shared", "-fPIC", "-O2", "-Wall", *defines, "-I", binary._headers(), "-o", target,
+    ident = next((unzipped / "binaries" / binary.PLATFORMS[fmi]).glob("*.so")).stem
+    target = unzipped / "binaries" / binary.PLATFORMS[fmi] / f"{ident}.so"
+    run = _cc("-shared", "-fPIC", "-O2", "-Wall", *defines, "-I", binary.headers(), "-o", target,
               *sorted((unzipped / "sources").glob("*.c")), "-lm")
     assert run.returncode == 0 and run.stderr == "", run.stderr
     return target
@@ -82,7 +82,7 @@ def _standard_fmi2_headers(folder: Path) -> Path:
     """fmpy's FMI headers with FMI 2.0's own rule for FMI2_FUNCTION_PREFIX
     (fmpy's copy of fmi2Functions.h adds no prefix)."""
     import shutil
-    shutil.copytree(binary._headers(), folder)
+    shutil.copytree(binary.headers(), folder)
     header = folder / "fmi2Functions.h"
     text = header.read_text()
     assert "#define fmi2FullName(name) name" in text
@@ -180,7 +180,7 @@ def test_cmake_build_with_the_documented_libm_flag_loads_without_libm(native_fmu
     results = {}
     for flag in (None, "-lm"):
         unzipped = _unzip(native_fmus[3], tmp_path / str(flag))
-        library = next((unzipped / "binaries" / native.PLATFORMS[3]).glob("*.so"))
+        library = next((unzipped / "binaries" / binary.PLATFORMS[3]).glob("*.so"))
         library.unlink()
         build_platform_binary(unzipped, build_dir=None,
                               cmake_options=None if flag is None else {"CMAKE_C_STANDARD_LIBRARIES": flag})
@@ -245,3 +245,240 @@ def test_last_successful_time_after_divergence_diagram(fmus, fmi):
     code, last, time, log = _divergence_times(fmus[fmi], fmi)
     assert code == 2
     assert last == time == pytest.approx(0.1, abs=1e-12) == pytest.approx(_diverged_at(log), abs=1e-12)
+
+
+# --- item 14: serialized states ------------------------------------------------------
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_diagram_fmu_refuses_corrupt_bytes_at_deserialize(fmus, fmi):
+    """Random, truncated or corrupt bytes are an Error at deserialize (it
+    said OK, the Error came at setFMUstate), as the native FMU; a real
+    state still round-trips."""
+    m = Master(fmus[fmi], fmi, keep_log=True)
+    try:
+        m.start()
+        m.run(0.05, H)
+        data = bytes(m.serialize(m.get_state()))
+        rng = np.random.default_rng(3)
+        for broken in (rng.bytes(len(data)), data[:-7], data[:40] + bytes([data[40] ^ 1]) + data[41:]):
+            assert status(m.deserialize, broken) == 3
+            assert "bytes refused" in m.log[-1][1], m.log[-1]
+        q = m.run(0.1, H)
+        replays = []
+        for _ in range(2):              # a restore repeats itself; the run that saved, to the accuracy
+            m.set_state(m.deserialize(data))
+            m.t = 0.05
+            replays.append(m.run(0.1, H))
+        assert np.array_equal(*replays) and np.max(np.abs(replays[0] - q)) < 1e-6
+    finally:
+        m.close()
+
+
+# --- items 9, 10, 12, 13: the Diagram FMU in a C master ----------------------------------
+
+# glibc fills freed blocks with this byte: a read of a freed block (pythonfmu's
+# interpreter state released twice at exit) then fails every time, not 2 runs in 4.
+PERTURB = {"MALLOC_PERTURB_": "165"}
+
+
+@pytest.fixture(scope="module")
+def c_master(fmus, tmp_path_factory):
+    """fmi -> run(mode, env, tool=()) of the C master (fmu_masters.C_MASTER)
+    on an unzipped copy of the paper's Diagram FMU, under `tool` (valgrind)
+    where given: (return code, stdout, stderr)."""
+    folder = tmp_path_factory.mktemp("c_master")
+    runners = {}
+    for fmi, fmu in fmus.items():
+        master, md = build_c_master(folder, fmi), read_model_description(str(fmu))
+        unzipped = _unzip(fmu, folder / f"fmu{fmi}")
+        library = next((unzipped / "binaries" / binary.PLATFORMS[fmi]).glob(
+            f"{md.coSimulation.modelIdentifier}.so"))
+        vr = {v.name: v.valueReference for v in md.modelVariables}["robot1.q[1]"]
+        args = [str(master), str(library), (unzipped / "resources").as_uri(), md.guid, str(vr)]
+
+        def run(mode: str, env: dict, args=args, tool=()) -> tuple[int, str, str]:
+            try:
+                done = subprocess.run([*tool, *args, mode], capture_output=True, text=True,
+                                      env={**PERTURB, **env}, timeout=300)
+            except subprocess.TimeoutExpired:
+                pytest.fail(f"the C master ({mode}, {env}) does not exit")
+            return done.returncode, done.stdout, done.stderr
+        runners[fmi] = run
+    return runners
+
+
+def _q_after_10_steps(fmu: Path, fmi: int) -> float:
+    m = Master(fmu, fmi, keep_log=True)
+    m.start()
+    q = m.run(0.1, H, names=["robot1.q[1]"])[0]
+    m.close()
+    return float(q)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("path", [None, "/usr/bin:/bin"])
+def test_c_master_in_a_bare_environment(fmus, c_master, fmi, path):
+    """`env -i` (no LANG: the C locale; no PATH) or PATH=/usr/bin:/bin and
+    only DRAKESYNC_FMU_PYTHON: the interpreter starts in UTF-8 mode with
+    the environment's own standard library (pydrake's import failed with
+    UnicodeDecodeError, the stdlib with "No module named '_struct'"); the
+    run equals fmpy's."""
+    env = {"DRAKESYNC_FMU_PYTHON": sys.prefix, **({"PATH": path} if path else {})}
+    code, out, err = c_master[fmi]("run", env)
+    assert code == 0, out[-2000:] + err[-2000:]
+    (q,) = [float(line.split()[1]) for line in out.splitlines() if line.startswith("q ")]
+    assert q == pytest.approx(_q_after_10_steps(fmus[fmi], fmi), abs=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("named, words", [
+    (None, None), ("", None),
+    ("/nonexistent/env", "names /nonexistent/env, which is not a Python environment"),
+    ("/etc/passwd", "names /etc/passwd, which is not a Python environment"),
+    ("base", "this FMU needs drake, not found"),
+])
+def test_c_master_without_a_usable_python_fails_with_one_line_and_exits(c_master, fmi, named, words):
+    """DRAKESYNC_FMU_PYTHON unset, empty, not a Python environment, or one
+    without drake: instantiation fails with the reason on stderr (whatever
+    the logger) and the master exits (it hung after the line), five times
+    each without a heap error at exit (exit 134 in 2 of 4 runs)."""
+    env = {} if named is None else {"DRAKESYNC_FMU_PYTHON": sys.base_prefix if named == "base" else named}
+    for _ in range(5 if named == "base" else 1):
+        code, out, err = c_master[fmi]("fail", env)
+        assert code == 0 and "instance failed" in out, (code, out[-2000:], err[-2000:])
+        if words is None:          # the loader's own libpython, or none on its path
+            assert "no shared libpython" in err or "this FMU needs drake" in err, err
+        else:
+            assert words in err, err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_c_master_freeing_the_instance_before_its_states_exits_cleanly(c_master, fmi):
+    """A state saved, serialized, read back and restored, then the instance
+    freed with both states left (legal): the master exits 0, five times
+    (heap corruption at exit 4 runs in 4 before)."""
+    for _ in range(5):
+        code, out, err = c_master[fmi]("state", {"DRAKESYNC_FMU_PYTHON": sys.prefix, "LANG": "C.UTF-8"})
+        assert code == 0 and "q " in out, (code, out[-2000:], err[-2000:])
+
+
+# --- item 6: NaN and inf inputs -----------------------------------------------------------
+
+@pytest.mark.parametrize("kind", ["native", "diagram"])
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_nonfinite_input_is_one_discard_and_the_instance_recovers(fmus, native_fmus, kind, fmi):
+    """NaN, then inf, on a torque input: each doStep a Discard with one log
+    line naming it, nothing stepped; once finite the instance steps on
+    (the Diagram FMU gave an Error with a traceback and was dead after)."""
+    m = Master((native_fmus if kind == "native" else fmus)[fmi], fmi, keep_log=True)
+    try:
+        m.start()
+        m.step(H)
+        before = m.get(["robot1.q[1]", "robot2.q[1]"])
+        for bad in (float("nan"), float("inf"), -float("inf")):
+            m.set("robot2.tau_ext[1]", bad)
+            logged = len(m.log)
+            assert status(m.fmu.doStep, m.t, H) == 2
+            assert len(m.log) == logged + 1 and f"input robot2.tau_ext[1] is {bad!r}" in m.log[-1][1]
+            assert np.array_equal(m.get(["robot1.q[1]", "robot2.q[1]"]), before)
+        m.set("robot2.tau_ext[1]", 0.0)
+        q = m.run(0.1, H)
+        assert np.isfinite(q).all() and not np.array_equal(q[[0, 2]], before)
+    finally:
+        m.close()
+
+
+def test_export_refuses_a_python_that_is_no_environment(paper_yaml, tmp_path):
+    """`export-fmu --python /nonexistent/env` recorded the path unchecked."""
+    from drakesync.errors import UsageError
+    from drakesync.fmu.export import export_fmu
+    for bad in ("/nonexistent/env", "/etc/passwd"):
+        with pytest.raises(UsageError, match=f"--python {bad}: not a Python environment"):
+            export_fmu(paper_yaml, tmp_path / "x.fmu", python_environment=bad)
+    assert not (tmp_path / "x.fmu").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_no_invalid_read_at_exit_under_valgrind(c_master, fmi):
+    """valgrind's memcheck on a C master whose instantiation fails (no
+    drake): no error (pythonfmu's finalizePythonInterpreter read the block
+    its static destructor had freed)."""
+    import shutil
+    if shutil.which("valgrind") is None:
+        pytest.skip("valgrind is not installed")
+    env = {"DRAKESYNC_FMU_PYTHON": sys.base_prefix, "LANG": "C.UTF-8"}
+    code, out, err = c_master[fmi]("fail", env, tool=("valgrind", "-q", "--error-exitcode=99"))
+    assert code == 0 and "instance failed" in out, err[-3000:]
+
+
+# --- item 8: ranges ------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kind", ["native", "diagram"])
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_parameters_with_a_range_carry_min_and_max(fmus, native_fmus, kind, fmi):
+    """The loader's ranges in the model description (masters check them
+    before exit-initialization); fmpy's validation stays clean."""
+    from fmpy.validation import validate_fmu
+    fmu = (native_fmus if kind == "native" else fmus)[fmi]
+    md = {v.name: v for v in read_model_description(str(fmu)).modelVariables}
+    expected = {"communication.loss": ("0.0", "1.0"), "communication.jitter": ("0", "10000"),
+                "communication.seed": ("0", str(2**31 - 1)), "communication.delay": ("0.0", None),
+                "network.weights_1_2": ("0.0", None), "robot1.kp": ("0.0", None),
+                "gains.lambda": ("0.0", None)}
+    for name, (low, high) in expected.items():
+        assert (md[name].min, md[name].max) == (low, high), name
+    assert md["robot1.tau_ext[1]"].min is None and md["external_trajectory"].min is None
+    assert validate_fmu(str(fmu)) == []
+
+
+# --- item 5: initial unknowns ----------------------------------------------------------------
+
+@pytest.mark.parametrize("kind", ["native", "diagram"])
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_initial_unknowns_claim_no_false_independence(fmus, native_fmus, kind, fmi):
+    """In Initialization Mode robot1.tau[1] follows robot1.kp (−160.58 at
+    kp = 18, −324.23 at 100): the initial unknowns carry no
+    `dependencies=""` (no known) any more; the outputs keep it (doStep only)."""
+    fmu = (native_fmus if kind == "native" else fmus)[fmi]
+    md = read_model_description(str(fmu))
+    assert md.initialUnknowns and all(u.dependencies is None for u in md.initialUnknowns)
+    assert md.outputs and all(u.dependencies == [] for u in md.outputs)
+    m = Master(fmu, fmi, keep_log=True)
+    try:
+        m.enter()
+        taus = [m.get(["robot1.tau[1]"])[0]]
+        m.set("robot1.kp", 100.0)
+        taus.append(m.get(["robot1.tau[1]"])[0])
+    finally:
+        m.close()
+    assert taus == pytest.approx([-160.58, -324.23], abs=0.01)
+
+
+# --- item 7: lossy links past the bundled duration without a stop time ------------------------
+
+@pytest.mark.parametrize("kind", ["native", "diagram"])
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_horizon_draws_the_schedule_past_the_bundled_duration(fmus, native_fmus, kind, fmi):
+    """Loss 0.3 and no stop time (libcosimpy, ecospy): a doStep past the
+    bundled 30 s is refused naming communication.horizon; with the horizon
+    at 35 s the same run goes on."""
+    fmu = (native_fmus if kind == "native" else fmus)[fmi]
+    for horizon, expected in ((None, 3), (35.0, 0)):
+        m = Master(fmu, fmi, keep_log=True)
+        try:
+            extra = {} if horizon is None else {"communication.horizon": horizon}
+            m.start(29.5, **{"communication.loss": 0.3, **extra})
+            m.step(0.5)
+            assert status(m.fmu.doStep, 30.0, 0.5) == expected
+            m.t = 30.5
+            if expected:
+                assert "ends at t = 30.01 s" in m.log[-1][1] and "communication.horizon" in m.log[-1][1]
+            else:
+                assert np.isfinite(m.run(31.0, 0.5)).all()
+        finally:
+            m.close()

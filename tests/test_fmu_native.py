@@ -85,7 +85,7 @@ def test_binary_needs_only_libc_and_libm(fmus, fmi):
     with zipfile.ZipFile(fmus[fmi]) as z:
         names = z.namelist()
         root = ElementTree.fromstring(z.read("modelDescription.xml"))
-        (so,) = [n for n in names if n.startswith(f"binaries/{native.PLATFORMS[fmi]}/")]
+        (so,) = [n for n in names if n.startswith(f"binaries/{binary.PLATFORMS[fmi]}/")]
         data = z.read(so)
     assert root.find("CoSimulation").get("needsExecutionTool") == "false"
     assert not [n for n in names if n.endswith(".py") or "resources/" in n]
@@ -249,7 +249,7 @@ def _loader_message(name, value) -> str:
     scenario = load_scenario(PAPER)
     spec = spec_for(scenario, scenario_file="", model_identifier="paper", module_name="",
                     versions={"drakesync": "0"})
-    values = {**spec["start"], "external_trajectory": False, name: value}
+    values = {**spec.start, "external_trajectory": False, name: value}
     try:
         raw = apply_overrides(read_raw(PAPER), overrides_from_values(spec, values))
         check_memory(scenario_from_dict(raw, origin="paper"))
@@ -425,9 +425,9 @@ def _build_from_sources(fmu: Path, fmi: int, folder: Path) -> Path:
         fileset = config.find("SourceFileSet")
         units = [f.get("name") for f in fileset.findall("SourceFile")]
         options = fileset.get("compilerOptions").split()
-    target = unzipped / "binaries" / native.PLATFORMS[fmi] / f"{ident}.so"
+    target = unzipped / "binaries" / binary.PLATFORMS[fmi] / f"{ident}.so"
     target.unlink()
-    run = subprocess.run(["cc", *options, "-shared", "-I", str(binary._headers()), "-o", str(target),
+    run = subprocess.run(["cc", *options, "-shared", "-I", str(binary.headers()), "-o", str(target),
                           *(str(unzipped / "sources" / u) for u in units), "-lm"],
                          capture_output=True, text=True)
     assert run.returncode == 0 and run.stderr == "", run.stderr

@@ -28,8 +28,8 @@ from test_fmu_native import _build_from_sources, _torque  # noqa: E402
 from drakesync.errors import RunRefused  # noqa: E402
 from drakesync.fmu.export import export_fmu  # noqa: E402
 from drakesync.limits import check_memory  # noqa: E402
-from drakesync.plan import estimate_memory  # noqa: E402
 from drakesync.native import NATIVE  # noqa: E402
+from drakesync.plan import estimate_memory  # noqa: E402
 from drakesync.scenario import load_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -149,7 +149,8 @@ def test_step_past_the_schedule_is_an_error_in_the_diagram_fmus_words(native, fm
     diagram_line, native_line = lines
     assert native_line == diagram_line == (
         "doStep to t = 30.5 s: the arrival schedule of the lossy/jittery links ends at t = 30.01 s;"
-        " give the experiment a stop time (it is drawn up to the stop time)")
+        " give the experiment a stop time or set communication.horizon (it is drawn up to the later of the"
+        " two)")
     m = _lossy_master(native[fmi], fmi)
     m.fmu.doStep(0.0, 30.01)                                        # the schedule's last period
     assert np.max(np.abs(m.get(Q_NAMES) - _engine(30.01, **LOSSY)[-1])) < 1e-9

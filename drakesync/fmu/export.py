@@ -28,7 +28,6 @@ from __future__ import annotations
 import hashlib
 import importlib.metadata
 import importlib.resources
-import json
 import logging
 import shutil
 import subprocess
@@ -41,17 +40,34 @@ from xml.etree import ElementTree
 import drakesync
 from drakesync.errors import ExportError, UsageError
 from drakesync.fmu import description
-from drakesync.fmu.binary import build_binary
-from drakesync.fmu.variables import SPEC_FILE, STOP_TIME_CHANNEL, model_identifier, spec_for
+from drakesync.fmu.binary import PLATFORMS, build_binary
+from drakesync.fmu.variables import (
+    SPEC_FILE,
+    STOP_TIME_CHANNEL,
+    TIME_CHANNEL,
+    FmuSpec,
+    model_identifier,
+    spec_for,
+)
 from drakesync.scenario import Scenario, load_scenario, model_path, scenario_to_dict
 
 _log = logging.getLogger(__name__)
 SLAVES = {2: ("slave_fmi2.py", "pythonfmu"), 3: ("slave_fmi3.py", "pythonfmu3")}
-# Where pythonfmu puts its (Linux) binary, per FMI version.
-PLATFORMS = {2: "linux64", 3: "x86_64-linux"}
 HOST_MODULE = "drakesync_fmu_host.py"
 SCENARIO_FILE = "scenario.yaml"
 ENVIRONMENT_FILE = "python_environment.txt"
+
+
+def _checked_environment(python_environment: str | Path) -> Path:
+    """The absolute folder-or-python of `export-fmu --python`; UsageError
+    where it is no Python environment (a C master would fail only when it
+    instantiates the FMU)."""
+    path = Path(python_environment).absolute()
+    folder = path.parent.parent if path.parent.name == "bin" else path
+    if not ((folder / "pyvenv.cfg").is_file() or (folder / "bin" / "python3").is_file()):
+        raise UsageError(f"--python {python_environment}: not a Python environment (no bin/python3, no"
+                         " pyvenv.cfg); name the folder of a Python environment with drake, or its python")
+    return path
 
 
 def _slave_file(name: str) -> Path:
@@ -94,11 +110,12 @@ def _dropped(name: str) -> bool:
     return name.startswith("sources/") or "windows" in name or "/win64/" in name
 
 
-def _take_stop_channel(root: ElementTree.Element) -> int:
-    """Removes the FMI 3 slave's stop-time channel (`slave_fmi3.py`) from
-    the model description; returns its value reference."""
+def _take_channel(root: ElementTree.Element, name: str) -> int:
+    """Removes a slave's hidden channel (the FMI 3 stop time, the FMI 2
+    time: `slave_fmi3.py`, `slave_fmi2.py`) from the model description;
+    returns its value reference."""
     variables = root.find("ModelVariables")
-    (node,) = [v for v in variables if v.get("name") == STOP_TIME_CHANNEL]
+    (node,) = [v for v in variables if v.get("name") == name]
     variables.remove(node)
     vr = node.get("valueReference")
     structure = root.find("ModelStructure")
@@ -107,14 +124,15 @@ def _take_stop_channel(root: ElementTree.Element) -> int:
     return int(vr)
 
 
-def _finish(fmu: Path, *, fmi: int, spec: dict, stage: Path) -> None:
+def _finish(fmu: Path, *, fmi: int, spec: FmuSpec, stage: Path) -> None:
     """The FMU's final contents (module doc): rewritten in place."""
     builder = SLAVES[fmi][1]
     with zipfile.ZipFile(fmu) as z:
         members = {info.filename: z.read(info.filename) for info in z.infolist()
                    if not info.is_dir() and not _dropped(info.filename)}
     root = ElementTree.fromstring(members["modelDescription.xml"])
-    stop_vr = _take_stop_channel(root) if fmi == 3 else 0
+    stop_vr = _take_channel(root, STOP_TIME_CHANNEL) if fmi == 3 else 0
+    time_vr = _take_channel(root, TIME_CHANNEL) if fmi == 2 else 0
     description.finish_description(root, spec, fmi=fmi,
                                    tool=f"{builder} {importlib.metadata.version(builder)}")
     ElementTree.indent(root)
@@ -126,7 +144,7 @@ def _finish(fmu: Path, *, fmi: int, spec: dict, stage: Path) -> None:
     inner.write_bytes(members.pop(inner_name))
     binaries = stage.parent / "binaries"
     build_binary(fmi=fmi, inner=inner, folder=binaries, model_identifier=Path(inner_name).stem,
-                 time_vr=0, stop_vr=stop_vr)
+                 time_vr=time_vr, stop_vr=stop_vr)
     for path in binaries.iterdir():
         members[platform + path.name] = path.read_bytes()
     members["documentation/index.html"] = description.documentation(spec).encode()
@@ -161,6 +179,7 @@ def export_fmu(
         return export_native_fmu(scenario_file, output, fmi=fmi, overrides=overrides)
     if fmi not in SLAVES:
         raise UsageError(f"--fmi {fmi}: use 2 or 3")
+    environment = None if python_environment is None else _checked_environment(python_environment)
     scenario = load_scenario(scenario_file, overrides=overrides)
     slave, builder = SLAVES[fmi]
     output = Path(output)
@@ -173,9 +192,9 @@ def export_fmu(
         module = f"drakesync_{ident}_fmi{fmi}_{digest}"
         spec = spec_for(scenario, scenario_file=SCENARIO_FILE, model_identifier=ident,
                         module_name=module, versions=versions())
-        (stage / SPEC_FILE).write_text(json.dumps(spec, indent=1) + "\n")
-        if python_environment is not None:
-            (stage / ENVIRONMENT_FILE).write_text(f"{Path(python_environment).absolute()}\n")
+        (stage / SPEC_FILE).write_text(spec.to_json())
+        if environment is not None:
+            (stage / ENVIRONMENT_FILE).write_text(f"{environment}\n")
         shutil.copy2(_slave_file(HOST_MODULE), stage / HOST_MODULE)
         _stage_package(stage)
         project = sorted(str(p) for p in stage.iterdir())

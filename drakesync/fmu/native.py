@@ -34,8 +34,8 @@ from their `communication.link_delays_I_J` parameters, each direction of a
 directed graph's weights from its own).  Lossy or jittery links (a nonzero
 `communication.loss` or `communication.jitter`) follow the arrival schedule
 the glue draws at exit-initialization with `schedule.inc`, bit for bit the
-Diagram FMU's (`communication.seed`, up to the longer of the bundled
-duration and the master's stop time).  With `external_trajectory = true` the
+Diagram FMU's (`communication.seed`, up to the longest of the bundled
+duration, the master's stop time and `communication.horizon`).  With `external_trajectory = true` the
 inputs `leader.q_d[j]`, `leader.qd_dot[j]`, `leader.qd_ddot[j]` replace the
 scenario's sine, held over each doStep (`ds_hold_leader`) as the Diagram FMU fixes its ports.
 """
@@ -55,16 +55,19 @@ from xml.etree import ElementTree
 
 import numpy as np
 
+from drakesync.diagram import SignalLayout
 from drakesync.errors import ExportError, UsageError
 from drakesync.fmu import binary, description
 from drakesync.fmu.variables import (
     BOOLEAN,
+    HORIZON,
     INPUT,
     INTEGER,
     OUTPUT,
     PARAMETER,
     REAL,
     STRING,
+    FmuSpec,
     gain_names,
     link_delay_name,
     model_identifier,
@@ -73,17 +76,18 @@ from drakesync.fmu.variables import (
     variable_table,
 )
 from drakesync.native import build, engine
-from drakesync.network import DESIRED_SIGNALS
+from drakesync.network import leader_signal_names, robot_signal_names
 from drakesync.results import DIVERGENCE_RAD
 from drakesync.scenario import Scenario, load_scenario
 from drakesync.trajectory import trajectory_parameters
 
-PLATFORMS = {2: "linux64", 3: "x86_64-linux"}
 # The binary's compiler flags (also the source FMU's build description):
 # the native engine's, hidden symbols but the FMI functions.
 CFLAGS = ("-std=c99", "-O2", "-fno-math-errno", "-fPIC", "-fvisibility=hidden", "-Wall")
 GLUE_FILES = ("glue_common.inc", "glue_messages.inc", "glue_network.inc", "glue_instance.inc",
               "glue_state.inc")
+# ds_outputs' signals, in its argument order (core.c).
+CORE_SIGNALS = ("q", "v", "e2", "tau")
 KINDS = {PARAMETER: "DS_PARAMETER", INPUT: "DS_INPUT", OUTPUT: "DS_OUTPUT"}
 TYPES = {REAL: "DS_REAL", STRING: "DS_STRING", BOOLEAN: "DS_BOOLEAN", INTEGER: "DS_INTEGER"}
 
@@ -97,13 +101,13 @@ def _c_array(ctype: str, name: str, values) -> str:
     return f"static const {ctype} {name}[] = {{{items}}};\n"
 
 
-def _indices(spec: dict, table) -> dict:
+def _indices(spec: FmuSpec, table) -> dict:
     """Table index of every parameter the glue reads: per gain (N, n), per
     weight and β (N, N, row the receiver i of K_ij; -1 where none), per
     delay (N, N, row the receiver i of the link j -> i; -1 where the delay
     is the file's) and the delay parameters in table order."""
     index = {v.name: k for k, v in enumerate(table)}
-    n_robots, n = len(spec["robots"]), spec["n_joints"]
+    n_robots, n = len(spec.robots), spec.n_joints
     gains = {}
     for key in ("kp", "kd"):
         per_joint = np.zeros((n_robots, n), dtype=int)
@@ -115,39 +119,64 @@ def _indices(spec: dict, table) -> dict:
         m = np.full((n_robots, n_robots), -1)
         for name, a, b in pairs(spec, key):
             m[a, b] = index[name]
-            if not spec["directed"]:
+            if not spec.directed:
                 m[b, a] = m[a, b]
         weights[key] = m.ravel()
     delay = np.full((n_robots, n_robots), -1)
-    if spec["links"] is None:
+    if spec.links is None:
         delay[:] = index["communication.delay"]
         np.fill_diagonal(delay, -1)
     else:
-        for sender, receiver in spec["links"]:
+        for sender, receiver in spec.links:
             delay[receiver, sender] = index[link_delay_name(sender, receiver)]
     return {"index": index, "gains": gains, "pairs": weights, "delay": delay.ravel(),
             "delays": sorted(set(delay.ravel().tolist()) - {-1})}
 
 
-def model_data(scenario: Scenario, spec: dict, table, *, token: str, robot_model: np.ndarray) -> str:
-    """The text of model_data.h: the scenario's constants and variable table."""
-    n_robots, n = scenario.n_robots, scenario.n_joints
-    found = _indices(spec, table)
-    index = found["index"]
+def _contiguous_starts(table, n_robots: int, n: int) -> tuple[int, int, int]:
+    """Table indices of the first torque input, leader input and output;
+    ExportError where one of the three groups is not contiguous (the glue
+    reads each as one array)."""
+    index = {v.name: k for k, v in enumerate(table)}
+    taus = [index[name] for names in robot_signal_names(n_robots, "tau_ext", n) for name in names]
+    leader = [index[name] for names in leader_signal_names(n) for name in names]
+    outputs = [k for k, v in enumerate(table) if v.kind == OUTPUT]
+    for group in (taus, leader, outputs):
+        if group != list(range(group[0], group[0] + len(group))):
+            raise ExportError("the variable table's inputs or outputs are not contiguous")
+    return taus[0], leader[0], outputs[0]
+
+
+def _arrays(scenario: Scenario, found: dict, robot_model: np.ndarray) -> str:
+    """model_data.h's constant arrays: the scenario's and the parameters'
+    table indices (`_indices`)."""
+    n = scenario.n_joints
     p = trajectory_parameters(scenario)
     q0 = np.array([r.q0 for r in scenario.robots], dtype=float)
     v0 = np.array([r.v0 if r.v0 is not None else [0.0] * n for r in scenario.robots], dtype=float)
-    rows = []
-    for v in table:
-        start = 0.0 if v.type == STRING else float(v.start)
-        rows.append(f"    {{{_c_string(v.name)}, {KINDS[v.kind]}, {TYPES[v.type]}, {start!r}}},")
-    outputs = [k for k, v in enumerate(table) if v.kind == OUTPUT]
-    taus = [index[f"{r}.tau_ext[{j + 1}]"] for r in spec["robots"] for j in range(n)]
-    leader = [index[f"leader.{key}[{j + 1}]"] for key in DESIRED_SIGNALS for j in range(n)]
-    if (taus != list(range(taus[0], taus[0] + len(taus)))
-            or leader != list(range(leader[0], leader[0] + len(leader)))
-            or outputs != list(range(outputs[0], len(table)))):
-        raise ExportError("the variable table's inputs or outputs are not contiguous")
+    return (_c_array("int", "DS_OUTPUT_SIGNALS", [CORE_SIGNALS.index(k) for k in SignalLayout.PER_ROBOT])
+            + _c_array("int", "DS_MODEL", robot_model)
+            + _c_array("double", "DS_SCALE", [scenario.controller_model.mass_scale] * scenario.n_robots)
+            + _c_array("double", "DS_TRAJ", np.concatenate([p["offset"], p["amplitude"],
+                                                             p["frequency"], p["phase"]]))
+            + _c_array("double", "DS_Q0", q0.ravel()) + _c_array("double", "DS_V0", v0.ravel())
+            + _c_array("int", "DS_KP_INDEX", found["gains"]["kp"])
+            + _c_array("int", "DS_KD_INDEX", found["gains"]["kd"])
+            + _c_array("int", "DS_WEIGHT_INDEX", found["pairs"]["weights"])
+            + _c_array("int", "DS_BETA_INDEX", found["pairs"]["beta"])
+            + _c_array("int", "DS_DELAY_INDEX", found["delay"])
+            + _c_array("int", "DS_DELAY_PARAMETERS", found["delays"])
+            + _c_array("double", "DS_DELAY_FILE", _file_delays(scenario).ravel()))
+
+
+def model_data(scenario: Scenario, spec: FmuSpec, table, *, token: str, robot_model: np.ndarray) -> str:
+    """The text of model_data.h: the scenario's constants and variable table."""
+    n_robots = scenario.n_robots
+    found = _indices(spec, table)
+    index = found["index"]
+    rows = [f"    {{{_c_string(v.name)}, {KINDS[v.kind]}, {TYPES[v.type]},"
+            f" {0.0 if v.type == STRING else float(v.start)!r}}}," for v in table]
+    tau_ext, leader, outputs = _contiguous_starts(table, n_robots, scenario.n_joints)
     sim = scenario.simulation
     lines = [
         f"/* Generated by drakesync.fmu.native for scenario '{scenario.name}': do not edit. */",
@@ -162,18 +191,17 @@ def model_data(scenario: Scenario, spec: dict, table, *, token: str, robot_model
         f"#define DS_DIVERGENCE {float(DIVERGENCE_RAD)!r}",
         f"#define DS_METHOD {engine.METHODS[engine.DEFAULT_METHOD]}",
         f"#define DS_SUBSTEPS {_substeps(scenario)}",
-        f"#define DS_HAS_BETA {int(spec['has_beta'])}",
-        f"#define DS_DIRECTED {int(spec['directed'])}",
+        f"#define DS_HAS_BETA {int(spec.has_beta)}",
+        f"#define DS_DIRECTED {int(spec.directed)}",
         f"#define DS_N_DELAYS {len(found['delays'])}",
-        f"#define DS_START_MODEL {_c_string(str(spec['start']['communication.model']))}",
-        f"#define DS_INDEX_LOSS {index['communication.loss']}",
-        f"#define DS_INDEX_JITTER {index['communication.jitter']}",
-        f"#define DS_INDEX_SEED {index['communication.seed']}",
-        f"#define DS_INDEX_LAMBDA {index['gains.lambda']}",
-        f"#define DS_INDEX_EXTERNAL {index['external_trajectory']}",
-        f"#define DS_INDEX_TAU_EXT {taus[0]}",
-        f"#define DS_INDEX_LEADER {leader[0]}",
-        f"#define DS_INDEX_OUTPUTS {outputs[0]}",
+        f"#define DS_START_MODEL {_c_string(str(spec.start['communication.model']))}",
+        *(f"#define DS_INDEX_{macro} {index[name]}" for macro, name in (
+            ("LOSS", "communication.loss"), ("JITTER", "communication.jitter"),
+            ("SEED", "communication.seed"), ("HORIZON", HORIZON), ("LAMBDA", "gains.lambda"),
+            ("EXTERNAL", "external_trajectory"))),
+        f"#define DS_INDEX_TAU_EXT {tau_ext}",
+        f"#define DS_INDEX_LEADER {leader}",
+        f"#define DS_INDEX_OUTPUTS {outputs}",
         "",
         "enum { DS_PARAMETER, DS_INPUT, DS_OUTPUT };",
         "enum { DS_REAL, DS_STRING, DS_BOOLEAN, DS_INTEGER };",
@@ -181,19 +209,7 @@ def model_data(scenario: Scenario, spec: dict, table, *, token: str, robot_model
         "static const ds_variable DS_VARIABLES[DS_N_VARS] = {", *rows, "};",
         "",
     ]
-    return ("\n".join(lines)
-            + _c_array("int", "DS_MODEL", robot_model)
-            + _c_array("double", "DS_SCALE", [scenario.controller_model.mass_scale] * n_robots)
-            + _c_array("double", "DS_TRAJ", np.concatenate([p["offset"], p["amplitude"],
-                                                             p["frequency"], p["phase"]]))
-            + _c_array("double", "DS_Q0", q0.ravel()) + _c_array("double", "DS_V0", v0.ravel())
-            + _c_array("int", "DS_KP_INDEX", found["gains"]["kp"])
-            + _c_array("int", "DS_KD_INDEX", found["gains"]["kd"])
-            + _c_array("int", "DS_WEIGHT_INDEX", found["pairs"]["weights"])
-            + _c_array("int", "DS_BETA_INDEX", found["pairs"]["beta"])
-            + _c_array("int", "DS_DELAY_INDEX", found["delay"])
-            + _c_array("int", "DS_DELAY_PARAMETERS", found["delays"])
-            + _c_array("double", "DS_DELAY_FILE", _file_delays(scenario).ravel()))
+    return "\n".join(lines) + _arrays(scenario, found, robot_model)
 
 
 def _file_delays(scenario: Scenario) -> np.ndarray:
@@ -215,20 +231,15 @@ def _substeps(scenario: Scenario) -> int:
 def unsupported(*, fmi: int, defined: set[str]) -> str:
     """C definitions of every FMI function of the headers not in `defined`:
     a status function logs and returns Error, an instantiation returns NULL."""
-    header = (binary._headers() / f"fmi{fmi}FunctionTypes.h").read_text()
     out = [f"/* Generated by drakesync.fmu.native from fmi{fmi}FunctionTypes.h: do not edit. */"]
-    for returns, name, parameters in binary._TYPEDEF.findall(header):
-        if name in defined:
-            continue
-        returns = " ".join(returns.split())
-        named = binary._named(" ".join(parameters.split()))
-        declared = ", ".join(declaration for declaration, _ in named) or "void"
-        if returns.endswith("Status"):
-            first = named[0][1]
-            body = f"    return ({returns})glue_unsupported({first} ? INSTANCE({first}) : NULL, \"{name}\");"
+    for f in binary.fmi_functions(fmi, defined=defined):
+        if f.returns_status:
+            first = f.parameters[0][1]
+            body = (f"    return ({f.returns})glue_unsupported({first} ? INSTANCE({first}) : NULL,"
+                    f" \"{f.name}\");")
         else:
             body = "    return NULL;"
-        out.append(f"{returns} {name}({declared})\n{{\n{body}\n}}\n")
+        out.append(f"{f.returns} {f.name}({f.declaration})\n{{\n{body}\n}}\n")
     return "\n".join(out)
 
 
@@ -240,7 +251,7 @@ def _schedule_text() -> str:
     return (importlib.resources.files("drakesync.native") / "schedule.c").read_text()
 
 
-def stage_sources(scenario: Scenario, spec: dict, folder: Path, *, fmi: int) -> tuple[list[str], str]:
+def stage_sources(scenario: Scenario, spec: FmuSpec, folder: Path, *, fmi: int) -> tuple[list[str], str]:
     """Writes the FMU's C sources into folder; returns their names (the
     translation unit first) and the FMU's token (GUID), a hash of them."""
     build.require_compiler()
@@ -250,10 +261,10 @@ def stage_sources(scenario: Scenario, spec: dict, folder: Path, *, fmi: int) -> 
     files = {
         f"fmi{fmi}_glue.c": glue,
         **{name: _glue_text(name) for name in GLUE_FILES},
-        "network.inc": source,
+        "network.inc": f"static {engine.ARM_TERMS};   /* internal linkage (C99 6.2.2) */\n" + source,
         "schedule.inc": _schedule_text(),
         "model_data.h": "",
-        f"fmi{fmi}_unsupported.inc": unsupported(fmi=fmi, defined=set(binary._DEFINED.findall(glue))),
+        f"fmi{fmi}_unsupported.inc": unsupported(fmi=fmi, defined=binary.defined_functions(glue)),
     }
     untokened = model_data(scenario, spec, table, token="", robot_model=robot_model)
     digest = hashlib.sha256("\0".join([*files.values(), untokened]).encode()).digest()
@@ -269,7 +280,7 @@ def compile_binary(sources: Path, unit: str, output: Path) -> None:
     """Compiles translation unit sources/unit into the shared library output
     (with fmpy's FMI headers); ExportError where cc fails."""
     words = build.require_compiler()
-    command = [*words, *CFLAGS, "-shared", "-I", str(sources), "-I", str(binary._headers()),
+    command = [*words, *CFLAGS, "-shared", "-I", str(sources), "-I", str(binary.headers()),
                "-o", str(output), str(sources / unit), "-lm"]
     run = subprocess.run(command, capture_output=True, text=True)
     if run.returncode != 0:
@@ -308,11 +319,11 @@ def _xml_value(v) -> str:
     return str(v.start) if v.type == STRING else repr(float(v.start))
 
 
-def model_description(spec: dict, *, fmi: int, token: str, sources: list[str]) -> bytes:
+def model_description(spec: FmuSpec, *, fmi: int, token: str, sources: list[str]) -> bytes:
     """modelDescription.xml of the native FMU."""
     table = variable_table(spec)
-    ident = spec["model_identifier"]
-    version = spec["versions"]["drakesync"]
+    ident = spec.model_identifier
+    version = spec.versions["drakesync"]
     root = ElementTree.Element("fmiModelDescription", {
         "fmiVersion": f"{fmi}.0", "modelName": ident, ("guid" if fmi == 2 else "instantiationToken"): token,
         "description": description.model_description_text(spec), "author": "drakesync",
@@ -330,8 +341,8 @@ def model_description(spec: dict, *, fmi: int, token: str, sources: list[str]) -
     categories = ElementTree.SubElement(root, "LogCategories")
     for name in ("logStatusWarning", "logStatusDiscard", "logStatusError", "logAll"):
         ElementTree.SubElement(categories, "Category", name=name)
-    ElementTree.SubElement(root, "DefaultExperiment", startTime="0.0", stopTime=repr(spec["duration"]),
-                           stepSize=repr(spec["period"]))
+    ElementTree.SubElement(root, "DefaultExperiment", startTime="0.0", stopTime=repr(spec.duration),
+                           stepSize=repr(spec.period))
     variables = ElementTree.SubElement(root, "ModelVariables")
     if fmi == 3:
         ElementTree.SubElement(variables, "Float64", name="time", valueReference="0",
@@ -362,11 +373,11 @@ def build_description(sources: list[str], ident: str) -> bytes:
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ElementTree.tostring(root, encoding="utf-8")
 
 
-def _documentation(spec: dict, fmi: int) -> str:
+def _documentation(spec: FmuSpec, fmi: int) -> str:
     return f"""<!DOCTYPE html>
-<html><head><meta charset="utf-8"><title>{spec['scenario_name']}</title></head><body>
+<html><head><meta charset="utf-8"><title>{spec.scenario_name}</title></head><body>
 <h1>{description.model_description_text(spec)}</h1>
-<p>Exported by drakesync {spec['versions']['drakesync']} (native C core). Self-contained: the
+<p>Exported by drakesync {spec.versions['drakesync']} (native C core). Self-contained: the
 binary needs only the C library and libm; no Python, no Drake. The same C is in
 <code>sources/</code> ({'modelDescription SourceFiles' if fmi == 2 else 'buildDescription.xml'}):
 one translation unit, compiled with the FMI {fmi} headers and <code>-lm</code>.</p>
@@ -394,7 +405,7 @@ def export_native_fmu(scenario_file: str | Path, output: str | Path, *, fmi: int
     `output`; returns its path.  ScenarioError for a scenario it cannot
     carry, UsageError for a bad `fmi`, ExportError / RunRefused (no C
     compiler) when the build fails."""
-    if fmi not in PLATFORMS:
+    if fmi not in binary.PLATFORMS:
         raise UsageError(f"--fmi {fmi}: use 2 or 3")
     scenario = load_scenario(scenario_file, overrides=overrides)
     ident = model_identifier(scenario.name)
@@ -409,7 +420,7 @@ def export_native_fmu(scenario_file: str | Path, output: str | Path, *, fmi: int
         members = {f"sources/{name}": (folder / name).read_bytes() for name in names}
         if fmi == 3:
             members["sources/buildDescription.xml"] = build_description(names, ident)
-        members[f"binaries/{PLATFORMS[fmi]}/{ident}.so"] = library.read_bytes()
+        members[f"binaries/{binary.PLATFORMS[fmi]}/{ident}.so"] = library.read_bytes()
         members["modelDescription.xml"] = model_description(spec, fmi=fmi, token=token, sources=names)
         members["documentation/index.html"] = _documentation(spec, fmi).encode()
         output.parent.mkdir(parents=True, exist_ok=True)

@@ -15,9 +15,10 @@ The runtime:
   `build_network` and a `Simulator` with `make_simulator`, starting at the
   master's start time.  Where links are lossy or jittery the arrival
   schedule is drawn up to the master's stop time (FMI 2 setupExperiment,
-  FMI 3 enterInitializationMode) where it is past the bundled duration:
-  `simulation.duration` is the longer of the two (a longer draw starts
-  with a shorter one's);
+  FMI 3 enterInitializationMode) or to `communication.horizon` (for masters
+  that give none), where that is past the bundled duration:
+  `simulation.duration` is the longest of them (a longer draw starts with
+  a shorter one's);
 - in `step` checks that the master's communication point is the FMU's time
   and that the schedule reaches the step's end, holds the inputs over the
   step (`FixValue`) and calls `AdvanceTo`;
@@ -45,6 +46,7 @@ from drakesync.diagram import SignalLayout, build_network
 from drakesync.engines.diagram import make_simulator
 from drakesync.errors import ScenarioError
 from drakesync.fmu.variables import (
+    HORIZON,
     OUTPUT,
     PARAMETER,
     load_spec,
@@ -54,7 +56,13 @@ from drakesync.fmu.variables import (
     variable_table,
 )
 from drakesync.limits import check_memory
-from drakesync.network import DESIRED_SIGNALS, system_name
+from drakesync.network import (
+    DESIRED_SIGNALS,
+    SIGNALS_PORT,
+    leader_signal_names,
+    robot_signal_names,
+    system_name,
+)
 from drakesync.plan import Plan, prepare
 from drakesync.results import DIVERGENCE_RAD
 from drakesync.scenario import apply_overrides, read_raw, scenario_from_dict, varying_links
@@ -86,10 +94,10 @@ class NetworkRuntime:
         self.net = None
         self.simulator = None
         self.failed: str | None = None
-        n_robots, n = len(self.spec["robots"]), self.spec["n_joints"]
+        n_robots, n = len(self.spec.robots), self.spec.n_joints
         self._layout = SignalLayout(n_robots, n)
-        self._tau_names = [[f"{r}.tau_ext[{j + 1}]" for j in range(n)] for r in self.spec["robots"]]
-        self._leader_names = [[f"leader.{k}[{j + 1}]" for j in range(n)] for k in DESIRED_SIGNALS]
+        self._tau_names = robot_signal_names(n_robots, "tau_ext", n)
+        self._leader_names = leader_signal_names(n)
         self._input_names = {name for names in self._tau_names + self._leader_names for name in names}
         self.output_index = {name: k for k, name in enumerate(output_names(self.spec))}
         self._initial: tuple | None = None     # (parameter values, outputs) before a build
@@ -123,7 +131,7 @@ class NetworkRuntime:
             try:
                 scenario = self.scenario()
             except ScenarioError:
-                scenario = self.scenario(self.spec["start"])
+                scenario = self.scenario(self.spec.start)
             net = build_network(scenario, logging=False, signals=True)
             simulator = make_simulator(net)
             simulator.get_mutable_context().SetTime(self.start_time)
@@ -149,14 +157,15 @@ class NetworkRuntime:
         # Built straight from the file's data: it passed `load_scenario` at
         # export, and the `yaml_load_typed` round trip was 15 ms of each
         # instantiation.
-        raw = apply_overrides(read_raw(self.resources / self.spec["scenario_file"]),
+        raw = apply_overrides(read_raw(self.resources / self.spec.scenario_file),
                               overrides_from_values(self.spec, values))
-        scenario = scenario_from_dict(raw, origin=self.spec["scenario_name"], base_dir=str(self.resources))
-        sim = scenario.simulation
-        if self.stop_time is not None and self.stop_time > sim.duration \
-                and np.any(varying_links(scenario.communication, scenario.n_robots)):
-            scenario = dataclasses.replace(
-                scenario, simulation=dataclasses.replace(sim, duration=self.stop_time))
+        scenario = scenario_from_dict(raw, origin=self.spec.scenario_name, base_dir=str(self.resources))
+        sim, horizon = scenario.simulation, float(values[HORIZON])
+        if not (np.isfinite(horizon) and horizon >= 0):
+            raise ScenarioError(f"{HORIZON}: must be a finite time >= 0 s, got {horizon!r}")
+        wanted = max(horizon, self.stop_time or 0.0)
+        if wanted > sim.duration and np.any(varying_links(scenario.communication, scenario.n_robots)):
+            scenario = dataclasses.replace(scenario, simulation=dataclasses.replace(sim, duration=wanted))
         return scenario
 
     def initialize(self) -> bool:
@@ -173,7 +182,7 @@ class NetworkRuntime:
         except Exception:
             return self._fail("cannot build the Diagram:\n" + traceback.format_exc())
         self.failed = None
-        self._log(f"{self.spec['scenario_name']}: Diagram built, delay"
+        self._log(f"{self.spec.scenario_name}: Diagram built, delay"
                   f" {scenario.communication.delay:g} s, h = {scenario.communication.period:g} s,"
                   f" start {self.start_time:g} s", "ok")
         return True
@@ -192,7 +201,6 @@ class NetworkRuntime:
         if external:
             self._inputs += [(diagram.GetInputPort(key), names)
                              for key, names in zip(DESIRED_SIGNALS, self._leader_names)]
-        self._signals_port = diagram.GetOutputPort("signals")
         self.net = net
         self._start_simulator(t=self.start_time)
 
@@ -233,7 +241,7 @@ class NetworkRuntime:
     def _read_outputs(self, net, context) -> list[float]:
         """The Diagram's `signals` vector (one `Eval`) and the two errors,
         in output order; keeps each robot's q for the divergence check."""
-        values = net.diagram.GetOutputPort("signals").Eval(context).tolist()
+        values = net.diagram.GetOutputPort(SIGNALS_PORT).Eval(context).tolist()
         n_robots, n = self._layout.n_robots, self._layout.n_joints
         block = len(SignalLayout.PER_ROBOT) * n
         offset = SignalLayout.PER_ROBOT.index("q") * n
@@ -248,30 +256,22 @@ class NetworkRuntime:
     def step(self, current_time: float, step_size: float) -> bool:
         """Advances from current_time (s, the FMU's time) by step_size (s);
         False with the reason in the log where the call is out of sequence
-        (error), the step fails (error) or the network diverges (warning)."""
-        if self.failed is not None:
-            return self._fail_again(f"cannot step: {self.failed.splitlines()[0]}")
-        if self.simulator is None:
-            return self._fail_again("doStep before exitInitializationMode")
-        if abs(current_time - self.time) > TIME_TOLERANCE_S * max(1.0, abs(self.time)):
-            return self._fail_again(f"doStep from t = {current_time!r} s, but the FMU is at"
-                                    f" t = {self.time!r} s (restore a saved state to go back)")
-        if not step_size > 0.0:
-            return self._fail_again(f"doStep with communicationStepSize {step_size!r}: must be > 0")
+        (error), an input is not finite (warning: a Discard), the step fails
+        (error) or the network diverges (warning)."""
+        refused = self._refused(current_time, step_size)
+        if refused is not None:
+            return self._fail_again(refused)
+        bad_input = self._nonfinite_input(current_time)
+        if bad_input is not None:
+            self._log(bad_input, "warning")          # a Discard: the instance steps again once it is finite
+            return False
         # The master's communication points are sums of step sizes: on the
         # period grid only up to rounding, which costs an extra integrator
         # step per doStep (20 % of a run) unless snapped back onto it.
-        target = on_period_grid(current_time + step_size, self.spec["period"])
-        schedule = self.net.schedule
-        if schedule is not None:
-            # A NetworkLink's update at t_k needs row k: AdvanceTo(target)
-            # fires the updates before target.
-            end = schedule.n_periods * schedule.period
-            if target > end + TIME_TOLERANCE_S * max(1.0, end):
-                return self._fail_again(
-                    f"doStep to t = {target:.6g} s: the arrival schedule of the lossy/jittery links"
-                    f" ends at t = {end:.6g} s; give the experiment a stop time (it is drawn up to"
-                    " the stop time)")
+        target = on_period_grid(current_time + step_size, self.spec.period)
+        past = self._past_the_schedule(target)
+        if past is not None:
+            return self._fail_again(past)
         try:
             self._fix_inputs()
             if target > self.simulator.get_context().get_time():
@@ -285,6 +285,49 @@ class NetworkRuntime:
             return self._fail(f"diverged at t = {target:.6g} s: a joint angle passed"
                               f" {DIVERGENCE_RAD:g} rad (max |q| = {largest:.3g})", "warning")
         return True
+
+    def _refused(self, current_time: float, step_size: float) -> str | None:
+        """Why a doStep cannot start (an error), or None."""
+        if self.failed is not None:
+            return f"cannot step: {self.failed.splitlines()[0]}"
+        if self.simulator is None:
+            return "doStep before exitInitializationMode"
+        if abs(current_time - self.time) > TIME_TOLERANCE_S * max(1.0, abs(self.time)):
+            return (f"doStep from t = {current_time!r} s, but the FMU is at t = {self.time!r} s"
+                    " (restore a saved state to go back)")
+        if not step_size > 0.0:
+            return f"doStep with communicationStepSize {step_size!r}: must be > 0"
+        return None
+
+    def _past_the_schedule(self, target: float) -> str | None:
+        """The line for a target (s) past the arrival schedule's end, or
+        None.  A NetworkLink's update at t_k needs row k: AdvanceTo(target)
+        fires the updates before target."""
+        schedule = self.net.schedule
+        if schedule is None:
+            return None
+        end = schedule.n_periods * schedule.period
+        if target <= end + TIME_TOLERANCE_S * max(1.0, end):
+            return None
+        return (f"doStep to t = {target:.6g} s: the arrival schedule of the lossy/jittery links ends at"
+                f" t = {end:.6g} s; give the experiment a stop time or set {HORIZON} (it is drawn up to"
+                " the later of the two)")
+
+    def _nonfinite_input(self, current_time: float) -> str | None:
+        """The native FMU's line for the first input that is NaN or
+        infinite (the leader's only where external_trajectory is true), or
+        None: the Diagram is not stepped with it (MultibodyPlant refuses a
+        NaN force with an exception and aborts on an infinite one)."""
+        groups = [(self._tau_names, "torque")]
+        if self.values["external_trajectory"]:
+            groups.append((self._leader_names, "leader value"))
+        for names, what in groups:
+            for name in (name for row in names for name in row):
+                value = float(self.values[name])
+                if not np.isfinite(value):
+                    return (f"doStep from t = {current_time!r} s: input {name} is {value!r}; set a"
+                            f" finite {what}")
+        return None
 
     def _fail_again(self, message: str) -> bool:
         """An out-of-sequence call: logged as an error, the instance unchanged."""

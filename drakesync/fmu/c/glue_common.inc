@@ -17,8 +17,11 @@
      glue_instance.inc  life cycle, doStep, the variables
      glue_state.inc     FMU states and their serialized form.
    Every name but the FMI functions is static (DS_API, the engine's
-   linkage, is defined static here): two of these FMUs share nothing in a
-   process that loads both globally, nor in one link.
+   linkage, is defined static here; network.inc opens with a static
+   declaration of the arm models' dispatch arm_terms, whose definition
+   without `static` then keeps internal linkage, C99 6.2.2): two of these
+   FMUs share nothing in a process that loads both globally, nor in one
+   link.
 
    The parameters are read at exit-initialization: validated with the
    scenario loader's rules and words (and its memory estimate), turned into
@@ -49,10 +52,6 @@
 #else
 #define DS_API static
 #endif
-/* The generated arm models' dispatch: a later definition without `static`
-   keeps the internal linkage this first declaration gives it (C99 6.2.2). */
-static void arm_terms(int m, const double *q, const double *v, double s, double *M, double *b,
-                      double *M1, double *b1);
 
 #include "network.inc"
 #include "schedule.inc"

@@ -1,20 +1,22 @@
 /* --- outputs -------------------------------------------------------------- */
 
 /* Every output of sim at its time into values (the variable table's
-   output order: per robot q, v, tau, e2; q_d; tracking and sync errors). */
+   output order: per robot the signals of DS_OUTPUT_SIGNALS, SignalLayout's
+   order as indices into ds_outputs' q, v, e2, tau; q_d; tracking and sync
+   errors). */
 static void read_outputs(ds_sim *sim, double *values)
 {
     double q[DS_N_ROBOTS * NJ], v[DS_N_ROBOTS * NJ], e2[DS_N_ROBOTS * NJ], tau[DS_N_ROBOTS * NJ];
     double d[3 * NJ];
     ds_outputs(sim, q, v, e2, tau);
     ds_desired(sim, ds_time(sim), d);
-    const double *signal[4] = {q, v, tau, e2};
+    const double *signal[4] = {q, v, e2, tau};
     double *out = values + DS_INDEX_OUTPUTS;
     double tracking = 0.0, sync = 0.0;
     for (int i = 0; i < DS_N_ROBOTS; i++)
         for (int s = 0; s < 4; s++)
             for (int j = 0; j < NJ; j++)
-                *out++ = signal[s][i * NJ + j];
+                *out++ = signal[DS_OUTPUT_SIGNALS[s]][i * NJ + j];
     for (int j = 0; j < NJ; j++) {
         double low = q[j], high = q[j];
         for (int i = 0; i < DS_N_ROBOTS; i++) {

@@ -171,6 +171,12 @@ static int check_values(const glue_values *v, const network *net, char *why)
         snprintf(why, MESSAGE_MAX, "communication.loss: must be finite, got %s", repr(loss, a, sizeof a));
         return 0;
     }
+    const double horizon = v->values[DS_INDEX_HORIZON];
+    if (!(isfinite(horizon) && horizon >= 0)) {                /* runtime.check_horizon */
+        snprintf(why, MESSAGE_MAX, "communication.horizon: must be a finite time >= 0 s, got %s",
+                 repr(horizon, a, sizeof a));
+        return 0;
+    }
     if (!positive("gains.kp", "Kp", net->kp, DS_N_ROBOTS * NJ, why)
         || !positive("gains.kd", "Kd", net->kd, DS_N_ROBOTS * NJ, why)
         || !positive("gains.lambda", "\xce\x9b", &lam, 1, why)
@@ -233,11 +239,12 @@ static void make_links(network *net)
 }
 
 /* The run's duration (s) as the Diagram FMU builds its scenario: the
-   bundled one, or the master's stop time where that is longer and the
-   links vary (their arrival schedule is drawn that far). */
+   bundled one, or where the links vary (their arrival schedule is drawn
+   that far) the master's stop time or communication.horizon where longer. */
 static double run_duration(const glue_values *v, const network *net)
 {
-    return net->varying && v->stop_time > DS_DURATION ? v->stop_time : DS_DURATION;
+    const double wanted = fmax(v->stop_time, v->values[DS_INDEX_HORIZON]);
+    return net->varying && wanted > DS_DURATION ? wanted : DS_DURATION;
 }
 
 /* The arrival schedule of net's links (every one scheduled: net->varying)

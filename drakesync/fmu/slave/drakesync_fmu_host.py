@@ -35,11 +35,13 @@ import os
 import sys
 import threading
 import weakref
+import zlib
 from pathlib import Path
 
 SPEC_FILE = "drakesync_fmu.json"
 ENVIRONMENT_FILE = "python_environment.txt"
 ENVIRONMENT_VARIABLE = "DRAKESYNC_FMU_PYTHON"
+STATE_MAGIC = b"dsDiaFMU"        # a serialized FMU state's first bytes (wrapper_common.c: STATE_MAGIC)
 _PINNED_THREADS: set[int] = set()
 _PIN = os.environ.get("DRAKESYNC_FMU_PIN_GIL", "1") not in ("", "0", "false", "no")
 _ADDED: dict[str, int] = {}      # sys.path entry -> instances that need it
@@ -212,13 +214,12 @@ class SlaveAdapter:
         log = _logger(self)
         self.runtime = NetworkRuntime(resources, log)
         spec = self.runtime.spec
-        self.modelName = spec["model_identifier"]
+        self.modelName = spec.model_identifier
         self.author, self.license = SlaveAdapter.author, SlaveAdapter.license
         self.description = description.model_description_text(spec)
-        self.version = spec["versions"]["drakesync"]
+        self.version = spec.versions["drakesync"]
         self.default_experiment = self.DefaultExperiment(
-            start_time=0.0, stop_time=spec["duration"], step_size=spec["period"],
-            tolerance=spec["tolerance"])
+            start_time=0.0, stop_time=spec.duration, step_size=spec.period, tolerance=spec.tolerance)
 
     def _register_network_variables(self) -> None:
         if self.runtime is None:
@@ -258,12 +259,25 @@ class SlaveAdapter:
         return {"broken": True} if state is None else state
 
     @staticmethod
+    def _fmu_state_to_bytes(state) -> bytes:
+        """A state as bytes: STATE_MAGIC, the CRC-32 of the JSON (4 bytes,
+        little endian), the JSON; the FMU's binary checks both before
+        pythonfmu deserializes (wrapper_common.c)."""
+        payload = json.dumps(state).encode("utf-8")
+        return STATE_MAGIC + zlib.crc32(payload).to_bytes(4, "little") + payload
+
+    @staticmethod
     def _fmu_state_from_bytes(data: bytes):
         """A serialized state back (pythonfmu calls this on the class); a
         corrupt one becomes a state whose restore is refused with an error
         (an exception here would take pythonfmu's fatal path)."""
+        data = bytes(data)
+        payload = data[len(STATE_MAGIC) + 4:]
+        if data[:len(STATE_MAGIC)] != STATE_MAGIC \
+                or data[len(STATE_MAGIC):len(STATE_MAGIC) + 4] != zlib.crc32(payload).to_bytes(4, "little"):
+            return {"broken": "not a drakesync Diagram FMU state, or a corrupt one"}
         try:
-            state = json.loads(bytes(data).decode("utf-8"))
+            state = json.loads(payload.decode("utf-8"))
         except Exception as e:
             return {"broken": f"{type(e).__name__}: {e}"}
         return state if isinstance(state, dict) else {"broken": "not a JSON object"}

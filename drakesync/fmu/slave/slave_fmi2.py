@@ -43,6 +43,15 @@ class DrakeSyncFmi2(drakesync_fmu_host.SlaveAdapter, Fmi2Slave):
         super().__init__(**kwargs)
         self._start(_HERE, _PROBLEM)
         self._register_network_variables()
+        runtime = self.runtime
+        if runtime is not None:
+            # Registered last, taken out of the model description at export:
+            # the binary's fmi2LastSuccessfulTime (the outputs' time).
+            from drakesync.fmu.variables import TIME_CHANNEL
+            self.register_variable(Real(TIME_CHANNEL, causality=Fmi2Causality.local,
+                                        variability=Fmi2Variability.continuous,
+                                        description="the time of the state the outputs show",
+                                        getter=lambda: runtime.time))
 
     def setup_experiment(self, start_time, stop_time, tolerance):
         if self.runtime is not None:

@@ -1,6 +1,10 @@
 /* drakesync's FMI 2 binary: wrapper_common.c's wrapper for pythonfmu 0.7
- * (which ships its library prebuilt, without sources). */
-#include <unistd.h>
+ * (which ships its library prebuilt, without sources).  The time of the
+ * state the outputs show (fmi2LastSuccessfulTime) is the slave's hidden
+ * variable TIME_VR (`variables.TIME_CHANNEL`, not in the model
+ * description). */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>             /* types only: every Python function through dlsym */
 
 #include "fmi2Functions.h"
 
@@ -9,6 +13,7 @@
 
 static void report(Instance *in, int status, const char *category, const char *message) {
     if (in->worst < status) in->worst = status;
+    if (status >= ST_ERROR) snprintf(in->last_error, sizeof in->last_error, "%s", message);
     if (!in->logging_on && status < 1) return;     /* fmiOK chatter only with loggingOn */
     if (in->master.logger != NULL)
         in->master.logger(in->master.componentEnvironment, in->name, (fmi2Status)status, category,
@@ -40,7 +45,7 @@ static void flush_log(fmi2Component inner) {
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String location,
                               const fmi2CallbackFunctions *functions, fmi2Boolean visible,
                               fmi2Boolean loggingOn) {
-    char resources[4096], module[4200], why[MESSAGE_MAX] = "";
+    char resources[4096], why[MESSAGE_MAX] = "";
     Instance *in = calloc(1, sizeof *in);
     if (in == NULL) return NULL;
     snprintf(in->name, sizeof in->name, "%s", name == NULL ? "" : name);
@@ -50,12 +55,10 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
     in->ours.componentEnvironment = in;
     in->ours.stepFinished = NULL;
     path_of_uri(location, resources, sizeof resources);
-    snprintf(module, sizeof module, "%s/slavemodule.txt", resources);
     if (type != fmi2CoSimulation)
         snprintf(why, sizeof why, "drakesync FMU: co-simulation only (no model exchange)");
-    else if (access(module, R_OK) != 0)     /* pythonfmu 0.7 segfaults without it */
-        snprintf(why, sizeof why, "drakesync FMU: no resources folder at %s", resources);
-    else if (load_python(resources, why, sizeof why) && load_inner(why, sizeof why)) {
+    else if (!no_resources(resources, why, sizeof why) && load_python(resources, why, sizeof why)
+             && load_inner(why, sizeof why)) {
         fmi2InstantiateTYPE *real = (fmi2InstantiateTYPE *)inner_symbol("fmi2Instantiate");
         fmi2FreeInstanceTYPE *release = (fmi2FreeInstanceTYPE *)inner_symbol("fmi2FreeInstance");
         in->logging_on = loggingOn;
@@ -70,6 +73,7 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         else snprintf(why, sizeof why, "drakesync FMU: pythonfmu could not instantiate the slave");
     }
     if (why[0] != '\0') report(in, ST_ERROR, "logStatusError", why);
+    failed_loudly(in, in->master.logger != NULL);
     free(in);
     release_leaked_gil();
     return NULL;
@@ -78,8 +82,58 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
 void fmi2FreeInstance(fmi2Component c) {
     Instance *in = find_instance(c);
     fmi2FreeInstanceTYPE *real = (fmi2FreeInstanceTYPE *)inner_symbol("fmi2FreeInstance");
+    fmi2FreeFMUstateTYPE *free_state = (fmi2FreeFMUstateTYPE *)inner_symbol("fmi2FreeFMUstate");
+    while (in != NULL && in->n_states > 0 && free_state != NULL) {   /* the states left to us */
+        fmi2FMUstate state = in->states[in->n_states - 1];
+        free_state(c, &state);
+        in->n_states--;
+    }
     if (real != NULL && c != NULL) real(c);
     if (in != NULL) forget_instance(in);
+}
+
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    fmi2GetFMUstateTYPE *real = (fmi2GetFMUstateTYPE *)inner_symbol("fmi2GetFMUstate");
+    Instance *in = begin_call(c);
+    if (real == NULL || in == NULL || state == NULL) return fmi2Error;
+    int status = end_call(in, real(c, state));
+    if (status < ST_ERROR) remember_state(in, *state);
+    return (fmi2Status)status;
+}
+
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
+    fmi2FreeFMUstateTYPE *real = (fmi2FreeFMUstateTYPE *)inner_symbol("fmi2FreeFMUstate");
+    Instance *in = begin_call(c);
+    if (real == NULL || in == NULL || state == NULL) return fmi2Error;
+    forget_state(in, *state);
+    return (fmi2Status)end_call(in, real(c, state));
+}
+
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size,
+                                   fmi2FMUstate *state) {
+    fmi2DeSerializeFMUstateTYPE *real = (fmi2DeSerializeFMUstateTYPE *)inner_symbol("fmi2DeSerializeFMUstate");
+    Instance *in = begin_call(c);
+    if (real == NULL || in == NULL || state == NULL) return fmi2Error;
+    const char *refused = state_bytes_refused((const unsigned char *)bytes, size);
+    if (refused != NULL) {
+        char message[MESSAGE_MAX];
+        snprintf(message, sizeof message, "deSerializeFMUstate: %zu bytes refused: %s", size, refused);
+        report(in, ST_ERROR, "logStatusError", message);
+        return fmi2Error;
+    }
+    int status = end_call(in, real(c, bytes, size, state));
+    if (status < ST_ERROR) remember_state(in, *state);
+    return (fmi2Status)status;
+}
+
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Real *value) {
+    fmi2GetRealTYPE *get = (fmi2GetRealTYPE *)inner_symbol("fmi2GetReal");
+    fmi2GetRealStatusTYPE *real = (fmi2GetRealStatusTYPE *)inner_symbol("fmi2GetRealStatus");
+    const fmi2ValueReference time_vr = TIME_VR;
+    Instance *in = begin_call(c);
+    if (get == NULL || real == NULL || in == NULL || value == NULL) return fmi2Error;
+    if (kind != fmi2LastSuccessfulTime) return (fmi2Status)end_call(in, real(c, kind, value));
+    return (fmi2Status)end_call(in, get(c, &time_vr, 1, value));
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,

@@ -3,7 +3,11 @@
  * fmi3EnterInitializationMode): it is set through the independent variable
  * `time` (value reference TIME_VR) just before; the stop time, where the
  * master gives one, through the slave's hidden variable STOP_VR (which the
- * model description leaves out) before that. */
+ * model description leaves out) before that.  `time` is also the time of
+ * the state the outputs show: doStep's lastSuccessfulTime. */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>             /* types only: every Python function through dlsym */
+
 #include "fmi3Functions.h"
 
 #define MASTER_FIELDS fmi3InstanceEnvironment environment; fmi3LogMessageCallback logger;
@@ -11,6 +15,7 @@
 
 static void report(Instance *in, int status, const char *category, const char *message) {
     if (in->worst < status) in->worst = status;
+    if (status >= ST_ERROR) snprintf(in->last_error, sizeof in->last_error, "%s", message);
     if (!in->logging_on && status < 1) return;     /* fmiOK chatter only with loggingOn */
     if (in->logger != NULL)
         in->logger(in->environment, (fmi3Status)status, category, message);
@@ -48,7 +53,8 @@ fmi3Instance fmi3InstantiateCoSimulation(
     in->environment = environment;
     in->logger = logMessage;
     path_of_uri(resources, folder, sizeof folder);
-    if (load_python(folder, why, sizeof why) && load_inner(why, sizeof why)) {
+    if (!no_resources(folder, why, sizeof why) && load_python(folder, why, sizeof why)
+        && load_inner(why, sizeof why)) {
         fmi3InstantiateCoSimulationTYPE *real =
             (fmi3InstantiateCoSimulationTYPE *)inner_symbol("fmi3InstantiateCoSimulation");
         fmi3FreeInstanceTYPE *release = (fmi3FreeInstanceTYPE *)inner_symbol("fmi3FreeInstance");
@@ -65,6 +71,7 @@ fmi3Instance fmi3InstantiateCoSimulation(
         else snprintf(why, sizeof why, "drakesync FMU: pythonfmu3 could not instantiate the slave");
     }
     if (why[0] != '\0') report(in, ST_ERROR, "logStatusError", why);
+    failed_loudly(in, in->logger != NULL);
     free(in);
     release_leaked_gil();
     return NULL;
@@ -113,8 +120,63 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefi
 void fmi3FreeInstance(fmi3Instance c) {
     Instance *in = find_instance(c);
     fmi3FreeInstanceTYPE *real = (fmi3FreeInstanceTYPE *)inner_symbol("fmi3FreeInstance");
+    fmi3FreeFMUStateTYPE *free_state = (fmi3FreeFMUStateTYPE *)inner_symbol("fmi3FreeFMUState");
+    while (in != NULL && in->n_states > 0 && free_state != NULL) {   /* the states left to us */
+        fmi3FMUState state = in->states[in->n_states - 1];
+        free_state(c, &state);
+        in->n_states--;
+    }
     if (real != NULL && c != NULL) real(c);
     if (in != NULL) forget_instance(in);
+}
+
+fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *state) {
+    fmi3GetFMUStateTYPE *real = (fmi3GetFMUStateTYPE *)inner_symbol("fmi3GetFMUState");
+    Instance *in = begin_call(c);
+    if (real == NULL || in == NULL || state == NULL) return fmi3Error;
+    int status = end_call(in, real(c, state));
+    if (status < ST_ERROR) remember_state(in, *state);
+    return (fmi3Status)status;
+}
+
+fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state) {
+    fmi3FreeFMUStateTYPE *real = (fmi3FreeFMUStateTYPE *)inner_symbol("fmi3FreeFMUState");
+    Instance *in = begin_call(c);
+    if (real == NULL || in == NULL || state == NULL) return fmi3Error;
+    forget_state(in, *state);
+    return (fmi3Status)end_call(in, real(c, state));
+}
+
+fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte bytes[], size_t size,
+                                   fmi3FMUState *state) {
+    fmi3DeserializeFMUStateTYPE *real = (fmi3DeserializeFMUStateTYPE *)inner_symbol("fmi3DeserializeFMUState");
+    Instance *in = begin_call(c);
+    if (real == NULL || in == NULL || state == NULL) return fmi3Error;
+    const char *refused = state_bytes_refused((const unsigned char *)bytes, size);
+    if (refused != NULL) {
+        char message[MESSAGE_MAX];
+        snprintf(message, sizeof message, "deserializeFMUState: %zu bytes refused: %s", size, refused);
+        report(in, ST_ERROR, "logStatusError", message);
+        return fmi3Error;
+    }
+    int status = end_call(in, real(c, bytes, size, state));
+    if (status < ST_ERROR) remember_state(in, *state);
+    return (fmi3Status)status;
+}
+
+fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoint, fmi3Float64 communicationStepSize,
+                      fmi3Boolean noSetFMUStatePriorToCurrentPoint, fmi3Boolean *eventHandlingNeeded,
+                      fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn,
+                      fmi3Float64 *lastSuccessfulTime) {
+    fmi3DoStepTYPE *real = (fmi3DoStepTYPE *)inner_symbol("fmi3DoStep");
+    fmi3GetFloat64TYPE *get = (fmi3GetFloat64TYPE *)inner_symbol("fmi3GetFloat64");
+    const fmi3ValueReference time_vr = TIME_VR;
+    Instance *in = begin_call(c);
+    if (real == NULL || get == NULL || in == NULL) return fmi3Error;
+    int status = real(c, currentCommunicationPoint, communicationStepSize, noSetFMUStatePriorToCurrentPoint,
+                      eventHandlingNeeded, terminateSimulation, earlyReturn, lastSuccessfulTime);
+    if (lastSuccessfulTime != NULL) get(c, &time_vr, 1, lastSuccessfulTime, 1);   /* the outputs' time */
+    return (fmi3Status)end_call(in, status);
 }
 
 fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean loggingOn, size_t nCategories,
