@@ -358,6 +358,7 @@ static inline long ring_slot(long now, long k, long sent, long depth)
     return slot < 0 ? slot + depth : slot;
 }
 
+#ifndef DS_HELD_FROM_OUTSIDE
 /* What the delay lines deliver on (t_k, t_{k+1}]: held (N, 2, NJ) is
    (e2, coupling) under `paper`, (Σ β q_j, Σ K e2_j) under `local`. */
 static void held_inputs(ds_sim *S, long k)
@@ -398,6 +399,25 @@ static void held_inputs(ds_sim *S, long k)
         }
     }
 }
+
+#else
+/* DS_HELD_FROM_OUTSIDE: the core of one robot of a network composed from
+   parts (drakesync/fmu/ssp: one FMU per robot, one for the network), whose
+   held inputs (e2, coupling) come from the delivered messages through
+   ds_hold_inputs; the rings keep only the robot's own messages. */
+static void held_inputs(ds_sim *S, long k)
+{
+    (void)S;
+    (void)k;
+}
+
+/* Holds held (N, 2, NJ): what the delay lines deliver on the period the
+   next step starts, in held_inputs' form, until the next call. */
+DS_API void ds_hold_inputs(ds_sim *S, const double *held)
+{
+    memcpy(S->held, held, (size_t)S->tb.n_robots * 2 * NJ * sizeof(double));
+}
+#endif
 
 /* The update at t_k: messages [q_i(t_k), e2_i(t_k⁻)] into the rings, then
    the held inputs of (t_k, t_{k+1}]. */

@@ -1,0 +1,16 @@
+"""A robot network composed from parts in SSP 1.0: one FMU per robot and
+one for the network (`export_ssp`), and a robot alone (`export_robot_fmu`).
+
+    parts     the two FMU kinds' variables and C data (robot, network)
+    build     compiles a part into a self-contained FMI 2 FMU
+    archive   SystemStructure.ssd, the .ssv parameter sets, the .ssp
+
+fmu/README.md ("Co-simulation robot by robot") says what each part
+delivers at a communication point and why the composed run is the
+monolithic one; docs/specification.md defines that run.
+"""
+
+from drakesync.fmu.ssp.archive import export_ssp
+from drakesync.fmu.ssp.build import export_robot_fmu
+
+__all__ = ["export_robot_fmu", "export_ssp"]

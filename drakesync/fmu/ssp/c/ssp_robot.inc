@@ -1,0 +1,152 @@
+/* One robot of a composed network: its arm and controller, the native
+   engine's core for one robot (core.c compiled with DS_HELD_FROM_OUTSIDE),
+   the network's delivered messages in (docs/specification.md,
+   fmu/README.md "Co-simulation robot by robot").
+
+   unit_data.h gives (RB_*): NJ's arm model RB_MODEL and mass scale, the
+   trajectory, q0, v0, the incoming links' β_ij and K_ij (RB_BETA,
+   RB_WEIGHT, RB_LINKS of them, by sender), RB_LOCAL (the delay model),
+   RB_INITIAL (the deliveries before the first message arrives: every link
+   the initial messages) and the variables' indices:
+     parameters  kp[j], kd[j], lambda[j]          RB_INDEX_KP, _KD, _LAM
+     inputs      tau_ext[j]                       RB_INDEX_TAU_EXT
+                 held_until                       RB_INDEX_HELD_UNTIL (Integer)
+                 per link l: from_robotJ.q[j], .e2[j], own_robotJ.q[j], .e2[j],
+                 then own_oldest.e2[j]            RB_INDEX_DELIVERY (RB_DELIVERY_LEN)
+     outputs     q[j], v[j], tau[j], e2[j]        RB_INDEX_OUT
+                 period                           RB_INDEX_PERIOD (Integer)
+
+   The network's deliveries with held_until = K hold on (t_{K−1}, t_K]; a
+   step from t_k uses those of K = k + 1: the inputs of this step where
+   they are those (a master that steps the network after the robots), else
+   the ones kept from the step before (one that steps the network first),
+   or before any message (k = 0, a master that starts its connections at
+   zero) the initial ones.  The outputs at t_k are the message
+   m_i = [q_i(t_k), e2_i(t_k⁻)] that the network stores, with period = k. */
+
+typedef struct {
+    ds_sim *sim;
+    long k;                                  /* the period the next step starts */
+    double kept[2][RB_DELIVERY_LEN];         /* deliveries by held_until parity */
+    long tag[2];                             /* their held_until (0: none) */
+} unit;
+
+/* held_inputs of core.c from one robot's deliveries: (e2, coupling) under
+   `paper` (28)-(29), (Σ β q_j, Σ K e2_j) under `local`, the same sums in
+   the same order as the whole network's core. */
+static void held_of(const double *delivery, const double *lam, double *held)
+{
+    for (int j = 0; j < 2 * NJ; j++)
+        held[j] = 0.0;
+    for (int l = 0; l < RB_LINKS; l++) {
+        const double *qj = delivery + l * 4 * NJ, *e2j = qj + NJ, *qi = qj + 2 * NJ, *e2i = qj + 3 * NJ;
+        for (int j = 0; j < NJ; j++)
+            if (RB_LOCAL) {
+                held[j] += RB_BETA[l] * qj[j];
+                held[NJ + j] += RB_WEIGHT[l] * e2j[j];
+            } else {
+                held[j] += RB_BETA[l] * (qi[j] - qj[j]);                          /* (28) */
+                held[NJ + j] += RB_WEIGHT[l] * (e2i[j] - e2j[j]);                 /* (29) */
+            }
+    }
+    if (!RB_LOCAL)
+        for (int j = 0; j < NJ; j++)
+            held[NJ + j] += lam[j] * delivery[RB_LINKS * 4 * NJ + j];           /* Λ e2_i(t − τ̄_i) */
+}
+
+static unit *unit_new(const double *values, double stop_time, char *why)
+{
+    (void)stop_time;
+    for (int j = 0; j < 3 * NJ; j++)
+        if (!(values[RB_INDEX_KP + j] > 0.0) || !isfinite(values[RB_INDEX_KP + j])) {
+            snprintf(why, MESSAGE_MAX, "parameters refused: %s: %s must be a positive number, got %g",
+                     SSP_NAME, SSP_VARIABLES[RB_INDEX_KP + j].name, values[RB_INDEX_KP + j]);
+            return NULL;
+        }
+    unit *u = calloc(1, sizeof(unit));
+    if (!u) {
+        snprintf(why, MESSAGE_MAX, "out of memory");
+        return NULL;
+    }
+    static const int model[1] = {RB_MODEL}, ptr[2] = {0, RB_LINKS}, own_max[1] = {0};
+    static const double scale[1] = {RB_SCALE};
+    int sender[RB_LINKS + 1], steps[RB_LINKS + 1];
+    memset(sender, 0, sizeof sender);
+    memset(steps, 0, sizeof steps);
+    ds_tables tables = {
+        1, RB_LINKS, 1, RB_SUBSTEPS, RB_METHOD, RB_LOCAL, 0, 1, SSP_PERIOD, RB_DIVERGENCE,
+        model, scale, values + RB_INDEX_KP, values + RB_INDEX_KD, values + RB_INDEX_LAM, ptr, sender,
+        steps, RB_BETA, RB_WEIGHT, own_max, RB_TRAJ, RB_Q0, RB_V0, RB_M0, 0, NULL};
+    u->sim = ds_create(&tables);
+    if (!u->sim) {
+        free(u);
+        snprintf(why, MESSAGE_MAX, "out of memory");
+        return NULL;
+    }
+    double held[2 * NJ];                        /* before t = 0: the initial messages */
+    held_of(RB_INITIAL, values + RB_INDEX_LAM, held);
+    ds_hold_inputs(u->sim, held);
+    return u;
+}
+
+static void unit_free(unit *u)
+{
+    if (u) {
+        ds_free(u->sim);
+        free(u);
+    }
+}
+
+static void unit_outputs(unit *u, double *values)
+{
+    double *out = values + RB_INDEX_OUT;
+    ds_outputs(u->sim, out, out + NJ, out + 3 * NJ, out + 2 * NJ);
+    values[RB_INDEX_PERIOD] = (double)u->k;
+}
+
+/* The deliveries for the step from t_k (see the top), or NULL. */
+static const double *deliveries(unit *u, const double *values)
+{
+    const long stamp = (long)values[RB_INDEX_HELD_UNTIL], need = u->k + 1;
+    if (stamp >= 1 && stamp <= need + 1) {
+        memcpy(u->kept[stamp & 1], values + RB_INDEX_DELIVERY, sizeof u->kept[0]);
+        u->tag[stamp & 1] = stamp;
+    }
+    if (u->tag[need & 1] == need)
+        return u->kept[need & 1];
+    return u->k == 0 ? RB_INITIAL : NULL;
+}
+
+static int unit_step(unit *u, double *values, char *why)
+{
+    for (int j = 0; j < NJ; j++)
+        if (!isfinite(values[RB_INDEX_TAU_EXT + j])) {
+            snprintf(why, MESSAGE_MAX, "doStep at period %ld: input %s is not finite", u->k,
+                     SSP_VARIABLES[RB_INDEX_TAU_EXT + j].name);
+            return ST_DISCARD;
+        }
+    const double *delivery = deliveries(u, values);
+    if (!delivery) {
+        snprintf(why, MESSAGE_MAX, "doStep from t = %.6g s: no delivered messages for period %ld"
+                 " (input held_until is %ld, needs %ld): connect the network FMU's held_until and"
+                 " step it every period with this one", u->k * SSP_PERIOD, u->k,
+                 (long)values[RB_INDEX_HELD_UNTIL], u->k + 1);
+        return ST_ERROR;
+    }
+    double held[2 * NJ];
+    held_of(delivery, values + RB_INDEX_LAM, held);
+    ds_hold_inputs(u->sim, held);
+    const int code = ds_step_to(u->sim, (u->k + 1) * SSP_PERIOD, values + RB_INDEX_TAU_EXT);
+    if (code < 0) {
+        snprintf(why, MESSAGE_MAX, "the native core refused the step (code %d)", code);
+        return ST_ERROR;
+    }
+    u->k++;
+    unit_outputs(u, values);
+    if (code) {
+        snprintf(why, MESSAGE_MAX, "diverged at t = %.6g s: a joint angle passed %g rad",
+                 ds_time(u->sim), RB_DIVERGENCE);
+        return ST_DISCARD;
+    }
+    return ST_OK;
+}

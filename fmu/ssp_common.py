@@ -1,0 +1,64 @@
+"""What the SSP example scripts of this folder share: the command line, the
+joint angles `robotK.q[j]` an SSP's robots output, the run they are
+compared with (`drakesync simulate --engine native`) and the CSV they print."""
+
+from __future__ import annotations
+
+import argparse
+import zipfile
+from pathlib import Path
+from xml.etree import ElementTree
+
+import numpy as np
+from common import print_csv
+
+SSD = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
+
+__all__ = ["parse_arguments", "q_names", "native_q", "print_csv", "step_of"]
+
+
+def parse_arguments(description: str) -> argparse.Namespace:
+    """ssp, --stop-time (s; default: the SSP's default experiment)."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("ssp", help="an SSP from `drakesync export-ssp`")
+    parser.add_argument("--stop-time", type=float, help="s (default: the SSP's default experiment)")
+    args = parser.parse_args()
+    if args.stop_time is None:
+        args.stop_time = stop_time_of(args.ssp)
+    return args
+
+
+def _ssd(ssp: str | Path) -> ElementTree.Element:
+    with zipfile.ZipFile(ssp) as z:
+        return ElementTree.fromstring(z.read("SystemStructure.ssd"))
+
+
+def q_names(ssp: str | Path) -> list[str]:
+    """`robotK.q[j]` of every robot component, robot by robot."""
+    names = []
+    for component in _ssd(ssp).iter(f"{SSD}Component"):
+        robot = component.get("name")
+        if robot.startswith("robot"):
+            names += [f"{robot}.{c.get('name')}" for c in component.iter(f"{SSD}Connector")
+                      if c.get("name").startswith("q[")]
+    return names
+
+
+def stop_time_of(ssp: str | Path) -> float:
+    return float(_ssd(ssp).find(f"{SSD}DefaultExperiment").get("stopTime"))
+
+
+def step_of(ssp: str | Path) -> float:
+    """The master step h: the osp:FixedStepAlgorithm annotation's."""
+    found = _ssd(ssp).find(".//{http://opensimulationplatform.com/SSP/OSPAnnotations}FixedStepAlgorithm")
+    return float(found.get("baseStepSize"))
+
+
+def native_q(scenario_file: str | Path, *, overrides: dict | None = None, steps: int) -> np.ndarray:
+    """(steps, N·n) q of `simulate --engine native` at t_k, k = 1 .. steps."""
+    from drakesync.scenario import load_scenario
+    from drakesync.simulate import simulate
+
+    scenario = load_scenario(scenario_file, overrides={**(overrides or {}), "simulation.engine": "native"})
+    q = simulate(scenario).q
+    return q[1:steps + 1].reshape(steps, -1)
