@@ -346,9 +346,11 @@ def build_parser() -> argparse.ArgumentParser:
                         " (default: a local cluster)")
     p.add_argument("--workers", type=int, help="local cluster worker processes (default: one per core)")
     p.add_argument("--restart-after", type=int, metavar="RUNS",
-                   help="restart each worker process after RUNS points (default 20)")
+                   help="restart each worker process after RUNS points on the Diagram engine"
+                        " (default 20; the exact and native engines need no restarts)")
     p.add_argument("--keep-results", action="store_true",
-                   help="also keep each point's result.npz (default: metrics.json only)")
+                   help="also keep each point's result.npz and metrics.json (default: the metrics"
+                        " only, in DIR/runs/chunk-*.parquet)")
     p.add_argument("--no-plots", action="store_true", help="write no PNG picture")
     p.add_argument("--no-margin", action="store_true",
                    help="do not draw the exact delay margin over the picture")

@@ -156,30 +156,38 @@ def external_scheduler():
 
 @pytest.mark.slow
 def test_local_cluster_and_scheduler_agree(tmp_path, client, external_scheduler, capsys):
-    """The same 2×2 sweep on a LocalCluster (the one `dask_client` makes
-    without --scheduler) and, through the command line, on a `dask
-    scheduler` with two `dask worker` processes started here."""
-    grid = ["communication.delay=0,0.5", "gains.lambda=1,2", "simulation.duration=5"]
+    """The same Monte Carlo sweep (seeds in chunks, each chunk one engine
+    call) on a LocalCluster (the one `dask_client` makes without
+    --scheduler) and, through the command line, on a `dask scheduler` with
+    two `dask worker` processes started here: the same rows.  Then Diagram
+    points with --restart-after 1 replace the worker processes."""
+    grid = ["communication.loss=0,0.5", "communication.jitter=0,3", "communication.seed=1:8:1",
+            "simulation.duration=3"]
     local, remote = tmp_path / "local", tmp_path / "remote"
     run_sweep(PAPER, parse_axes(grid), local, client=client, plots=False)
     command = ["sweep", str(PAPER), "--out", str(remote), "--no-margin",
-               "--scheduler", external_scheduler, "--restart-after", "1"]
+               "--scheduler", external_scheduler]
     for item in grid:
         command += ["--set", item]
     assert cli.main(command) == 0
     out, err = capsys.readouterr()
     assert f"running on {external_scheduler} (2 workers)" in err
-    assert "4 points" in out
+    assert "25 points" in out           # loss 0 without jitter: one run, not 8
     a, b = _by_point(read_csv(local / "sweep.csv")), _by_point(read_csv(remote / "sweep.csv"))
-    assert len(a) == 4
+    assert len(a) == 25
     _same_physics(a, b)
-    assert {r["engine"] for r in a.values()} <= {"exact", "diagram"}
-    assert {r["status"] for r in a.values()} <= {"converged", "bounded"}
-    for row in a.values():
-        assert (local / "runs" / row["point"] / "metrics.json").is_file()
-        assert not (local / "runs" / row["point"] / "result.npz").exists()
-    assert (remote / "sync_error_heatmap.png").stat().st_size > 0
-    # --restart-after 1: worker processes were replaced after a point.
+    assert {r["engine"] for r in a.values()} == {"exact"}
+    assert len({r["final_sync_error"] for r in a.values()}) == 25
+    assert 2 <= len(list(remote.glob("runs/chunk-*.parquet"))) < 25
+    assert not [p for p in remote.glob("runs/*") if p.is_dir()]     # no folder per point
+    assert (remote / "fraction_converged_heatmap.png").stat().st_size > 0
+
+    # --restart-after 1: worker processes were replaced after a Diagram point.
+    command = ["sweep", str(PAPER), "--out", str(tmp_path / "diagram"), "--no-plots",
+               "--scheduler", external_scheduler, "--restart-after", "1",
+               "--set", "simulation.engine=diagram", "--set", "simulation.duration=0.5",
+               "--set", "gains.lambda=1,2,3"]
+    assert cli.main(command) == 0
     from distributed import Client
     with Client(external_scheduler, timeout="30s") as c:
         restarts = c.get_events(RESTART_EVENT)
@@ -205,7 +213,7 @@ def test_resume_runs_only_missing_points(tmp_path, client):
                             text=True)
     try:
         deadline = time.monotonic() + 120
-        while not list(out.glob("runs/*/metrics.json")):
+        while not list(out.glob("runs/chunk-*.parquet")):
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, "no point completed"
             time.sleep(0.05)
@@ -217,14 +225,15 @@ def test_resume_runs_only_missing_points(tmp_path, client):
             proc.wait()
     assert proc.returncode == 130, stderr
     assert "interrupted" in stdout + stderr
-    done = {p.parent.name: p.stat().st_mtime_ns for p in out.glob("runs/*/metrics.json")}
-    assert 1 <= len(done) < 6
-    assert len(read_csv(out / "sweep.csv")) == len(done)
+    done = {row["point"] for row in read_csv(out / "sweep.csv")}
+    tables = {p: p.stat().st_mtime_ns for p in out.glob("runs/chunk-*.parquet")}
+    assert 1 <= len(done) < 6 and len(tables) == len(done)      # a Diagram point per chunk
 
     summary = run_sweep(PAPER, parse_axes(grid), out, client=client, plots=False)
     assert (summary.total, summary.skipped, summary.ran) == (6, len(done), 6 - len(done))
-    for name, mtime in done.items():
-        assert (out / "runs" / name / "metrics.json").stat().st_mtime_ns == mtime
+    for path, mtime in tables.items():                  # written once, never again
+        assert path.stat().st_mtime_ns == mtime
+    assert len(list(out.glob("runs/chunk-*.parquet"))) == 6
     rows = read_csv(out / "sweep.csv")
     assert len(rows) == 6 and all(r["engine"] == "diagram" for r in rows)
     # A third run has nothing left to do and starts no cluster.
@@ -385,7 +394,7 @@ def test_interrupt_ends_the_sweep_at_once(tmp_path, signum, group):
                             start_new_session=True)
     try:
         deadline = time.monotonic() + 180
-        while not list(out.glob("runs/*/metrics.json")):
+        while not list(out.glob("runs/chunk-*.parquet")):
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, "no point completed"
             time.sleep(0.05)

@@ -57,38 +57,38 @@ def _doc(status, settling=None, sync=1e-6):
 
 
 def test_statistics_against_a_hand_count(tmp_path):
-    """Five seeds at two losses, documents written by hand: loss 0 has four
+    """Five seeds at two losses, documents written by hand: loss 0.1 has four
     runs (3 converged settling at 5, 6, 7 s, one bounded that never
     settles) and a failed seed; loss 0.5 has three runs (1 converged, 1
     diverged, 1 bounded settling at 20 s), a failed seed and one not run."""
-    axes = parse_axes(["communication.seed=1:5:1", "communication.loss=0,0.5",
+    axes = parse_axes(["communication.seed=1:5:1", "communication.loss=0.1,0.5",
                        "simulation.duration=2"])
     points = make_grid(PAPER, axes)
     by = {(p.values["communication.seed"], p.values["communication.loss"]): p.index
           for p in points}
-    docs = {by[1, 0]: _doc("converged", 5.0, 2e-9), by[2, 0]: _doc("converged", 7.0, 3e-9),
-            by[3, 0]: _doc("converged", 6.0, 1e-9), by[4, 0]: _doc("bounded", None, 0.02),
-            by[5, 0]: {"status": "failed", "error": "RuntimeError: x"},
+    docs = {by[1, 0.1]: _doc("converged", 5.0, 2e-9), by[2, 0.1]: _doc("converged", 7.0, 3e-9),
+            by[3, 0.1]: _doc("converged", 6.0, 1e-9), by[4, 0.1]: _doc("bounded", None, 0.02),
+            by[5, 0.1]: {"status": "failed", "error": "RuntimeError: x"},
             by[1, 0.5]: _doc("converged", 9.0, 4e-4), by[2, 0.5]: _doc("diverged", None, math.inf),
             by[3, 0.5]: _doc("bounded", 20.0, 0.003),
             by[4, 0.5]: {"status": "failed", "error": "worker died"}}
-    lossless, lossy = summarize(points, docs, axes)
-    assert lossless.values == {"communication.loss": 0, "simulation.duration": 2}
-    assert (lossless.runs, lossless.converged, lossless.diverged, lossless.failed) == (4, 3, 0, 1)
-    assert lossless.fraction_converged == 0.75
-    assert (lossless.fraction_low, lossless.fraction_high) == wilson_interval(successes=3, trials=4)
+    light, lossy = summarize(points, docs, axes)
+    assert light.values == {"communication.loss": 0.1, "simulation.duration": 2}
+    assert (light.runs, light.converged, light.diverged, light.failed) == (4, 3, 0, 1)
+    assert light.fraction_converged == 0.75
+    assert (light.fraction_low, light.fraction_high) == wilson_interval(successes=3, trials=4)
     # Settling times 5, 6, 7, inf: the 2nd (median) and the 4th (90th percentile).
-    assert (lossless.median_settling_time_s, lossless.p90_settling_time_s) == (6.0, math.inf)
-    assert lossless.worst_final_sync_error == 0.02
+    assert (light.median_settling_time_s, light.p90_settling_time_s) == (6.0, math.inf)
+    assert light.worst_final_sync_error == 0.02
     assert (lossy.runs, lossy.converged, lossy.diverged, lossy.failed) == (3, 1, 1, 1)
     assert lossy.fraction_converged == pytest.approx(1 / 3, abs=1e-15)
     # 9, 20, inf: the 2nd and the 3rd.
     assert (lossy.median_settling_time_s, lossy.p90_settling_time_s) == (20.0, math.inf)
     assert lossy.worst_final_sync_error == math.inf
 
-    write_summary(tmp_path / "summary.csv", [lossless, lossy], axes)
+    write_summary(tmp_path / "summary.csv", [light, lossy], axes)
     rows = read_csv(tmp_path / "summary.csv")
-    assert [r["communication.loss"] for r in rows] == ["0", "0.5"]
+    assert [r["communication.loss"] for r in rows] == ["0.1", "0.5"]
     assert "communication.seed" not in rows[0]
     assert rows[0]["runs"] == "4" and rows[0]["fraction_converged"] == "0.75"
     assert float(rows[0]["fraction_low"]) == pytest.approx(0.3006418, abs=1e-7)
@@ -158,27 +158,33 @@ def test_fraction_heatmap_over_delay_and_loss(tmp_path, monkeypatch):
 
 def test_monte_carlo_sweep_end_to_end(tmp_path):
     """Four seeds at losses 0 and 0.9 over 3 s on the exact engine (one
-    local worker): summary.csv counts what sweep.csv says."""
+    local worker): summary.csv counts what sweep.csv says.  At loss 0 every
+    seed is the same run (nothing random): one run, with a warning, not
+    four identical ones counted as four realisations."""
     axes = parse_axes(["communication.seed=1:4:1", "communication.loss=0,0.9",
                        "simulation.duration=3"])
-    with dask_client(n_workers=1, dashboard=False) as client:
+    with dask_client(n_workers=1, dashboard=False) as client, \
+            pytest.warns(UserWarning, match=r"communication.seed: 4 seeds give one run at"
+                                            r" communication.loss=0, .*running seed 1 only"):
         summary = run_sweep(PAPER, axes, tmp_path / "mc", client=client, margin=False,
                             progress=False)
     rows = read_csv(summary.csv_path)
-    assert len(rows) == 8 and {r["engine"] for r in rows} == {"exact"}
+    assert len(rows) == 5 and {r["engine"] for r in rows} == {"exact"}
+    assert [r["communication.seed"] for r in rows if r["communication.loss"] == "0"] == ["1"]
     assert summary.summary_path == tmp_path / "mc" / "summary.csv"
     table = read_csv(summary.summary_path)
     assert [r["communication.loss"] for r in table] == ["0", "0.9"]
+    assert [int(r["runs"]) for r in table] == [1, 4]
     for line in table:
         seeds = [r for r in rows if r["communication.loss"] == line["communication.loss"]]
         converged = sum(r["status"] == "converged" for r in seeds)
-        assert (int(line["runs"]), int(line["converged"])) == (4, converged)
+        assert int(line["converged"]) == converged
         assert float(line["worst_final_sync_error"]) == max(float(r["final_sync_error"])
                                                             for r in seeds)
-    # Loss 0: every seed is the same run (nothing random), so one settling time.
-    lossless = {float(r["settling_time_s"] or "inf") for r in rows if r["communication.loss"] == "0"}
-    assert len(lossless) == 1
-    assert float(table[0]["median_settling_time_s"]) == lossless.pop()
+    lossless = [r for r in rows if r["communication.loss"] == "0"][0]
+    assert table[0]["median_settling_time_s"] == (lossless["settling_time_s"] or "inf")
+    lossy = {r["final_sync_error"] for r in rows if r["communication.loss"] == "0.9"}
+    assert len(lossy) == 4                     # four realisations
     assert [p.name for p in summary.pictures] == ["fraction_converged.png"]
     assert summary.pictures[0].stat().st_size > 0
 

@@ -17,6 +17,7 @@ import collections
 import contextlib
 import dataclasses
 import logging
+import math
 import signal
 import sys
 import threading
@@ -29,24 +30,30 @@ from tqdm import tqdm
 
 from drakesync.errors import UsageError
 from drakesync.results import check_output_place
+from drakesync.scenario import Engine as EngineName
 from drakesync.sweep.cluster import check_main_guarded, dashboard_link, dask_client
-from drakesync.sweep.grid import Axis, Point, make_grid
+from drakesync.sweep.grid import SEED, Axis, Point, make_grid, value_key
 from drakesync.sweep.pictures import plot_monte_carlo, plot_sweep
 from drakesync.sweep.store import (
     CSV_NAME,
     RUNS_DIR,
-    completed_metrics,
+    completed,
     csv_row,
+    keep_result,
+    metrics_record,
     record_failure,
-    record_result,
+    sweep_lock,
+    write_chunk,
     write_csv,
 )
 from drakesync.sweep.summary import SUMMARY_NAME, is_monte_carlo, summarize, write_summary
-from drakesync.sweep.worker import KEY_PREFIX, Fault, IgnoreInterrupts, RestartAfterRuns, Task, run_point
+from drakesync.sweep.worker import Chunk, Fault, IgnoreInterrupts, RestartAfterRuns, chunk_key, run_chunk
 
 logger = logging.getLogger(__name__)
 
 DEFAULT_RESTART_AFTER = 20
+MAX_CHUNK_RUNS = 256    # points in one task at most (about 1 s of the exact engine's runs)
+CHUNKS_PER_WORKER = 4   # tasks per worker at least, where there are points enough
 RESTART_WAIT_S = 60     # a restarting local worker's time to come back at the end
 
 
@@ -113,8 +120,17 @@ def run_sweep(scenario_path: str | Path, axes: list[Axis], out_dir: str | Path, 
     points = make_grid(scenario_path, axes)
     out_dir = Path(out_dir)
     check_output_place(out_dir, folder=True)
+    with sweep_lock(out_dir):
+        return _sweep(points, axes, out_dir, scheduler=scheduler, client=client, n_workers=n_workers,
+                      restart_after=restart_after, keep_results=keep_results, plots=plots,
+                      margin=margin, progress=progress, faults=tuple(faults))
+
+
+def _sweep(points: list[Point], axes: list[Axis], out_dir: Path, *, plots: bool, margin: bool,
+           **options) -> SweepSummary:
+    """`run_sweep` on a validated grid, its folder locked."""
     runs = out_dir / RUNS_DIR
-    docs = _completed(points, runs, keep_results=keep_results)
+    docs = completed(points, runs, keep_results=options["keep_results"])
     todo = [p for p in points if p.index not in docs]
     skipped = len(docs)
     logger.info("sweep: %d points, %d already complete, %d to run", len(points), skipped, len(todo))
@@ -124,9 +140,7 @@ def run_sweep(scenario_path: str | Path, axes: list[Axis], out_dir: str | Path, 
     try:
         with _terminate_as_interrupt():
             if todo:
-                _run_on_dask(todo, docs, runs, scheduler=scheduler, client=client,
-                             n_workers=n_workers, restart_after=restart_after,
-                             keep_results=keep_results, progress=progress, faults=tuple(faults))
+                _run_on_dask(todo, docs, runs, **options)
         finished = True
     except KeyboardInterrupt:
         interrupted = True
@@ -145,17 +159,6 @@ def run_sweep(scenario_path: str | Path, axes: list[Axis], out_dir: str | Path, 
     return SweepSummary(out_dir=out_dir, total=len(points), skipped=skipped, ran=len(todo),
                         statuses=statuses, csv_path=csv_path, pictures=pictures,
                         summary_path=summary_path)
-
-
-def _completed(points: list[Point], runs: Path, *, keep_results: bool) -> dict[int, dict]:
-    """The metrics documents of the points already complete (resume), by
-    point index."""
-    docs = {}
-    for point in points:
-        doc = completed_metrics(runs / point.name, point, keep_results=keep_results)
-        if doc is not None:
-            docs[point.index] = doc
-    return docs
 
 
 def _pictures(points: list[Point], docs: dict, axes: list[Axis], out_dir: Path, *,
@@ -189,37 +192,70 @@ def _run_on_dask(todo: list[Point], docs: dict, runs: Path, *, scheduler: str | 
         _run_points(client, todo, docs, runs, local=local, **options)
 
 
+def _chunks(todo: list[Point], *, n_workers: int, keep_results: bool,
+            faults: tuple[Fault, ...]) -> list[Chunk]:
+    """`todo` in chunks: the seeds of one value of the other keys together
+    (one engine call), other points of an engine without Python systems
+    several to a task, Diagram points (and, for the tests, any with faults)
+    one each; at most MAX_CHUNK_RUNS, and CHUNKS_PER_WORKER a worker at
+    least where there are points enough."""
+    size = max(1, min(MAX_CHUNK_RUNS, math.ceil(len(todo) / (max(n_workers, 1) * CHUNKS_PER_WORKER))))
+    groups: dict[str, list[Point]] = {}
+    for point in todo:
+        groups.setdefault(_batch_key(point, faults=bool(faults)), []).append(point)
+    chunks = []
+    for key, members in groups.items():
+        step = 1 if key.startswith(_ALONE) else size
+        chunks += [Chunk(points=tuple(members[k:k + step]), keep_arrays=keep_results, faults=faults,
+                         seeds=key.startswith(_SEEDS))
+                   for k in range(0, len(members), step)]
+    return chunks
+
+
+_ALONE, _SEEDS, _SHARED = "alone:", "seeds:", "shared:"
+
+
+def _batch_key(point: Point, *, faults: bool) -> str:
+    """Which points may share a chunk: the seeds of one value of the other
+    keys (`_SEEDS`), other points of an engine that builds no Python
+    systems (`_SHARED`), each Diagram point alone (`_ALONE`)."""
+    engine = point.scenario.simulation.engine
+    if faults or engine == EngineName.DIAGRAM:
+        return f"{_ALONE}{point.index}"
+    if SEED in point.values:
+        return _SEEDS + value_key({p: v for p, v in point.values.items() if p != SEED})
+    return f"{_SHARED}{engine}"
+
+
 def _run_points(client: Client, todo: list[Point], docs: dict, runs: Path, *,
                 keep_results: bool, restart_after: int, faults: tuple[Fault, ...],
                 progress: bool, local: bool) -> None:
-    """Submits `todo`, records each point as it completes (in `docs` and
-    its folder)."""
+    """Submits `todo` in chunks, records each chunk as it completes (in
+    `docs` and a chunk table); the bar counts runs."""
     n_workers = len(client.scheduler_info().get("workers", {}))
-    restarting = n_workers > 0 and len(todo) > n_workers
+    chunks = _chunks(todo, n_workers=n_workers, keep_results=keep_results, faults=faults)
+    restarting = n_workers > 0 and len(chunks) > n_workers
     if restarting:
         client.register_plugin(RestartAfterRuns(restart_after), name=RestartAfterRuns.name)
     token = uuid.uuid4().hex[:8]
     futures = {}
     finished = False
     try:
-        for point in todo:
-            task = Task(scenario=point.scenario, values=point.values, name=point.name,
-                        digest=point.digest, keep_arrays=keep_results, faults=faults)
-            future = client.submit(run_point, task, key=f"{KEY_PREFIX}{token}-{point.name}",
+        for number, chunk in enumerate(chunks):
+            future = client.submit(run_chunk, chunk, key=chunk_key(token, number, chunk),
                                    pure=False, retries=0)
-            futures[future] = point
-        with tqdm(total=len(todo), unit="point", desc="sweep", file=sys.stderr,
+            futures[future] = chunk
+        with tqdm(total=len(todo), unit="run", desc="sweep", file=sys.stderr, smoothing=0.1,
                   disable=None if progress else True) as bar:
             for future in as_completed(list(futures)):
-                point = futures.pop(future)
-                docs[point.index] = _record(future, point, runs / point.name,
-                                            keep_results=keep_results)
+                chunk = futures.pop(future)
+                docs.update(_record(future, chunk, runs))
                 if restarting and len(futures) < n_workers:
-                    # The last points are running: a restart now gains nothing.
+                    # The last chunks are running: a restart now gains nothing.
                     _unregister(client)
                     restarting = False
                 future.release()
-                bar.update(1)
+                bar.update(len(chunk.points))
         finished = True
     finally:
         if futures:
@@ -234,15 +270,27 @@ def _run_points(client: Client, todo: list[Point], docs: dict, runs: Path, *,
                 client.wait_for_workers(n_workers, timeout=RESTART_WAIT_S)
 
 
-def _record(future, point: Point, run_dir: Path, *, keep_results: bool) -> dict:
-    """Writes a completed future's point (result or failure); its document."""
+def _record(future, chunk: Chunk, runs: Path) -> dict[int, dict]:
+    """Writes a completed chunk's table (and failed.json, kept results);
+    its records by point index."""
     try:
-        out = future.result()
+        outcomes = future.result()
     except Exception as e:
-        return record_failure(run_dir, point, _failure_reason(e))
-    if "error" in out:
-        return record_failure(run_dir, point, out["error"], out.get("traceback", ""))
-    return record_result(run_dir, out["result"], sweep=out["sweep"], keep_results=keep_results)
+        outcomes = [{"error": _failure_reason(e)}] * len(chunk.points)
+    records = {}
+    for point, out in zip(chunk.points, outcomes):
+        run_dir = runs / point.name
+        if "error" in out:
+            records[point.index] = record_failure(run_dir, point, out["error"], out.get("traceback", ""))
+            continue
+        if "result" in out:
+            sweep = {"point": point.name, "values": point.values, "digest": point.digest,
+                     "host": out["host"], "pid": out["pid"]}
+            keep_result(run_dir, out["result"], sweep=sweep)
+        metrics = out["result"].metrics if "result" in out else out["metrics"]
+        records[point.index] = metrics_record(point, metrics, host=out["host"], pid=out["pid"])
+    write_chunk(runs, list(records.values()))
+    return records
 
 
 def _unregister(client: Client) -> None:

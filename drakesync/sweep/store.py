@@ -1,84 +1,190 @@
-"""A sweep's files, all written by the client, atomically, as each point
-completes:
+"""A sweep's files, all written by the client, atomically, as each chunk of
+points completes:
 
-    DIR/runs/<point>/metrics.json   a completed point (the metrics, the
-                                    scenario as run, and a `sweep` section
-                                    with the grid values and a digest)
-    DIR/runs/<point>/result.npz     with keep_results only
-    DIR/runs/<point>/failed.json    a point that raised or whose worker died
-    DIR/sweep.csv                   one row per recorded grid point
+    DIR/runs/chunk-<time>-<id>.parquet   one table per completed chunk: a row
+                                         per point (RECORD_SCHEMA: its name,
+                                         digest, grid values, metrics or
+                                         failure)
+    DIR/runs/<point>/failed.json         a point that raised or whose worker
+                                         died (the reason and the traceback)
+    DIR/runs/<point>/metrics.json        with keep_results only (the metrics,
+    DIR/runs/<point>/result.npz          the scenario as run, the arrays)
+    DIR/sweep.csv                        one row per recorded grid point
+    DIR/.sweep.lock                      held while a sweep writes here
 
-Resume: a point whose metrics.json holds the same scenario digest (and
-result.npz where kept) is complete and is not run again; failed and missing
-points are.
+The chunk tables are Parquet (pyarrow): append-only (a new file per chunk,
+never rewritten), columnar and typed, so 100 000 points are read back in
+about a second, where a file per point took minutes.  A later table's row
+for a point replaces an earlier one's (a failed point run again).
+
+Resume: a point whose latest row holds the same scenario digest and a
+result (and, where kept, result.npz) is complete and is not run again;
+failed and missing points are, and only they (a chunk interrupted halfway
+wrote no table: its points are missing).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import io
 import json
+import math
+import os
+import time
+import uuid
 from pathlib import Path
 
-from drakesync.results import Result, RunStatus, atomic_write_text, metrics_document, write_result
-from drakesync.sweep.grid import Axis, Point, format_value
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from drakesync.errors import UsageError
+from drakesync.results import Metrics, Result, RunStatus, atomic_write, atomic_write_text, write_result
+from drakesync.sweep.grid import Axis, Point
 
 CSV_NAME = "sweep.csv"
 RUNS_DIR = "runs"
+LOCK_NAME = ".sweep.lock"
+CHUNK_GLOB = "chunk-*.parquet"
 METRIC_COLUMNS = ("status", "final_tracking_error", "final_sync_error", "settling_time_s",
                   "diverged_at_s", "wall_time_s")
+# Instants on the log grid (k · log period): printed to 12 digits, 7.06 and not 7.0600000000000005.
+INSTANT_COLUMNS = ("settling_time_s", "diverged_at_s")
 MAX_ERROR_CHARS = 500       # of a failed point's reason in the CSV (all of it: failed.json)
 
-
-def completed_metrics(run_dir: Path, point: Point, *, keep_results: bool) -> dict | None:
-    """A point's metrics.json where it is complete for this scenario (same
-    digest, result.npz present where kept), else None."""
-    try:
-        doc = json.loads((run_dir / "metrics.json").read_text())
-    except (OSError, ValueError):
-        return None
-    if not isinstance(doc, dict) or doc.get("sweep", {}).get("digest") != point.digest:
-        return None
-    if keep_results and not (run_dir / "result.npz").is_file():
-        return None
-    return doc
+_METRIC_TYPES = {"status": pa.string(), "final_tracking_error": pa.float64(),
+                 "final_sync_error": pa.float64(), "converged": pa.bool_(),
+                 "settling_time_s": pa.float64(), "diverged_at_s": pa.float64(),
+                 "sim_time_s": pa.float64(), "engine": pa.string(), "wall_time_s": pa.float64(),
+                 "build_time_s": pa.float64(), "output_time_s": pa.float64(),
+                 "generate_time_s": pa.float64(), "compile_time_s": pa.float64(),
+                 "tables_time_s": pa.float64(), "cache_hit": pa.bool_(), "integrator": pa.string()}
+RECORD_SCHEMA = pa.schema([("point", pa.string()), ("digest", pa.string()), ("values", pa.string()),
+                           *_METRIC_TYPES.items(), ("error", pa.string()), ("host", pa.string()),
+                           ("pid", pa.int64())])
 
 
-def record_result(run_dir: Path, result: Result, *, sweep: dict, keep_results: bool) -> dict:
-    """Writes a completed point's files (`sweep`: its metrics.json's sweep
-    section); returns its metrics document."""
+def metrics_record(point: Point, metrics: Metrics, *, host: str, pid: int) -> dict:
+    """A completed point's row (and document: what sweep.csv, summary.csv
+    and the pictures read)."""
+    return {**_identity(point), **metrics.to_dict(), "error": None, "host": host, "pid": pid}
+
+
+def failure_record(point: Point, error: str) -> dict:
+    """A failed point's row: status `failed` and the reason (one line)."""
+    return {**_identity(point), "status": str(RunStatus.FAILED), "engine": point.scenario.simulation.engine,
+            "error": error}
+
+
+def _identity(point: Point) -> dict:
+    return {"point": point.name, "digest": point.digest,
+            "values": json.dumps(point.values, default=str)}
+
+
+def write_chunk(runs: Path, records: list[dict]) -> Path:
+    """One completed chunk's table, DIR/runs/chunk-<time>-<id>.parquet
+    (names sort in the order written)."""
+    table = pa.Table.from_pylist([{k: r.get(k) for k in RECORD_SCHEMA.names} for r in records],
+                                 schema=RECORD_SCHEMA)
+    path = runs / f"chunk-{time.time_ns():020d}-{uuid.uuid4().hex[:8]}.parquet"
+    atomic_write(path, lambda tmp: pq.write_table(table, tmp))
+    return path
+
+
+def read_records(runs: Path) -> dict[str, dict]:
+    """The latest row of every point recorded in DIR/runs (by point name);
+    a table that cannot be read (cut short by a crash) is skipped."""
+    latest = {}
+    for path in sorted(runs.glob(CHUNK_GLOB)):
+        try:
+            rows = pq.read_table(path, schema=RECORD_SCHEMA).to_pylist()
+        except (OSError, pa.ArrowException):
+            continue
+        latest.update((row["point"], row) for row in rows)
+    return latest
+
+
+def completed(points: list[Point], runs: Path, *, keep_results: bool) -> dict[int, dict]:
+    """The records of the points already complete (resume), by point index:
+    same digest, a result (not failed), result.npz where kept."""
+    records = read_records(runs)
+    docs = {}
+    for point in points:
+        row = records.get(point.name)
+        if row is None or row["digest"] != point.digest or row["status"] == RunStatus.FAILED:
+            continue
+        if keep_results and not (runs / point.name / "result.npz").is_file():
+            continue
+        docs[point.index] = row
+    return docs
+
+
+def keep_result(run_dir: Path, result: Result, *, sweep: dict) -> None:
+    """A kept point's metrics.json and result.npz (`--keep-results`)."""
     (run_dir / "failed.json").unlink(missing_ok=True)
-    if not keep_results:
-        (run_dir / "result.npz").unlink(missing_ok=True)
-    write_result(result, run_dir, arrays=keep_results, sweep=sweep)
-    return json.loads(json.dumps(metrics_document(result, sweep=sweep)))
+    write_result(result, run_dir, arrays=True, sweep=sweep)
 
 
 def record_failure(run_dir: Path, point: Point, error: str, detail: str = "") -> dict:
     """Writes a failed point's failed.json (reason `error` in one line, the
-    traceback or other `detail`); returns its document."""
+    traceback or other `detail`); returns its record."""
     for name in ("metrics.json", "result.npz"):
         (run_dir / name).unlink(missing_ok=True)
     doc = {"status": str(RunStatus.FAILED), "error": error, "engine": point.scenario.simulation.engine,
            "sweep": {"point": point.name, "values": point.values, "digest": point.digest},
            "detail": detail}
     atomic_write_text(run_dir / "failed.json", json.dumps(doc, indent=2, default=str) + "\n")
-    return doc
+    return failure_record(point, error)
+
+
+@contextlib.contextmanager
+def sweep_lock(out_dir: Path):
+    """Holds DIR/.sweep.lock while the block runs: a second sweep into the
+    same folder is refused (UsageError) rather than mixing its files."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with open(out_dir / LOCK_NAME, "a+") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip() or "another process"
+            raise UsageError(f"{out_dir}: another sweep is writing there ({holder}); wait for it to"
+                             " finish or give another --out") from None
+        f.truncate(0)
+        f.write(f"pid {os.getpid()}\n")
+        f.flush()
+        try:
+            yield
+        finally:
+            f.truncate(0)
 
 
 def csv_row(point: Point, doc: dict, axes: list[Axis]) -> dict:
-    """A point's sweep.csv row from its metrics or failure document."""
+    """A point's sweep.csv row from its record: the grid values as the user
+    gave them, the metrics, the error."""
     row = {"point": point.name}
     for axis in axes:
-        row[axis.path] = format_value(point.values[axis.path])
-    row["engine"] = doc.get("engine", point.scenario.simulation.engine)
+        row[axis.path] = axis.spell(point.values[axis.path])
+    row["engine"] = doc.get("engine") or point.scenario.simulation.engine
     for column in METRIC_COLUMNS:
-        value = doc.get(column)
-        row[column] = "" if value is None else value
-    error = doc.get("error", "")
+        row[column] = _cell(column, doc.get(column))
+    error = doc.get("error") or ""
     row["error"] = error if len(error) <= MAX_ERROR_CHARS \
         else error[:MAX_ERROR_CHARS - 3] + "..."
     return row
+
+
+def _cell(column: str, value) -> str:
+    """A metric as text: floats at full precision (instants to 12 digits),
+    empty for None."""
+    if value is None:
+        return ""
+    if not isinstance(value, float):
+        return str(value)
+    if column in INSTANT_COLUMNS and math.isfinite(value):
+        value = float(f"{value:.12g}")
+    return repr(value)
 
 
 def csv_columns(axes: list[Axis]) -> list[str]:
@@ -86,12 +192,11 @@ def csv_columns(axes: list[Axis]) -> list[str]:
 
 
 def write_csv(path: Path, rows: list[dict], axes: list[Axis]) -> None:
-    """sweep.csv, numbers at full precision."""
+    """sweep.csv."""
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=csv_columns(axes), lineterminator="\n")
     writer.writeheader()
-    for row in rows:
-        writer.writerow({k: (repr(v) if isinstance(v, float) else v) for k, v in row.items()})
+    writer.writerows(rows)
     atomic_write_text(path, buffer.getvalue())
 
 

@@ -28,15 +28,15 @@ from typing import Any
 
 from drakesync.errors import UsageError
 from drakesync.results import RunStatus, atomic_write_text
-from drakesync.sweep.grid import Axis, Point, format_value, value_key
+from drakesync.sweep.grid import SEED, Axis, Point, value_key
 
-SEED = "communication.seed"
 SUMMARY_NAME = "summary.csv"
 Z95 = 1.959963984540054         # the two-sided 95 % quantile of the normal distribution
 RESULT_STATUSES = (RunStatus.CONVERGED, RunStatus.BOUNDED, RunStatus.DIVERGED)
 COLUMNS = ("runs", "converged", "diverged", "failed", "fraction_converged", "fraction_low",
            "fraction_high", "median_settling_time_s", "p90_settling_time_s",
            "worst_final_sync_error")
+INSTANT_COLUMNS = ("median_settling_time_s", "p90_settling_time_s")
 
 
 def wilson_interval(*, successes: int, trials: int, z: float = Z95) -> tuple[float, float]:
@@ -135,20 +135,27 @@ def summarize(points: list[Point], docs: dict[int, dict], axes: list[Axis]) -> l
     return [group_stats(values, found) for values, found in groups.values()]
 
 
-def _cell(value) -> str:
+def _cell(column: str, value) -> str:
+    """A statistic as text: floats at full precision, the settling-time
+    percentiles (instants on the log grid) to 12 digits (7.06, not
+    7.0600000000000005), empty for None."""
     if value is None:
         return ""
-    return repr(float(value)) if isinstance(value, float) else str(value)
+    if not isinstance(value, float):
+        return str(value)
+    if column in INSTANT_COLUMNS and math.isfinite(value):
+        value = float(f"{value:.12g}")
+    return repr(value)
 
 
 def write_summary(path: Path, groups: list[GroupStats], axes: list[Axis]) -> None:
     """DIR/summary.csv: the other keys' values and `COLUMNS`, one row per
     group (numbers at full precision; empty where a group has no run)."""
-    others = [a.path for a in other_axes(axes)]
+    others = other_axes(axes)
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow([*others, *COLUMNS])
+    writer.writerow([*(axis.path for axis in others), *COLUMNS])
     for group in groups:
-        writer.writerow([*(format_value(group.values[p]) for p in others),
-                         *(_cell(getattr(group, column)) for column in COLUMNS)])
+        writer.writerow([*(axis.spell(group.values[axis.path]) for axis in others),
+                         *(_cell(column, getattr(group, column)) for column in COLUMNS)])
     atomic_write_text(path, buffer.getvalue())

@@ -1,8 +1,11 @@
-"""The worker side of a sweep: `run_point` (one grid point, in a Dask worker
-process) and the plugin that restarts worker processes.
+"""The worker side of a sweep: `run_chunk` (a chunk of grid points, in a
+Dask worker process: the scenario prepared once and the seeds run in one
+engine call where the engine allows) and the plugin that restarts worker
+processes.
 
 Python LeafSystems are never freed in Drake 1.51, so points run in worker
-processes and `RestartAfterRuns` restarts each one after a number of runs.
+processes and `RestartAfterRuns` restarts each one after a number of
+Diagram runs.
 
 Faults for the tests come in the task (`Fault`, given to `run_sweep(...,
 faults=...)`): a point whose grid value at `path` equals `value` raises a
@@ -23,9 +26,10 @@ from typing import Any, Literal
 from distributed.core import Status
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from drakesync.scenario import Scenario
-from drakesync.simulate import simulate
-from drakesync.sweep.grid import canonical, format_value
+from drakesync.plan import prepare
+from drakesync.scenario import Engine as EngineName
+from drakesync.simulate import check_runnable, simulate
+from drakesync.sweep.grid import Point, canonical, format_value
 
 KEY_PREFIX = "drakesync-point-"          # Dask keys of the points' tasks
 RESTART_EVENT = "drakesync-restart"      # logged on the scheduler (client.get_events)
@@ -44,45 +48,90 @@ class Fault:
 
 
 @dataclasses.dataclass(frozen=True)
-class Task:
-    """What a worker needs to run one grid point."""
+class Chunk:
+    """What a worker needs to run a chunk of grid points: the points (with
+    their validated scenarios), whether to send each run's arrays back
+    (`keep_arrays`), the faults to inject and whether the points differ
+    only in `communication.seed` (`seeds`: then an engine that can runs
+    them in one call)."""
 
-    scenario: Scenario
-    values: dict[str, Any]
-    name: str
-    digest: str
+    points: tuple[Point, ...]
     keep_arrays: bool
     faults: tuple[Fault, ...] = ()
+    seeds: bool = False
 
 
-def _inject_fault(task: Task) -> None:
-    for fault in task.faults:
-        if fault.path in task.values \
-                and canonical(task.values[fault.path]) == canonical(fault.value):
+def _inject_fault(point: Point, faults: tuple[Fault, ...]) -> None:
+    for fault in faults:
+        if fault.path in point.values \
+                and canonical(point.values[fault.path]) == canonical(fault.value):
             if fault.action == "exit":
                 os._exit(FAULT_EXIT_STATUS)
             raise RuntimeError(f"injected fault at {fault.path}={format_value(fault.value)}")
 
 
-def run_point(task: Task) -> dict:
-    """Runs one grid point in a worker process.  Returns {"result": Result
-    (arrays dropped unless kept), "sweep": the point's sweep section} or
-    {"error": one line, "traceback": text} when the run raises; a run that
-    diverges is a result, not an error."""
+def _where() -> dict:
+    return {"host": socket.gethostname(), "pid": os.getpid()}
+
+
+def run_chunk(chunk: Chunk) -> list[dict]:
+    """Runs a chunk of grid points in a worker process, in one engine call
+    where the points differ only in the seed and the engine batches them
+    (`ExactEngine.run_seeds`), else one by one.  Returns per point, in
+    order, {"metrics": Metrics} (or, with keep_arrays, {"result": Result})
+    or {"error": one line, "traceback": text}; "host" and "pid" with
+    each.  A run that diverges is a result, not an error."""
+    if chunk.seeds and not chunk.keep_arrays and not chunk.faults and len(chunk.points) > 1:
+        batched = _run_seeds(chunk.points)
+        if batched is not None:
+            return [{"metrics": m, **_where()} for m in batched]
+    return [run_point(point, keep_arrays=chunk.keep_arrays, faults=chunk.faults)
+            for point in chunk.points]
+
+
+def _run_seeds(points: tuple[Point, ...]) -> list | None:
+    """The points' metrics from one batched call (None: the engine does not
+    batch this plan, or the batch raised: the points then run alone, each
+    with its own error)."""
+    from drakesync.exact import EXACT
+    plan = prepare(points[0].scenario)
+    if plan.scenario.simulation.engine != EngineName.EXACT or not EXACT.batches(plan):
+        return None
     try:
-        _inject_fault(task)
-        result = simulate(task.scenario)
-        sweep = {"point": task.name, "values": task.values, "digest": task.digest,
-                 "host": socket.gethostname(), "pid": os.getpid()}
-        return {"result": result if task.keep_arrays else result.without_arrays(), "sweep": sweep}
+        check_runnable(plan)
+        return EXACT.run_seeds(plan, [p.scenario.communication.seed for p in points])
+    except Exception:
+        return None
+
+
+def run_point(point: Point, *, keep_arrays: bool = False, faults: tuple[Fault, ...] = ()) -> dict:
+    """Runs one grid point (`run_chunk`'s outcome of one point)."""
+    try:
+        _inject_fault(point, faults)
+        result = simulate(point.scenario)
+        outcome = {"result": result} if keep_arrays else {"metrics": result.metrics}
     except Exception as e:
         message = " ".join(str(e).split()) or "(no message)"
-        return {"error": f"{type(e).__name__}: {message}", "traceback": traceback.format_exc()}
+        outcome = {"error": f"{type(e).__name__}: {message}", "traceback": traceback.format_exc()}
+    return {**outcome, **_where()}
+
+
+def chunk_key(token: str, number: int, chunk: Chunk) -> str:
+    """The Dask key of a chunk: KEY_PREFIX, the sweep's token, the chunk's
+    number and how many of its points run on the Diagram (`diagram_runs`)."""
+    runs = sum(p.scenario.simulation.engine == EngineName.DIAGRAM for p in chunk.points)
+    return f"{KEY_PREFIX}{token}-{number}x{runs}"
+
+
+def diagram_runs(key: str) -> int:
+    """The Diagram runs of a chunk from its key (`chunk_key`)."""
+    return int(key.rsplit("x", 1)[1])
 
 
 class RestartAfterRuns(WorkerPlugin):
-    """Restarts a worker process (through its nanny) after `runs` grid
-    points, once the last point's result has been fetched: Python
+    """Restarts a worker process (through its nanny) after the chunk that
+    completes its `runs`-th grid point, once that chunk's result has been
+    fetched: Python
     LeafSystems are never freed in Drake 1.51.  The retirement is graceful:
     a point the worker had just started is rescheduled, not counted as a
     failure."""
@@ -101,7 +150,7 @@ class RestartAfterRuns(WorkerPlugin):
         if not (isinstance(key, str) and key.startswith(KEY_PREFIX)) or self._closing:
             return
         if start == "executing" and finish in ("memory", "error"):
-            self._done += 1
+            self._done += diagram_runs(key)
         elif start in ("memory", "error") and finish in ("released", "forgotten") \
                 and self._done >= self.runs:
             self._closing = True
