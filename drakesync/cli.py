@@ -205,6 +205,8 @@ def cmd_analyze(args) -> int:
 
 def cmd_export_fmu(args) -> int:
     """Builds the scenario's FMU (FMI 2.0 or 3.0 co-simulation)."""
+    if args.robot is not None:
+        return _export_robot_fmu(args)
     from drakesync.fmu.export import export_fmu
     default = f"{Path(args.scenario).stem}{'' if args.fmi == 2 else '3'}.fmu"
     output = check_output_place(args.output or default, folder=False, label="-o")
@@ -214,6 +216,46 @@ def cmd_export_fmu(args) -> int:
                       python_environment=args.python, native=args.native)
     kind = "native C core, no Python on the host" if args.native else "Drake Diagram in Python"
     print(f"wrote {path} (FMI {args.fmi}.0 co-simulation, {kind})")
+    if args.reference:
+        _write_reference(args, path)
+    return 0
+
+
+def _export_robot_fmu(args) -> int:
+    """export-fmu --robot K: robot K alone, the part of export-ssp's archive."""
+    from drakesync.fmu.ssp import export_robot_fmu
+    if not args.native:
+        raise UsageError(f"--robot {args.robot}: only the native kind of a robot alone is built"
+                         " (add --native)")
+    if args.fmi != 2 or args.python or args.reference:
+        raise UsageError(f"--robot {args.robot}: a robot alone is an FMI 2 FMU without --python or"
+                         " --reference (it needs the network's messages to step)")
+    default = f"{Path(args.scenario).stem}_robot{args.robot}.fmu"
+    output = check_output_place(args.output or default, folder=False, label="-o")
+    path = export_robot_fmu(args.scenario, output, robot=args.robot, overrides=_overrides(args))
+    print(f"wrote {path} (FMI 2.0 co-simulation, robot{args.robot} alone, native C core;"
+          " its inputs are the network FMU's deliveries: fmu/README.md)")
+    return 0
+
+
+def _write_reference(args, fmu: Path) -> None:
+    """export-fmu --reference DIR: the FMI compatibility-information files."""
+    from drakesync.fmu.ssp.reference import write_reference
+    folder = check_output_place(args.reference, folder=True, label="--reference")
+    files = write_reference(args.scenario, folder, name=fmu.stem, native=args.native,
+                            overrides=_overrides(args))
+    print(f"wrote {', '.join(str(f) for f in files)}")
+
+
+def cmd_export_ssp(args) -> int:
+    """Builds the scenario's network composed robot by robot as an SSP."""
+    from drakesync.fmu.ssp import export_ssp
+    if args.fmi != 2:
+        raise UsageError(f"--fmi {args.fmi}: the SSP's FMUs are FMI 2 (FMPy's SSP runner and libcosim"
+                         " read FMI 2 only); leave out --fmi")
+    output = check_output_place(args.output or f"{Path(args.scenario).stem}.ssp", folder=False, label="-o")
+    path = export_ssp(args.scenario, output, overrides=_overrides(args))
+    print(f"wrote {path} (SSP 1.0: one FMI 2.0 FMU per robot and one for the network; master step = h)")
     return 0
 
 
@@ -333,7 +375,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--native", action="store_true",
                    help="a self-contained FMU: the native engine's C with FMI glue, binary and sources"
                         " (needs a C compiler at export; the host needs nothing)")
+    p.add_argument("--robot", type=int, metavar="K",
+                   help="robot K alone (with --native), the FMU of robot K in export-ssp's archive")
+    p.add_argument("--reference", metavar="DIR",
+                   help="also write NAME_ref.csv, NAME_ref.opt and ReadMe.txt (FMI reference results)"
+                        " into DIR")
     p.set_defaults(func=cmd_export_fmu)
+
+    p = commands.add_parser("export-ssp", help="export the network robot by robot as an SSP 1.0 archive")
+    _scenario_arguments(p, run_options=False)
+    p.add_argument("-o", "--output", help="SSP file (default <scenario>.ssp)")
+    p.add_argument("--fmi", type=int, choices=[2, 3], default=2, help="FMI version of its FMUs (default 2)")
+    p.set_defaults(func=cmd_export_ssp)
 
     p = commands.add_parser("sweep", help="run a delay × gain grid on Dask (README: Sweeps)")
     p.add_argument("scenario", help="scenario YAML file")

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import importlib
 import importlib.resources
+import subprocess
 import sys
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -19,7 +21,7 @@ pytest.importorskip("fmpy")
 
 LOSSY = {"communication.loss": 0.3, "communication.jitter": 2, "communication.seed": 5}
 SCENARIOS = {"paper": ("paper.yaml", {}), "ring5": ("ring5.yaml", {}), "lossy": ("paper.yaml", LOSSY)}
-MASTERS = ("fmpy", "libcosim", "ecos")
+MASTERS = ("fmpy", "libcosim", "ecos", "container")      # container: fmucontainer's FMU in fmpy
 BOUND = 1e-9          # rad: the issue's "exactly the same network"
 
 
@@ -30,7 +32,7 @@ def examples(repo_root):
     sys.path.insert(0, folder)
     try:
         yield {name: importlib.import_module(name)
-               for name in ("ssp_common", *(f"run_ssp_{m}" for m in MASTERS))}
+               for name in ("ssp_common", "run_ecos", *(f"run_ssp_{m}" for m in MASTERS))}
     finally:
         sys.path.remove(folder)
 
@@ -54,14 +56,16 @@ def ssps(tmp_path_factory, diagrams_dir):
 
 def master_or_skip(examples, master: str):
     """The master's run function; skip (with the reason) where it is missing."""
-    needs = {"fmpy": "fmpy", "libcosim": "libcosimpy", "ecos": "ecospy"}[master]
+    needs = {"fmpy": "fmpy", "libcosim": "libcosimpy", "ecos": "ecospy",
+             "container": "fmu_manipulation_toolbox"}[master]
     pytest.importorskip(needs, reason=f"{needs} is not installed")
-    if master == "ecos":
-        sys.path.insert(0, str(examples["ssp_common"].__file__.rsplit("/", 1)[0]))
-        try:
+    try:
+        if master == "ecos":
             importlib.import_module("run_ecos").ecos_program()
-        except RuntimeError as why:
-            pytest.skip(str(why))
+        if master == "container":
+            examples["run_ssp_container"].fmucontainer()
+    except RuntimeError as why:
+        pytest.skip(str(why))
     return examples[f"run_ssp_{master}"].run
 
 
@@ -72,7 +76,7 @@ def worst(examples, master, ssps, name, stop_time):
     t, q = run(path, stop_time=stop_time)
     steps = len(t)
     assert steps == round(stop_time / 0.01)
-    np.testing.assert_allclose(t, 0.01 * np.arange(1, steps + 1), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(t, 0.01 * np.arange(1, steps + 1), rtol=0, atol=1e-9)   # fmpy adds its steps
     native = examples["ssp_common"].native_q(scenario_file, overrides=overrides, steps=steps)
     return float(np.abs(q - native).max())
 
@@ -132,3 +136,67 @@ def test_ssd_and_ssv_follow_the_ssp_schema(ssps):
                 if member.endswith(".ssv"):
                     ssv = etree.fromstring(z.read(member))
                     assert ssv_schema.validate(ssv), (member, ssv_schema.error_log)
+
+
+# --- what a one-step exchange delays: links of 0 and 1 period -----------
+
+ZERO_AND_ONE = [[0, 0.0, 0.02], [0.01, 0, 0.5], [0.5, 0.5, 0]]     # 1 -> 2: 0 periods, 2 -> 1: 1
+ZERO_AS_ONE = [[0, 0.01, 0.02], [0.01, 0, 0.5], [0.5, 0.5, 0]]
+
+
+@pytest.fixture(scope="module")
+def zero_and_one(tmp_path_factory, paper_yaml):
+    from drakesync.fmu.ssp import export_ssp
+
+    return export_ssp(paper_yaml, tmp_path_factory.mktemp("zero") / "zero.ssp",
+                      overrides={"communication.link_delays": ZERO_AND_ONE})
+
+
+@pytest.mark.filterwarnings("ignore:.*communication.delay.*is not read")
+@pytest.mark.parametrize("master", MASTERS)
+def test_one_period_is_exact_zero_periods_one_late(examples, zero_and_one, paper_yaml, master):
+    """Every master here steps all parts, then exchanges: a link of 1
+    period is the definition's, one of 0 periods delivers one period late
+    (the run of that link at 1 period, to rounding), as fmu/README.md says."""
+    run = master_or_skip(examples, master)
+    _, q = run(zero_and_one, stop_time=2.0)
+    native = examples["ssp_common"].native_q
+    as_one = native(paper_yaml, overrides={"communication.link_delays": ZERO_AS_ONE}, steps=200)
+    exact = native(paper_yaml, overrides={"communication.link_delays": ZERO_AND_ONE}, steps=200)
+    assert np.abs(q - as_one).max() <= BOUND
+    assert np.abs(q - exact).max() > 1e-3
+
+
+# --- the archive's FMUs and the export's refusals ------------------------
+
+def test_every_fmu_passes_fmpy_validate_and_fmutool_check(ssps, tmp_path):
+    from fmpy.validation import validate_fmu
+
+    path, _, _ = ssps("paper")
+    fmutool = Path(sys.executable).parent / "fmutool"
+    with zipfile.ZipFile(path) as z:
+        z.extractall(tmp_path)
+    for fmu in sorted((tmp_path / "resources").glob("*.fmu")):
+        assert validate_fmu(str(fmu)) == [], fmu.name
+        if fmutool.is_file():
+            check = subprocess.run([str(fmutool), "-input", str(fmu), "-check"], capture_output=True,
+                                   text=True)
+            report = check.stdout + check.stderr
+            assert check.returncode == 0 and "No semantic error" in report, (fmu.name, report[-800:])
+            assert "ERROR" not in report, (fmu.name, report[-800:])
+
+
+@pytest.mark.parametrize("setting, words", [
+    ({"communication.delay": 0}, "communication.delay: every link has zero delay"),
+    ({"communication.loss_model": "gilbert_elliott", "communication.gilbert_elliott.good_to_bad": 0.1,
+      "communication.gilbert_elliott.bad_to_good": 0.5}, "communication.loss_model: gilbert_elliott"),
+    ({"communication.jitter": [0.5, 0.25, 0.25]}, "communication.jitter: the FMU has one J parameter"),
+])
+def test_export_refuses_what_an_ssp_cannot_carry_in_one_line(paper_yaml, tmp_path, setting, words):
+    sets = [f"--set={key}={value}" for key, value in setting.items()]
+    done = subprocess.run([str(Path(sys.executable).parent / "drakesync"), "export-ssp", str(paper_yaml),
+                           "-o", str(tmp_path / "x.ssp"), *sets], capture_output=True, text=True)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0] and "paper.yaml" in lines[0], done.stderr
+    assert not (tmp_path / "x.ssp").exists()

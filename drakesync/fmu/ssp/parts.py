@@ -113,10 +113,13 @@ def check_composable(plan: Plan) -> tuple[float, int]:
     """The scenario's one loss probability and jitter J; ScenarioError (one
     line) for what a composed network cannot carry."""
     if plan.network.direct:
-        raise ScenarioError("communication.delay: every link has zero delay, which is continuous wiring"
+        raise ScenarioError(f"{plan.where}: communication.delay: every link has zero delay, which is continuous wiring"
                             " of the controllers; the parts of an SSP exchange messages once per period:"
                             " give the links at least one period (communication.delay or link_delays)")
-    return _one_loss_and_jitter(plan.scenario)
+    try:
+        return _one_loss_and_jitter(plan.scenario)
+    except ScenarioError as why:
+        raise ScenarioError(f"{plan.where}: {why}") from None
 
 
 def _robot_variables(plan: Plan, i: int) -> list[Var]:
