@@ -62,6 +62,7 @@ def test_repeated_grid_points_are_refused(paper_yaml, tmp_path, capsys, item, sh
     assert err.count("\n") == 1 and shown in err and not out.exists()
 
 
+@pytest.mark.slow
 def test_seed_grid_is_validated_once(paper_yaml, monkeypatch):
     """`--set communication.seed=1:100000:1` (the documented maximum): the
     scenario is validated once, each seed as a value (it took ~20 ms a

@@ -10,6 +10,7 @@ faithful.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import itertools
@@ -276,16 +277,17 @@ def make_grid(scenario_path: str | Path, axes: list[Axis]) -> list[Point]:
     does not change (no lossy or jittery link, or a replayed schedule) keeps
     its first seed only, with a warning."""
     grid = _GridSource(Path(scenario_path), axes)
-    groups: dict[str, SeedGroup] = {}
+    groups: dict[tuple, SeedGroup] = {}
     points = []
-    for combo in itertools.product(*(a.values for a in axes)):
-        values = {a.path: v for a, v in zip(axes, combo)}
+    others = [k for k, a in enumerate(axes) if a.path != SEED]
+    for combo in itertools.product(*(range(len(a.values)) for a in axes)):
+        values = {a.path: a.values[k] for a, k in zip(axes, combo)}
         if SEED not in values:
             scenario = grid.scenario(values)
             points.append(Point(index=len(points), values=values, name=point_name(values),
                                 scenario=scenario, digest=scenario_digest(scenario)))
             continue
-        key = value_key({p: v for p, v in values.items() if p != SEED})
+        key = tuple(combo[k] for k in others)       # the other keys' values
         if key not in groups:
             groups[key] = SeedGroup.of(grid, values)
         point = groups[key].point(values, index=len(points))
@@ -359,10 +361,11 @@ class SeedGroup:
             self.seeds.append(seed)
             return None
         self.seeds.append(seed)
-        comm = dataclasses.replace(self.scenario.communication, seed=seed)
+        scenario = copy.copy(self.scenario)           # shares every part but the seed's
+        scenario.communication = copy.copy(scenario.communication)
+        scenario.communication.seed = seed
         digest = hashlib.sha256(f"{self.digest}:{SEED}={seed}".encode()).hexdigest()
-        return Point(index=index, values=values, name=point_name(values),
-                     scenario=dataclasses.replace(self.scenario, communication=comm), digest=digest)
+        return Point(index=index, values=values, name=point_name(values), scenario=scenario, digest=digest)
 
     def _seed(self, values: dict[str, Any]) -> int:
         """The seed of `values`, checked as a value: a whole number in
