@@ -5,8 +5,9 @@ The analysis's eigenvalue problems and the exact engine's matrices are small
 the simulations (measured 2-3x slower for tests/test_analysis.py), so the
 suite runs BLAS on one thread.  Set before NumPy is first imported.
 
-Tests find files through these fixtures (or `Path(__file__)`), never
-through the working directory: the suite passes from anywhere.
+Tests find files through these fixtures (or, at import time, the constants
+of tests/paths.py that the fixtures return), never through the working
+directory: the suite passes from anywhere.
 """
 
 import os
@@ -16,7 +17,7 @@ import pytest
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
+from paths import DIAGRAMS, PAPER, REPO_ROOT
 
 
 @pytest.fixture(scope="session")
@@ -27,13 +28,13 @@ def repo_root() -> Path:
 @pytest.fixture(scope="session")
 def diagrams_dir() -> Path:
     """The shipped scenarios."""
-    return REPO_ROOT / "diagrams"
+    return DIAGRAMS
 
 
 @pytest.fixture(scope="session")
-def paper_yaml(diagrams_dir) -> Path:
+def paper_yaml() -> Path:
     """The paper's scenario (section 5, Table 1)."""
-    return diagrams_dir / "paper.yaml"
+    return PAPER
 
 
 @pytest.fixture(scope="session")

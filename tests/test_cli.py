@@ -13,12 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import PAPER as PAPER_YAML
 
 from drakesync.cli import main
 from drakesync.results import compute_metrics
 
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = str(ROOT / "diagrams" / "paper.yaml")
+PAPER = str(PAPER_YAML)
 SHORT = ["--duration", "1"]
 
 

@@ -7,14 +7,14 @@ independent), and each case is its own test.
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import yaml
+from paths import PAPER as PAPER_YAML
+from paths import REPO_ROOT as ROOT
 
-ROOT = Path(__file__).resolve().parents[1]
 DRAKESYNC = [sys.executable, "-m", "drakesync.cli"]
-PAPER = yaml.safe_load((ROOT / "diagrams" / "paper.yaml").read_text())
+PAPER = yaml.safe_load(PAPER_YAML.read_text())
 
 ONE_JOINT_URDF = """<?xml version="1.0"?>
 <robot name="one">
@@ -145,7 +145,7 @@ def test_disconnected_graph_warns_and_runs(tmp_path):
 # The scenario loader's refusals (issue 12), through the command line: one
 # table of (scenario file text or None for a directory, options, words).
 RING5_TEXT = (ROOT / "diagrams" / "ring5.yaml").read_text()
-PAPER_TEXT = (ROOT / "diagrams" / "paper.yaml").read_text()
+PAPER_TEXT = PAPER_YAML.read_text()
 LOADER_CASES = {
     "directory": (None, [], ["is a directory, not a scenario file"]),
     "gains not a mapping": (PAPER_TEXT, ["--set", "gains=5"],

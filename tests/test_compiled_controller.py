@@ -1,10 +1,10 @@
 """The compiled controller (Drake C++ systems) against the Python reference
 `SyncController`: same ports, same dependencies, same trajectories."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import PAPER
 
 from drakesync.controller import SyncController
 from drakesync.controller_compiled import CompiledSyncController
@@ -14,7 +14,6 @@ from drakesync.random_networks import random_network
 from drakesync.scenario import load_scenario, with_overrides
 from drakesync.simulate import simulate
 
-PAPER = Path(__file__).resolve().parents[1] / "diagrams" / "paper.yaml"
 AGREEMENT_RAD = 1e-9
 
 

@@ -2,16 +2,14 @@
 blocks name, as pydrake's own systems document theirs."""
 
 import re
-from pathlib import Path
 
 import pytest
+from paths import PAPER
 
 from drakesync.controller import SyncController
 from drakesync.controller_compiled import CompiledSyncController
 from drakesync.network import Network
 from drakesync.scenario import load_scenario, with_overrides
-
-PAPER = Path(__file__).resolve().parents[1] / "diagrams" / "paper.yaml"
 
 
 def _port_block(cls) -> dict[str, list[str]]:

@@ -1,19 +1,16 @@
 """The Diagram's structure and the controller's formulas, checked by hand."""
 
-from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import PAPER
+from paths import RING5 as RING
 
 from drakesync.controller import SyncController
 from drakesync.diagram import build_network
 from drakesync.engines.diagram import make_simulator
 from drakesync.network import Network, laplacian
 from drakesync.scenario import load_scenario
-
-DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
-PAPER = DIAGRAMS / "paper.yaml"
-RING = DIAGRAMS / "ring5.yaml"
 
 
 def _names(net):

@@ -7,10 +7,10 @@ minute.
 """
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import PAPER
 
 from drakesync.exact import EXACT
 from drakesync.random_networks import random_network
@@ -18,8 +18,6 @@ from drakesync.results import write_result
 from drakesync.scenario import ScenarioError, load_scenario, with_overrides
 from drakesync.simulate import simulate
 
-DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
-PAPER = DIAGRAMS / "paper.yaml"
 AGREEMENT_RAD = 1e-6            # the issue's bound on |Δq|
 REFERENCE = {
     "simulation.integrator.scheme": "runge_kutta5",

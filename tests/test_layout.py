@@ -6,8 +6,7 @@ import ast
 from pathlib import Path
 
 import pytest
-
-PACKAGE = Path(__file__).resolve().parents[1] / "drakesync"
+from paths import PACKAGE
 
 # Module (or package) -> floor, as ../shared/DESIGN.md's table; a module
 # inside a package takes the package's floor unless named itself.  Where this

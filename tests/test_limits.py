@@ -1,9 +1,9 @@
 """Memory and run-length limits estimated from a scenario (drakesync.limits)."""
 
 import re
-from pathlib import Path
 
 import pytest
+from paths import DIAGRAMS
 
 from drakesync.diagram import build_network
 from drakesync.errors import RunRefused, UsageError
@@ -20,8 +20,6 @@ from drakesync.limits import (
 from drakesync.network_link import NetworkLink
 from drakesync.plan import estimate_memory
 from drakesync.scenario import load_scenario
-
-DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
 
 
 @pytest.fixture(autouse=True)

@@ -10,10 +10,11 @@ converge).  docs/native.md gives the 30 s figures.
 """
 
 import dataclasses
-from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import DIAGRAMS
+from paths import TEST_MODELS as MODELS
 from pydrake.multibody.tree import BodyIndex, MultibodyForces
 
 from drakesync import arm
@@ -27,9 +28,6 @@ from drakesync.scenario import load_scenario, scenario_from_dict, scenario_to_di
 from drakesync.simulate import simulate
 from drakesync.trajectory import desired
 
-ROOT = Path(__file__).resolve().parent.parent
-DIAGRAMS = ROOT / "diagrams"
-MODELS = Path(__file__).resolve().parent / "models"
 DIAGRAM_S = 4.0
 TIGHT = {"simulation.integrator.scheme": "runge_kutta5", "simulation.integrator.accuracy": 1e-10,
          "simulation.integrator.max_step": 0.01, "simulation.integrator.error_control": True}

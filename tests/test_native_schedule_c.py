@@ -17,16 +17,15 @@ import os
 import shlex
 import shutil
 import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import REPO_ROOT as REPO
 
 from drakesync.network import Network
 from drakesync.scenario import jitter_probabilities, load_scenario, loss_matrix
 from drakesync.schedule import make_schedule, ring_depth, uniforms
 
-REPO = Path(__file__).resolve().parents[1]
 SOURCE = REPO / "drakesync" / "native" / "schedule.c"
 PAPER = REPO / "diagrams" / "paper.yaml"
 RING5 = REPO / "diagrams" / "ring5.yaml"

@@ -9,10 +9,10 @@ seconds.
 """
 
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import PAPER
 from pydrake.systems.primitives import DiscreteTimeDelay
 
 from drakesync.diagram import build_network, graphviz_text
@@ -26,7 +26,6 @@ from drakesync.scenario import load_scenario, scenario_from_dict, warn_if_discon
 from drakesync.schedule import SCHEDULE_FILE, fixed_send_periods, make_schedule
 from drakesync.simulate import choose_engine, engine_of, simulate
 
-PAPER = Path(__file__).resolve().parents[1] / "diagrams" / "paper.yaml"
 AGREEMENT_RAD = 1e-6
 REFERENCE = {
     "simulation.integrator.scheme": "runge_kutta5",

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from paths import DIAGRAMS
+from paths import PAPER as PAPER_YAML
 from pydrake.common.yaml import yaml_dump
 
 from drakesync.scenario import (
@@ -37,8 +39,6 @@ from drakesync.scenario import (
     with_overrides,
 )
 
-DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
-PAPER_YAML = DIAGRAMS / "paper.yaml"
 RING5_YAML = DIAGRAMS / "ring5.yaml"
 PAPER = yaml.safe_load(PAPER_YAML.read_text())
 

@@ -11,11 +11,11 @@ reads them (YAML).  About 10 s in all.
 import copy
 import math
 import warnings
-from pathlib import Path
 
 import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from paths import PAPER as PAPER_YAML
 from pydrake.common.yaml import yaml_dump_typed, yaml_load, yaml_load_typed
 
 from drakesync.scenario import (
@@ -28,7 +28,6 @@ from drakesync.scenario import (
     validate,
 )
 
-PAPER_YAML = Path(__file__).resolve().parents[1] / "diagrams" / "paper.yaml"
 PAPER = yaml.safe_load(PAPER_YAML.read_text())
 
 SETTINGS = settings(max_examples=150, deadline=None, database=None,

@@ -4,10 +4,10 @@ rates), schedule.npz and its checked replay, and `NetworkLink` on its own."""
 
 import dataclasses
 import io
-from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import PAPER
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
@@ -25,8 +25,6 @@ from drakesync.schedule import (
     ring_depth,
     uniforms,
 )
-
-PAPER = Path(__file__).resolve().parents[1] / "diagrams" / "paper.yaml"
 
 # One link of S = 1 period over 11 periods: messages 2 and 5 lost, message
 # 1 three periods late (it arrives at 5, after message 3: dropped), message

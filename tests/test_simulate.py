@@ -3,18 +3,15 @@ metrics and result files."""
 
 import json
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import PAPER
 from scipy.integrate import solve_ivp
 
 from drakesync.results import RunStatus, compute_metrics, write_result
 from drakesync.scenario import load_scenario
 from drakesync.simulate import simulate
-
-DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
-PAPER = DIAGRAMS / "paper.yaml"
 
 # The default arm (docs/specification.md): uniform rods, m = 1 kg, l = 1 m.
 M1 = M2 = 1.0

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import PAPER
+from paths import REPO_ROOT as ROOT
 
 from drakesync import animation, plots
 from drakesync.cli import main
@@ -25,8 +27,6 @@ from drakesync.network import Network, link_name, robot_name, system_name
 from drakesync.scenario import load_scenario
 from drakesync.style import robot_color
 
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "diagrams" / "paper.yaml"
 ANIMATION_S = 0.5
 
 
