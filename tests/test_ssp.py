@@ -200,3 +200,95 @@ def test_export_refuses_what_an_ssp_cannot_carry_in_one_line(paper_yaml, tmp_pat
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0] and "paper.yaml" in lines[0], done.stderr
     assert not (tmp_path / "x.ssp").exists()
+
+
+def test_composed_run_is_the_monolithic_native_fmu(examples, ssps, native_fmus):
+    """The composed paper network against the one sealed native FMU, both
+    in fmpy for 5 s at h."""
+    import fmpy
+
+    path, _, _ = ssps("paper")
+    names = examples["ssp_common"].q_names(path)
+    rows = fmpy.simulate_fmu(str(native_fmus[2]), stop_time=5.0, step_size=0.01, output_interval=0.01,
+                             output=names)
+    monolithic = np.column_stack([rows[name] for name in names])[1:]
+    _, q = examples["run_ssp_fmpy"].run(path, stop_time=5.0)
+    assert q.shape == monolithic.shape == (500, 6)
+    assert np.abs(q - monolithic).max() <= BOUND
+
+
+# --- a robot alone: export-fmu --robot K --native -------------------------
+
+def _variables(fmu: Path) -> list[tuple]:
+    from fmpy import read_model_description
+
+    return [(v.name, v.causality, v.type, v.valueReference)
+            for v in read_model_description(str(fmu)).modelVariables]
+
+
+def test_robot_alone_is_the_archives_robot_and_swaps_in(examples, ssps, paper_yaml, tmp_path):
+    """`export-fmu --robot 2 --native` has robot2's variables in the SSP;
+    put in the archive in its place, the run is the same."""
+    path, _, _ = ssps("paper")
+    alone = tmp_path / "robot2.fmu"
+    done = subprocess.run([str(Path(sys.executable).parent / "drakesync"), "export-fmu", str(paper_yaml),
+                           "--robot", "2", "--native", "-o", str(alone)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    with zipfile.ZipFile(path) as z:
+        (tmp_path / "inside.fmu").write_bytes(z.read("resources/robot2.fmu"))
+        members = {name: z.read(name) for name in z.namelist() if name != "resources/robot2.fmu"}
+    assert _variables(alone) == _variables(tmp_path / "inside.fmu")
+    swapped = tmp_path / "swapped.ssp"
+    with zipfile.ZipFile(swapped, "w") as z:
+        for name, data in members.items():
+            z.writestr(name, data)
+        z.write(alone, "resources/robot2.fmu")
+    _, q = examples["run_ssp_fmpy"].run(swapped, stop_time=2.0)
+    _, q_archive = examples["run_ssp_fmpy"].run(path, stop_time=2.0)
+    assert np.abs(q - q_archive).max() <= BOUND
+
+
+def test_robot_alone_refuses_without_its_network(paper_yaml, tmp_path, capsys):
+    """Stepped with no network FMU, the robot runs its first period on the
+    initial messages, then says what it lacks (Error)."""
+    import fmpy
+    from fmpy.fmi1 import FMICallException
+
+    fmu = tmp_path / "r1.fmu"
+    subprocess.run([str(Path(sys.executable).parent / "drakesync"), "export-fmu", str(paper_yaml),
+                    "--robot", "1", "--native", "-o", str(fmu)], check=True, capture_output=True)
+    with pytest.raises(FMICallException):
+        fmpy.simulate_fmu(str(fmu), stop_time=0.05, step_size=0.01, output_interval=0.01)
+    assert "no delivered messages for period 1 (input held_until is 0, needs 2)" in capsys.readouterr().out
+
+
+# --- reference results: export-fmu --reference DIR ------------------------
+
+def test_reference_files_rerun_in_fmpy(native_fmus, paper_yaml, tmp_path):
+    """NAME_ref.csv (≤ 10 quoted names), NAME_ref.opt and ReadMe.txt; the
+    native FMU under the .opt settings in fmpy gives the CSV."""
+    import fmpy
+
+    from drakesync.fmu.ssp.reference import read_reference
+
+    done = subprocess.run([str(Path(sys.executable).parent / "drakesync"), "export-fmu", str(paper_yaml),
+                           "--native", "-o", str(tmp_path / "paper.fmu"), "--reference",
+                           str(tmp_path / "ref"), "--set", "simulation.duration=3"],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    folder = tmp_path / "ref"
+    assert sorted(p.name for p in folder.iterdir()) == ["ReadMe.txt", "paper_ref.csv", "paper_ref.opt"]
+    header = (folder / "paper_ref.csv").read_text().splitlines()[0].split(",")
+    assert header[0] == '"time"' and all(h.startswith('"') and h.endswith('"') for h in header)
+    assert 1 < len(header) - 1 <= 10
+    options = dict(line.split(", ") for line in (folder / "paper_ref.opt").read_text().splitlines())
+    assert set(options) == {"StartTime", "StopTime", "StepSize", "RelTol"}
+    names, data = read_reference(folder / "paper_ref.csv")
+    assert np.all(np.diff(data[:, 0]) > 0) and float(options["StopTime"]) == data[-1, 0] == 3.0
+    rows = fmpy.simulate_fmu(str(tmp_path / "paper.fmu"), start_time=float(options["StartTime"]),
+                             stop_time=float(options["StopTime"]), step_size=float(options["StepSize"]),
+                             output_interval=float(options["StepSize"]),
+                             relative_tolerance=float(options["RelTol"]), output=names)
+    rerun = np.column_stack([rows["time"], *(rows[name] for name in names)])
+    assert rerun.shape == data.shape
+    assert np.abs(rerun - data).max() <= BOUND
