@@ -71,3 +71,16 @@ def test_run_seeds_needs_a_drawn_schedule(paper_yaml):
     assert not EXACT.batches(plan)
     with pytest.raises(ValueError, match="schedule drawn from the seed"):
         EXACT.run_seeds(plan, [1, 2])
+
+
+def test_extra_ages_of_the_batch(paper_yaml):
+    """The largest extra age of every batched schedule (what the sweep
+    records for the certified share) is the analysis's for that seed."""
+    from drakesync.analysis.varying import schedule_extra_periods
+    from drakesync.exact.draws import extra_periods
+    base = {"communication.loss": 0.5, "communication.jitter": 4, "simulation.duration": 3}
+    plan = prepare(load_scenario(paper_yaml, overrides=base))
+    late = extra_periods(draw_held(plan, np.array(SEEDS)), plan.network.table.steps)
+    expected = [schedule_extra_periods(load_scenario(paper_yaml, overrides={**base, "communication.seed": s}))
+                for s in SEEDS]
+    assert late.tolist() == expected and len(set(expected)) > 1

@@ -172,3 +172,13 @@ def draw_held(plan: Plan, seeds: np.ndarray) -> np.ndarray:
     _draw_all(np.asarray(seeds, dtype=np.uint64), table.sender, table.receiver, table.steps,
               table.scheduled, spec.p_loss, spec.chain, spec.cumulative, held)
     return held
+
+
+def extra_periods(held: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """(B,) int64: per schedule of held (B, n_periods, L), the largest
+    number of periods beyond its own delay `steps` (L,) by which any link's
+    held message is late (`drakesync.analysis.varying.schedule_extra_periods`
+    of each seed's scenario; the initial message counts as sent at t_{−1})."""
+    periods = np.arange(held.shape[1], dtype=np.int64)[None, :, None]
+    late = periods - held - np.asarray(steps, dtype=np.int64)[None, None, :]
+    return np.max(late, axis=(1, 2), initial=0)

@@ -98,18 +98,24 @@ class ExactEngine(Engine):
 
     def run_seeds(self, plan: Plan, seeds: Sequence[int]) -> list[Metrics]:
         """The metrics of the plan's scenario with `communication.seed` set
-        to each of `seeds`, in one call of the kernel (the matrices built
-        once, the schedules drawn in one call, no torques): each equal to
-        `run`'s for that seed.  The plan's schedule must be drawn
-        (`batches`).  `build_time_s` and `wall_time_s` are the batch's
-        shares per run."""
-        self.require(plan)
+        to each of `seeds`: `run_held` on their schedules, drawn in one call
+        (`draw_held`).  The plan's schedule must be drawn (`batches`)."""
         if not self.batches(plan):
             raise ValueError(f"{plan.where}: run_seeds needs a schedule drawn from the seed")
         start = time.perf_counter()
-        run = _SampledRun(plan)
         held = draw_held(plan, np.asarray(seeds, dtype=np.uint64))
-        build_time = time.perf_counter() - start
+        return self.run_held(plan, held, draw_time=time.perf_counter() - start)
+
+    def run_held(self, plan: Plan, held: np.ndarray, *, draw_time: float = 0.0) -> list[Metrics]:
+        """The metrics of the plan run under each arrival schedule of held
+        (B, n_periods, L), in one call of the kernel (the matrices built
+        once, no torques): each equal to `run`'s under that schedule.
+        `build_time_s` (with `draw_time`, s) and `wall_time_s` are the
+        batch's shares per run."""
+        self.require(plan)
+        start = time.perf_counter()
+        run = _SampledRun(plan)
+        build_time = time.perf_counter() - start + draw_time
         start = time.perf_counter()
         curves = run.advance_seeds(held)
         wall_time = time.perf_counter() - start

@@ -321,7 +321,8 @@ def _runs_text(groups: list[GroupStats]) -> str:
 
 
 def plot_monte_carlo(points: list[Point], groups: list[GroupStats], axes: list[Axis],
-                     out_dir: Path, *, margin: bool = True, certificate: bool = True) -> list[Path]:
+                     out_dir: Path, *, margin: bool = True, certificate: bool = True,
+                     late: dict[int, int] | None = None) -> list[Path]:
     """The fraction converged of a Monte Carlo sweep (`groups` from
     `summary.summarize`) against the one other swept key, with its 95 %
     Wilson interval (DIR/fraction_converged.png), or as a heat map over two
@@ -330,14 +331,15 @@ def plot_monte_carlo(points: list[Point], groups: list[GroupStats], axes: list[A
     reaches the exact constant-delay margin τ* is drawn (`margin`), and
     `certificate`: the share of each point's seeds that the interval LMI
     certifies (`certified_shares`: covered by the certificate, not a bound
-    on the fraction converged; E cached in DIR/certificates.json).  Returns the PNGs written."""
+    on the fraction converged; E cached in DIR/certificates.json; `late`:
+    the points' schedules' extra ages where known).  Returns the PNGs written."""
     swept = [a for a in other_axes(axes) if len(a.values) > 1]
     if len(swept) not in (1, 2):
         logger.info("note: no fraction-converged picture for %d swept keys besides %s"
                     " (one or two only)", len(swept), SEED)
         return []
     cache = MarginCache(out_dir / MARGINS_NAME) if margin else None
-    shares = certified_shares(points, groups, out_dir) if certificate else None
+    shares = certified_shares(points, groups, out_dir, late=late) if certificate else None
     if len(swept) == 2:
         path = _plot_fraction_heatmap(points, groups, swept, out_dir / FRACTION_HEATMAP_NAME, cache,
                                       shares)
@@ -471,7 +473,8 @@ def _plot_fraction_heatmap(points, groups, swept, path: Path, cache, shares) -> 
     return save_figure(fig, path)
 
 
-def certified_shares(points: list[Point], groups: list[GroupStats], out_dir: Path) -> list:
+def certified_shares(points: list[Point], groups: list[GroupStats], out_dir: Path, *,
+                     late: dict[int, int] | None = None) -> list:
     """Per group: (E, share of its seeds whose drawn schedules never age a
     message more than E periods beyond its link's delay), E the largest
     extra age the interval LMI certifies (`analysis.varying`, cached in
@@ -479,11 +482,14 @@ def certified_shares(points: list[Point], groups: list[GroupStats], out_dir: Pat
     exponentially stable.  Not a bound on the fraction converged (the
     `local` model's forcing q_d(t) − q_d(t − τ) never vanishes) nor a
     certificate for the loss rate.  (None, None) where nothing is certified
-    or a run is not scheduled by the seed."""
+    or a run is not scheduled by the seed.  `late`: the largest extra age
+    of each point's schedule by point index, where the sweep's workers
+    recorded it (else drawn again here, about 30 ms a seed)."""
     members: dict[str, list[Point]] = {}
     for point in points:
         members.setdefault(value_key({k: point.values[k] for k in groups[0].values}), []).append(point)
     cache = ExtraAgeCache(out_dir / CERTIFICATES_NAME)
+    late = late or {}
     shares = []
     for group in groups:
         seeds = members[value_key(group.values)]
@@ -492,6 +498,7 @@ def certified_shares(points: list[Point], groups: list[GroupStats], out_dir: Pat
         if extra is None or first.communication.schedule is not None:
             shares.append((extra, None))
             continue
-        within = [schedule_extra_periods(p.scenario) <= extra for p in seeds]
+        within = [(late[p.index] if p.index in late else schedule_extra_periods(p.scenario)) <= extra
+                  for p in seeds]
         shares.append((extra, float(np.mean(within))))
     return shares

@@ -165,8 +165,9 @@ def _pictures(points: list[Point], docs: dict, axes: list[Axis], out_dir: Path, 
               margin: bool) -> list[Path]:
     """The fraction converged of a Monte Carlo sweep, else the final errors."""
     if is_monte_carlo(axes):
+        late = {i: doc["extra_periods"] for i, doc in docs.items() if doc.get("extra_periods") is not None}
         return plot_monte_carlo(points, summarize(points, docs, axes), axes, out_dir, margin=margin,
-                                certificate=margin)
+                                certificate=margin, late=late)
     return plot_sweep(points, docs, axes, out_dir, margin=margin)
 
 
@@ -288,7 +289,8 @@ def _record(future, chunk: Chunk, runs: Path) -> dict[int, dict]:
                      "host": out["host"], "pid": out["pid"]}
             keep_result(run_dir, out["result"], sweep=sweep)
         metrics = out["result"].metrics if "result" in out else out["metrics"]
-        records[point.index] = metrics_record(point, metrics, host=out["host"], pid=out["pid"])
+        records[point.index] = metrics_record(point, metrics, host=out["host"], pid=out["pid"],
+                                              extra_periods=out.get("extra_periods"))
     write_chunk(runs, list(records.values()))
     return records
 

@@ -4,7 +4,8 @@ points completes:
     DIR/runs/chunk-<time>-<id>.parquet   one table per completed chunk: a row
                                          per point (RECORD_SCHEMA: its name,
                                          digest, grid values, metrics or
-                                         failure)
+                                         failure, its schedule's largest
+                                         extra age)
     DIR/runs/<point>/failed.json         a point that raised or whose worker
                                          died (the reason and the traceback)
     DIR/runs/<point>/metrics.json        with keep_results only (the metrics,
@@ -62,13 +63,16 @@ _METRIC_TYPES = {"status": pa.string(), "final_tracking_error": pa.float64(),
                  "tables_time_s": pa.float64(), "cache_hit": pa.bool_(), "integrator": pa.string()}
 RECORD_SCHEMA = pa.schema([("point", pa.string()), ("digest", pa.string()), ("values", pa.string()),
                            *_METRIC_TYPES.items(), ("error", pa.string()), ("host", pa.string()),
-                           ("pid", pa.int64())])
+                           ("pid", pa.int64()), ("extra_periods", pa.int64())])
 
 
-def metrics_record(point: Point, metrics: Metrics, *, host: str, pid: int) -> dict:
+def metrics_record(point: Point, metrics: Metrics, *, host: str, pid: int,
+                   extra_periods: int | None = None) -> dict:
     """A completed point's row (and document: what sweep.csv, summary.csv
-    and the pictures read)."""
-    return {**_identity(point), **metrics.to_dict(), "error": None, "host": host, "pid": pid}
+    and the pictures read); `extra_periods` the largest extra age of its
+    drawn schedule where the worker knows it (batched runs)."""
+    return {**_identity(point), **metrics.to_dict(), "error": None, "host": host, "pid": pid,
+            "extra_periods": extra_periods}
 
 
 def failure_record(point: Point, error: str) -> dict:

@@ -20,9 +20,11 @@ import os
 import signal
 import socket
 import threading
+import time
 import traceback
 from typing import Any, Literal
 
+import numpy as np
 from distributed.core import Status
 from distributed.diagnostics.plugin import WorkerPlugin
 
@@ -78,28 +80,35 @@ def run_chunk(chunk: Chunk) -> list[dict]:
     """Runs a chunk of grid points in a worker process, in one engine call
     where the points differ only in the seed and the engine batches them
     (`ExactEngine.run_seeds`), else one by one.  Returns per point, in
-    order, {"metrics": Metrics} (or, with keep_arrays, {"result": Result})
+    order, {"metrics": Metrics} (batched: and "extra_periods", the
+    largest extra age of its schedule; with keep_arrays {"result": Result})
     or {"error": one line, "traceback": text}; "host" and "pid" with
     each.  A run that diverges is a result, not an error."""
     if chunk.seeds and not chunk.keep_arrays and not chunk.faults and len(chunk.points) > 1:
         batched = _run_seeds(chunk.points)
         if batched is not None:
-            return [{"metrics": m, **_where()} for m in batched]
+            return [{"metrics": m, "extra_periods": late, **_where()} for m, late in zip(*batched)]
     return [run_point(point, keep_arrays=chunk.keep_arrays, faults=chunk.faults)
             for point in chunk.points]
 
 
-def _run_seeds(points: tuple[Point, ...]) -> list | None:
-    """The points' metrics from one batched call (None: the engine does not
-    batch this plan, or the batch raised: the points then run alone, each
-    with its own error)."""
+def _run_seeds(points: tuple[Point, ...]) -> tuple[list, list[int]] | None:
+    """The points' metrics from one batched call and the largest extra age
+    of each one's schedule (`draws.extra_periods`, what the certified share
+    reads); None: the engine does not batch this plan, or the batch raised
+    (the points then run alone, each with its own error)."""
     from drakesync.exact import EXACT
+    from drakesync.exact.draws import draw_held, extra_periods
     plan = prepare(points[0].scenario)
     if plan.scenario.simulation.engine != EngineName.EXACT or not EXACT.batches(plan):
         return None
     try:
         check_runnable(plan)
-        return EXACT.run_seeds(plan, [p.scenario.communication.seed for p in points])
+        start = time.perf_counter()
+        held = draw_held(plan, np.array([p.scenario.communication.seed for p in points], dtype=np.uint64))
+        draw_time = time.perf_counter() - start
+        late = extra_periods(held, plan.network.table.steps).tolist()
+        return EXACT.run_held(plan, held, draw_time=draw_time), late
     except Exception:
         return None
 
