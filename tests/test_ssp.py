@@ -292,3 +292,37 @@ def test_reference_files_rerun_in_fmpy(native_fmus, paper_yaml, tmp_path):
     rerun = np.column_stack([rows["time"], *(rows[name] for name in names)])
     assert rerun.shape == data.shape
     assert np.abs(rerun - data).max() <= BOUND
+
+
+# --- the example scripts of fmu/ -------------------------------------------
+
+@pytest.mark.parametrize("master", MASTERS)
+def test_each_ssp_script_prints_the_native_run(examples, ssps, repo_root, tmp_path, master):
+    """fmu/run_ssp_<master>.py from another folder: CSV of time and every
+    robotK.q[j] at t_k, the native run's."""
+    master_or_skip(examples, master)
+    path, scenario_file, _ = ssps("paper")
+    done = subprocess.run([sys.executable, str(repo_root / "fmu" / f"run_ssp_{master}.py"), str(path),
+                           "--stop-time", "0.5"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    lines = [line for line in done.stdout.splitlines() if line.startswith(("time", "0", "1"))]
+    assert lines[0].split(",") == ["time"] + [f"robot{i}.q[{j}]" for i in (1, 2, 3) for j in (1, 2)]
+    data = np.array([[float(x) for x in line.split(",")] for line in lines[1:]])
+    assert data.shape == (50, 7)
+    native = examples["ssp_common"].native_q(scenario_file, steps=50)
+    assert np.abs(data[:, 1:] - native).max() <= BOUND
+
+
+@pytest.mark.slow
+def test_results_table_script(repo_root, tmp_path):
+    """fmu/ssp_results_table.py: the README's table, every cell a number ≤ 1e-9 or n/a."""
+    script = repo_root / "fmu" / "ssp_results_table.py"
+    done = subprocess.run([sys.executable, str(script), "--stop-time", "1"], capture_output=True, text=True,
+                          cwd=tmp_path, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = [line.split("|")[2:-1] for line in done.stdout.splitlines() if line.startswith("| paper")
+            or line.startswith("| ring5")]
+    assert len(rows) == 3
+    for row in rows:
+        for value in row:
+            assert value.strip().startswith("n/a") or float(value) <= BOUND, row
