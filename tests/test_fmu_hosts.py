@@ -482,3 +482,43 @@ def test_horizon_draws_the_schedule_past_the_bundled_duration(fmus, native_fmus,
                 assert np.isfinite(m.run(31.0, 0.5)).all()
         finally:
             m.close()
+
+
+# --- item 11: two instances of one Diagram FMU file in ecospy ----------------------------------
+
+_ECOSPY_TWO = """
+import json, sys
+from ecospy import EcosSimulation, EcosSimulationStructure
+structure = EcosSimulationStructure()
+structure.add_model("A", sys.argv[1])
+structure.add_model("B", sys.argv[1])
+with EcosSimulation(structure=structure, step_size=0.01) as sim:
+    sim.set_real("B::communication.delay", 0.2)
+    sim.init()
+    sim.step(30)
+    print(json.dumps([sim.get_real(f"{x}::{name}") for x in "AB"
+                      for name in ("robot1.q[1]", "communication.delay")]))
+    sim.terminate()
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_two_instances_of_one_file_in_ecospy(fmus, fmi):
+    """ecos calls one instance through another copy of the binary: B read
+    A's values (`B::communication.delay` gave A's robot1.q[1]) while the
+    wrapper looked its instances up in a table of its own.  Each equals a
+    lone fmpy instance with its delay."""
+    pytest.importorskip("ecospy")
+    run = subprocess.run([sys.executable, "-c", _ECOSPY_TWO, str(fmus[fmi])], capture_output=True, text=True,
+                         timeout=600)
+    if run.returncode != 0 and "libtbb" in run.stderr:
+        pytest.skip("ecospy needs libtbb12")
+    assert run.returncode == 0, run.stderr[-2000:]
+    qa, delay_a, qb, delay_b = json.loads(run.stdout.splitlines()[-1])
+    assert (delay_a, delay_b) == (0.5, 0.2)
+    for q, delay in ((qa, 0.5), (qb, 0.2)):
+        m = Master(fmus[fmi], fmi, keep_log=True)
+        m.start(**{"communication.delay": delay})
+        assert q == m.run(0.3, H, names=["robot1.q[1]"])[0]
+        m.close()

@@ -41,7 +41,6 @@ typedef struct Instance {
     void *inner;            /* pythonfmu's instance */
     int worst;              /* worst status logged during the current call */
     int logging_on;         /* the master's loggingOn: else only warnings and errors reach it */
-    struct Instance *next;
     void **states;          /* the FMU states of this instance not yet freed */
     size_t n_states, states_max;
     char name[256];
@@ -49,18 +48,17 @@ typedef struct Instance {
     MASTER_FIELDS           /* the master's logger and environment (per version) */
 } Instance;
 
-static Instance *instances;
 static void *inner_library;
+static int live_instances;      /* instances made and not yet freed (this copy of the library) */
 
-static Instance *find_instance(void *inner) {
-    for (Instance *in = instances; in != NULL; in = in->next)
-        if (in->inner == inner) return in;
-    return NULL;
-}
-
+/* The component a master holds is the wrapper's Instance (pythonfmu's is
+ * in->inner): no table to look it up in, so a master that loads the library
+ * twice, or calls one instance's functions through the other copy (ecos),
+ * reaches the right instance. */
 static void forget_instance(Instance *gone) {
-    for (Instance **p = &instances; *p != NULL; p = &(*p)->next)
-        if (*p == gone) { *p = gone->next; free(gone->states); free(gone); return; }
+    __atomic_sub_fetch(&live_instances, 1, __ATOMIC_SEQ_CST);
+    free(gone->states);
+    free(gone);
 }
 
 /* An FMU state pythonfmu made for `in` (getFMUstate, deserialize). */
@@ -106,8 +104,8 @@ static const char *state_bytes_refused(const unsigned char *bytes, size_t size) 
     return sum == crc32_of(bytes + STATE_HEAD, size - STATE_HEAD) ? NULL : "checksum mismatch (corrupt)";
 }
 
-static Instance *begin_call(void *inner) {
-    Instance *in = find_instance(inner);
+static Instance *begin_call(void *component) {
+    Instance *in = component;
     if (in != NULL) in->worst = 0;
     return in;
 }
@@ -282,7 +280,9 @@ static void release_leaked_gil(void) {
     int (*initialized)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "Py_IsInitialized");
     int (*holds)(void) = (int (*)(void))dlsym(RTLD_DEFAULT, "PyGILState_Check");
     void *(*save)(void) = (void *(*)(void))dlsym(RTLD_DEFAULT, "PyEval_SaveThread");
-    if (instances != NULL || initialized == NULL || holds == NULL || save == NULL) return;
+    if (__atomic_load_n(&live_instances, __ATOMIC_SEQ_CST) > 0 || initialized == NULL || holds == NULL
+        || save == NULL)
+        return;
     if (initialized() && holds()) save();
 }
 

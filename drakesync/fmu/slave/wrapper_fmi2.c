@@ -65,9 +65,8 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
         in->inner = real(name, type, guid, location, &in->ours, visible, fmi2True);
         flush_log(in->inner);
         if (in->inner != NULL && in->worst < ST_ERROR) {
-            in->next = instances;
-            instances = in;
-            return in->inner;
+            __atomic_add_fetch(&live_instances, 1, __ATOMIC_SEQ_CST);
+            return in;
         }
         if (in->inner != NULL) release(in->inner);
         else snprintf(why, sizeof why, "drakesync FMU: pythonfmu could not instantiate the slave");
@@ -80,23 +79,24 @@ fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, f
 }
 
 void fmi2FreeInstance(fmi2Component c) {
-    Instance *in = find_instance(c);
+    Instance *in = c;
     fmi2FreeInstanceTYPE *real = (fmi2FreeInstanceTYPE *)inner_symbol("fmi2FreeInstance");
     fmi2FreeFMUstateTYPE *free_state = (fmi2FreeFMUstateTYPE *)inner_symbol("fmi2FreeFMUstate");
-    while (in != NULL && in->n_states > 0 && free_state != NULL) {   /* the states left to us */
+    if (in == NULL) return;
+    while (in->n_states > 0 && free_state != NULL) {   /* the states left to us */
         fmi2FMUstate state = in->states[in->n_states - 1];
-        free_state(c, &state);
+        free_state(in->inner, &state);
         in->n_states--;
     }
-    if (real != NULL && c != NULL) real(c);
-    if (in != NULL) forget_instance(in);
+    if (real != NULL) real(in->inner);
+    forget_instance(in);
 }
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *state) {
     fmi2GetFMUstateTYPE *real = (fmi2GetFMUstateTYPE *)inner_symbol("fmi2GetFMUstate");
     Instance *in = begin_call(c);
     if (real == NULL || in == NULL || state == NULL) return fmi2Error;
-    int status = end_call(in, real(c, state));
+    int status = end_call(in, real(in->inner, state));
     if (status < ST_ERROR) remember_state(in, *state);
     return (fmi2Status)status;
 }
@@ -106,7 +106,7 @@ fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *state) {
     Instance *in = begin_call(c);
     if (real == NULL || in == NULL || state == NULL) return fmi2Error;
     forget_state(in, *state);
-    return (fmi2Status)end_call(in, real(c, state));
+    return (fmi2Status)end_call(in, real(in->inner, state));
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size_t size,
@@ -121,7 +121,7 @@ fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte bytes[], size
         report(in, ST_ERROR, "logStatusError", message);
         return fmi2Error;
     }
-    int status = end_call(in, real(c, bytes, size, state));
+    int status = end_call(in, real(in->inner, bytes, size, state));
     if (status < ST_ERROR) remember_state(in, *state);
     return (fmi2Status)status;
 }
@@ -132,8 +132,8 @@ fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind kind, fmi2Rea
     const fmi2ValueReference time_vr = TIME_VR;
     Instance *in = begin_call(c);
     if (get == NULL || real == NULL || in == NULL || value == NULL) return fmi2Error;
-    if (kind != fmi2LastSuccessfulTime) return (fmi2Status)end_call(in, real(c, kind, value));
-    return (fmi2Status)end_call(in, get(c, &time_vr, 1, value));
+    if (kind != fmi2LastSuccessfulTime) return (fmi2Status)end_call(in, real(in->inner, kind, value));
+    return (fmi2Status)end_call(in, get(in->inner, &time_vr, 1, value));
 }
 
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
@@ -142,7 +142,7 @@ fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nC
     Instance *in = begin_call(c);
     if (real == NULL || in == NULL) return fmi2Error;
     in->logging_on = loggingOn;      /* pythonfmu keeps logging to the wrapper */
-    return (fmi2Status)end_call(in, real(c, fmi2True, nCategories, categories));
+    return (fmi2Status)end_call(in, real(in->inner, fmi2True, nCategories, categories));
 }
 
 #include "forward.c"

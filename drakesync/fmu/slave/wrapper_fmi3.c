@@ -63,9 +63,8 @@ fmi3Instance fmi3InstantiateCoSimulation(
                          required, nRequired, in, on_log, NULL);
         flush_log(in->inner);
         if (in->inner != NULL && in->worst < ST_ERROR) {
-            in->next = instances;
-            instances = in;
-            return in->inner;
+            __atomic_add_fetch(&live_instances, 1, __ATOMIC_SEQ_CST);
+            return in;
         }
         if (in->inner != NULL) release(in->inner);
         else snprintf(why, sizeof why, "drakesync FMU: pythonfmu3 could not instantiate the slave");
@@ -105,36 +104,37 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefi
     const fmi3ValueReference time_vr = TIME_VR, stop_vr = STOP_VR;
     Instance *in = begin_call(c);
     if (set == NULL || real == NULL || in == NULL) return fmi3Error;
-    int status = stopTimeDefined ? set(c, &stop_vr, 1, &stopTime, 1) : fmi3OK;
+    int status = stopTimeDefined ? set(in->inner, &stop_vr, 1, &stopTime, 1) : fmi3OK;
     if (status < ST_ERROR) {
-        const int started = set(c, &time_vr, 1, &startTime, 1);
+        const int started = set(in->inner, &time_vr, 1, &startTime, 1);
         status = started > status ? started : status;
     }
     if (status < ST_ERROR) {
-        int entered = real(c, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime);
+        int entered = real(in->inner, toleranceDefined, tolerance, startTime, stopTimeDefined, stopTime);
         status = entered > status ? entered : status;
     }
     return (fmi3Status)end_call(in, status);
 }
 
 void fmi3FreeInstance(fmi3Instance c) {
-    Instance *in = find_instance(c);
+    Instance *in = c;
     fmi3FreeInstanceTYPE *real = (fmi3FreeInstanceTYPE *)inner_symbol("fmi3FreeInstance");
     fmi3FreeFMUStateTYPE *free_state = (fmi3FreeFMUStateTYPE *)inner_symbol("fmi3FreeFMUState");
-    while (in != NULL && in->n_states > 0 && free_state != NULL) {   /* the states left to us */
+    if (in == NULL) return;
+    while (in->n_states > 0 && free_state != NULL) {   /* the states left to us */
         fmi3FMUState state = in->states[in->n_states - 1];
-        free_state(c, &state);
+        free_state(in->inner, &state);
         in->n_states--;
     }
-    if (real != NULL && c != NULL) real(c);
-    if (in != NULL) forget_instance(in);
+    if (real != NULL) real(in->inner);
+    forget_instance(in);
 }
 
 fmi3Status fmi3GetFMUState(fmi3Instance c, fmi3FMUState *state) {
     fmi3GetFMUStateTYPE *real = (fmi3GetFMUStateTYPE *)inner_symbol("fmi3GetFMUState");
     Instance *in = begin_call(c);
     if (real == NULL || in == NULL || state == NULL) return fmi3Error;
-    int status = end_call(in, real(c, state));
+    int status = end_call(in, real(in->inner, state));
     if (status < ST_ERROR) remember_state(in, *state);
     return (fmi3Status)status;
 }
@@ -144,7 +144,7 @@ fmi3Status fmi3FreeFMUState(fmi3Instance c, fmi3FMUState *state) {
     Instance *in = begin_call(c);
     if (real == NULL || in == NULL || state == NULL) return fmi3Error;
     forget_state(in, *state);
-    return (fmi3Status)end_call(in, real(c, state));
+    return (fmi3Status)end_call(in, real(in->inner, state));
 }
 
 fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte bytes[], size_t size,
@@ -159,7 +159,7 @@ fmi3Status fmi3DeserializeFMUState(fmi3Instance c, const fmi3Byte bytes[], size_
         report(in, ST_ERROR, "logStatusError", message);
         return fmi3Error;
     }
-    int status = end_call(in, real(c, bytes, size, state));
+    int status = end_call(in, real(in->inner, bytes, size, state));
     if (status < ST_ERROR) remember_state(in, *state);
     return (fmi3Status)status;
 }
@@ -173,9 +173,9 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 currentCommunicationPoint, fmi
     const fmi3ValueReference time_vr = TIME_VR;
     Instance *in = begin_call(c);
     if (real == NULL || get == NULL || in == NULL) return fmi3Error;
-    int status = real(c, currentCommunicationPoint, communicationStepSize, noSetFMUStatePriorToCurrentPoint,
+    int status = real(in->inner, currentCommunicationPoint, communicationStepSize, noSetFMUStatePriorToCurrentPoint,
                       eventHandlingNeeded, terminateSimulation, earlyReturn, lastSuccessfulTime);
-    if (lastSuccessfulTime != NULL) get(c, &time_vr, 1, lastSuccessfulTime, 1);   /* the outputs' time */
+    if (lastSuccessfulTime != NULL) get(in->inner, &time_vr, 1, lastSuccessfulTime, 1);   /* the outputs' time */
     return (fmi3Status)end_call(in, status);
 }
 
@@ -185,7 +185,7 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean loggingOn, size_t nCa
     Instance *in = begin_call(c);
     if (real == NULL || in == NULL) return fmi3Error;
     in->logging_on = loggingOn;      /* pythonfmu3 keeps logging to the wrapper */
-    return (fmi3Status)end_call(in, real(c, fmi3True, nCategories, categories));
+    return (fmi3Status)end_call(in, real(in->inner, fmi3True, nCategories, categories));
 }
 
 #include "forward.c"
