@@ -72,3 +72,58 @@ def test_analyze_reports_the_mean_square_verdict(monkeypatch, paper_yaml):
     result = report.analyze(s, models=("paper",), simulate_margin=False)
     assert result["models"]["paper"]["varying"]["mean_square"]["stable"] is False
     assert "False (ρ = 1.004825, E|x|² rate +0.481/s)" in report.format_table(result)
+
+
+def _adversarial(S: int, E: int):
+    """Periodic age schedules of two links within [S, S + E] periods: held
+    at the oldest age, sawtooth lost runs (phase-shifted between the links),
+    hold at the oldest age, drop to S and climb back."""
+    yield np.full((1, 2), S + E)
+    saw = np.arange(S, S + E + 1)
+    for shift in range(0, E + 1, max(1, E // 3)):
+        yield np.stack([saw, np.roll(saw, shift)], axis=1)
+    for hold in (1, 5, 20):
+        seq = np.array([S + E] * hold + list(range(S, S + E)))
+        for shift in (0, len(seq) // 2):
+            yield np.stack([seq, np.roll(seq, shift)], axis=1)
+
+
+def test_age_pattern_growth_matches_the_exact_engine(tmp_path, paper_yaml):
+    """An adversarial schedule (20 periods at age 29, drop to 10, climb)
+    replayed on the exact engine decays at the rate of its period map."""
+    from drakesync.schedule import Schedule
+    s = two_robots(paper_yaml, **{"communication.delay": 0.1})
+    net = Network.from_scenario(s)
+    seq = np.array([29] * 20 + list(range(10, 29)))
+    pattern = np.stack([seq, np.roll(seq, len(seq) // 2)], axis=1)
+    rate = np.log(jump.age_pattern_growth(net, pattern)) / 0.01
+    T = 6001
+    held = np.maximum(np.arange(T)[:, None] - pattern[np.arange(T) % len(pattern)], -1)
+    Schedule(held=np.maximum.accumulate(held, axis=0), sender=np.array([link.sender for link in net.links]),
+             receiver=np.array([link.receiver for link in net.links]),
+             steps=np.array([link.steps for link in net.links]), period=0.01).save(tmp_path / "s.npz")
+    run = simulate(with_overrides(s, {"communication.schedule": str(tmp_path / "s.npz"),
+                                      "trajectory.amplitude": 0.0, "simulation.engine": "exact",
+                                      "simulation.duration": 60.0, "simulation.log_period": 0.01}))
+    err = np.abs(run.q - run.q_d[:, None, :]).max(axis=(1, 2))
+
+    def peak(a, b):
+        return np.log(err[(run.t >= a) & (run.t < b)].max())
+    assert (peak(50, 60) - peak(30, 40)) / 20 == pytest.approx(rate, abs=0.01)
+    assert rate == pytest.approx(-0.488, abs=0.001)
+
+
+def test_interval_lmi_is_sound_against_adversarial_schedules(paper_yaml):
+    """Every adversarial schedule within the certified ages (E = 6 extra
+    periods on the two-robot network) decays; the first that grows is the
+    constant age S + 17 (the sampled margin, 27 periods): the certificate
+    covers 6/17 of the destabilising extra age."""
+    from drakesync.analysis import varying
+    s = two_robots(paper_yaml, **{"communication.delay": 0.1})
+    net = Network.from_scenario(s)
+    certified = varying.largest_extra_periods(s)
+    assert certified == 6
+    for E in range(certified + 1):
+        assert max(jump.age_pattern_growth(net, a) for a in _adversarial(10, E)) < 1
+    growth = {E: max(jump.age_pattern_growth(net, a) for a in _adversarial(10, E)) for E in (16, 17)}
+    assert growth[16] < 1 < growth[17]

@@ -99,8 +99,11 @@ def _message(L: _Layout, kind: int, d: int, i: int, now: np.ndarray) -> np.ndarr
     return now[kind][i] if d == 0 else np.eye(L.size)[L.ring(kind, d, i)]
 
 
-def _inputs(L: _Layout, network: Network, lam: np.ndarray, registers: np.ndarray) -> tuple:
-    """Rows of u_e, u_c (N each) from the register rows (4 per link)."""
+def _inputs(L: _Layout, network: Network, lam: np.ndarray, registers: np.ndarray,
+            oldest: dict[int, int]) -> tuple:
+    """Rows of u_e, u_c (N each) from the register rows (4 per link);
+    `oldest`: per robot, the link whose held message is oldest (the `paper`
+    model's Λ_i e2_i term (29) reads it)."""
     local = network.model == "local"
     ue, uc = np.zeros((L.N, L.size)), np.zeros((L.N, L.size))
     for k, link in enumerate(L.links):
@@ -109,43 +112,90 @@ def _inputs(L: _Layout, network: Network, lam: np.ndarray, registers: np.ndarray
         xi, xj, ei, ej = registers[4 * k: 4 * k + 4]
         ue[i] += -beta * xj if local else beta * (xi - xj)                    # (28)
         uc[i] += -K * ej if local else K * (ei - ej)                          # (29)
-        if not local:
-            uc[i] += lam[i] * ei                                  # Λ_i e2_i (29): the only link's is oldest
+        if not local and oldest[i] == k:
+            uc[i] += lam[i] * ei                                              # Λ_i e2_i (29)
     return ue, uc
+
+
+class _Stepper:
+    """One period of the sampled loop on ξ (module doc) for joint `joint`,
+    with a message ring `depth` periods deep (default the longest link)."""
+
+    def __init__(self, network: Network, *, joint: int, depth: int | None = None):
+        N = network.n_robots
+        self.network, self.N = network, N
+        self.L = _Layout(N=N, S_max=depth or max(link.steps for link in network.links),
+                         links=list(network.links))
+        self.phi, self.gamma = robot_blocks(network, joint=joint, model=network.model)
+        self.lam = network.lam[:, joint]
+        b = network.beta.sum(axis=1) if network.model == "local" else np.zeros(N)
+        self.eye = np.eye(self.L.size)
+        self.now_x = np.array([self.eye[self.L.X(i, 0)] for i in range(N)])
+        self.now_e = np.array([b[i] * self.eye[self.L.X(i, 0)] + self.eye[self.L.ue(i)]
+                               for i in range(N)])                           # e2(t_k⁻) = b x + u_e(k−1)
+        self.first = {link.receiver: k for k, link in reversed(list(enumerate(self.L.links)))}
+
+    def _registers(self, loads) -> np.ndarray:
+        """The registers after this period's arrivals: loads[l] the age
+        (periods) of the message link l loads now, None to keep its own."""
+        L, eye, rows = self.L, self.eye, []
+        for k, link in enumerate(L.links):
+            i, j = link.receiver, link.sender
+            if loads[k] is None:
+                rows += [eye[L.register(k, p)] for p in range(4)]
+            else:
+                rows += [_message(L, kind, loads[k], r, (self.now_x, self.now_e))
+                         for kind, r in ((0, i), (0, j), (1, i), (1, j))]
+        return np.array(rows)
+
+    def matrix(self, loads, oldest: dict[int, int] | None = None) -> np.ndarray:
+        """The period map where link l loads the message loads[l] periods
+        old (None: keeps its register); `oldest` as `_inputs` (default:
+        each robot's first incoming link)."""
+        L, eye = self.L, self.eye
+        registers = self._registers(loads)
+        ue, uc = _inputs(L, self.network, self.lam, registers, oldest or self.first)
+        A = np.zeros((L.size, L.size))
+        for i in range(self.N):
+            rows = [L.X(i, c) for c in range(3)]
+            A[rows] = (self.phi[i] @ eye[rows] + np.outer(self.gamma[i][:, 0], ue[i])
+                       + np.outer(self.gamma[i][:, 1], uc[i]))
+            A[L.ue(i)] = ue[i]
+            A[L.ring(0, 1, i)], A[L.ring(1, 1, i)] = self.now_x[i], self.now_e[i]
+            for d in range(2, L.S_max + 1):
+                A[L.ring(0, d, i)], A[L.ring(1, d, i)] = eye[L.ring(0, d - 1, i)], eye[L.ring(1, d - 1, i)]
+        for k in range(len(L.links)):
+            A[[L.register(k, p) for p in range(4)]] = registers[4 * k: 4 * k + 4]
+        return A
 
 
 def jump_matrices(network: Network, *, joint: int) -> tuple[list[np.ndarray], _Layout]:
     """A_σ for every σ ∈ {0, 1}^L (L links, `Network.links` order; σ_l = 1:
     link l's message of this period arrives), itertools.product order."""
-    N = network.n_robots
-    L = _Layout(N=N, S_max=max(link.steps for link in network.links), links=list(network.links))
-    phi, gamma = robot_blocks(network, joint=joint, model=network.model)
-    lam = network.lam[:, joint]
-    b = network.beta.sum(axis=1) if network.model == "local" else np.zeros(N)
-    eye = np.eye(L.size)
-    now_x = np.array([eye[L.X(i, 0)] for i in range(N)])
-    now_e = np.array([b[i] * eye[L.X(i, 0)] + eye[L.ue(i)] for i in range(N)])   # e2(t_k⁻) = b x + u_e(k−1)
-    mats = []
-    for sigma in itertools.product((0, 1), repeat=len(L.links)):
-        registers = []
-        for k, link in enumerate(L.links):
-            i, j, S = link.receiver, link.sender, link.steps
-            fresh = [_message(L, kind, S, r, (now_x, now_e)) for kind, r in ((0, i), (0, j), (1, i), (1, j))]
-            registers += fresh if sigma[k] else [eye[L.register(k, p)] for p in range(4)]
-        registers = np.array(registers)
-        ue, uc = _inputs(L, network, lam, registers)
-        A = np.zeros((L.size, L.size))
-        for i in range(N):
-            rows = [L.X(i, c) for c in range(3)]
-            A[rows] = phi[i] @ eye[rows] + np.outer(gamma[i][:, 0], ue[i]) + np.outer(gamma[i][:, 1], uc[i])
-            A[L.ue(i)] = ue[i]
-            A[L.ring(0, 1, i)], A[L.ring(1, 1, i)] = now_x[i], now_e[i]
-            for d in range(2, L.S_max + 1):
-                A[L.ring(0, d, i)], A[L.ring(1, d, i)] = eye[L.ring(0, d - 1, i)], eye[L.ring(1, d - 1, i)]
-        for k in range(len(L.links)):
-            A[[L.register(k, p) for p in range(4)]] = registers[4 * k: 4 * k + 4]
-        mats.append(A)
-    return mats, L
+    stepper = _Stepper(network, joint=joint)
+    steps = [link.steps for link in stepper.L.links]
+    patterns = itertools.product((0, 1), repeat=len(steps))
+    return [stepper.matrix([S if s else None for S, s in zip(steps, sigma)]) for sigma in patterns], stepper.L
+
+
+def age_pattern_growth(network: Network, ages: np.ndarray, *, joint: int = 0) -> float:
+    """The growth factor per period, ρ(A_{P−1} ⋯ A_0)^{1/P}, of the loop
+    under a periodic schedule of message ages: ages (P, L) int, the age in
+    periods of the message link l holds at period k (each ≥ its link's
+    delay; a(k + 1) ≤ a(k) + 1, as the newest-held rule allows with jitter
+    and loss).  A link loads a message where its age does not grow by one.
+    Above 1: the schedule destabilises the loop."""
+    ages = np.asarray(ages, dtype=int)
+    stepper = _Stepper(network, joint=joint, depth=int(ages.max()))
+    receivers = [link.receiver for link in stepper.L.links]
+    monodromy = np.eye(stepper.L.size)
+    for k, a in enumerate(ages):
+        grown = a == ages[k - 1] + 1                                         # k − 1 = −1: the last period
+        oldest = {i: max((l for l, r in enumerate(receivers) if r == i), key=lambda l: a[l])
+                  for i in set(receivers)}
+        loads = [None if g else int(x) for g, x in zip(grown, a)]
+        monodromy = stepper.matrix(loads, oldest) @ monodromy
+    return float(np.max(np.abs(np.linalg.eigvals(monodromy))) ** (1.0 / len(ages)))
 
 
 def mean_square_radius(scenario: Scenario, *, joint: int = 0) -> float:

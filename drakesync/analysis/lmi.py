@@ -57,6 +57,7 @@ from pydrake.solvers import ClarabelSolver, MathematicalProgram
 
 from drakesync.analysis.linear_model import DelaySystem, VaryingDelaySystem
 
+RANK_TOL = 1e-12          # singular values below this (relative) are 0 in a delayed term's rank
 FEASIBLE_T = 1e-7          # t* above this: the LMI holds strictly (t* → 0⁺ where it fails)
 SCALAR_SYSTEM = (-0.5, -1.0)   # x' = −0.5 x − x(t − τ) of the soundness check
 
@@ -248,29 +249,43 @@ def _congruence(L: np.ndarray, R: np.ndarray) -> np.ndarray:
     return 0.5 * (values + values.transpose(0, 2, 1))
 
 
+def _factors(system: VaryingDelaySystem) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """For each varying delay k, mats[k] = M_k C_k with C_k (r_k, c)
+    orthonormal rows and r_k its rank (SVD): the delayed signal is
+    z_k = C_k y, r_k numbers (one for a term β(x_i − x_j): a rank-1 term)."""
+    factors = {}
+    for k, A in enumerate(system.mats):
+        if system.upper[k] > system.lower[k]:
+            U, S, Vt = np.linalg.svd(A, full_matrices=False)
+            r = max(1, int(np.sum(S > RANK_TOL * max(S[0], 1e-300))))
+            factors[k] = (U[:, :r] * S[:r], Vt[:r])
+    return factors
+
+
 def interval_lmi_values(system: VaryingDelaySystem) -> tuple[list[np.ndarray], list[int], tuple[int, ...]]:
     """Φ of the interval time-varying delay LMI (module doc) on the basis of
     each unknown (P; Q_j, Z_j per segment; W_k per varying delay), their
-    sizes and the tied ones (W_k), for `_solve_on_basis`."""
+    sizes and the tied ones (W_k), for `_solve_on_basis`.  A varying delay
+    k enters through z_k = C_k y (`_factors`: as many numbers as the rank
+    of its term, one for the pairwise differences of the models), so R_k,
+    W_k and the ξ entry z_k(t − h_k(t)) have r_k rows."""
     d, c, cols = system.dim, len(system.cols), system.cols
     points = sorted({0.0, *system.lower, *system.upper})
     m = len(points) - 1
-    # A varying delay k reads only the components `used[k]` of y (2 of them: one link's robots).
-    used = {k: np.flatnonzero(np.any(A != 0, axis=0)) for k, A in enumerate(system.mats)
-            if system.upper[k] > system.lower[k]}
-    n = d + c * m + sum(len(u) for u in used.values())
+    factors = _factors(system)
+    n = d + c * m + sum(C.shape[0] for _, C in factors.values())
     I = np.eye(n + c)             # ξ and, last, the c rows r of the Schur complement
     r = I[n:]
     X = I[:d]
     Y = [X[cols]] + [I[d + c * j: d + c * (j + 1)] for j in range(m)]            # y(t − c_j)
-    starts = np.cumsum([d + c * m] + [len(u) for u in used.values()])
-    Zv = {k: I[a: a + len(u)] for (k, u), a in zip(used.items(), starts)}        # y_used(t − h_k(t))
+    starts = np.cumsum([d + c * m] + [C.shape[0] for _, C in factors.values()])
+    Zv = {k: I[a: a + C.shape[0]] for (k, (_, C)), a in zip(factors.items(), starts)}   # z_k(t − h_k(t))
     at = {p: j for j, p in enumerate(points)}
     G = system.A0 @ X                                                           # Ẋ = Γ ξ
     for k, A in enumerate(system.mats):
-        G = G + (A[:, used[k]] @ Zv[k] if k in used else A @ Y[at[system.lower[k]]])
+        G = G + (factors[k][0] @ Zv[k] if k in factors else A @ Y[at[system.lower[k]]])
     V = G[cols]                                                                 # ẏ = C Ẋ
-    # ẏᵀUẏ (U = Σ δ_j² Z_j + Σ ε_k² R_k) as its Schur complement [[·, VᵀU], [UV, −U]]: sparse
+    # ẏᵀUẏ (U = Σ δ_j² Z_j + Σ ε_k² C_kᵀR_kC_k) as its Schur complement [[·, VᵀU], [UV, −U]]: sparse
     # in the unknowns, where VᵀUV would fill Φ densely for each of them.
     schur = lambda L, R: 2.0 * _congruence(L, R) - _congruence(L, L)  # noqa: E731  (L = r, R = V)
     values, sizes = [2.0 * _congruence(X, G)], [d]
@@ -280,26 +295,25 @@ def interval_lmi_values(system: VaryingDelaySystem) -> tuple[list[np.ndarray], l
         values.append(delta**2 * schur(r, V) - _congruence(D, D))                      # Z_j, Jensen
         sizes += [c, c]
     tied = []
-    for k, u in used.items():
+    for k, (_, C) in factors.items():
         a, b = at[system.lower[k]], at[system.upper[k]]
         eps = system.upper[k] - system.lower[k]
-        Gk = np.vstack([Y[a][u] - Zv[k], Zv[k] - Y[b][u]])
-        zero = np.zeros((len(u), n + c))
-        values.append(eps**2 * schur(np.vstack([r[u], zero]), np.vstack([V[u], zero]))
+        Gk = np.vstack([C @ Y[a] - Zv[k], Zv[k] - C @ Y[b]])
+        zero = np.zeros((C.shape[0], n + c))
+        values.append(eps**2 * schur(np.vstack([C @ r, zero]), np.vstack([C @ V, zero]))
                       - _congruence(Gk, Gk))                                           # W_k, (RCC)
         tied.append(len(sizes))
-        sizes.append(2 * len(u))
+        sizes.append(2 * C.shape[0])
     return values, sizes, tuple(tied)
 
 
 def interval_unknowns(system: VaryingDelaySystem) -> int:
     """Scalar unknowns of the interval LMI: P, Q_j and Z_j per segment, W_k
-    per varying delay (on the u_k components it reads)."""
+    per varying delay (on the r_k numbers of z_k, `_factors`)."""
     d, c = system.dim, len(system.cols)
     points = {0.0, *system.lower, *system.upper}
-    used = [int(np.sum(np.any(A != 0, axis=0))) for A, lo, up in zip(system.mats, system.lower, system.upper)
-            if up > lo]
-    return d * (d + 1) // 2 + (len(points) - 1) * c * (c + 1) + sum(u * (2 * u + 1) for u in used)
+    ranks = [C.shape[0] for _, C in _factors(system).values()]
+    return d * (d + 1) // 2 + (len(points) - 1) * c * (c + 1) + sum(u * (2 * u + 1) for u in ranks)
 
 
 def interval_lmi_holds(system: VaryingDelaySystem) -> bool:

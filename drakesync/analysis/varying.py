@@ -97,27 +97,17 @@ def extra_age_certificate(scenario: Scenario, *, extra_periods: int, model: str 
 def largest_extra_periods(scenario: Scenario, *, model: str | None = None, start: int = 0,
                           limit: int = MAX_BURST_PERIODS) -> int | None:
     """The largest E ≤ limit with `extra_age_certificate` holding (the LMI
-    holds on a range of E: doubling from `start`, then bisection between
-    the largest E that holds and the smallest that fails); None where not
-    even E = 0 (the held sample alone) is certified."""
+    holds on a range of E): bisection between the largest E known to hold
+    and the smallest known to fail, `start` (clipped to [0, limit]) tried
+    first; about log2(limit) solves.  None where not even E = 0 (the held
+    sample alone) is certified."""
     holds = lambda e: bool(extra_age_certificate(scenario, extra_periods=e, model=model)["holds"])  # noqa: E731
-    lo = min(max(int(start), 0), limit)
-    if not holds(lo):
-        if lo == 0 or not holds(0):
-            return None
-        lo, hi = 0, lo
-    else:
-        hi = max(1, 2 * lo)
-        while hi <= limit and holds(hi):
-            lo, hi = hi, 2 * hi
-        if hi > limit:
-            if lo == limit or holds(limit):
-                return limit
-            hi = limit
+    first = min(max(int(start), 0), limit)
+    lo, hi = (first, limit + 1) if holds(first) else (-1, first)     # lo holds (−1: none), hi fails
     while hi - lo > 1:
         mid = (lo + hi) // 2
         lo, hi = (mid, hi) if holds(mid) else (lo, mid)
-    return lo
+    return lo if lo >= 0 else None
 
 
 def schedule_extra_periods(scenario: Scenario) -> int:
