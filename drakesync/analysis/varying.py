@@ -98,15 +98,15 @@ def largest_extra_periods(scenario: Scenario, *, model: str | None = None, start
                           limit: int = MAX_BURST_PERIODS) -> int | None:
     """The largest E ≤ limit with `extra_age_certificate` holding (the LMI
     holds on a range of E): bisection between the largest E known to hold
-    and the smallest known to fail, `start` (clipped to [0, limit]) tried
-    first; about log2(limit) solves.  None where not even E = 0 (the held
-    sample alone) is certified."""
+    and the smallest known to fail, trying `start` first where it is in
+    (0, limit]; about log2(limit + 2) solves.  None where not even E = 0
+    (the held sample alone) is certified."""
     holds = lambda e: bool(extra_age_certificate(scenario, extra_periods=e, model=model)["holds"])  # noqa: E731
-    first = min(max(int(start), 0), limit)
-    lo, hi = (first, limit + 1) if holds(first) else (-1, first)     # lo holds (−1: none), hi fails
+    lo, hi = -1, limit + 1                                            # lo holds (−1: none), hi fails
+    mid = int(start) if 0 < start <= limit else (lo + hi) // 2
     while hi - lo > 1:
-        mid = (lo + hi) // 2
         lo, hi = (mid, hi) if holds(mid) else (lo, mid)
+        mid = (lo + hi) // 2
     return lo if lo >= 0 else None
 
 
