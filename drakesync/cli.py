@@ -222,18 +222,18 @@ def cmd_export_fmu(args) -> int:
 
 
 def _export_robot_fmu(args) -> int:
-    """export-fmu --robot K: robot K alone, the part of export-ssp's archive."""
+    """export-fmu --robot K: robot K alone, the part of export-ssp's archive
+    (the native core, or with no --native its Drake Diagram)."""
     from drakesync.fmu.ssp import export_robot_fmu
-    if not args.native:
-        raise UsageError(f"--robot {args.robot}: only the native kind of a robot alone is built"
-                         " (add --native)")
     if args.fmi != 2 or args.python or args.reference:
         raise UsageError(f"--robot {args.robot}: a robot alone is an FMI 2 FMU without --python or"
                          " --reference (it needs the network's messages to step)")
     default = f"{Path(args.scenario).stem}_robot{args.robot}.fmu"
     output = check_output_place(args.output or default, folder=False, label="-o")
-    path = export_robot_fmu(args.scenario, output, robot=args.robot, overrides=_overrides(args))
-    print(f"wrote {path} (FMI 2.0 co-simulation, robot{args.robot} alone, native C core;"
+    path = export_robot_fmu(args.scenario, output, robot=args.robot, overrides=_overrides(args),
+                            native=args.native)
+    kind = "native C core" if args.native else "Drake Diagram in Python, drakesync from the host's Python"
+    print(f"wrote {path} (FMI 2.0 co-simulation, robot{args.robot} alone, {kind};"
           " its inputs are the network FMU's deliveries: fmu/README.md)")
     return 0
 

@@ -326,3 +326,45 @@ def test_results_table_script(repo_root, tmp_path):
     for row in rows:
         for value in row:
             assert value.strip().startswith("n/a") or float(value) <= BOUND, row
+
+
+# --- a Drake Diagram robot in the SSP: export-fmu --robot K ---------------
+
+def _swapped(archive: Path, robot_fmu: Path, out: Path) -> Path:
+    """archive with resources/robot2.fmu replaced by robot_fmu."""
+    with zipfile.ZipFile(archive) as z, zipfile.ZipFile(out, "w") as w:
+        for name in z.namelist():
+            if name != "resources/robot2.fmu":
+                w.writestr(name, z.read(name))
+        w.write(robot_fmu, "resources/robot2.fmu")
+    return out
+
+
+@pytest.fixture(scope="module")
+def diagram_robot2(tmp_path_factory, paper_yaml):
+    """Robot 2 of the paper scenario as a Diagram FMU at accuracy 1e-8."""
+    pytest.importorskip("pythonfmu")
+    fmu = tmp_path_factory.mktemp("diagram_robot") / "robot2.fmu"
+    done = subprocess.run([str(Path(sys.executable).parent / "drakesync"), "export-fmu", str(paper_yaml),
+                           "--robot", "2", "-o", str(fmu), "--set",
+                           "simulation.integrator.accuracy=0.00000001"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "Drake Diagram" in done.stdout
+    return fmu
+
+
+@pytest.mark.parametrize("stop_time", [pytest.param(3.0), pytest.param(30.0, marks=pytest.mark.slow)])
+def test_diagram_robot_swapped_in_agrees(examples, ssps, diagram_robot2, tmp_path, stop_time):
+    """robot2 as its Drake Diagram (accuracy 1e-8), robots 1 and 3 and the
+    network native: the native run to 1e-7 rad (2.0e-9 over 30 s here),
+    and the same variables as the native robot."""
+    path, scenario_file, _ = ssps("paper")
+    with zipfile.ZipFile(path) as z:
+        (tmp_path / "inside.fmu").write_bytes(z.read("resources/robot2.fmu"))
+    assert _variables(diagram_robot2) == _variables(tmp_path / "inside.fmu")
+    t, q = examples["run_ssp_fmpy"].run(_swapped(path, diagram_robot2, tmp_path / "mixed.ssp"),
+                                        stop_time=stop_time)
+    native = examples["ssp_common"].native_q(scenario_file, steps=len(t))
+    error = np.abs(q - native).max()
+    print(f"Diagram robot2, {stop_time} s: max |dq| = {error:.2e}")
+    assert 0 < error <= 1e-7

@@ -129,11 +129,15 @@ def robot_parts(plan: Plan) -> list[Part]:
 
 
 def export_robot_fmu(scenario_file: str | Path, output: str | Path, *, robot: int,
-                     overrides: dict | None = None) -> Path:
-    """Robot `robot` (1-based) of a scenario alone as a native FMU with the
-    variables of its part in `export_ssp`'s archive."""
+                     overrides: dict | None = None, native: bool = True) -> Path:
+    """Robot `robot` (1-based) of a scenario alone as an FMU with the
+    variables of its part in `export_ssp`'s archive: the native core, or
+    (native False) its Drake Diagram (`diagram_robot`)."""
     plan = prepare(load_scenario(scenario_file, overrides=overrides))
     if not 1 <= robot <= plan.network.n_robots:
         raise UsageError(f"--robot {robot}: the scenario has robots 1 .. {plan.network.n_robots}")
     parts.check_composable(plan)
+    if not native:
+        from drakesync.fmu.ssp.diagram_robot import export_diagram_robot_fmu
+        return export_diagram_robot_fmu(plan, Path(output), robot=robot)
     return build_fmu(plan, robot_parts(plan)[robot - 1], Path(output))

@@ -113,16 +113,18 @@ def check_composable(plan: Plan) -> tuple[float, int]:
     """The scenario's one loss probability and jitter J; ScenarioError (one
     line) for what a composed network cannot carry."""
     if plan.network.direct:
-        raise ScenarioError(f"{plan.where}: communication.delay: every link has zero delay, which is continuous wiring"
-                            " of the controllers; the parts of an SSP exchange messages once per period:"
-                            " give the links at least one period (communication.delay or link_delays)")
+        raise ScenarioError(f"{plan.where}: communication.delay: every link has zero delay, which is"
+                            " continuous wiring of the controllers; the parts of an SSP exchange messages"
+                            " once per period: give the links at least one period (communication.delay"
+                            " or link_delays)")
     try:
         return _one_loss_and_jitter(plan.scenario)
     except ScenarioError as why:
         raise ScenarioError(f"{plan.where}: {why}") from None
 
 
-def _robot_variables(plan: Plan, i: int) -> list[Var]:
+def robot_part_variables(plan: Plan, i: int) -> list[Var]:
+    """Robot i's variables, by value reference (either kind of robot FMU)."""
     part, n = plan.robot(i), plan.network.n_joints
     senders = [link.sender for link in part.incoming]
     out = []
@@ -152,7 +154,7 @@ def initial_deliveries(plan: Plan, i: int) -> np.ndarray:
 def robot_part(plan: Plan, i: int, *, robot_model: np.ndarray, method: int, substeps: int) -> Part:
     """Robot i's part (0-based)."""
     net, part = plan.network, plan.robot(i)
-    variables = _robot_variables(plan, i)
+    variables = robot_part_variables(plan, i)
     index = {v.name: k for k, v in enumerate(variables)}
     p = trajectory_parameters(plan.scenario)
     incoming: list[Link] = list(part.incoming)

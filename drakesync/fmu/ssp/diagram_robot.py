@@ -1,0 +1,203 @@
+"""Robot K of a composed network as a Drake Diagram: its arm, controller
+and inverse dynamics (the systems `drakesync.diagram.build_network` adds
+for it), with the network's deliveries on the controller's message and
+own-history input ports, held over each period as the delay lines hold
+them (docs/specification.md).  `export_diagram_robot_fmu` wraps it in a
+pythonfmu FMI 2 slave with the variables of the native robot part
+(`parts.robot_part`), so either can take robot K's place in the SSP.
+
+The slave imports drakesync from the host's Python (an in-process Python
+master: fmpy, libcosimpy), unlike the Diagram FMU of `export-fmu`, which
+bundles it.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from drakesync.diagram import _add_desired, _add_robot
+from drakesync.errors import ExportError
+from drakesync.fmu.ssp import parts
+from drakesync.fmu.ssp.parts import Type
+from drakesync.fmu.variables import model_identifier
+from drakesync.network import OLDEST, robot_name, system_name
+from drakesync.plan import Plan, prepare
+from drakesync.scenario.loading import scenario_from_dict, scenario_to_dict
+
+
+class RobotDiagram:
+    """Robot `i` (0-based) of `plan` as a Diagram and its Simulator at t = 0;
+    `step(values)` advances one period with the deliveries of `values`
+    (the robot part's variable table, `parts.robot_part`)."""
+
+    def __init__(self, *, plan: Plan, i: int):
+        from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+        from pydrake.systems.framework import DiagramBuilder
+
+        from drakesync.scenario import simulator_config
+
+        self.plan, self.i, n = plan, i, plan.network.n_joints
+        self.variables = parts.robot_part_variables(plan, i)
+        self.index = {v.name: k for k, v in enumerate(self.variables)}
+        builder = DiagramBuilder()
+        robot = _add_robot(builder, plan=plan, i=i, desired=_add_desired(builder, scenario=plan.scenario,
+                                                                          external=False))
+        self.robot = robot
+        incoming = plan.robot(i).incoming
+        for k, link in enumerate(incoming):
+            builder.ExportInput(robot.controller.get_neighbor_input_ports(k)[0], f"from {link.sender}")
+        self.lines = [line.key for line in plan.robot(i).own_history]
+        for key in self.lines:
+            builder.ExportInput(robot.controller.get_own_history_input_port(key), f"own {key}")
+        builder.ExportOutput(robot.plant.get_state_output_port(), "state")
+        builder.ExportOutput(robot.controller.get_e2_output_port(), "e2")
+        builder.ExportOutput(robot.inverse_dynamics.get_output_port_generalized_force(), "tau")
+        self.diagram = builder.Build()
+        self.simulator = Simulator(self.diagram)
+        ApplySimulatorConfig(simulator_config(plan.scenario.simulation.integrator), self.simulator)
+        self.context = self.simulator.get_mutable_context()
+        part = plan.robot(i)
+        plant_context = robot.plant.GetMyMutableContextFromRoot(self.context)
+        robot.plant.SetPositions(plant_context, part.q0)
+        robot.plant.SetVelocities(plant_context, part.v0)
+        self.diagram.GetInputPort(system_name(i, "tau_ext")).FixValue(self.context, np.zeros(n))
+        self.k = 0
+        self.kept: dict[int, np.ndarray] = {}
+        self.hold(parts.initial_deliveries(plan, i))          # before t = 0
+        self.simulator.Initialize()
+
+    def hold(self, delivery: np.ndarray) -> None:
+        """Fixes the controller's inputs to one period's deliveries
+        (`parts.delivery_names` order)."""
+        n, incoming = self.plan.network.n_joints, self.plan.robot(self.i).incoming
+        blocks = delivery[:-n].reshape(len(incoming), 2, 2 * n) if incoming else np.zeros((0, 2, 2 * n))
+        own = {}
+        for link, (sender, mine) in zip(incoming, blocks):
+            self.diagram.GetInputPort(f"from {link.sender}").FixValue(self.context, sender)
+            own[robot_name(link.sender) if link.scheduled else link.steps] = mine
+        own[OLDEST] = np.concatenate([np.zeros(n), delivery[-n:]])
+        for key in self.lines:
+            self.diagram.GetInputPort(f"own {key}").FixValue(self.context, own.get(key, own[OLDEST]))
+
+    def deliveries(self, values: list) -> np.ndarray | None:
+        """The deliveries for the step from t_k (ssp_robot.inc's rule)."""
+        stamp, need = int(values[self.index["held_until"]]), self.k + 1
+        first = self.index["held_until"] + 1
+        if 1 <= stamp <= need + 1:
+            self.kept = {key: v for key, v in self.kept.items() if key >= need}
+            size = len(parts.initial_deliveries(self.plan, self.i))
+            self.kept[stamp] = np.array(values[first:first + size])
+        if need in self.kept:
+            return self.kept[need]
+        return parts.initial_deliveries(self.plan, self.i) if self.k == 0 else None
+
+    def step(self, values: list) -> str:
+        """One period; '' or why it cannot step."""
+        delivery = self.deliveries(values)
+        if delivery is None:
+            return (f"no delivered messages for period {self.k} (input held_until is"
+                    f" {int(values[self.index['held_until']])}, needs {self.k + 1})")
+        n = self.plan.network.n_joints
+        tau = [values[self.index[f"tau_ext[{j + 1}]"]] for j in range(n)]
+        self.diagram.GetInputPort(system_name(self.i, "tau_ext")).FixValue(self.context, np.array(tau))
+        self.hold(delivery)
+        self.k += 1
+        self.simulator.AdvanceTo(self.k * self.plan.network.period)
+        self.outputs(values)
+        return ""
+
+    def outputs(self, values: list) -> None:
+        n = self.plan.network.n_joints
+        state = self.diagram.GetOutputPort("state").Eval(self.context)
+        signals = {"q": state[:n], "v": state[n:], "e2": self.diagram.GetOutputPort("e2").Eval(self.context),
+                   "tau": self.diagram.GetOutputPort("tau").Eval(self.context)}
+        for signal, value in signals.items():
+            for j in range(n):
+                values[self.index[f"{signal}[{j + 1}]"]] = float(value[j])
+        values[self.index["period"]] = self.k
+
+
+def runner(scenario: dict, robot: int) -> RobotDiagram:
+    """The slave's RobotDiagram of an embedded scenario (scenario_to_dict)."""
+    return RobotDiagram(plan=prepare(scenario_from_dict(scenario)), i=robot)
+
+
+SLAVE = '''"""drakesync: {name} of scenario {scenario_name}, the Drake Diagram kind (generated)."""
+import json
+import traceback
+
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+
+VARIABLES = json.loads({variables!r})
+SCENARIO = json.loads({scenario!r})
+ROBOT = {robot}
+
+
+class {cls}(Fmi2Slave):
+    author = "drakesync"
+    description = "{name} of {scenario_name}: Drake Diagram of one robot of a composed network"
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.values = [start for _, _, _, start in VARIABLES]
+        self.robot = None
+        kinds = {{0: Fmi2Causality.parameter, 1: Fmi2Causality.input, 2: Fmi2Causality.output}}
+        for k, (name, kind, integer, start) in enumerate(VARIABLES):
+            variability = (Fmi2Variability.fixed if kind == 0 else
+                           Fmi2Variability.discrete if integer else Fmi2Variability.continuous)
+            make = Integer if integer else Real
+            self.register_variable(make(name, causality=kinds[kind], variability=variability,
+                                        start=None if kind == 2 else start,
+                                        getter=lambda k=k: self.values[k],
+                                        setter=lambda v, k=k: self.values.__setitem__(k, v)), nested=False)
+
+    def exit_initialization_mode(self):
+        from drakesync.fmu.ssp.diagram_robot import runner
+        self.robot = runner(SCENARIO, ROBOT)
+        self.robot.outputs(self.values)
+
+    def do_step(self, current_time, step_size):
+        try:
+            why = self.robot.step(self.values)
+        except Exception:
+            why = traceback.format_exc()
+        if why:
+            self.log(why, status=3)
+        return not why
+'''
+
+
+def export_diagram_robot_fmu(plan: Plan, output: Path, *, robot: int) -> Path:
+    """Robot `robot` (1-based) of a prepared plan as a pythonfmu FMI 2 FMU
+    of its Drake Diagram with the native robot part's variables;
+    ExportError where pythonfmu fails."""
+    scenario = plan.scenario
+    named = [k for k, r in enumerate(scenario.robots) if r.model is not None]
+    if named:
+        raise ExportError(f"{plan.where}: robots[{named[0]}].model: the Diagram robot FMU embeds the"
+                          " scenario without its model files; export it with --native")
+    table = [(v.name, int(v.kind), int(v.type == Type.INTEGER), float(v.start))
+             for v in parts.robot_part_variables(plan, robot - 1)]
+    ident = f"drakesync_{model_identifier(scenario.name)}_robot{robot}_diagram"
+    text = SLAVE.format(name=robot_name(robot - 1), scenario_name=scenario.name, cls=ident,
+                        variables=json.dumps(table), scenario=json.dumps(scenario_to_dict(scenario)),
+                        robot=robot - 1)
+    output = Path(output)
+    with tempfile.TemporaryDirectory(prefix="drakesync_robot_fmu_") as tmp:
+        script = Path(tmp) / f"{ident}.py"
+        script.write_text(text)
+        done = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(script), "-d", tmp],
+                              capture_output=True, text=True)
+        built = Path(tmp) / f"{ident}.fmu"
+        if done.returncode != 0 or not built.is_file():
+            why = (done.stderr or done.stdout).strip().splitlines() or ["no output"]
+            raise ExportError(f"pythonfmu failed to build {output.name}: {why[-1][:200]}")
+        output.parent.mkdir(parents=True, exist_ok=True)
+        output.write_bytes(built.read_bytes())
+    return output
