@@ -522,3 +522,17 @@ def test_two_instances_of_one_file_in_ecospy(fmus, fmi):
         m.start(**{"communication.delay": delay})
         assert q == m.run(0.3, H, names=["robot1.q[1]"])[0]
         m.close()
+
+
+@pytest.mark.parametrize("kind", ["native", "diagram"])
+@pytest.mark.parametrize("value", [float("nan"), -1.0])
+def test_a_horizon_that_is_no_time_is_refused(fmus, native_fmus, kind, value):
+    """communication.horizon NaN or negative: an Error at exit-initialization
+    with one line, in both FMUs."""
+    m = Master((native_fmus if kind == "native" else fmus)[2], 2, keep_log=True)
+    try:
+        m.enter(**{"communication.horizon": value})
+        assert status(m.fmu.exitInitializationMode) == 3
+        assert f"communication.horizon: must be a finite time >= 0 s, got {value!r}" in m.log[-1][1]
+    finally:
+        m.close()

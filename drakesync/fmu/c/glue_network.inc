@@ -138,21 +138,12 @@ static int check_delay(int k, double delay, int whole, char *why)
     return 1;
 }
 
-/* The scenario loader's checks of the parameter values, in its order:
-   the jitter J, finite numbers, positive gains, non-negative weights, a
-   directed graph's spanning tree, the delay model, the delays
-   (non-negative, whole periods), the loss probability, the seed; 0 with
-   the reason in why. */
-static int check_values(const glue_values *v, const network *net, char *why)
+/* The loader's complaint about the first parameter that is not finite
+   (gains, weights, delays, the loss, the horizon); 1 where all are. */
+static int all_finite(const glue_values *v, const network *net, char *why)
 {
     const double lam = net->lam[0], loss = v->values[DS_INDEX_LOSS];
-    const double jitter = v->values[DS_INDEX_JITTER], seed = v->values[DS_INDEX_SEED];
     char a[40];
-    if (!(jitter >= 0 && jitter <= 10000)) {               /* scenario.MAX_JITTER_PERIODS */
-        snprintf(why, MESSAGE_MAX, "communication.jitter: expected a whole number of periods J"
-                 " (0 ... 10000) or a list of probabilities of 0, 1, ... extra periods, got %.0f", jitter);
-        return 0;
-    }
     if (!finite_matrix("gains.kp", net->kp, DS_N_ROBOTS, NJ, why)
         || !finite_matrix("gains.kd", net->kd, DS_N_ROBOTS, NJ, why)
         || !finite_matrix("gains.lambda", &lam, 1, 1, why)
@@ -172,11 +163,31 @@ static int check_values(const glue_values *v, const network *net, char *why)
         return 0;
     }
     const double horizon = v->values[DS_INDEX_HORIZON];
-    if (!(isfinite(horizon) && horizon >= 0)) {                /* runtime.check_horizon */
+    if (!(isfinite(horizon) && horizon >= 0)) {                /* as the Diagram FMU's runtime.scenario */
         snprintf(why, MESSAGE_MAX, "communication.horizon: must be a finite time >= 0 s, got %s",
                  repr(horizon, a, sizeof a));
         return 0;
     }
+    return 1;
+}
+
+/* The scenario loader's checks of the parameter values, in its order:
+   the jitter J, finite numbers, positive gains, non-negative weights, a
+   directed graph's spanning tree, the delay model, the delays
+   (non-negative, whole periods), the loss probability, the seed; 0 with
+   the reason in why. */
+static int check_values(const glue_values *v, const network *net, char *why)
+{
+    const double lam = net->lam[0], loss = v->values[DS_INDEX_LOSS];
+    const double jitter = v->values[DS_INDEX_JITTER], seed = v->values[DS_INDEX_SEED];
+    char a[40];
+    if (!(jitter >= 0 && jitter <= 10000)) {               /* scenario.MAX_JITTER_PERIODS */
+        snprintf(why, MESSAGE_MAX, "communication.jitter: expected a whole number of periods J"
+                 " (0 ... 10000) or a list of probabilities of 0, 1, ... extra periods, got %.0f", jitter);
+        return 0;
+    }
+    if (!all_finite(v, net, why))
+        return 0;
     if (!positive("gains.kp", "Kp", net->kp, DS_N_ROBOTS * NJ, why)
         || !positive("gains.kd", "Kd", net->kd, DS_N_ROBOTS * NJ, why)
         || !positive("gains.lambda", "\xce\x9b", &lam, 1, why)
