@@ -4,15 +4,19 @@ files of one joint count); the models' limits (docs/specification.md,
 "Limits": no engine applies them, one warning per model says where a run
 passed them); what is refused, in one line, before anything is built."""
 
+import base64
+import re
 import warnings
 
 import numpy as np
 import pytest
 import yaml
 
+from drakesync import animation
 from drakesync.cli import main
 from drakesync.errors import RunRefused
 from drakesync.native import build
+from drakesync.network import robot_name
 from drakesync.plan import prepare
 from drakesync.scenario import Engine, load_scenario
 from drakesync.simulate import choose_engine, engine_of, simulate
@@ -174,3 +178,95 @@ def test_native_and_exact_refuse_a_prismatic_joint_before_building(repo_root, tm
         with pytest.raises(RunRefused):
             engine_of(engine).run(plan)
     assert choose_engine(plan) == Engine.DIAGRAM
+
+
+# --- the commands on the arm scenarios ----------------------------------------------
+
+
+def test_diagram_command_draws_the_7_joint_network(diagrams_dir, tmp_path):
+    assert main(["diagram", str(diagrams_dir / "arms7.yaml"), "--out", str(tmp_path)]) == 0
+    dot = (tmp_path / "arms7.dot").read_text()
+    assert all(f"robot{i}.plant" in dot for i in range(1, 5))
+
+
+@needs_compiler
+def test_simulate_animates_the_6_joint_network(diagrams_dir, tmp_path):
+    """--animate: one HTML file whose recording moves every link of every
+    robot (Meshcat's commands, inlined as base64)."""
+    html = tmp_path / "arms6.html"
+    assert main(["simulate", str(diagrams_dir / "arms6.yaml"), "--engine", "native", "--duration", "0.4",
+                 "--out", str(tmp_path / "run"), "--animate", str(html)]) == 0
+    commands = [base64.b64decode(b) for b in
+                re.findall(r'fetch\("data:[^";,]*;base64,([^"]+)"\)', html.read_text())]
+    (recording,) = [c for c in commands if b"set_animation" in c[:40]]
+    for i in range(3):
+        for link in range(1, 7):
+            assert f"{animation.ROBOTS_PATH}/{robot_name(i)}/link{link}".encode() in recording
+    assert (tmp_path / "run" / "sync_errors.png").stat().st_size > 0
+
+
+def test_figures_command_on_arms7(diagrams_dir, tmp_path):
+    """The paper's figures of arms7: uniform delays 0, 0.5 and 1 s in place
+    of its link_delays."""
+    assert main(["figures", str(diagrams_dir / "arms7.yaml"), "--quick", "--duration", "0.2", "--no-scene",
+                 "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "fig10_11_delays.png").stat().st_size > 0
+    assert (tmp_path / "fig09_joints_delay_1.png").stat().st_size > 0
+
+
+@needs_compiler
+def test_sweep_chooses_exact_then_native_on_arms7(diagrams_dir, tmp_path):
+    """The sweep's engine choice: exact without model error, native with
+    it (the exact engine refuses model error)."""
+    out = tmp_path / "sweep"
+    assert main(["sweep", str(diagrams_dir / "arms7.yaml"), "--set", "simulation.duration=0.2",
+                 "--set", "controller_model.mass_scale=1,1.3", "--workers", "1", "--no-plots",
+                 "--no-margin", "--out", str(out)]) == 0
+    rows = (out / "sweep.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    engines = {float(r.split(",")[header.index("controller_model.mass_scale")]):
+               r.split(",")[header.index("engine")] for r in rows[1:]}
+    assert engines == {1.0: "exact", 1.3: "native"}
+
+
+@pytest.mark.slow
+def test_analyze_command_on_arms7(diagrams_dir, tmp_path, capsys):
+    """analyze (without the simulated margin) on the 7-joint network: the
+    report for both delay models, stable at the scenario's link delays
+    (about 50 s here: the sampled loop's scan)."""
+    assert main(["analyze", str(diagrams_dir / "arms7.yaml"), "--no-simulate", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "analysis.json").stat().st_size > 0
+    table = capsys.readouterr().out
+    row = next(line for line in table.splitlines() if line.startswith("stable at the scenario's delay"))
+    assert row.count("True (0.3 s)") == 2, row
+
+
+# --- both FMUs ----------------------------------------------------------------------
+
+
+@needs_compiler
+@pytest.mark.slow
+def test_both_fmus_run_the_7_joint_network_in_fmpy_and_agree(diagrams_dir, tmp_path, monkeypatch):
+    """arms7 (four model files of 7 joints) exported as the Diagram FMU
+    (FMI 2, integrator accuracy 1e-8) and the native FMU (FMI 3, built with
+    an empty cache), driven by fmpy for 0.6 s: q within 1e-7 rad of each
+    other and of the native engine."""
+    pytest.importorskip("pythonfmu")
+    fmpy = pytest.importorskip("fmpy")
+    from drakesync.fmu.export import export_fmu
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "empty-cache"))
+    path = diagrams_dir / "arms7.yaml"
+    fmus = {"diagram": export_fmu(path, tmp_path / "diagram.fmu", fmi=2,
+                                  overrides={"simulation.integrator.accuracy": 1e-8}),
+            "native": export_fmu(path, tmp_path / "native.fmu", fmi=3, native=True)}
+    names = [f"robot{i}.q[{j}]" for i in range(1, 5) for j in range(1, 8)]
+    q = {}
+    for kind, fmu in fmus.items():
+        out = fmpy.simulate_fmu(str(fmu), fmi_type="CoSimulation", stop_time=SHORT_S, step_size=0.01,
+                                output_interval=0.01, output=names)
+        q[kind] = np.column_stack([out[name] for name in names])
+    engine, _ = _run(path, Engine.NATIVE)
+    assert q["native"].shape == q["diagram"].shape == (61, 28)
+    assert np.abs(q["native"] - q["diagram"]).max() < 1e-7
+    assert np.abs(q["native"] - engine.q.reshape(len(engine.q), -1)).max() < 1e-9
+    assert np.abs(q["native"][-1] - q["native"][0]).max() > 0.1          # the arms moved
