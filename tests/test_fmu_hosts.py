@@ -280,6 +280,7 @@ def test_diagram_fmu_refuses_corrupt_bytes_at_deserialize(fmus, fmi):
 # glibc fills freed blocks with this byte: a read of a freed block (pythonfmu's
 # interpreter state released twice at exit) then fails every time, not 2 runs in 4.
 PERTURB = {"MALLOC_PERTURB_": "165"}
+REPEATS = 20               # runs of each heap-at-exit case (issue 22 item 9)
 
 
 @pytest.fixture(scope="module")
@@ -343,10 +344,11 @@ def test_c_master_in_a_bare_environment(fmus, c_master, fmi, path):
 def test_c_master_without_a_usable_python_fails_with_one_line_and_exits(c_master, fmi, named, words):
     """DRAKESYNC_FMU_PYTHON unset, empty, not a Python environment, or one
     without drake: instantiation fails with the reason on stderr (whatever
-    the logger) and the master exits (it hung after the line), five times
-    each without a heap error at exit (exit 134 in 2 of 4 runs)."""
+    the logger) and the master exits (it hung after the line); without
+    drake, REPEATS times without a heap error at exit (exit 134 in 2 of 4
+    runs)."""
     env = {} if named is None else {"DRAKESYNC_FMU_PYTHON": sys.base_prefix if named == "base" else named}
-    for _ in range(5 if named == "base" else 1):
+    for _ in range(REPEATS if named == "base" else 1):
         code, out, err = c_master[fmi]("fail", env)
         assert code == 0 and "instance failed" in out, (code, out[-2000:], err[-2000:])
         if words is None:          # the loader's own libpython, or none on its path
@@ -359,9 +361,9 @@ def test_c_master_without_a_usable_python_fails_with_one_line_and_exits(c_master
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_c_master_freeing_the_instance_before_its_states_exits_cleanly(c_master, fmi):
     """A state saved, serialized, read back and restored, then the instance
-    freed with both states left (legal): the master exits 0, five times
+    freed with both states left (legal): the master exits 0, REPEATS times
     (heap corruption at exit 4 runs in 4 before)."""
-    for _ in range(5):
+    for _ in range(REPEATS):
         code, out, err = c_master[fmi]("state", {"DRAKESYNC_FMU_PYTHON": sys.prefix, "LANG": "C.UTF-8"})
         assert code == 0 and "q " in out, (code, out[-2000:], err[-2000:])
 
