@@ -24,7 +24,8 @@ from fmpy import extract, read_model_description  # noqa: E402
 from fmu_masters import Master, build_c_master, status  # noqa: E402
 
 from drakesync.fmu import binary, native  # noqa: E402
-from drakesync.scenario import read_raw  # noqa: E402
+from drakesync.native import NATIVE  # noqa: E402
+from drakesync.scenario import load_scenario, read_raw  # noqa: E402
 
 H = 0.01
 
@@ -133,10 +134,10 @@ def _push(t: float) -> np.ndarray:
 
 
 @pytest.mark.slow
-def test_two_source_fmus_loaded_globally_run_their_own_arms(native_fmus, heavy_fmu, tmp_path):
+def test_two_source_fmus_loaded_globally_run_their_own_arms(native_fmus, heavy_fmu, paper_yaml, tmp_path):
     """The paper FMU opened RTLD_GLOBAL first, then the heavier arms' FMU
     (both built from their sources without visibility flags): each equals
-    its shipped binary run alone (the heavy one ran the paper's arms)."""
+    its own scenario's native run (the heavy one ran the paper's arms)."""
     paths = []
     for fmu in (native_fmus[2], heavy_fmu[0]):
         unzipped = _unzip(fmu, tmp_path / fmu.stem)
@@ -145,12 +146,10 @@ def test_two_source_fmus_loaded_globally_run_their_own_arms(native_fmus, heavy_f
                          text=True, cwd=Path(__file__).parent)
     assert run.returncode == 0, run.stderr
     got = json.loads(run.stdout.splitlines()[-1])
-    for fmu in (native_fmus[2], heavy_fmu[0]):
-        alone = Master(fmu, 2, keep_log=True)
-        alone.start()
-        reference = alone.run(2.0, 0.01, _push)
-        alone.close()
-        assert np.max(np.abs(np.array(got[str(fmu)]) - reference)) < 1e-12
+    for fmu, scenario_file in ((native_fmus[2], paper_yaml), heavy_fmu):
+        reference = NATIVE.run(load_scenario(scenario_file, overrides={"simulation.duration": 2.0}),
+                               tau_ext=_push)
+        assert np.max(np.abs(np.array(got[str(fmu)]) - reference.q[-1].ravel())) < 1e-12
     assert np.max(np.abs(np.subtract(*got.values()))) > 1e-4        # the arms differ
 
 
