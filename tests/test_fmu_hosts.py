@@ -190,16 +190,18 @@ def test_cmake_build_with_the_documented_libm_flag_loads_without_libm(native_fmu
 
 # --- item 2, 4: times -----------------------------------------------------------------
 
+@pytest.mark.parametrize("kind", ["native", "diagram"])
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_tiny_step_from_slightly_early_time_is_ok(native_fmus, fmi):
-    """At t = 0.01, doStep(0.01 − 5e-10, 1e-10) is OK (the core's "target
-    in the past" was reported as a divergence and poisoned the instance);
-    the run goes on as one without it."""
-    reference = Master(native_fmus[fmi], fmi, keep_log=True)
+def test_tiny_step_from_slightly_early_time_is_ok(fmus, native_fmus, kind, fmi):
+    """At t = 0.01, doStep(0.01 − 5e-10, 1e-10) is OK in both FMUs (the
+    native core's "target in the past" was reported as a divergence and
+    poisoned the instance); the run goes on as one without it."""
+    fmu = (native_fmus if kind == "native" else fmus)[fmi]
+    reference = Master(fmu, fmi, keep_log=True)
     reference.start()
     q_ref = reference.run(0.2, H)
     reference.close()
-    m = Master(native_fmus[fmi], fmi, keep_log=True)
+    m = Master(fmu, fmi, keep_log=True)
     m.start()
     m.step(H)
     assert status(m.fmu.doStep, H - 5e-10, 1e-10) == 0
