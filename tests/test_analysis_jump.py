@@ -127,3 +127,15 @@ def test_interval_lmi_is_sound_against_adversarial_schedules(paper_yaml):
         assert max(jump.age_pattern_growth(net, a) for a in _adversarial(10, E)) < 1
     growth = {E: max(jump.age_pattern_growth(net, a) for a in _adversarial(10, E)) for E in (16, 17)}
     assert growth[16] < 1 < growth[17]
+
+
+@pytest.mark.slow
+def test_gilbert_elliott_mean_square_rate_against_monte_carlo(paper_yaml):
+    """Burst loss (good -> bad 0.02, bad -> good 0.5, every bad message
+    lost) at 0.25 s: one second moment per pair of chain states; its rate
+    −0.339/s against 200 seeds' −0.335/s."""
+    s = two_robots(paper_yaml, **{"communication.delay": 0.25, "communication.loss_model": "gilbert_elliott",
+                                  "communication.gilbert_elliott": {"good_to_bad": 0.02, "bad_to_good": 0.5}})
+    report = jump.mean_square_report(s)
+    assert report["stable"] and report["rate_per_s"] == pytest.approx(-0.339, abs=0.001)
+    assert _monte_carlo_rate(s, 200) == pytest.approx(report["rate_per_s"], abs=0.05)

@@ -1,4 +1,5 @@
-"""Mean-square stability of the sampled loop under Bernoulli packet loss.
+"""Mean-square stability of the sampled loop under random packet loss, and
+the period map of any periodic schedule of message ages.
 
 With Bernoulli loss and no jitter, message m of link l = (j → i) arrives at
 period m + S_l with probability 1 − p_l, independently of everything else,
@@ -22,10 +23,18 @@ Linear Systems, Springer 2005, ch. 3, for independent modes).  That is a
 statement for the loss *rate*, unlike the interval LMI (varying.py), which
 holds for every schedule within an age range.
 
+Gilbert–Elliott loss makes the arrivals depend on each link's chain state
+(good or bad, per message): the modes are then the combinations of those
+states, a Markov chain, and the map acts on one second moment per mode
+(`mean_square_radius`).
+
 The `paper` model's Λ_i e2_i term reads robot i's oldest held message: with
 one incoming link that is the link's register; with several, which one is
 oldest depends on the ages, which this state does not hold, so such graphs
-are refused (`JumpNotApplicable`), as are jitter and Gilbert–Elliott loss.
+are refused (`JumpNotApplicable`), as are jitter and replayed schedules.
+For a fixed periodic schedule the ages are known, and
+`age_pattern_growth` gives its period map for any graph (the adversarial
+schedules of the interval LMI's soundness test).
 """
 
 from __future__ import annotations
@@ -43,6 +52,7 @@ from drakesync.scenario import LossModel, Scenario, jitter_probabilities, loss_m
 
 POWER_TOL = 1e-10      # ARPACK tolerance on the second-moment map's dominant eigenvalues
 EIGENVALUES = 6        # how many ARPACK finds (the largest is the radius: one alone may be missed)
+MAX_PRODUCTS = 256     # chain modes × arrival patterns beyond which the map is not formed
 MAX_STATES = 400       # entries of the jump-linear state beyond which the second-moment map is not formed
 
 
@@ -80,9 +90,8 @@ class _Layout:
 def _check(scenario: Scenario, network: Network) -> None:
     comm = scenario.communication
     where = scenario.source or scenario.name
-    if comm.loss_model == LossModel.GILBERT_ELLIOTT or comm.schedule is not None:
-        raise JumpNotApplicable(f"{where}: communication: mean-square stability is computed for Bernoulli"
-                                " loss only (no Gilbert–Elliott chain, no replayed schedule)")
+    if comm.schedule is not None:
+        raise JumpNotApplicable(f"{where}: communication.schedule: a replayed schedule has no loss rate")
     if np.flatnonzero(jitter_probabilities(comm) > 0)[-1] > 0:
         raise JumpNotApplicable(f"{where}: communication.jitter: mean-square stability is computed without"
                                 " jitter (late messages overtake in an order this state does not hold)")
@@ -198,10 +207,31 @@ def age_pattern_growth(network: Network, ages: np.ndarray, *, joint: int = 0) ->
     return float(np.max(np.abs(np.linalg.eigvals(monodromy))) ** (1.0 / len(ages)))
 
 
+def _loss_chain(scenario: Scenario, links: list) -> tuple[np.ndarray, np.ndarray]:
+    """The loss process as a Markov chain of modes c (one per combination
+    of the links' Gilbert–Elliott states; one mode for Bernoulli loss):
+    the transition matrix T (C, C) from one period to the next and the
+    arrival probability (C, L) of each link's message in each mode."""
+    comm = scenario.communication
+    if comm.loss_model != LossModel.GILBERT_ELLIOTT:
+        loss = loss_matrix(comm, scenario.n_robots)
+        return np.ones((1, 1)), np.array([[1.0 - loss[link.sender, link.receiver] for link in links]])
+    chain = comm.gilbert_elliott
+    step = np.array([[1 - chain.good_to_bad, chain.good_to_bad], [chain.bad_to_good, 1 - chain.bad_to_good]])
+    T = np.ones((1, 1))
+    for _ in links:
+        T = np.kron(T, step)                                       # modes in itertools.product order
+    arrive = [[1.0 - (chain.loss_bad if bad else chain.loss_good) for bad in c]
+              for c in itertools.product((0, 1), repeat=len(links))]
+    return T, np.array(arrive)
+
+
 def mean_square_radius(scenario: Scenario, *, joint: int = 0) -> float:
     """The spectral radius of the second-moment map (module doc) of joint
-    `joint`'s loop under the scenario's Bernoulli loss: below 1 is
-    mean-square stable.  Raises JumpNotApplicable for other schedules."""
+    `joint`'s loop under the scenario's loss: below 1 is mean-square
+    stable.  With Gilbert–Elliott loss the map acts on one second moment
+    per chain mode c: Q'_d = Σ_c T_cd Σ_σ P(σ | c) A_σ Q_c A_σᵀ (Costa et al.,
+    ch. 3).  Raises JumpNotApplicable for other schedules."""
     network = Network.from_scenario(scenario)
     _check(scenario, network)
     mats, L = jump_matrices(network, joint=joint)
@@ -209,18 +239,23 @@ def mean_square_radius(scenario: Scenario, *, joint: int = 0) -> float:
     if n > MAX_STATES:
         raise JumpNotApplicable(f"{scenario.source or scenario.name}: communication.delay: the jump-linear"
                                 f" state has {n} entries (limit {MAX_STATES}): too long a delay for it")
-    loss = loss_matrix(scenario.communication, network.n_robots)
-    p = [loss[link.sender, link.receiver] for link in L.links]
-    probs = [float(np.prod([p[k] if s == 0 else 1.0 - p[k] for k, s in enumerate(sigma)]))
-             for sigma in itertools.product((0, 1), repeat=len(L.links))]
-    used = [(w, A) for w, A in zip(probs, mats) if w > 0]
+    T, arrive = _loss_chain(scenario, L.links)
+    if len(T) * len(mats) > MAX_PRODUCTS:
+        raise JumpNotApplicable(f"{scenario.source or scenario.name}: network.weights: {len(L.links)} links"
+                                f" make {len(T) * len(mats)} mode-arrival products (limit {MAX_PRODUCTS})")
+    sigmas = np.array(list(itertools.product((0, 1), repeat=len(L.links))))
+    weights = np.prod(np.where(sigmas[None], arrive[:, None], 1.0 - arrive[:, None]), axis=2)   # (C, 2^L)
+    modes = len(T)
 
     def apply(q):
-        Q = q.reshape(n, n)
-        return sum(w * (A @ Q @ A.T) for w, A in used).ravel()
+        Q = q.reshape(modes, n, n)
+        moved = np.array([sum(w * (A @ Q[c] @ A.T) for w, A in zip(weights[c], mats) if w > 0)
+                          for c in range(modes)])
+        return np.einsum("cd,cnm->dnm", T, moved).ravel()
 
-    op = scipy.sparse.linalg.LinearOperator((n * n, n * n), matvec=apply, dtype=float)
-    values = scipy.sparse.linalg.eigs(op, k=EIGENVALUES, which="LM", tol=POWER_TOL, v0=np.eye(n).ravel(),
+    op = scipy.sparse.linalg.LinearOperator((modes * n * n,) * 2, matvec=apply, dtype=float)
+    start = np.broadcast_to(np.eye(n), (modes, n, n)).ravel()
+    values = scipy.sparse.linalg.eigs(op, k=EIGENVALUES, which="LM", tol=POWER_TOL, v0=start,
                                       return_eigenvectors=False)
     return float(np.max(np.abs(values)))
 
