@@ -49,8 +49,9 @@ Laplacian eigenvalue κ (`linear_model.modal_systems`), where it splits
    worst extra age (`schedule_extra_periods`), covered or not.  It
    certifies the nominal loop exponentially stable for every schedule
    within those ages (`certifies`), not a loss rate and not convergence.
-   `mean_square` (jump.py): for Bernoulli loss without jitter, whether the
-   loop is mean-square stable at the scenario's loss rate.
+   `mean_square` (jump.py): for Bernoulli or Gilbert–Elliott loss without
+   jitter, whether the loop is mean-square stable at the scenario's loss
+   rate.
 
 `assumptions`: the linear model assumes an exact controller model and
 every margin is for that nominal loop; a scenario's `controller_model.mass_scale`
@@ -441,7 +442,7 @@ def table_rows(report: dict) -> list[tuple[str, list[str]]]:
         row("schedule's worst extra age [periods]", lambda r: (
             f"{r['varying']['schedule_extra_periods']}"
             f" ({'covered' if r['varying']['schedule_covered'] else 'not covered'})"))
-        row("mean-square stable (Bernoulli loss rate)",
+        row("mean-square stable (at the loss rate)",
             lambda r: _mean_square_cell(r["varying"]["mean_square"]))
     if all("simulated" in models[m] for m in models):
         row("simulated bracket [s]", lambda r: _simulated_cell(r["simulated"]))
