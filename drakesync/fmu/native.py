@@ -77,6 +77,7 @@ from drakesync.fmu.variables import (
 )
 from drakesync.native import build, engine
 from drakesync.network import leader_signal_names, robot_signal_names
+from drakesync.plan import prepare
 from drakesync.results import DIVERGENCE_RAD
 from drakesync.scenario import Scenario, load_scenario
 from drakesync.trajectory import trajectory_parameters
@@ -190,7 +191,7 @@ def model_data(scenario: Scenario, spec: FmuSpec, table, *, token: str, robot_mo
         f"#define DS_LOG_PERIOD {float(sim.log_period)!r}",
         f"#define DS_DIVERGENCE {float(DIVERGENCE_RAD)!r}",
         f"#define DS_METHOD {engine.METHODS[engine.DEFAULT_METHOD]}",
-        f"#define DS_SUBSTEPS {_substeps(scenario)}",
+        f"#define DS_SUBSTEPS {engine.default_substeps(prepare(scenario))}",   # as the native engine
         f"#define DS_HAS_BETA {int(spec.has_beta)}",
         f"#define DS_DIRECTED {int(spec.directed)}",
         f"#define DS_N_DELAYS {len(found['delays'])}",
@@ -220,12 +221,6 @@ def _file_delays(scenario: Scenario) -> np.ndarray:
     if comm.link_delays is None:
         return np.full((scenario.n_robots,) * 2, float(comm.delay))
     return np.asarray(comm.link_delays, float).T
-
-
-def _substeps(scenario: Scenario) -> int:
-    """Integrator steps per period, as `simulate_native` chooses them."""
-    h = scenario.communication.period
-    return max(engine.DEFAULT_SUBSTEPS, int(np.ceil(h / scenario.simulation.integrator.max_step - 1e-9)))
 
 
 def unsupported(*, fmi: int, defined: set[str]) -> str:

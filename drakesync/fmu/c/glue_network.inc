@@ -1,5 +1,12 @@
 /* --- parameters into the core's tables --------------------------------- */
 
+/* How many instants 0, step, 2 step, ... lie in [0, duration]
+   (drakesync/timegrid.py: instants, its relative slack 1e-9). */
+static double instants(double duration, double step)
+{
+    return floor(duration / step + 1e-9) + 1;
+}
+
 /* The network a parameter set describes (ds_tables points into it). */
 typedef struct {
     double K[DS_N_ROBOTS * DS_N_ROBOTS], beta[DS_N_ROBOTS * DS_N_ROBOTS];
@@ -330,7 +337,7 @@ static int check_memory(const network *net, const int *held, long n_periods, dou
         lines += held ? oldest : 0;
     }
     const double delay_bytes = lines * 2 * NJ * 8;
-    const double samples = floor(duration / DS_LOG_PERIOD + 1e-9) + 1;
+    const double samples = instants(duration, DS_LOG_PERIOD);
     const double log_bytes = samples * (4.0 * NJ * DS_N_ROBOTS + NJ) * 8;
     const double peak = 6 * delay_bytes + 2 * log_bytes;
     const char *text = getenv("DRAKESYNC_MEMORY_LIMIT");
@@ -377,8 +384,8 @@ static ds_sim *simulation(const glue_values *v, long *n_periods, char *why)
     make_links(&net);
     const int L = net.n_links;
     const double duration = run_duration(v, &net);
-    /* schedule.n_periods_of the run; none without a scheduled link */
-    const double periods = net.varying && L > 0 ? floor(duration / DS_PERIOD + 1e-9) + 1 : 0;
+    /* the run's periods (schedule.n_periods_of); none without a scheduled link */
+    const double periods = net.varying && L > 0 ? instants(duration, DS_PERIOD) : 0;
     int *held = periods ? draw_schedule(v, &net, periods) : NULL;
     if (periods && !held) {
         snprintf(why, MESSAGE_MAX, "out of memory for the arrival schedule of %.0f periods of %d"
