@@ -125,7 +125,7 @@ def _draw_link(seed, sender, receiver, steps, p_loss, chain, cumulative, u, v, h
         held[k] = newest
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def _draw_all(seeds, sender, receiver, steps, scheduled, p_loss, chain, cumulative, held):
     """held (B, n_periods, L) ← every seed's schedule."""
     n_periods = held.shape[1]

@@ -1,5 +1,6 @@
 """The exact engine's update loop over the sampled network, compiled with
-Numba (cached on disk): one exact period update per (robot, joint) block,
+Numba (cached on disk; the entry points release the GIL, so that a sweep
+worker's event loop answers while a batch runs): one exact period update per (robot, joint) block,
 inputs read from per-sender message histories: at the send time k − S of a
 fixed link, or at the one an arrival schedule says (`held`, the switched
 inputs of lost and late messages, `drakesync.schedule`)."""
@@ -68,7 +69,7 @@ def _log_sample(out, q, e2, s, y, u, acc, amp, omega):
     out[3] = qdd
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, held, beta, weight,
                  max_steps, lam, local, bsum_offset, traj, oscillator, n_steps, log_every,
                  s, q_hist, e2_hist, logs, divergence, u, k_start, k_stop, logged):
@@ -165,7 +166,7 @@ def compile_kernel() -> None:
               z(1, np.int64), z(1, np.int64))
 
 
-@numba.njit(cache=True)
+@numba.njit(cache=True, nogil=True)
 def run_seeds(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, held, beta, weight,
               max_steps, lam, local, bsum_offset, traj, oscillator, n_steps, log_every,
               s0, m0, depth, q_d, divergence, track, sync, n_logged, diverged):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import hashlib
 import itertools
 import json
@@ -56,10 +57,13 @@ class Axis:
     values: tuple
     texts: tuple = ()
 
+    @functools.cached_property
+    def _texts(self) -> dict[str, str]:
+        return dict(zip(map(value_key, self.values), self.texts))
+
     def spell(self, value) -> str:
         """`value` (one of `values`) as the user gave it."""
-        texts = dict(zip(map(value_key, self.values), self.texts))
-        return texts.get(value_key(value)) or format_value(value)
+        return self._texts.get(value_key(value)) or format_value(value)
 
 
 def _split_top_level(text: str) -> list[str]:

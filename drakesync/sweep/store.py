@@ -71,8 +71,9 @@ def metrics_record(point: Point, metrics: Metrics, *, host: str, pid: int,
     """A completed point's row (and document: what sweep.csv, summary.csv
     and the pictures read); `extra_periods` the largest extra age of its
     drawn schedule where the worker knows it (batched runs)."""
-    return {**_identity(point), **metrics.to_dict(), "error": None, "host": host, "pid": pid,
-            "extra_periods": extra_periods}
+    fields = {name: getattr(metrics, name) for name in _METRIC_TYPES}       # not asdict: 0.5 ms a point
+    return {**_identity(point), **fields, "status": str(metrics.status), "error": None, "host": host,
+            "pid": pid, "extra_periods": extra_periods}
 
 
 def failure_record(point: Point, error: str) -> dict:
