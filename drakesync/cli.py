@@ -250,12 +250,10 @@ def _write_reference(args, fmu: Path) -> None:
 def cmd_export_ssp(args) -> int:
     """Builds the scenario's network composed robot by robot as an SSP."""
     from drakesync.fmu.ssp import export_ssp
-    if args.fmi != 2:
-        raise UsageError(f"--fmi {args.fmi}: the SSP's FMUs are FMI 2 (FMPy's SSP runner and libcosim"
-                         " read FMI 2 only); leave out --fmi")
     output = check_output_place(args.output or f"{Path(args.scenario).stem}.ssp", folder=False, label="-o")
-    path = export_ssp(args.scenario, output, overrides=_overrides(args))
-    print(f"wrote {path} (SSP 1.0: one FMI 2.0 FMU per robot and one for the network; master step = h)")
+    path = export_ssp(args.scenario, output, overrides=_overrides(args), fmi=args.fmi)
+    print(f"wrote {path} (SSP 1.0: one FMI {args.fmi}.0 FMU per robot and one for the network;"
+          " master step = h)")
     return 0
 
 
@@ -385,7 +383,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = commands.add_parser("export-ssp", help="export the network robot by robot as an SSP 1.0 archive")
     _scenario_arguments(p, run_options=False)
     p.add_argument("-o", "--output", help="SSP file (default <scenario>.ssp)")
-    p.add_argument("--fmi", type=int, choices=[2, 3], default=2, help="FMI version of its FMUs (default 2)")
+    p.add_argument("--fmi", type=int, choices=[2, 3], default=2,
+                   help="FMI version of its FMUs (default 2; FMPy's SSP runner and libcosim read only 2)")
     p.set_defaults(func=cmd_export_ssp)
 
     p = commands.add_parser("sweep", help="run a delay × gain grid on Dask (README: Sweeps)")

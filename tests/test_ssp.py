@@ -20,7 +20,8 @@ import pytest
 pytest.importorskip("fmpy")
 
 LOSSY = {"communication.loss": 0.3, "communication.jitter": 2, "communication.seed": 5}
-SCENARIOS = {"paper": ("paper.yaml", {}), "ring5": ("ring5.yaml", {}), "lossy": ("paper.yaml", LOSSY)}
+SCENARIOS = {"paper": ("paper.yaml", {}), "ring5": ("ring5.yaml", {}), "lossy": ("paper.yaml", LOSSY),
+             "paper3": ("paper.yaml", {})}                 # paper3: FMI 3 parts
 MASTERS = ("fmpy", "libcosim", "ecos", "container")      # container: fmucontainer's FMU in fmpy
 BOUND = 1e-9          # rad: the issue's "exactly the same network"
 
@@ -48,7 +49,8 @@ def ssps(tmp_path_factory, diagrams_dir):
     def get(name: str):
         if name not in made:
             file, overrides = SCENARIOS[name]
-            made[name] = (export_ssp(diagrams_dir / file, folder / f"{name}.ssp", overrides=overrides),
+            made[name] = (export_ssp(diagrams_dir / file, folder / f"{name}.ssp", overrides=overrides,
+                                     fmi=3 if name.endswith("3") else 2),
                           diagrams_dir / file, overrides)
         return made[name]
     return get
@@ -89,8 +91,15 @@ def test_paper_composed_in_each_master_is_the_native_run(examples, ssps, master)
     assert error <= BOUND
 
 
+@pytest.mark.parametrize("master", ["ecos", "container"])
+def test_fmi3_parts_in_the_masters_that_read_them(examples, ssps, master):
+    """`export-ssp --fmi 3`: ecos and fmucontainer read FMI 3 parts (FMPy's
+    SSP runner and libcosim do not)."""
+    assert worst(examples, master, ssps, "paper3", 5.0) <= BOUND
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", list(SCENARIOS))
+@pytest.mark.parametrize("name", ["paper", "ring5", "lossy"])
 @pytest.mark.parametrize("master", MASTERS)
 def test_composed_30s_is_the_native_run(examples, ssps, master, name):
     error = worst(examples, master, ssps, name, 30.0)
@@ -169,10 +178,11 @@ def test_one_period_is_exact_zero_periods_one_late(examples, zero_and_one, paper
 
 # --- the archive's FMUs and the export's refusals ------------------------
 
-def test_every_fmu_passes_fmpy_validate_and_fmutool_check(ssps, tmp_path):
+@pytest.mark.parametrize("name", ["paper", "paper3"])
+def test_every_fmu_passes_fmpy_validate_and_fmutool_check(ssps, tmp_path, name):
     from fmpy.validation import validate_fmu
 
-    path, _, _ = ssps("paper")
+    path, _, _ = ssps(name)
     fmutool = Path(sys.executable).parent / "fmutool"
     with zipfile.ZipFile(path) as z:
         z.extractall(tmp_path)
@@ -182,7 +192,9 @@ def test_every_fmu_passes_fmpy_validate_and_fmutool_check(ssps, tmp_path):
             check = subprocess.run([str(fmutool), "-input", str(fmu), "-check"], capture_output=True,
                                    text=True)
             report = check.stdout + check.stderr
-            assert check.returncode == 0 and "No semantic error" in report, (fmu.name, report[-800:])
+            version = 3 if name.endswith("3") else 2
+            assert check.returncode == 0, (fmu.name, report[-800:])
+            assert f"No semantic error against the FMI-{version}" in report, (fmu.name, report[-800:])
             assert "ERROR" not in report, (fmu.name, report[-800:])
 
 

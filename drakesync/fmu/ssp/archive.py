@@ -5,7 +5,7 @@ by robot as an SSP 1.0 archive (System Structure and Parameterization):
                             typed connectors, every connection, the default
                             experiment with the master step h (and libcosim's
                             osp:FixedStepAlgorithm annotation)
-    resources/robotK.fmu    robot K's arm and controller (`parts.robot_part`)
+    resources/robotK.fmu    (FMI 2, or FMI 3 with fmi=3) robot K's arm and controller (`parts.robot_part`)
     resources/network.fmu   every link's delay line, loss, jitter, seed
     resources/robotK.ssv,   the parameter sets (gains; delays, loss, jitter,
     resources/network.ssv   seed) bound to their components, each named
@@ -20,7 +20,8 @@ import tempfile
 from pathlib import Path
 from xml.etree import ElementTree
 
-from drakesync.fmu import native
+from drakesync.errors import UsageError
+from drakesync.fmu import binary
 from drakesync.fmu.ssp import build, parts
 from drakesync.fmu.ssp.parts import Kind, Part, Type
 from drakesync.network import robot_name
@@ -119,10 +120,14 @@ def parameter_set(part: Part) -> bytes:
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + ElementTree.tostring(root, encoding="utf-8")
 
 
-def export_ssp(scenario_file: str | Path, output: str | Path, *, overrides: dict | None = None) -> Path:
+def export_ssp(scenario_file: str | Path, output: str | Path, *, overrides: dict | None = None,
+               fmi: int = 2) -> Path:
     """Writes the SSP archive of a scenario file (with key-path overrides)
-    at `output`; returns its path.  ScenarioError (one line) for a scenario
-    a composed network cannot carry (`parts.check_composable`)."""
+    at `output`, its FMUs of FMI version `fmi`; returns its path.
+    ScenarioError (one line) for a scenario a composed network cannot carry
+    (`parts.check_composable`), UsageError for a bad `fmi`."""
+    if fmi not in binary.PLATFORMS:
+        raise UsageError(f"--fmi {fmi}: use 2 or 3")
     plan = prepare(load_scenario(scenario_file, overrides=overrides))
     network = parts.network_part(plan)
     all_parts = [*build.robot_parts(plan), network]
@@ -130,9 +135,8 @@ def export_ssp(scenario_file: str | Path, output: str | Path, *, overrides: dict
     with tempfile.TemporaryDirectory(prefix="drakesync_ssp_") as tmp:
         members = {"SystemStructure.ssd": system_structure(plan, all_parts)}
         for part in all_parts:
-            fmu = build.build_fmu(plan, part, Path(tmp) / f"{part.name}.fmu")
+            fmu = build.build_fmu(plan, part, Path(tmp) / f"{part.name}.fmu", fmi=fmi)
             members[f"resources/{part.name}.fmu"] = fmu.read_bytes()
             members[f"resources/{part.name}.ssv"] = parameter_set(part)
-        output.parent.mkdir(parents=True, exist_ok=True)
-        native._write_zip(output, members)
+        build.write_zip(output, members)
     return output
