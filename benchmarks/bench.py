@@ -2,6 +2,7 @@
 
     python benchmarks/bench.py            # N = 3, 10, 30, 100, 1000; 30 s; 3 repeats
     python benchmarks/bench.py --short    # N = 3, 10; 2 s; 1 repeat (the test suite)
+    python benchmarks/bench.py --arms     # the 7-joint network (arms7.yaml) beside paper.yaml
 
 In one process, for each size (N = 3 is the paper scenario, larger N
 `drakesync.random_networks.random_network(N, seed=1)`; τ = 0.5 s, `paper` model),
@@ -34,6 +35,15 @@ simulated second (`wall_time_s` of the metrics for the engines); peak memory
 the rise of the process's peak resident set over its size before the run
 (build and run); build time the engine's `build_time_s`.  Writes
 benchmarks/results.json and benchmarks/cost.png (or under --out).
+
+`--arms` measures instead, in one process, diagrams/arms7.yaml (four 7-joint
+arms) beside the paper scenario as the reference, at mass scales 1 and 1.3,
+repeats interleaved (medians): the native engine's build with an empty
+cache (cold) and right after it (warm), its run per simulated second and
+its distance from a tight Diagram run (RK5, accuracy 1e-10) of the same
+scenario, and the exact engine's build, run and distance (mass scale 1
+only: it refuses model error).  Writes arms.json under --out (default
+benchmarks/).
 """
 
 from __future__ import annotations
@@ -47,6 +57,7 @@ import os
 import platform
 import statistics
 import subprocess
+import tempfile
 import time
 from pathlib import Path
 
@@ -58,7 +69,7 @@ import oracles  # noqa: E402
 from drakesync.native import NATIVE as NATIVE_ENGINE
 from drakesync.random_networks import random_network
 from drakesync.results import RunStatus
-from drakesync.scenario import Scenario, load_scenario
+from drakesync.scenario import Scenario, load_scenario, with_overrides
 from drakesync.simulate import simulate
 
 HERE = Path(__file__).resolve().parent
@@ -348,6 +359,108 @@ def plot(document: dict, path: Path) -> None:
     plt.close(fig)
 
 
+# --- the arm network (--arms) ----------------------------------------------------
+
+ARMS = HERE.parent / "diagrams" / "arms7.yaml"
+ARMS_DURATION_S = 10.0
+ARMS_MASS_SCALES = (1.0, 1.3)
+TIGHT_DIAGRAM = {"simulation.engine": "diagram", "simulation.integrator.scheme": "runge_kutta5",
+                 "simulation.integrator.accuracy": 1e-10}
+# issue 24's targets for the 7-joint network (the paper scenario's rows are their reference)
+ARMS_TARGETS = {("native", "cold build s"): 5.0, ("native", "warm build s"): 0.2,
+                ("native", "s per sim s"): 1e-3, ("exact", "build s"): 2.0}
+
+
+def _with_empty_cache(function):
+    """function() with the native build cache in a new, empty folder."""
+    before = os.environ.get("XDG_CACHE_HOME")
+    with tempfile.TemporaryDirectory(prefix="drakesync-bench-") as cache:
+        os.environ["XDG_CACHE_HOME"] = cache
+        try:
+            return function()
+        finally:
+            os.environ.pop("XDG_CACHE_HOME")
+            if before is not None:
+                os.environ["XDG_CACHE_HOME"] = before
+
+
+def _arms_repeat(scenario: Scenario) -> tuple[dict, dict]:
+    """One repeat on `scenario`: ({(engine, measurement): value}, {engine:
+    q}); the native engine built cold, then warm (its run the warm one's)."""
+    duration = scenario.simulation.duration
+    native = with_overrides(scenario, {"simulation.engine": "native"})
+    cold, warm = _with_empty_cache(lambda: [simulate(native), simulate(native)])
+    values = {("native", "cold build s"): cold.metrics.build_time_s,
+              ("native", "warm build s"): warm.metrics.build_time_s,
+              ("native", "s per sim s"): warm.metrics.wall_time_s / duration}
+    q = {"native": warm.q}
+    if scenario.controller_model.mass_scale == 1.0:
+        exact = simulate(with_overrides(scenario, {"simulation.engine": "exact"}))
+        values[("exact", "build s")] = exact.metrics.build_time_s
+        values[("exact", "s per sim s")] = exact.metrics.wall_time_s / duration
+        q["exact"] = exact.q
+    return values, q
+
+
+def arms_benchmark(*, duration: float = ARMS_DURATION_S, repeats: int = 3) -> list[dict]:
+    """The --arms rows (module doc): one per (scenario, mass scale, engine,
+    measurement), the run rows with `max_dq_rad` from the tight Diagram."""
+    cases = {(name, scale): load_scenario(path, overrides={"simulation.duration": duration,
+                                                           "controller_model.mass_scale": scale})
+             for name, path in (("paper", PAPER), ("arms7", ARMS)) for scale in ARMS_MASS_SCALES}
+    references, defaults, samples, last_q = {}, {}, {case: [] for case in cases}, {}
+    for case, scenario in cases.items():
+        references[case] = simulate(with_overrides(scenario, TIGHT_DIAGRAM))
+        defaults[case] = simulate(with_overrides(scenario, {"simulation.engine": "diagram"}))
+        print(f"{case}: tight Diagram {references[case].metrics.wall_time_s:.1f} s", flush=True)
+    for _ in range(repeats):                          # interleaved: each figure beside its reference
+        for case, scenario in cases.items():
+            values, last_q[case] = _arms_repeat(scenario)
+            samples[case].append(values)
+    rows = []
+    for (name, scale), runs in samples.items():
+        reference = references[(name, scale)]
+        default = defaults[(name, scale)]
+        rows += [{"scenario": name, "mass_scale": scale, "engine": "diagram (RK5 1e-10)",
+                  "measurement": "s per sim s", "value": reference.metrics.wall_time_s / duration},
+                 {"scenario": name, "mass_scale": scale, "engine": "diagram (default: RK3 1e-4)",
+                  "measurement": "s per sim s", "value": default.metrics.wall_time_s / duration,
+                  "max_dq_rad": max_dq(default.q, reference.q)}]
+        for (engine, measurement) in runs[0]:
+            row = {"scenario": name, "mass_scale": scale, "engine": engine, "measurement": measurement,
+                   "value": statistics.median(run[(engine, measurement)] for run in runs),
+                   "target": ARMS_TARGETS.get((engine, measurement)) if name == "arms7" else None}
+            if measurement == "s per sim s":
+                row["max_dq_rad"] = max_dq(last_q[(name, scale)][engine], reference.q)
+            rows.append(row)
+    return rows
+
+
+def arms_table(rows: list[dict]) -> str:
+    """The --arms rows as a Markdown table."""
+    lines = ["| scenario | mass scale | engine | measurement | median | max abs Δq rad | target |",
+             "|---|---:|---|---|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['scenario']} | {r['mass_scale']:g} | {r['engine']} | {r['measurement']}"
+                     f" | {r['value']:.3g} | {_fmt(r.get('max_dq_rad'), '.1e')}"
+                     f" | {_fmt(r.get('target'), 'g', '')} |")
+    return "\n".join(lines)
+
+
+def _main_arms(args) -> dict:
+    duration, repeats = (0.6, 1) if args.short else (ARMS_DURATION_S, args.repeats or 3)
+    document = {"machine": machine(), "duration_s": duration, "repeats": repeats,
+                "rows": arms_benchmark(duration=duration, repeats=repeats)}
+    document["machine_after"] = machine()["load_average"]
+    print(arms_table(document["rows"]))
+    print(f"machine: {document['machine']['cpu']}, load average {document['machine']['load_average']}"
+          f" before, {document['machine_after']} after")
+    out = args.out or HERE
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "arms.json").write_text(json.dumps(document, indent=2) + "\n")
+    return document
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--short", action="store_true",
@@ -359,7 +472,12 @@ def main(argv: list[str] | None = None) -> dict:
                         help="folder for results.json, cost.png (default: benchmarks/ for a full"
                              " run, the ignored results/bench-short/ for --short: the short run"
                              " never rewrites the tracked reference)")
+    parser.add_argument("--arms", action="store_true",
+                        help="the 7-joint network beside the paper scenario (module doc); with"
+                             " --short 0.6 s and one repeat")
     args = parser.parse_args(argv)
+    if args.arms:
+        return _main_arms(args)
     if args.out is None:
         args.out = HERE.parent / "results" / "bench-short" if args.short else HERE
     sizes, duration = (SHORT_SIZES, 2.0) if args.short else (SIZES, 30.0)

@@ -270,3 +270,25 @@ def test_both_fmus_run_the_7_joint_network_in_fmpy_and_agree(diagrams_dir, tmp_p
     assert np.abs(q["native"] - q["diagram"]).max() < 1e-7
     assert np.abs(q["native"] - engine.q.reshape(len(engine.q), -1)).max() < 1e-9
     assert np.abs(q["native"][-1] - q["native"][0]).max() > 0.1          # the arms moved
+
+
+# --- the benchmark's rows ----------------------------------------------------------
+
+
+@needs_compiler
+@pytest.mark.slow
+def test_arms_benchmark_rows(tmp_path, monkeypatch):
+    """`bench.py --arms --short`: every row measured, the runs close to the
+    tight Diagram (so that neither the rows nor their command can rot)."""
+    from paths import BENCHMARKS
+    monkeypatch.syspath_prepend(str(BENCHMARKS))
+    import bench
+    document = bench.main(["--arms", "--short", "--out", str(tmp_path)])
+    assert (tmp_path / "arms.json").stat().st_size > 0
+    rows = {(r["scenario"], r["mass_scale"], r["engine"], r["measurement"]): r for r in document["rows"]}
+    for scale in bench.ARMS_MASS_SCALES:
+        for measurement in ("cold build s", "warm build s", "s per sim s"):
+            assert rows[("arms7", scale, "native", measurement)]["value"] > 0
+        assert rows[("arms7", scale, "native", "s per sim s")]["max_dq_rad"] < 1e-7
+    assert rows[("arms7", 1.0, "exact", "s per sim s")]["max_dq_rad"] < 1e-8
+    assert ("arms7", 1.3, "exact", "build s") not in rows          # the exact engine refuses model error
