@@ -380,3 +380,36 @@ def test_diagram_robot_swapped_in_agrees(examples, ssps, diagram_robot2, tmp_pat
     error = np.abs(q - native).max()
     print(f"Diagram robot2, {stop_time} s: max |dq| = {error:.2e}")
     assert 0 < error <= 1e-7
+
+
+# --- the parameter sets are what the masters apply -------------------------
+
+def _with_network_parameters(archive: Path, out: Path, values: dict) -> Path:
+    """archive with resources/network.ssv's values replaced."""
+    from xml.etree import ElementTree
+
+    ssv = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
+    with zipfile.ZipFile(archive) as z, zipfile.ZipFile(out, "w") as w:
+        for name in z.namelist():
+            data = z.read(name)
+            if name == "resources/network.ssv":
+                root = ElementTree.fromstring(data)
+                for parameter in root.iter(f"{ssv}Parameter"):
+                    if parameter.get("name") in values:
+                        parameter[0].set("value", str(values[parameter.get("name")]))
+                data = ElementTree.tostring(root)
+            w.writestr(name, data)
+    return out
+
+
+@pytest.mark.parametrize("master", ["fmpy", "libcosim", "ecos"])
+def test_masters_apply_the_bound_parameter_sets(examples, ssps, tmp_path, master):
+    """The paper archive with loss 0.3, J = 2, seed 5 written into its
+    network.ssv only: each master runs the lossy network (fmucontainer's
+    container keeps the FMUs' start values instead: fmu/README.md)."""
+    run = master_or_skip(examples, master)
+    path, scenario_file, _ = ssps("paper")
+    edited = _with_network_parameters(path, tmp_path / "edited.ssp", LOSSY)
+    _, q = run(edited, stop_time=2.0)
+    lossy = examples["ssp_common"].native_q(scenario_file, overrides=LOSSY, steps=200)
+    assert np.abs(q - lossy).max() <= BOUND
