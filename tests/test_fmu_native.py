@@ -46,12 +46,6 @@ PAPER = ROOT / "diagrams" / "paper.yaml"
 H = 0.01
 
 
-@pytest.fixture(scope="module")
-def fmus(native_fmus):
-    """Here the native FMUs (conftest): {2: FMI 2 (through the command line), 3: FMI 3}."""
-    return native_fmus
-
-
 def _torque(t: float) -> np.ndarray:
     """(3, 2) N·m: a sine on robot 1's joint 1, a step at 0.7 s on robot 3's joint 2."""
     tau = np.zeros((3, 2))
@@ -81,23 +75,23 @@ def _diagram(overrides: dict, stop: float, dt: float, torque=None) -> np.ndarray
 # --- self-contained --------------------------------------------------------
 
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_binary_needs_only_libc_and_libm(fmus, fmi):
-    with zipfile.ZipFile(fmus[fmi]) as z:
+def test_binary_needs_only_libc_and_libm(native_fmus, fmi):
+    with zipfile.ZipFile(native_fmus[fmi]) as z:
         names = z.namelist()
         root = ElementTree.fromstring(z.read("modelDescription.xml"))
         (so,) = [n for n in names if n.startswith(f"binaries/{binary.PLATFORMS[fmi]}/")]
         data = z.read(so)
     assert root.find("CoSimulation").get("needsExecutionTool") == "false"
     assert not [n for n in names if n.endswith(".py") or "resources/" in n]
-    path = Path(extract(str(fmus[fmi]))) / so
+    path = Path(extract(str(native_fmus[fmi]))) / so
     dynamic = subprocess.run(["readelf", "-d", str(path)], capture_output=True, text=True).stdout
     needed = sorted(line.split("[")[1].rstrip("]") for line in dynamic.splitlines() if "(NEEDED)" in line)
     assert needed == ["libc.so.6", "libm.so.6"]
     assert b"python" not in data.lower() and b"drake_" not in data
-    assert validate_fmu(str(fmus[fmi])) == []
+    assert validate_fmu(str(native_fmus[fmi])) == []
 
 
-def test_same_variables_as_the_diagram_fmu(fmus):
+def test_same_variables_as_the_diagram_fmu(native_fmus):
     """Names, causality, variability, units, starts and value references of
     the shared variable table (what the Diagram FMU registers in order)."""
     scenario = load_scenario(PAPER)
@@ -105,7 +99,7 @@ def test_same_variables_as_the_diagram_fmu(fmus):
                     versions={"drakesync": "0"})
     table = variable_table(spec)
     for fmi, first in ((2, 0), (3, 1)):
-        md = read_model_description(str(fmus[fmi]))
+        md = read_model_description(str(native_fmus[fmi]))
         variables = [v for v in md.modelVariables if v.name != "time"]
         assert [v.name for v in variables] == [v.name for v in table]
         assert [v.valueReference for v in variables] == list(range(first, first + len(table)))
@@ -122,10 +116,10 @@ def test_same_variables_as_the_diagram_fmu(fmus):
     (2, {"communication.model": "local", "communication.delay": 1.0}, 0.01, None),
     (3, {"communication.delay": 0.0}, 0.015, None),
 ])
-def test_equals_the_diagram(fmus, fmi, overrides, dt, torque):
+def test_equals_the_diagram(native_fmus, fmi, overrides, dt, torque):
     """2 s against the Diagram at accuracy 1e-8 stepped the same way: within
     1e-6 rad (the parameters set at initialization, not exported)."""
-    m = Master(fmus[fmi], fmi, keep_log=True)
+    m = Master(native_fmus[fmi], fmi, keep_log=True)
     try:
         m.start(**overrides)
         q = m.run(2.0, dt, torque)
@@ -155,7 +149,7 @@ def parity_diagram_fmus(tmp_path_factory):
 @pytest.mark.slow
 @pytest.mark.parametrize("fmi, dt, model, delay", PARITY_CASES,
                          ids=[f"fmi{f}-h{dt}-{m}-tau{d}" for f, dt, m, d in PARITY_CASES])
-def test_parity_grid_with_the_diagram_fmu(fmus, parity_diagram_fmus, fmi, dt, model, delay):
+def test_parity_grid_with_the_diagram_fmu(native_fmus, parity_diagram_fmus, fmi, dt, model, delay):
     """The issue's grid: native and Diagram FMU (accuracy 1e-6, fixture
     above) through fmpy for 30 s, the torque input (a sine on robot 1's
     joint 1, a step on robot 3's joint 2), communication.delay and
@@ -164,24 +158,24 @@ def test_parity_grid_with_the_diagram_fmu(fmus, parity_diagram_fmus, fmi, dt, mo
     off that run without the torque and at another delay (> 1e-3 rad), so
     the inputs and parameters reach it.  About 10 s a case on 2 shared cores."""
     parameters = {"communication.delay": delay, "communication.model": model}
-    native = master_run(fmus[fmi], fmi, 30.0, dt, _torque, **parameters)
+    native = master_run(native_fmus[fmi], fmi, 30.0, dt, _torque, **parameters)
     diagram = master_run(parity_diagram_fmus[fmi], fmi, 30.0, dt, _torque, **parameters)
     assert native.shape == diagram.shape == (int(round(30.0 / dt)) + 1, 6)
     error = np.max(np.abs(native - diagram))
     print(f"\nparity FMI {fmi}, step {dt} s, {model}, tau = {delay} s: max |dq| = {error:.2e} rad")
     assert error < 1e-6
-    assert np.max(np.abs(native - master_run(fmus[fmi], fmi, 30.0, dt, None, **parameters))) > 1e-3
+    assert np.max(np.abs(native - master_run(native_fmus[fmi], fmi, 30.0, dt, None, **parameters))) > 1e-3
     other = {**parameters, "communication.delay": 1.0 if delay == 0.5 else 0.5}
-    assert np.max(np.abs(native - master_run(fmus[fmi], fmi, 30.0, dt, _torque, **other))) > 1e-3
+    assert np.max(np.abs(native - master_run(native_fmus[fmi], fmi, 30.0, dt, _torque, **other))) > 1e-3
 
 
-def test_equals_the_native_engine(fmus):
+def test_equals_the_native_engine(native_fmus):
     """3 s, paper model, τ = 0.5, external torque per period: the same core
     as `simulate_native`, so equal to 1e-12 rad."""
     reference = NATIVE.run(load_scenario(PAPER, overrides={"simulation.duration": 3.0}),
                                 tau_ext=_torque)
     for fmi in (2, 3):
-        m = Master(fmus[fmi], fmi, keep_log=True)
+        m = Master(native_fmus[fmi], fmi, keep_log=True)
         m.start()
         q = m.run(3.0, H, _torque)
         m.close()
@@ -201,7 +195,7 @@ def _leader_start(t0: float = 0.0) -> dict:
 
 
 @pytest.mark.parametrize("fmi, dt", [(2, 0.01), (3, 0.015)])
-def test_leader_held_over_each_step(fmus, fmi, dt):
+def test_leader_held_over_each_step(native_fmus, fmi, dt):
     """external_trajectory: the sine fed as the leader inputs at every
     communication point and held over the step (the Diagram FMU fixes its
     ports so) gives the native engine stepped with the same held leader,
@@ -214,7 +208,7 @@ def test_leader_held_over_each_step(fmus, fmi, dt):
         last, t = t, t + dt
         sim.step_to(t)
     assert np.array_equal(sim.desired(0.0), _sine(last))
-    m = Master(fmus[fmi], fmi, keep_log=True)
+    m = Master(native_fmus[fmi], fmi, keep_log=True)
     try:
         m.start(**_leader_start())
         assert np.array_equal(m.get(["q_d[1]", "q_d[2]"]), _sine(0.0)[0])
@@ -226,13 +220,13 @@ def test_leader_held_over_each_step(fmus, fmi, dt):
 
 
 @pytest.mark.slow
-def test_leader_equals_the_diagram_fmu(fmus, tmp_path):
+def test_leader_equals_the_diagram_fmu(native_fmus, tmp_path):
     """The same held leader into the Diagram FMU (accuracy 1e-8): within
     1e-6 rad over 2 s, with a torque input."""
     diagram = export_fmu(PAPER, tmp_path / "diagram2.fmu", fmi=2,
                          overrides={"simulation.integrator.accuracy": 1e-8})
     q = {}
-    for name, path in (("native", fmus[2]), ("diagram", diagram)):
+    for name, path in (("native", native_fmus[2]), ("diagram", diagram)):
         m = Master(path, 2, keep_log=True)
         try:
             m.start(**_leader_start())
@@ -264,8 +258,8 @@ def _loader_message(name, value) -> str:
     ("communication.delay", -0.1), ("communication.delay", 0.005), ("communication.delay", 1e6),
     ("gains.lambda", float("nan")), ("robot2.kp", -1.0), ("robot3.kd", float("inf")),
     ("network.weights_2_3", -0.5), ("communication.model", "lossy")])
-def test_refused_parameter_is_an_error_with_the_loaders_words(fmus, fmi, name, value):
-    m = Master(fmus[fmi], fmi, keep_log=True)
+def test_refused_parameter_is_an_error_with_the_loaders_words(native_fmus, fmi, name, value):
+    m = Master(native_fmus[fmi], fmi, keep_log=True)
     try:
         m.enter(**{name: value})
         assert status(m.fmu.exitInitializationMode) == 3
@@ -275,7 +269,7 @@ def test_refused_parameter_is_an_error_with_the_loaders_words(fmus, fmi, name, v
         m.close()
 
 
-def test_parameters_read_at_exit_initialization(fmus):
+def test_parameters_read_at_exit_initialization(native_fmus):
     """delay 0.3, local model, Kp, K_12 set before exit-initialization:
     the native engine on the overridden scenario (1e-12); afterwards a
     parameter is fixed (Error, the value kept)."""
@@ -284,7 +278,7 @@ def test_parameters_read_at_exit_initialization(fmus):
     scenario = load_scenario(PAPER, overrides={
         "communication.delay": 0.3, "communication.model": "local", "simulation.duration": 1.0,
         "gains.kp": [25, 10, 15], "network.weights": [[0, 0.4, 0.5], [0.4, 0, 0.2], [0.5, 0.2, 0]]})
-    m = Master(fmus[2], 2, keep_log=True)
+    m = Master(native_fmus[2], 2, keep_log=True)
     m.start(**overrides)
     q = m.run(1.0, H)
     assert status(m.fmu.setReal, [m.vr["robot1.kp"]], [1.0]) == 3
@@ -295,8 +289,8 @@ def test_parameters_read_at_exit_initialization(fmus):
 # --- sequence, inputs, instances ----------------------------------------------
 
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_wrong_time_is_an_error_and_nan_input_a_discard(fmus, fmi):
-    m = Master(fmus[fmi], fmi, keep_log=True)
+def test_wrong_time_is_an_error_and_nan_input_a_discard(native_fmus, fmi):
+    m = Master(native_fmus[fmi], fmi, keep_log=True)
     try:
         m.start()
         m.step(H)
@@ -314,10 +308,10 @@ def test_wrong_time_is_an_error_and_nan_input_a_discard(fmus, fmi):
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_divergence_is_a_discard_and_the_instance_stays_usable(fmus, fmi):
+def test_divergence_is_a_discard_and_the_instance_stays_usable(native_fmus, fmi):
     """Weights 20 diverge before 1.5 s: that doStep is a Discard with one
     log line, the next an Error; getFMUstate and reset still work."""
-    m = Master(fmus[fmi], fmi, keep_log=True)
+    m = Master(native_fmus[fmi], fmi, keep_log=True)
     try:
         m.enter(**{name: 20.0 for name in ("network.weights_1_2", "network.weights_1_3",
                                            "network.weights_2_3")})
@@ -337,11 +331,12 @@ def test_divergence_is_a_discard_and_the_instance_stays_usable(fmus, fmi):
         m.close()
 
 
-def test_start_time_reset_and_two_interleaved_instances(fmus):
+def test_start_time_reset_and_two_interleaved_instances(native_fmus):
     """Start 5 s: q_d(5) = sin 5 and the native engine's run shifted by 5 s
     agrees with a second instance; reset returns to the start values; two
     instances with different delays interleaved equal each run alone."""
-    a, b = Master(fmus[2], 2, name="a", keep_log=True), Master(fmus[2], 2, name="b", keep_log=True)
+    a = Master(native_fmus[2], 2, name="a", keep_log=True)
+    b = Master(native_fmus[2], 2, name="b", keep_log=True)
     a.start(5.0)
     assert a.get(["q_d[1]"])[0] == pytest.approx(np.sin(5.0), abs=1e-15)
     b.start(**{"communication.delay": 0.2})
@@ -354,7 +349,7 @@ def test_start_time_reset_and_two_interleaved_instances(fmus):
     assert np.array_equal(a.run(5.3, H), qa)
     a.close()
     b.fmu.freeInstance()
-    c = Master(fmus[2], 2, name="c", keep_log=True)
+    c = Master(native_fmus[2], 2, name="c", keep_log=True)
     c.start(**{"communication.delay": 0.2})
     assert np.array_equal(c.run(0.3, H), qb)
     c.close()
@@ -363,14 +358,14 @@ def test_start_time_reset_and_two_interleaved_instances(fmus):
 # --- state ----------------------------------------------------------------------
 
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_state_save_restore_serialize(fmus, fmi):
+def test_state_save_restore_serialize(native_fmus, fmi):
     """A save in the middle changes nothing; a restore replays bit for bit;
     the serialized state round-trips; a corrupt or short one is an Error."""
-    plain = Master(fmus[fmi], fmi, keep_log=True)
+    plain = Master(native_fmus[fmi], fmi, keep_log=True)
     plain.start()
     reference = plain.run(1.0, H, _torque)
     plain.close()
-    m = Master(fmus[fmi], fmi, keep_log=True)
+    m = Master(native_fmus[fmi], fmi, keep_log=True)
     m.start()
     m.run(0.6, H, _torque)
     state, saved_at = m.get_state(), m.t
@@ -388,11 +383,11 @@ def test_state_save_restore_serialize(fmus, fmi):
     m.close()
 
 
-def test_get_state_is_cheap(fmus):
+def test_get_state_is_cheap(native_fmus):
     """getFMUstate + setFMUstate of the paper network (3 robots, τ = 0.5)
     under 50 µs a pair (measured through ctypes, 1000 pairs; about 2.5 µs here)."""
     import time
-    m = Master(fmus[2], 2, keep_log=True)
+    m = Master(native_fmus[2], 2, keep_log=True)
     m.start()
     m.run(0.6, H)
     lib, component = m.fmu.dll, m.fmu.component
@@ -435,11 +430,11 @@ def _build_from_sources(fmu: Path, fmi: int, folder: Path) -> Path:
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_source_fmu_builds_the_same_numbers(fmus, fmi, tmp_path):
-    rebuilt = _build_from_sources(fmus[fmi], fmi, tmp_path / "rebuilt")
+def test_source_fmu_builds_the_same_numbers(native_fmus, fmi, tmp_path):
+    rebuilt = _build_from_sources(native_fmus[fmi], fmi, tmp_path / "rebuilt")
     runs = []
     for unzipped in (None, str(rebuilt)):
-        m = Master(fmus[fmi], fmi, unzipped=unzipped, keep_log=True)
+        m = Master(native_fmus[fmi], fmi, unzipped=unzipped, keep_log=True)
         m.start()
         runs.append(m.run(1.0, 0.015, _torque))
         m.close()
@@ -469,14 +464,14 @@ def _ecos() -> Path | None:
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-def test_ecos_in_a_clean_environment(fmus, fmi, tmp_path):
+def test_ecos_in_a_clean_environment(native_fmus, fmi, tmp_path):
     """`env -i` (no PATH, no LD_PRELOAD, no Python): the ecos master runs
     1 s and writes the same q as fmpy (its CSV has 6 decimals)."""
     ecos = _ecos()
     if ecos is None:
         pytest.skip("ecospy is not installed")
     fmu = tmp_path / f"paper{fmi}.fmu"
-    shutil.copy2(fmus[fmi], fmu)
+    shutil.copy2(native_fmus[fmi], fmu)
     run = subprocess.run(["env", "-i", str(ecos), "simulate", "--path", str(fmu), "--stopTime", "1",
                           "--stepSize", "0.01"], capture_output=True, text=True, cwd=tmp_path)
     assert run.returncode == 0, run.stdout + run.stderr
@@ -485,13 +480,13 @@ def test_ecos_in_a_clean_environment(fmus, fmi, tmp_path):
     column = [k for k, name in enumerate(rows[0]) if "robot1.q[1]" in name][0]
     t = float(rows[-1][1])
     assert t > 0.98
-    m = Master(fmus[fmi], fmi, keep_log=True)
+    m = Master(native_fmus[fmi], fmi, keep_log=True)
     m.start()
     assert float(rows[-1][column]) == pytest.approx(m.run(t, H)[0], abs=1e-6)
     m.close()
 
 
-def test_libcosimpy_runs_two_instances_on_its_threads(fmus):
+def test_libcosimpy_runs_two_instances_on_its_threads(native_fmus):
     """libcosim steps its slaves on a thread pool: two instances with
     different delays in one execution equal fmpy's runs of each."""
     pytest.importorskip("libcosimpy")
@@ -500,8 +495,8 @@ def test_libcosimpy_runs_two_instances_on_its_threads(fmus):
     from libcosimpy.CosimSlave import CosimLocalSlave
     execution = CosimExecution.from_step_size(int(round(H * 1e9)))
     delays = {"a": 0.5, "b": 0.2}
-    index = {name: execution.add_local_slave(CosimLocalSlave(fmu_path=str(fmus[2]), instance_name=name))
-             for name in delays}
+    index = {name: execution.add_local_slave(CosimLocalSlave(fmu_path=str(native_fmus[2]),
+                                                             instance_name=name)) for name in delays}
     refs = {v.name.decode(): v.reference for v in execution.slave_variables(index["a"])}
     execution.real_initial_value(index["b"], refs["communication.delay"], 0.2)
     observer = CosimObserver.create_last_value()
@@ -509,17 +504,17 @@ def test_libcosimpy_runs_two_instances_on_its_threads(fmus):
     assert execution.simulate_until(int(1e9))
     for name, delay in delays.items():
         q = np.array(observer.last_real_values(index[name], [refs[n] for n in Q_NAMES]))
-        m = Master(fmus[2], 2, keep_log=True)
+        m = Master(native_fmus[2], 2, keep_log=True)
         m.start(**{"communication.delay": delay})
         assert np.max(np.abs(q - m.run(1.0, H))) < 1e-12, name
         m.close()
 
 
-def test_fmutool_check_passes(fmus):
+def test_fmutool_check_passes(native_fmus):
     fmutool = Path(sys.executable).with_name("fmutool")
     if not fmutool.is_file():
         pytest.skip("fmu-manipulation-toolbox is not installed")
-    for path in fmus.values():
+    for path in native_fmus.values():
         run = subprocess.run([str(fmutool), "-input", str(path), "-check"], capture_output=True,
                              text=True, env={**os.environ, "PYTHONWARNINGS": "ignore"})
         text = run.stdout + run.stderr
