@@ -21,7 +21,9 @@ pytest.importorskip("fmpy")
 
 LOSSY = {"communication.loss": 0.3, "communication.jitter": 2, "communication.seed": 5}
 SCENARIOS = {"paper": ("paper.yaml", {}), "ring5": ("ring5.yaml", {}), "lossy": ("paper.yaml", LOSSY),
-             "paper3": ("paper.yaml", {})}                 # paper3: FMI 3 parts
+             "paper3": ("paper.yaml", {}),                 # paper3: FMI 3 parts
+             "local": ("paper_local.yaml", {}),
+             "model error": ("paper.yaml", {"controller_model.mass_scale": 1.3})}
 MASTERS = ("fmpy", "libcosim", "ecos", "container")      # container: fmucontainer's FMU in fmpy
 BOUND = 1e-9          # rad: the issue's "exactly the same network"
 
@@ -105,6 +107,13 @@ def test_composed_30s_is_the_native_run(examples, ssps, master, name):
     error = worst(examples, master, ssps, name, 30.0)
     print(f"{master} {name} 30 s: max |dq| = {error:.2e}")
     assert error <= BOUND
+
+
+@pytest.mark.parametrize("name", ["local", "model error"])
+def test_local_model_and_model_error_composed(examples, ssps, name):
+    """The `local` delay model (the robot sums Σ β q_j itself) and a
+    controller model with masses × 1.3, 2 s in fmpy."""
+    assert worst(examples, "fmpy", ssps, name, 2.0) <= BOUND
 
 
 def test_lossy_network_draws_the_engines_schedule(examples, ssps):
