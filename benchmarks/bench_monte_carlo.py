@@ -13,8 +13,9 @@ realisation.  Rows:
   this process (prepare, checks, schedule, run, torques, metrics: what a
   sweep did per point before it ran chunks);
 - `batched engine, 1 core`: `ExactEngine.run_seeds` on the same seeds
-  (matrices once, schedules in one call, no torques), and twice that: the
-  compute limit of 2 cores;
+  (matrices once, schedules in one call, no torques); `N processes at
+  once`: N processes doing so together, the compute limit of N cores under
+  the machine's present load (the reference of the next row);
 - `sweep marginal, N workers`: two sweeps of N1 and N2 seeds on one local
   cluster (started once), (N2 − N1) / (T2 − T1): what each further run
   costs, cluster start and the fixed costs of a sweep left out;
@@ -31,7 +32,9 @@ writes benchmarks/monte_carlo.json (or under --out).
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
+import multiprocessing
 import os
 import shutil
 import subprocess
@@ -70,6 +73,28 @@ def batched_rate(seeds: range) -> float:
     start = time.perf_counter()
     EXACT.run_seeds(plan, list(seeds))
     return len(seeds) / (time.perf_counter() - start)
+
+
+def _batch_seconds(seeds: range) -> float:
+    """Seconds of one `run_seeds` call on `seeds` (after a warm call): one
+    process of `parallel_batched_rate`."""
+    plan = prepare(load_scenario(PAPER, overrides=LOSSY))
+    EXACT.run_seeds(plan, [0, 1])
+    start = time.perf_counter()
+    EXACT.run_seeds(plan, list(seeds))
+    return time.perf_counter() - start
+
+
+def parallel_batched_rate(seeds: range, n_processes: int) -> float:
+    """Runs per second of `n_processes` processes running `run_seeds` at
+    once, each on `seeds`: the compute limit of that many cores under the
+    machine's present load (the reference of the sweep's throughput)."""
+    context = multiprocessing.get_context("spawn")
+    with concurrent.futures.ProcessPoolExecutor(n_processes, mp_context=context) as pool:
+        list(pool.map(_batch_seconds, [range(1, 3)] * n_processes))         # imports and kernels
+        start = time.perf_counter()
+        list(pool.map(_batch_seconds, [seeds] * n_processes))
+        return n_processes * len(seeds) / (time.perf_counter() - start)
 
 
 def sweep_seconds(client, n_seeds: int, folder: Path) -> float:
@@ -115,7 +140,8 @@ def measure(*, quick: bool, grid: bool, n_workers: int) -> dict:
     sizes = (20, 60) if quick else (400, 2400)
     load = os.getloadavg()
     rows = {"single_point_runs_per_s": single_point_rate(range(1, 6 if quick else 51)),
-            "batched_runs_per_s": batched_rate(seeds)}
+            "batched_runs_per_s": batched_rate(seeds),
+            "parallel_batched_runs_per_s": parallel_batched_rate(seeds, n_workers)}
     with tempfile.TemporaryDirectory() as scratch:
         rows["sweep"] = marginal_rate(n_workers, sizes, Path(scratch))
         if grid:
@@ -136,8 +162,8 @@ def table(rows: dict, *, n_workers: int) -> str:
     lines = ["| row | runs/s |", "| --- | ---: |",
              f"| single-point path, 1 core | {rows['single_point_runs_per_s']:.0f} |",
              f"| batched engine, 1 core | {rows['batched_runs_per_s']:.0f} |",
-             f"| batched engine × {n_workers} cores (compute limit) |"
-             f" {n_workers * rows['batched_runs_per_s']:.0f} |",
+             f"| batched engine, {n_workers} processes at once (compute limit) |"
+             f" {rows['parallel_batched_runs_per_s']:.0f} |",
              f"| sweep marginal, {n_workers} workers ({sweep['n1']} → {sweep['n2']} seeds:"
              f" {sweep['t1_s']:.1f} s → {sweep['t2_s']:.1f} s) | {sweep['runs_per_s']:.0f} |"]
     if "grid_certificate_cached_s" in rows:
