@@ -285,15 +285,20 @@ def test_robot_alone_refuses_without_its_network(paper_yaml, tmp_path, capsys):
 
 # --- reference results: export-fmu --reference DIR ------------------------
 
-def test_reference_files_rerun_in_fmpy(native_fmus, paper_yaml, tmp_path):
+@pytest.mark.parametrize("kind", ["--native", "diagram"])
+def test_reference_files_rerun_in_fmpy(paper_yaml, tmp_path, kind):
     """NAME_ref.csv (≤ 10 quoted names), NAME_ref.opt and ReadMe.txt; the
-    native FMU under the .opt settings in fmpy gives the CSV."""
+    FMU (native, or the Diagram at accuracy 1e-4) under the .opt settings in
+    fmpy gives the CSV."""
     import fmpy
 
     from drakesync.fmu.ssp.reference import read_reference
 
+    if kind == "diagram":
+        pytest.importorskip("pythonfmu")
+    options = [kind] if kind == "--native" else ["--set", "simulation.integrator.accuracy=0.0001"]
     done = subprocess.run([str(Path(sys.executable).parent / "drakesync"), "export-fmu", str(paper_yaml),
-                           "--native", "-o", str(tmp_path / "paper.fmu"), "--reference",
+                           *options, "-o", str(tmp_path / "paper.fmu"), "--reference",
                            str(tmp_path / "ref"), "--set", "simulation.duration=3"],
                           capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
