@@ -427,3 +427,76 @@ def test_masters_apply_the_bound_parameter_sets(examples, ssps, tmp_path, master
     _, q = run(edited, stop_time=2.0)
     lossy = examples["ssp_common"].native_q(scenario_file, overrides=LOSSY, steps=200)
     assert np.abs(q - lossy).max() <= BOUND
+
+
+# --- a Gauss-Seidel master: the parts do not depend on the exchange order --
+
+def gauss_seidel(ssp: Path, folder: Path, *, names: list[str], network_first: bool,
+                 stop_time: float) -> np.ndarray:
+    """A minimal sequential master (fmpy's FMU2Slave): each component in
+    turn takes the latest values of its inputs' sources, steps and
+    publishes its outputs at once; no exchange before the first step.
+    Returns the outputs `names` (K, len(names)) at t_k, k = 1 .. K."""
+    from xml.etree import ElementTree
+
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    ssd_ns = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
+    with zipfile.ZipFile(ssp) as z:
+        z.extractall(folder)
+    root = ElementTree.parse(folder / "SystemStructure.ssd").getroot()
+    wires = [(c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
+             for c in root.iter(f"{ssd_ns}Connection")]
+    parts, refs, value = {}, {}, {}
+    for component in root.iter(f"{ssd_ns}Component"):
+        name, source = component.get("name"), folder / component.get("source")
+        description = read_model_description(str(source))
+        refs[name] = {v.name: (v.valueReference, v.type) for v in description.modelVariables}
+        fmu = FMU2Slave(guid=description.guid, unzipDirectory=extract(str(source)),
+                        modelIdentifier=description.coSimulation.modelIdentifier, instanceName=name)
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        parts[name] = fmu
+    order = sorted(parts, key=lambda name: (name != "network") == network_first)
+    q_names = [name.split(".", 1) for name in names]
+    h, steps = 0.01, round(stop_time / 0.01)
+    q = np.zeros((steps, len(q_names)))
+
+    def get(name, variable):
+        vr, kind = refs[name][variable]
+        return (parts[name].getReal if kind == "Real" else parts[name].getInteger)([vr])[0]
+
+    for k in range(steps):
+        for name in order:
+            for start, start_connector, end, end_connector in wires:
+                if end == name and (start, start_connector) in value:
+                    vr, kind = refs[name][end_connector]
+                    (parts[name].setReal if kind == "Real" else parts[name].setInteger)(
+                        [vr], [value[(start, start_connector)]])
+            parts[name].doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+            for start, start_connector, _, _ in wires:
+                if start == name:
+                    value[(start, start_connector)] = get(name, start_connector)
+        q[k] = [get(robot, variable) for robot, variable in q_names]
+    for fmu in parts.values():
+        fmu.terminate()
+        fmu.freeInstance()
+    return q
+
+
+@pytest.mark.filterwarnings("ignore:.*communication.delay.*is not read")
+@pytest.mark.parametrize("network_first", [False, True])
+def test_a_sequential_master_in_either_order(examples, zero_and_one, paper_yaml, tmp_path, network_first):
+    """Under a Gauss-Seidel master the parts keep the definition for links
+    of ≥ 1 period in either order (the robot keeps deliveries by
+    held_until); robots first, a link of 0 periods is exact too (the
+    network stores the message of t_k before it delivers period k)."""
+    q = gauss_seidel(zero_and_one, tmp_path, names=examples["ssp_common"].q_names(zero_and_one),
+                     network_first=network_first, stop_time=2.0)
+    native = examples["ssp_common"].native_q
+    exact = native(paper_yaml, overrides={"communication.link_delays": ZERO_AND_ONE}, steps=200)
+    as_one = native(paper_yaml, overrides={"communication.link_delays": ZERO_AS_ONE}, steps=200)
+    assert np.abs(q - (as_one if network_first else exact)).max() <= BOUND
