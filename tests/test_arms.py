@@ -205,9 +205,10 @@ def test_simulate_animates_the_6_joint_network(diagrams_dir, tmp_path):
     assert (tmp_path / "run" / "sync_errors.png").stat().st_size > 0
 
 
+@pytest.mark.slow
 def test_figures_command_on_arms7(diagrams_dir, tmp_path):
     """The paper's figures of arms7: uniform delays 0, 0.5 and 1 s in place
-    of its link_delays."""
+    of its link_delays (about 13 s: seven-panel figures)."""
     assert main(["figures", str(diagrams_dir / "arms7.yaml"), "--quick", "--duration", "0.2", "--no-scene",
                  "--out", str(tmp_path)]) == 0
     assert (tmp_path / "fig10_11_delays.png").stat().st_size > 0
