@@ -23,7 +23,9 @@ LOSSY = {"communication.loss": 0.3, "communication.jitter": 2, "communication.se
 SCENARIOS = {"paper": ("paper.yaml", {}), "ring5": ("ring5.yaml", {}), "lossy": ("paper.yaml", LOSSY),
              "paper3": ("paper.yaml", {}),                 # paper3: FMI 3 parts
              "local": ("paper_local.yaml", {}),
-             "model error": ("paper.yaml", {"controller_model.mass_scale": 1.3})}
+             "model error": ("paper.yaml", {"controller_model.mass_scale": 1.3}),
+             "directed": ("paper.yaml", {"network.weights": [[0, 0, 0], [0.5, 0, 0], [0, 0.5, 0]],
+                                         "communication.jitter": 1})}      # a leader chain 1 -> 2 -> 3
 MASTERS = ("fmpy", "libcosim", "ecos", "container")      # container: fmucontainer's FMU in fmpy
 BOUND = 1e-9          # rad: the issue's "exactly the same network"
 
@@ -109,10 +111,11 @@ def test_composed_30s_is_the_native_run(examples, ssps, master, name):
     assert error <= BOUND
 
 
-@pytest.mark.parametrize("name", ["local", "model error"])
-def test_local_model_and_model_error_composed(examples, ssps, name):
-    """The `local` delay model (the robot sums Σ β q_j itself) and a
-    controller model with masses × 1.3, 2 s in fmpy."""
+@pytest.mark.parametrize("name", ["local", "model error", "directed"])
+def test_local_model_model_error_and_a_directed_graph_composed(examples, ssps, name):
+    """The `local` delay model (the robot sums Σ β q_j itself), a controller
+    model with masses × 1.3, and a jittery leader chain (robot 1 listens to
+    nobody: no incoming link), 2 s in fmpy."""
     assert worst(examples, "fmpy", ssps, name, 2.0) <= BOUND
 
 
