@@ -33,7 +33,9 @@ class Engine(abc.ABC):
 
     def run(self, run: Plan | Scenario, **options) -> Result:
         """Runs the plan (a Scenario is prepared first) after `require`;
-        `options` are the engine's own (keyword-only)."""
+        `options` are the engine's own (keyword-only).  Warns once per arm
+        model whose limits the run passed (`warn_passed_limits`: no engine
+        applies them, docs/specification.md, Limits)."""
         plan = as_plan(run)
         self.require(plan)
         result = self._run(plan, **options)
