@@ -159,6 +159,27 @@ def test_ssd_and_ssv_follow_the_ssp_schema(ssps):
                     assert ssv_schema.validate(ssv), (member, ssv_schema.error_log)
 
 
+def test_pyssp_standard_reads_the_archive(ssps, tmp_path):
+    """A second reader, pyssp-standard: its schema check of the .ssd and
+    each .ssv, and its connection semantics (no output to output, no input
+    fed twice)."""
+    pytest.importorskip("pyssp_standard", reason="pyssp-standard is not installed")
+    from pyssp_standard.ssd import SSD
+    from pyssp_standard.ssv import SSV
+
+    path, _, _ = ssps("ring5")
+    with zipfile.ZipFile(path) as z:
+        z.extractall(tmp_path)
+    with SSD(tmp_path / "SystemStructure.ssd") as ssd:
+        ssd.__check_compliance__()
+        assert ssd.system.check_connections() == []
+        assert [e.name for e in ssd.system.elements] == [f"robot{k}" for k in range(1, 6)] + ["network"]
+        assert len(ssd.connections()) == 5 * 2 * 2 + 5 + 5 + 10 * 4 * 2 + 5 * 2
+    for ssv in sorted((tmp_path / "resources").glob("*.ssv")):
+        with SSV(ssv) as parameters:
+            parameters.__check_compliance__()
+
+
 # --- what a one-step exchange delays: links of 0 and 1 period -----------
 
 ZERO_AND_ONE = [[0, 0.0, 0.02], [0.01, 0, 0.5], [0.5, 0.5, 0]]     # 1 -> 2: 0 periods, 2 -> 1: 1
