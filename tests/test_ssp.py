@@ -422,15 +422,15 @@ def test_diagram_robot_swapped_in_agrees(examples, ssps, diagram_robot2, tmp_pat
 
 # --- the parameter sets are what the masters apply -------------------------
 
-def _with_network_parameters(archive: Path, out: Path, values: dict) -> Path:
-    """archive with resources/network.ssv's values replaced."""
+def _with_parameters(archive: Path, out: Path, component: str, values: dict) -> Path:
+    """archive with resources/<component>.ssv's values replaced."""
     from xml.etree import ElementTree
 
     ssv = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
     with zipfile.ZipFile(archive) as z, zipfile.ZipFile(out, "w") as w:
         for name in z.namelist():
             data = z.read(name)
-            if name == "resources/network.ssv":
+            if name == f"resources/{component}.ssv":
                 root = ElementTree.fromstring(data)
                 for parameter in root.iter(f"{ssv}Parameter"):
                     if parameter.get("name") in values:
@@ -447,7 +447,7 @@ def test_masters_apply_the_bound_parameter_sets(examples, ssps, tmp_path, master
     container keeps the FMUs' start values instead: fmu/README.md)."""
     run = master_or_skip(examples, master)
     path, scenario_file, _ = ssps("paper")
-    edited = _with_network_parameters(path, tmp_path / "edited.ssp", LOSSY)
+    edited = _with_parameters(path, tmp_path / "edited.ssp", "network", LOSSY)
     _, q = run(edited, stop_time=2.0)
     lossy = examples["ssp_common"].native_q(scenario_file, overrides=LOSSY, steps=200)
     assert np.abs(q - lossy).max() <= BOUND
@@ -524,3 +524,18 @@ def test_a_sequential_master_in_either_order(examples, zero_and_one, paper_yaml,
     exact = native(paper_yaml, overrides={"communication.link_delays": ZERO_AND_ONE}, steps=200)
     as_one = native(paper_yaml, overrides={"communication.link_delays": ZERO_AS_ONE}, steps=200)
     assert np.abs(q - (as_one if network_first else exact)).max() <= BOUND
+
+
+@pytest.mark.parametrize("kind", ["native", "diagram"])
+def test_robot_gains_from_its_parameter_set(examples, ssps, diagram_robot2, tmp_path, kind):
+    """robot2.ssv with kp = 12 (the scenario: 10): either kind of robot 2
+    runs the scenario with that gain (the Diagram robot at 1e-7)."""
+    path, scenario_file, _ = ssps("paper")
+    if kind == "diagram":
+        path = _swapped(path, diagram_robot2, tmp_path / "mixed.ssp")
+    edited = _with_parameters(path, tmp_path / "edited.ssp", "robot2", {"kp[1]": 12.0, "kp[2]": 12.0})
+    _, q = examples["run_ssp_fmpy"].run(edited, stop_time=2.0)
+    native = examples["ssp_common"].native_q
+    changed = native(scenario_file, overrides={"gains.kp": [18, 12, 15]}, steps=200)
+    assert np.abs(q - changed).max() <= (BOUND if kind == "native" else 1e-7)
+    assert np.abs(q - native(scenario_file, steps=200)).max() > 1e-4

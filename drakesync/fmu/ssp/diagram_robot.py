@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from drakesync.diagram import _add_desired, _add_robot
-from drakesync.errors import ExportError
+from drakesync.errors import ExportError, ScenarioError
 from drakesync.fmu.ssp import parts
 from drakesync.fmu.ssp.parts import Type
 from drakesync.fmu.variables import model_identifier
@@ -123,9 +123,23 @@ class RobotDiagram:
         values[self.index["period"]] = self.k
 
 
-def runner(scenario: dict, robot: int) -> RobotDiagram:
-    """The slave's RobotDiagram of an embedded scenario (scenario_to_dict)."""
-    return RobotDiagram(plan=prepare(scenario_from_dict(scenario)), i=robot)
+def runner(scenario: dict, robot: int, values: list) -> RobotDiagram:
+    """The slave's RobotDiagram of an embedded scenario (scenario_to_dict)
+    with robot `robot`'s gains those of the parameters in `values` (as the
+    native robot reads kp[j], kd[j], lambda[j]); ScenarioError (one line)
+    for a gain that is not positive."""
+    plan = prepare(scenario_from_dict(scenario))
+    index = {v.name: k for k, v in enumerate(parts.robot_part_variables(plan, robot))}
+    n = plan.network.n_joints
+    for key, field in (("kp", "kp"), ("kd", "kd"), ("lambda", "lam")):
+        gains = np.array([float(values[index[f"{key}[{j + 1}]"]]) for j in range(n)])
+        if not np.all(np.isfinite(gains) & (gains > 0)):
+            raise ScenarioError(f"parameters refused: {robot_name(robot)}: {key} must be positive,"
+                                f" got {gains}")
+        matrix = np.array(getattr(plan.network, field), dtype=float)
+        matrix[robot] = gains
+        setattr(plan.network, field, matrix)
+    return RobotDiagram(plan=plan, i=robot)
 
 
 SLAVE = '''"""drakesync: {name} of scenario {scenario_name}, the Drake Diagram kind (generated)."""
@@ -159,7 +173,11 @@ class {cls}(Fmi2Slave):
 
     def exit_initialization_mode(self):
         from drakesync.fmu.ssp.diagram_robot import runner
-        self.robot = runner(SCENARIO, ROBOT)
+        try:
+            self.robot = runner(SCENARIO, ROBOT, self.values)
+        except Exception as why:
+            self.log(str(why), status=3)
+            raise
         self.robot.outputs(self.values)
 
     def do_step(self, current_time, step_size):
