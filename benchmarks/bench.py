@@ -39,7 +39,8 @@ benchmarks/results.json and benchmarks/cost.png (or under --out).
 `--arms` measures instead, in one process, diagrams/arms7.yaml (four 7-joint
 arms) beside the paper scenario as the reference, at mass scales 1 and 1.3,
 repeats interleaved (medians): the native engine's build with an empty
-cache (cold) and right after it (warm), its run per simulated second and
+cache (cold), then in a new process (warm) and again in the first process
+(rebuild: the traced code kept as well), its run per simulated second and
 its distance from a tight Diagram run (RK5, accuracy 1e-10) of the same
 scenario, and the exact engine's build, run and distance (mass scale 1
 only: it refuses model error).  Writes arms.json under --out (default
@@ -57,6 +58,7 @@ import os
 import platform
 import statistics
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -69,7 +71,8 @@ import oracles  # noqa: E402
 from drakesync.native import NATIVE as NATIVE_ENGINE
 from drakesync.random_networks import random_network
 from drakesync.results import RunStatus
-from drakesync.scenario import Scenario, load_scenario, with_overrides
+from drakesync.scenario import Engine as EngineName
+from drakesync.scenario import Scenario, load_scenario
 from drakesync.simulate import simulate
 
 HERE = Path(__file__).resolve().parent
@@ -364,11 +367,12 @@ def plot(document: dict, path: Path) -> None:
 ARMS = HERE.parent / "diagrams" / "arms7.yaml"
 ARMS_DURATION_S = 10.0
 ARMS_MASS_SCALES = (1.0, 1.3)
-TIGHT_DIAGRAM = {"simulation.engine": "diagram", "simulation.integrator.scheme": "runge_kutta5",
+TIGHT_DIAGRAM = {"simulation.engine": EngineName.DIAGRAM, "simulation.integrator.scheme": "runge_kutta5",
                  "simulation.integrator.accuracy": 1e-10}
 # issue 24's targets for the 7-joint network (the paper scenario's rows are their reference)
-ARMS_TARGETS = {("native", "cold build s"): 5.0, ("native", "warm build s"): 0.2,
-                ("native", "s per sim s"): 1e-3, ("exact", "build s"): 2.0}
+ARMS_TARGETS = {(EngineName.NATIVE, "cold build s"): 5.0, (EngineName.NATIVE, "warm build s"): 0.2,
+                (EngineName.NATIVE, "rebuild in process s"): 0.2,
+                (EngineName.NATIVE, "s per sim s"): 1e-3, (EngineName.EXACT, "build s"): 2.0}
 
 
 def _with_empty_cache(function):
@@ -384,38 +388,61 @@ def _with_empty_cache(function):
                 os.environ["XDG_CACHE_HOME"] = before
 
 
-def _arms_repeat(scenario: Scenario) -> tuple[dict, dict]:
-    """One repeat on `scenario`: ({(engine, measurement): value}, {engine:
-    q}); the native engine built cold, then warm (its run the warm one's)."""
-    duration = scenario.simulation.duration
-    native = with_overrides(scenario, {"simulation.engine": "native"})
-    cold, warm = _with_empty_cache(lambda: [simulate(native), simulate(native)])
-    values = {("native", "cold build s"): cold.metrics.build_time_s,
-              ("native", "warm build s"): warm.metrics.build_time_s,
-              ("native", "s per sim s"): warm.metrics.wall_time_s / duration}
-    q = {"native": warm.q}
-    if scenario.controller_model.mass_scale == 1.0:
-        exact = simulate(with_overrides(scenario, {"simulation.engine": "exact"}))
-        values[("exact", "build s")] = exact.metrics.build_time_s
-        values[("exact", "s per sim s")] = exact.metrics.wall_time_s / duration
-        q["exact"] = exact.q
+# A native run in a new process, printing its build time (the cache as it is).
+_NEW_PROCESS_RUN = ("import json, sys\n"
+                    "from drakesync.scenario import load_scenario\n"
+                    "from drakesync.simulate import simulate\n"
+                    "scenario = load_scenario(sys.argv[1], overrides=json.loads(sys.argv[2]))\n"
+                    "print(simulate(scenario).metrics.build_time_s)\n")
+
+
+def _build_in_new_process(path: Path, overrides: dict) -> float:
+    """The native engine's build_time_s of a run of `path` in a new Python
+    process (what a user's next command sees)."""
+    done = subprocess.run([sys.executable, "-c", _NEW_PROCESS_RUN, str(path), json.dumps(overrides)],
+                          capture_output=True, text=True, check=True, cwd=HERE)
+    return float(done.stdout.split()[-1])
+
+
+def _arms_repeat(path: Path, overrides: dict) -> tuple[dict, dict]:
+    """One repeat of `path` with `overrides`: ({(engine, measurement):
+    value}, {engine: q}).  The native engine built into an empty cache
+    (cold), then in a new process (warm: the library cached, the arms
+    traced again) and once more in this one (rebuild: the traced code kept
+    too); its run the last one's."""
+    overrides = {**overrides, "simulation.engine": EngineName.NATIVE}
+    native = load_scenario(path, overrides=overrides)
+    def builds():
+        return simulate(native), _build_in_new_process(path, overrides), simulate(native)
+    cold, warm_s, again = _with_empty_cache(builds)
+    duration = native.simulation.duration
+    values = {(EngineName.NATIVE, "cold build s"): cold.metrics.build_time_s,
+              (EngineName.NATIVE, "warm build s"): warm_s,
+              (EngineName.NATIVE, "rebuild in process s"): again.metrics.build_time_s,
+              (EngineName.NATIVE, "s per sim s"): again.metrics.wall_time_s / duration}
+    q = {EngineName.NATIVE: again.q}
+    if native.controller_model.mass_scale == 1.0:
+        exact = simulate(load_scenario(path, overrides={**overrides, "simulation.engine": EngineName.EXACT}))
+        values[(EngineName.EXACT, "build s")] = exact.metrics.build_time_s
+        values[(EngineName.EXACT, "s per sim s")] = exact.metrics.wall_time_s / duration
+        q[EngineName.EXACT] = exact.q
     return values, q
 
 
 def arms_benchmark(*, duration: float = ARMS_DURATION_S, repeats: int = 3) -> list[dict]:
     """The --arms rows (module doc): one per (scenario, mass scale, engine,
     measurement), the run rows with `max_dq_rad` from the tight Diagram."""
-    cases = {(name, scale): load_scenario(path, overrides={"simulation.duration": duration,
-                                                           "controller_model.mass_scale": scale})
+    cases = {(name, scale): (path, {"simulation.duration": duration, "controller_model.mass_scale": scale})
              for name, path in (("paper", PAPER), ("arms7", ARMS)) for scale in ARMS_MASS_SCALES}
     references, defaults, samples, last_q = {}, {}, {case: [] for case in cases}, {}
-    for case, scenario in cases.items():
-        references[case] = simulate(with_overrides(scenario, TIGHT_DIAGRAM))
-        defaults[case] = simulate(with_overrides(scenario, {"simulation.engine": "diagram"}))
+    for case, (path, overrides) in cases.items():
+        references[case] = simulate(load_scenario(path, overrides={**overrides, **TIGHT_DIAGRAM}))
+        default = {**overrides, "simulation.engine": EngineName.DIAGRAM}
+        defaults[case] = simulate(load_scenario(path, overrides=default))
         print(f"{case}: tight Diagram {references[case].metrics.wall_time_s:.1f} s", flush=True)
     for _ in range(repeats):                          # interleaved: each figure beside its reference
-        for case, scenario in cases.items():
-            values, last_q[case] = _arms_repeat(scenario)
+        for case, (path, overrides) in cases.items():
+            values, last_q[case] = _arms_repeat(path, overrides)
             samples[case].append(values)
     rows = []
     for (name, scale), runs in samples.items():

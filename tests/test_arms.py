@@ -227,7 +227,7 @@ def test_sweep_chooses_exact_then_native_on_arms7(diagrams_dir, tmp_path):
     header = rows[0].split(",")
     engines = {float(r.split(",")[header.index("controller_model.mass_scale")]):
                r.split(",")[header.index("engine")] for r in rows[1:]}
-    assert engines == {1.0: "exact", 1.3: "native"}
+    assert engines == {1.0: Engine.EXACT, 1.3: Engine.NATIVE}
 
 
 @pytest.mark.slow
@@ -288,8 +288,20 @@ def test_arms_benchmark_rows(tmp_path, monkeypatch):
     assert (tmp_path / "arms.json").stat().st_size > 0
     rows = {(r["scenario"], r["mass_scale"], r["engine"], r["measurement"]): r for r in document["rows"]}
     for scale in bench.ARMS_MASS_SCALES:
-        for measurement in ("cold build s", "warm build s", "s per sim s"):
+        for measurement in ("cold build s", "warm build s", "rebuild in process s", "s per sim s"):
             assert rows[("arms7", scale, "native", measurement)]["value"] > 0
         assert rows[("arms7", scale, "native", "s per sim s")]["max_dq_rad"] < 1e-7
     assert rows[("arms7", 1.0, "exact", "s per sim s")]["max_dq_rad"] < 1e-8
     assert ("arms7", 1.3, "exact", "build s") not in rows          # the exact engine refuses model error
+
+
+@needs_compiler
+def test_a_process_traces_each_arm_model_once(diagrams_dir, monkeypatch):
+    """A second build of arms6 in the same process (a sweep worker's next
+    point) takes the traced code it kept: no tracing, the same library."""
+    from drakesync.native import codegen, program
+    scenario = load_scenario(diagrams_dir / "arms6.yaml", overrides={"gains.kp": 12})
+    first = program(scenario)
+    monkeypatch.setattr(codegen, "c_function", lambda *a, **k: pytest.fail("traced again"))
+    again = program(load_scenario(diagrams_dir / "arms6.yaml", overrides={"gains.kp": 13}))
+    assert again.cache_hit and again.path == first.path and again.source == first.source

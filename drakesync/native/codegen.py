@@ -32,7 +32,6 @@ import hashlib
 from pathlib import Path
 
 from drakesync.native import dynamics
-from drakesync.scenario import Engine
 
 _SOURCES = (Path(__file__).read_bytes(), Path(dynamics.__file__).read_bytes())
 
@@ -202,10 +201,3 @@ def c_function(name: str, tables: dynamics.ArmTables, *, where: str) -> str:
             f"{' ' * (13 + len(name))}double *M1, double *b1)\n"
             "{\n    (void)q; (void)v; (void)s;\n" + "\n".join(body) + "\n}\n")
 
-
-def model_source(*, plant, model_file: Path) -> tuple[str, str]:
-    """(C name, C source) of one model's function; `plant` the finalized
-    double plant of `model_file`."""
-    tables = dynamics.arm_tables(plant, where=model_file.name, engine=Engine.NATIVE)
-    name = function_name(tables)
-    return name, c_function(name, tables, where=model_file.name)

@@ -23,7 +23,7 @@ import numpy as np
 from drakesync import timegrid
 from drakesync.engines.base import Engine
 from drakesync.errors import RunRefused
-from drakesync.native import build, codegen
+from drakesync.native import build, codegen, dynamics
 from drakesync.plan import Plan, as_plan
 from drakesync.results import DIVERGENCE_RAD, SIGNALS, Result, compute_metrics, make_result
 from drakesync.scenario import DelayModel, Scenario
@@ -90,6 +90,23 @@ def core_source(n: int) -> str:
     return f"#include <math.h>\n\n#define NJ {n}\n\n{ARM_TERMS};\n\n" + CORE.read_text()
 
 
+# Each model's traced C function by its name (`codegen.function_name`: the
+# hash of the model's tables and of the code that traces them), kept for the
+# process: a sweep worker's points, or an FMU export after a run, trace each
+# model once (a 7-joint arm takes 0.03-0.1 s).
+_TRACED: dict[str, str] = {}
+
+
+def _arm_function(plant, model_file: Path) -> tuple[str, str]:
+    """(C name, C source) of one model's function (`codegen.c_function`),
+    traced once per process."""
+    tables = dynamics.arm_tables(plant, where=model_file.name, engine=EngineName.NATIVE)
+    name = codegen.function_name(tables)
+    if name not in _TRACED:
+        _TRACED[name] = codegen.c_function(name, tables, where=model_file.name)
+    return name, _TRACED[name]
+
+
 def model_source(run: Plan | Scenario) -> tuple[str, list[Path], np.ndarray]:
     """(C source of the arms' terms and `arm_terms`, model files, (N,) model
     index of each robot): the part generated from the plan's arm models."""
@@ -98,7 +115,7 @@ def model_source(run: Plan | Scenario) -> tuple[str, list[Path], np.ndarray]:
     robot_model = np.zeros(plan.network.n_robots, dtype=np.int32)
     n = plan.network.n_joints
     for model in plan.arms:
-        name, text = codegen.model_source(plant=model.plant, model_file=model.file)
+        name, text = _arm_function(model.plant, model.file)
         if name not in names:
             names.append(name)
             functions.append(text)
