@@ -539,3 +539,16 @@ def test_robot_gains_from_its_parameter_set(examples, ssps, diagram_robot2, tmp_
     changed = native(scenario_file, overrides={"gains.kp": [18, 12, 15]}, steps=200)
     assert np.abs(q - changed).max() <= (BOUND if kind == "native" else 1e-7)
     assert np.abs(q - native(scenario_file, steps=200)).max() > 1e-4
+
+
+def test_network_draws_its_schedule_further_on_demand(examples, paper_yaml, tmp_path):
+    """Bundled duration 1 s and fmpy's runner gives no stop time: the network
+    draws its arrival schedule further as the run goes on; 3 s equal the
+    native lossy run of 3 s (a longer draw starts with a shorter one's)."""
+    from drakesync.fmu.ssp import export_ssp
+
+    path = export_ssp(paper_yaml, tmp_path / "short.ssp", overrides={**LOSSY, "simulation.duration": 1})
+    _, q = examples["run_ssp_fmpy"].run(path, stop_time=3.0)
+    native = examples["ssp_common"].native_q(paper_yaml, overrides={**LOSSY, "simulation.duration": 3},
+                                             steps=300)
+    assert np.abs(q - native).max() <= BOUND
