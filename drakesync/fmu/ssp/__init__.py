@@ -1,9 +1,11 @@
 """A robot network composed from parts in SSP 1.0: one FMU per robot and
 one for the network (`export_ssp`), and a robot alone (`export_robot_fmu`).
 
-    parts     the two FMU kinds' variables and C data (robot, network)
-    build     compiles a part into a self-contained FMI 2 FMU
-    archive   SystemStructure.ssd, the .ssv parameter sets, the .ssp
+    parts          the two FMU kinds' variables and C data (robot, network)
+    build          compiles a part into a self-contained FMI 2 or 3 FMU
+    archive        SystemStructure.ssd, the .ssv parameter sets, the .ssp
+    diagram_robot  a robot as its Drake Diagram (pythonfmu), the same variables
+    reference      NAME_ref.csv / .opt / ReadMe.txt for `export-fmu --reference`
 
 fmu/README.md ("Co-simulation robot by robot") says what each part
 delivers at a communication point and why the composed run is the
