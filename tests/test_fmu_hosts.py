@@ -217,11 +217,13 @@ def _diverged_at(log) -> float:
     return found
 
 
-def _divergence_times(fmu: Path, fmi: int) -> tuple[int, float, float, list]:
+def _divergence_times(fmu: Path, fmi: int, torque: float) -> tuple[int, float, float, list]:
+    """(status, lastSuccessfulTime, FMI 3's time (FMI 2: the former), log)
+    of doStep(0, 0.1) with `torque` (N·m) on robot1.tau_ext[1]."""
     m = Master(fmu, fmi, keep_log=True)
     try:
         m.start()
-        m.set("robot1.tau_ext[1]", 1e7)
+        m.set("robot1.tau_ext[1]", torque)
         code, last = m.step_reporting(0.0, 0.1)
         time = m.time_variable() if fmi == 3 else last
         return code, last, time, m.log
@@ -233,17 +235,17 @@ def _divergence_times(fmu: Path, fmi: int) -> tuple[int, float, float, list]:
 def test_last_successful_time_after_divergence_native(native_fmus, fmi):
     """robot1.tau_ext[1] = 1e7, doStep(0, 0.1): the core stops where it
     diverged (0.02 s); lastSuccessfulTime and FMI 3's time say so (0.1)."""
-    code, last, time, log = _divergence_times(native_fmus[fmi], fmi)
+    code, last, time, log = _divergence_times(native_fmus[fmi], fmi, 1e7)
     assert code == 2
     assert last == time == pytest.approx(_diverged_at(log), abs=1e-12) and last < 0.05
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_last_successful_time_after_divergence_diagram(fmus, fmi):
     """The Diagram FMU's outputs are at 0.1 s after the diverged step: so
-    is its lastSuccessfulTime (it said 0.0)."""
-    code, last, time, log = _divergence_times(fmus[fmi], fmi)
+    is its lastSuccessfulTime (it said 0.0).  1e6 N·m (1e7 takes the
+    integrator 17 s to 0.1 s)."""
+    code, last, time, log = _divergence_times(fmus[fmi], fmi, 1e6)
     assert code == 2
     assert last == time == pytest.approx(0.1, abs=1e-12) == pytest.approx(_diverged_at(log), abs=1e-12)
 
@@ -281,7 +283,8 @@ def test_diagram_fmu_refuses_corrupt_bytes_at_deserialize(fmus, fmi):
 # glibc fills freed blocks with this byte: a read of a freed block (pythonfmu's
 # interpreter state released twice at exit) then fails every time, not 2 runs in 4.
 PERTURB = {"MALLOC_PERTURB_": "165"}
-REPEATS = 20               # runs of each heap-at-exit case (issue 22 item 9)
+REPEATS = 20               # runs of the heap-at-exit case (issue 22 item 9) without drake
+REPEATS_WITH_DRAKE = 5     # ... and with a whole run (1-1.5 s each; valgrind checks the cause once)
 
 
 @pytest.fixture(scope="module")
@@ -362,9 +365,9 @@ def test_c_master_without_a_usable_python_fails_with_one_line_and_exits(c_master
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_c_master_freeing_the_instance_before_its_states_exits_cleanly(c_master, fmi):
     """A state saved, serialized, read back and restored, then the instance
-    freed with both states left (legal): the master exits 0, REPEATS times
-    (heap corruption at exit 4 runs in 4 before)."""
-    for _ in range(REPEATS):
+    freed with both states left (legal): the master exits 0,
+    REPEATS_WITH_DRAKE times (heap corruption at exit 4 runs in 4 before)."""
+    for _ in range(REPEATS_WITH_DRAKE):
         code, out, err = c_master[fmi]("state", {"DRAKESYNC_FMU_PYTHON": sys.prefix, "LANG": "C.UTF-8"})
         assert code == 0 and "q " in out, (code, out[-2000:], err[-2000:])
 
