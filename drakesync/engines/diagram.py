@@ -14,7 +14,6 @@ import time
 
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
-from tqdm import tqdm
 
 from drakesync import timegrid
 from drakesync.diagram import NetworkDiagram, build_network
@@ -68,6 +67,7 @@ def _advance(net: NetworkDiagram, simulator: Simulator, *, progress: bool) -> fl
     """Advances to the end in chunks of CHECK_PERIOD_S (Python stays off the
     integrator's steps: a monitor called every step cost 15 % of a run);
     the time the joints diverged, or None."""
+    from tqdm import tqdm  # here: the Diagram FMU imports this module on hosts without tqdm
     grid = net.plan.grid
     context = simulator.get_context()
     with tqdm(total=grid.duration, unit="sim s", desc="simulating", delay=PROGRESS_DELAY_S,
