@@ -542,3 +542,16 @@ def test_a_horizon_that_is_no_time_is_refused(fmus, native_fmus, kind, value):
         assert f"communication.horizon: must be a finite time >= 0 s, got {value!r}" in m.log[-1][1]
     finally:
         m.close()
+
+
+def test_the_diagram_fmus_runtime_imports_only_what_its_host_needs():
+    """The bundled drakesync runs on a host with drake, numpy and scipy
+    only: its runtime (and the slave's host module) imports none of
+    drakesync's other dependencies (a module-level tqdm import broke every
+    clean-venv host)."""
+    code = ("import sys, drakesync.fmu.runtime, drakesync.fmu.description; "
+            "print(' '.join(sorted({m.split('.')[0] for m in sys.modules})))")
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    loaded = set(run.stdout.split())
+    assert not loaded & {"tqdm", "matplotlib", "dask", "distributed", "numba", "pyarrow", "fmpy"}, loaded
