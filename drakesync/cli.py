@@ -247,6 +247,26 @@ def _write_reference(args, fmu: Path) -> None:
     print(f"wrote {', '.join(str(f) for f in files)}")
 
 
+def _robot_and_reference_arguments(p: argparse.ArgumentParser) -> None:
+    """export-fmu's --robot K and --reference DIR."""
+    p.add_argument("--robot", type=int, metavar="K",
+                   help="robot K alone, the FMU of robot K in export-ssp's archive (--native: its C core;"
+                        " else its Drake Diagram, drakesync from the host's Python)")
+    p.add_argument("--reference", metavar="DIR",
+                   help="also write NAME_ref.csv, NAME_ref.opt and ReadMe.txt (FMI reference results)"
+                        " into DIR")
+
+
+def _add_export_ssp(commands) -> None:
+    """The export-ssp command."""
+    p = commands.add_parser("export-ssp", help="export the network robot by robot as an SSP 1.0 archive")
+    _scenario_arguments(p, run_options=False)
+    p.add_argument("-o", "--output", help="SSP file (default <scenario>.ssp)")
+    p.add_argument("--fmi", type=int, choices=[2, 3], default=2,
+                   help="FMI version of its FMUs (default 2; FMPy's SSP runner and libcosim read only 2)")
+    p.set_defaults(func=cmd_export_ssp)
+
+
 def cmd_export_ssp(args) -> int:
     """Builds the scenario's network composed robot by robot as an SSP."""
     from drakesync.fmu.ssp import export_ssp
@@ -373,19 +393,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--native", action="store_true",
                    help="a self-contained FMU: the native engine's C with FMI glue, binary and sources"
                         " (needs a C compiler at export; the host needs nothing)")
-    p.add_argument("--robot", type=int, metavar="K",
-                   help="robot K alone (with --native), the FMU of robot K in export-ssp's archive")
-    p.add_argument("--reference", metavar="DIR",
-                   help="also write NAME_ref.csv, NAME_ref.opt and ReadMe.txt (FMI reference results)"
-                        " into DIR")
+    _robot_and_reference_arguments(p)
     p.set_defaults(func=cmd_export_fmu)
-
-    p = commands.add_parser("export-ssp", help="export the network robot by robot as an SSP 1.0 archive")
-    _scenario_arguments(p, run_options=False)
-    p.add_argument("-o", "--output", help="SSP file (default <scenario>.ssp)")
-    p.add_argument("--fmi", type=int, choices=[2, 3], default=2,
-                   help="FMI version of its FMUs (default 2; FMPy's SSP runner and libcosim read only 2)")
-    p.set_defaults(func=cmd_export_ssp)
+    _add_export_ssp(commands)
 
     p = commands.add_parser("sweep", help="run a delay × gain grid on Dask (README: Sweeps)")
     p.add_argument("scenario", help="scenario YAML file")

@@ -400,23 +400,8 @@ static void held_inputs(ds_sim *S, long k)
     }
 }
 
-#else
-/* DS_HELD_FROM_OUTSIDE: the core of one robot of a network composed from
-   parts (drakesync/fmu/ssp: one FMU per robot, one for the network), whose
-   held inputs (e2, coupling) come from the delivered messages through
-   ds_hold_inputs; the rings keep only the robot's own messages. */
-static void held_inputs(ds_sim *S, long k)
-{
-    (void)S;
-    (void)k;
-}
-
-/* Holds held (N, 2, NJ): what the delay lines deliver on the period the
-   next step starts, in held_inputs' form, until the next call. */
-DS_API void ds_hold_inputs(ds_sim *S, const double *held)
-{
-    memcpy(S->held, held, (size_t)S->tb.n_robots * 2 * NJ * sizeof(double));
-}
+#else   /* one robot of a composed network: S->held set from outside (drakesync/fmu/ssp) */
+static void held_inputs(ds_sim *S, long k) { (void)S; (void)k; }
 #endif
 
 /* The update at t_k: messages [q_i(t_k), e2_i(t_k⁻)] into the rings, then

@@ -24,6 +24,14 @@
    zero) the initial ones.  The outputs at t_k are the message
    m_i = [q_i(t_k), e2_i(t_k⁻)] that the network stores, with period = k. */
 
+/* core.c compiled with DS_HELD_FROM_OUTSIDE leaves the held inputs of a
+   period (S->held: e2 and coupling, held_inputs' form) to this: they hold
+   from the next step on until the next call. */
+static void ds_hold_inputs(ds_sim *S, const double *held)
+{
+    memcpy(S->held, held, 2 * NJ * sizeof(double));
+}
+
 typedef struct {
     ds_sim *sim;
     long k;                                  /* the period the next step starts */
