@@ -6,9 +6,12 @@ them (docs/specification.md).  `export_diagram_robot_fmu` wraps it in a
 pythonfmu FMI 2 slave with the variables of the native robot part
 (`parts.robot_part`), so either can take robot K's place in the SSP.
 
-The slave imports drakesync from the host's Python (an in-process Python
-master: fmpy, libcosimpy), unlike the Diagram FMU of `export-fmu`, which
-bundles it.
+The slave imports drakesync from the host's Python, unlike the Diagram
+FMU of `export-fmu`, which bundles it, and it is pythonfmu's binary alone,
+without that FMU's C wrapper: it runs in an in-process Python master that
+calls it from one thread (fmpy); libcosim, which steps its slaves on worker
+threads, crashes in it (pythonfmu's per-call thread states,
+pybind/pybind11#2888, fmu/README.md).
 """
 
 from __future__ import annotations
