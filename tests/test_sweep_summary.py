@@ -165,7 +165,7 @@ def test_monte_carlo_sweep_end_to_end(tmp_path):
                        "simulation.duration=3"])
     with dask_client(n_workers=1, dashboard=False) as client, \
             pytest.warns(UserWarning, match=r"communication.seed: 4 seeds give one run at"
-                                            r" communication.loss=0, .*running seed 1 only"):
+                                            r" communication.loss=0: no link .*running seed 1 only"):
         summary = run_sweep(PAPER, axes, tmp_path / "mc", client=client, margin=False,
                             progress=False)
     rows = read_csv(summary.csv_path)

@@ -72,6 +72,9 @@ def _lost(seed, sender, receiver, p_loss, chain, u, v):
     """u ← the loss draws; u[m] < 0 marks message m lost (Bernoulli
     p_loss, or the Gilbert–Elliott `chain` (good_to_bad, bad_to_good,
     loss_good, loss_bad) when it has four entries; v scratch)."""
+    if chain.shape[0] == 0 and p_loss <= 0.0:
+        u[:] = 1.0                      # never lost: u < 0 for no u in [0, 1), the stream not drawn
+        return
     _uniforms(seed, sender, receiver, LOSS_STREAM, u)
     if chain.shape[0] == 0:
         for m in range(u.shape[0]):

@@ -345,6 +345,7 @@ class SeedGroup:
     scenario: Scenario
     digest: str
     random: bool
+    varied: tuple[str, ...] = ()            # the other keys with more than one value
     seeds: list[int] = dataclasses.field(default_factory=list)
 
     @classmethod
@@ -355,7 +356,7 @@ class SeedGroup:
         comm = scenario.communication
         random = comm.schedule is None and bool(np.any(varying_links(comm, scenario.n_robots)))
         return cls(path=grid.path, others=others, scenario=scenario, digest=scenario_digest(scenario),
-                   random=random)
+                   random=random, varied=tuple(a.path for a in grid.axes if len(a.values) > 1))
 
     def point(self, values: dict[str, Any], *, index: int) -> Point | None:
         """The point of `values` (None: a further seed of a group the seed
@@ -389,7 +390,8 @@ class SeedGroup:
         why = (f"communication.schedule replays {comm.schedule}" if comm.schedule is not None
                else "no link is lossy or jittery (communication.loss, communication.jitter,"
                     " loss_model gilbert_elliott)")
-        where = f" at {describe(self.others)}" if self.others else ""
+        swept = {p: v for p, v in self.others.items() if p in self.varied}
+        where = f" at {describe(swept)}" if swept else ""
         warnings.warn(f"{self.path}: {SEED}: {len(self.seeds)} seeds give one run{where}: {why};"
                       f" running seed {format_value(self.seeds[0])} only (summary.csv counts 1 run)",
                       stacklevel=2)
