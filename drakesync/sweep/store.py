@@ -103,7 +103,7 @@ def read_records(runs: Path) -> dict[str, dict]:
     latest = {}
     for path in sorted(runs.glob(CHUNK_GLOB)):
         try:
-            rows = pq.read_table(path, schema=RECORD_SCHEMA).to_pylist()
+            rows = pq.read_table(path).to_pylist()     # a table of an older schema reads too
         except (OSError, pa.ArrowException):
             continue
         latest.update((row["point"], row) for row in rows)
