@@ -84,3 +84,45 @@ def test_extra_ages_of_the_batch(paper_yaml):
     expected = [schedule_extra_periods(load_scenario(paper_yaml, overrides={**base, "communication.seed": s}))
                 for s in SEEDS]
     assert late.tolist() == expected and len(set(expected)) > 1
+
+
+def test_native_batch_equals_its_single_runs(paper_yaml):
+    """Model error (mass scale 1.2) runs on the native engine: one compiled
+    library, a Simulation per seed's schedule, the metrics of `simulate`."""
+    pytest.importorskip("drakesync.native")
+    from drakesync.errors import RunRefused
+    from drakesync.native import NATIVE
+    from drakesync.native.build import require_compiler
+    try:
+        require_compiler()
+    except RunRefused as e:
+        pytest.skip(str(e))
+    base = {"communication.loss": 0.5, "communication.jitter": 5, "controller_model.mass_scale": 1.2,
+            "simulation.engine": "native", "simulation.duration": 5}
+    seeds = [4, 9]
+    plan = prepare(load_scenario(paper_yaml, overrides=base))
+    batched = NATIVE.run_held(plan, draw_held(plan, np.array(seeds)))
+    for seed, metrics in zip(seeds, batched):
+        alone = simulate(load_scenario(paper_yaml, overrides={**base, "communication.seed": seed})).metrics
+        assert metrics.status == alone.status and metrics.engine == "native"
+        for key in PHYSICS:
+            a, b = getattr(metrics, key), getattr(alone, key)
+            assert (a is None and b is None) or math.isclose(a, b, rel_tol=0, abs_tol=1e-12), (key, a, b)
+    assert batched[0].final_sync_error != batched[1].final_sync_error
+
+
+@pytest.mark.parametrize("extra", [[], ["controller_model.mass_scale=1.2"]], ids=["exact", "native"])
+def test_a_chunk_of_seeds_runs_batched(paper_yaml, extra):
+    """A worker's chunk of seeds runs in one batch (each outcome with its
+    schedule's extra age) and gives each point's `run_point` metrics."""
+    from drakesync.sweep import make_grid, parse_axes
+    from drakesync.sweep.worker import Chunk, run_chunk, run_point
+    points = make_grid(paper_yaml, parse_axes(["communication.seed=1:3:1", "communication.loss=0.5",
+                                               "simulation.duration=3", *extra]))
+    outcomes = run_chunk(Chunk(points=tuple(points), keep_arrays=False, seeds=True))
+    assert all(isinstance(o["extra_periods"], int) for o in outcomes)
+    for point, outcome in zip(points, outcomes):
+        alone = run_point(point)["metrics"]
+        assert outcome["metrics"].engine == alone.engine == ("native" if extra else "exact")
+        assert (outcome["metrics"].status, outcome["metrics"].final_sync_error) \
+            == (alone.status, alone.final_sync_error)

@@ -25,7 +25,7 @@ from drakesync.engines.base import Engine
 from drakesync.errors import RunRefused
 from drakesync.native import build, codegen, dynamics
 from drakesync.plan import Plan, as_plan
-from drakesync.results import DIVERGENCE_RAD, SIGNALS, Result, compute_metrics, make_result
+from drakesync.results import DIVERGENCE_RAD, SIGNALS, Metrics, Result, compute_metrics, make_result
 from drakesync.scenario import DelayModel, Scenario
 from drakesync.scenario import Engine as EngineName
 from drakesync.trajectory import desired, trajectory_parameters
@@ -204,12 +204,14 @@ class Simulation:
     derivative as the Diagram does.
 
     A plan with lost or late messages follows its arrival schedule
-    (`Plan.schedule`, over the run's periods); `step_to` past its last
-    period raises ValueError.
+    (`Plan.schedule`, over the run's periods; `held` (n_periods, L): another
+    schedule of the same links, e.g. another seed's); `step_to` past its
+    last period raises ValueError.
     """
 
     def __init__(self, prog: Program, run: Plan | Scenario, *, method: str = DEFAULT_METHOD,
-                 substeps: int = DEFAULT_SUBSTEPS, full_dynamics: bool = False):
+                 substeps: int = DEFAULT_SUBSTEPS, full_dynamics: bool = False,
+                 held: np.ndarray | None = None):
         self._sim = None
         plan = as_plan(run)
         net, table = plan.network, plan.network.table
@@ -225,7 +227,8 @@ class Simulation:
             "ptr": table.ptr, "sender": table.sender, "steps": table.steps,
             "beta": table.beta, "weight": table.weight, "own_max": table.longest,
             "traj": np.stack([p["offset"], p["amplitude"], p["frequency"], p["phase"]]),
-            "q0": net.q0, "v0": net.v0, "m0": net.initial_messages(), "held": plan.held,
+            "q0": net.q0, "v0": net.v0, "m0": net.initial_messages(),
+            "held": plan.held if held is None else held,
         }
         arrays = {k: np.ascontiguousarray(a, dtype=np.int32 if a.dtype.kind == "i" else float)
                   for k, a in arrays.items()}
@@ -469,6 +472,32 @@ class NativeEngine(Engine):
                               + (", full dynamics" if full_dynamics else ""))
         return make_result(scenario=plan.scenario, metrics=metrics, t=t, q_d=q_d, signals=logged,
                            schedule=plan.schedule)
+
+    def run_held(self, plan: Plan, held: np.ndarray, *, method: str = DEFAULT_METHOD,
+                 substeps: int | None = None) -> list[Metrics]:
+        """The metrics of the plan run under each arrival schedule of held
+        (B, n_periods, L) (a seed sweep's batch, `drakesync.exact.draws`):
+        one compiled library, one `Simulation` per schedule logging q only,
+        no torques; each equal to `run`'s under that schedule (no external
+        torque).  `build_time_s` includes the library's share per run."""
+        self.require(plan)
+        substeps = default_substeps(plan) if substeps is None else substeps
+        prog = program(plan)
+        t = plan.grid.log_times
+        q_d = desired(plan.scenario, t)[0]
+        metrics = []
+        for schedule in held:
+            start = time.perf_counter()
+            simulation = Simulation(prog, plan, method=method, substeps=substeps, held=schedule)
+            tables_s = time.perf_counter() - start
+            start = time.perf_counter()
+            (q, *_), diverged = simulation.run(t, None, signals=("q",))
+            simulation.close()
+            m = compute_metrics(t=t[:len(q)], q=q, q_d=q_d[:len(q)], engine=self.name,
+                                diverged_at=float(t[len(q) - 1]) if diverged else None)
+            m.wall_time_s, m.build_time_s = time.perf_counter() - start, prog.build_s / len(held) + tables_s
+            metrics.append(m)
+        return metrics
 
 
 NATIVE = NativeEngine()

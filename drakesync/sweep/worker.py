@@ -79,7 +79,7 @@ def _where() -> dict:
 def run_chunk(chunk: Chunk) -> list[dict]:
     """Runs a chunk of grid points in a worker process, in one engine call
     where the points differ only in the seed and the engine batches them
-    (`ExactEngine.run_seeds`), else one by one.  Returns per point, in
+    (`ExactEngine.run_held`, `NativeEngine.run_held`), else one by one.  Returns per point, in
     order, {"metrics": Metrics} (batched: and "extra_periods", the
     largest extra age of its schedule; with keep_arrays {"result": Result})
     or {"error": one line, "traceback": text}; "host" and "pid" with
@@ -93,14 +93,17 @@ def run_chunk(chunk: Chunk) -> list[dict]:
 
 
 def _run_seeds(points: tuple[Point, ...]) -> tuple[list, list[int]] | None:
-    """The points' metrics from one batched call and the largest extra age
-    of each one's schedule (`draws.extra_periods`, what the certified share
-    reads); None: the engine does not batch this plan, or the batch raised
-    (the points then run alone, each with its own error)."""
+    """The points' metrics from one batched call (the exact engine's kernel
+    over the seeds, or the native engine's library reused) and the largest
+    extra age of each one's schedule (`draws.extra_periods`, what the
+    certified share reads); None: the engine does not batch this plan, or
+    the batch raised (the points then run alone, each with its own error)."""
     from drakesync.exact import EXACT
     from drakesync.exact.draws import draw_held, extra_periods
+    from drakesync.native import NATIVE
     plan = prepare(points[0].scenario)
-    if plan.scenario.simulation.engine != EngineName.EXACT or not EXACT.batches(plan):
+    engine = {EngineName.EXACT: EXACT, EngineName.NATIVE: NATIVE}.get(plan.scenario.simulation.engine)
+    if engine is None or not EXACT.batches(plan):
         return None
     try:
         check_runnable(plan)
@@ -108,6 +111,8 @@ def _run_seeds(points: tuple[Point, ...]) -> tuple[list, list[int]] | None:
         held = draw_held(plan, np.array([p.scenario.communication.seed for p in points], dtype=np.uint64))
         draw_time = time.perf_counter() - start
         late = extra_periods(held, plan.network.table.steps).tolist()
+        if engine is NATIVE:
+            return NATIVE.run_held(plan, held), late
         return EXACT.run_held(plan, held, draw_time=draw_time), late
     except Exception:
         return None
