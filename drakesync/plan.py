@@ -25,7 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from drakesync import arm, timegrid
+from drakesync import arm, dynamics, timegrid
+from drakesync.errors import RunRefused
 from drakesync.network import Link, Network, OwnHistory, robot_name
 from drakesync.scenario import DelayModel, Scenario
 from drakesync.schedule import Schedule, make_schedule, ring_depth
@@ -165,12 +166,9 @@ class Plan:
 
     def unsupported_joints(self, *, engine: str) -> list[str]:
         """One line per arm model with a joint that the recursive dynamics
-        of the native and exact engines (`drakesync.native.dynamics`:
+        of the native and exact engines (`drakesync.dynamics`:
         revolute and fixed joints) does not take; `engine` names who
         refuses."""
-        from drakesync.errors import RunRefused
-        from drakesync.native import dynamics
-
         reasons = []
         for model in self.arms:
             try:

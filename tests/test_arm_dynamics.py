@@ -1,4 +1,4 @@
-"""The arms' recursive dynamics (drakesync.native.dynamics) against
+"""The arms' recursive dynamics (drakesync.dynamics) against
 MultibodyPlant: the C that codegen traces from them (M, b of (1) and (7),
 with the mass scale of the controller model) and the NumPy inverse dynamics
 the exact engine's torques use, at random states, for the shipped arms and
@@ -15,8 +15,9 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import BodyIndex, MultibodyForces
 
+from drakesync import dynamics
 from drakesync.errors import RunRefused
-from drakesync.native import build, codegen, dynamics
+from drakesync.native import build, codegen
 from drakesync.scenario import Engine
 
 RTOL = 1e-10

@@ -1,13 +1,13 @@
 """Torques at the exact engine's logged samples: τ = M(q) q̈ + C(q, q̇) q̇ −
 τ_g(q) (7) of each arm model, by the recursive Newton-Euler algorithm that
-the native engine's C is traced from (`drakesync.native.dynamics`), run on
+the native engine's C is traced from (`drakesync.dynamics`), run on
 NumPy arrays of samples."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from drakesync.native import dynamics
+from drakesync import dynamics
 from drakesync.plan import Plan
 from drakesync.scenario import Engine
 

@@ -1,5 +1,5 @@
 """C source of each arm model's dynamics: the recursive algorithms of
-`drakesync.native.dynamics` traced into straight-line C.
+`drakesync.dynamics` traced into straight-line C.
 
 For one model, with the controller model's mass scale s an argument (every
 body's spatial inertia becomes s times its own, as
@@ -31,7 +31,7 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-from drakesync.native import dynamics
+from drakesync import dynamics
 
 _SOURCES = (Path(__file__).read_bytes(), Path(dynamics.__file__).read_bytes())
 
@@ -196,7 +196,7 @@ def c_function(name: str, tables: dynamics.ArmTables, *, where: str) -> str:
     body = trace.c_body(outputs(M, b, "M", "b"), guard="M1", guarded=outputs(M1, b1, "M1", "b1"))
     return (f"/* M(q, s) and b(q, v, s) of {where} (and at s = 1 into M1, b1 where M1 is not NULL):\n"
             f"   composite-rigid-body and recursive Newton-Euler algorithms over the model's numbers\n"
-            f"   (drakesync.native.dynamics). */\n"
+            f"   (drakesync.dynamics). */\n"
             f"static void {name}(const double *q, const double *v, double s, double *M, double *b,\n"
             f"{' ' * (13 + len(name))}double *M1, double *b1)\n"
             "{\n    (void)q; (void)v; (void)s;\n" + "\n".join(body) + "\n}\n")

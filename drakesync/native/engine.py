@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from drakesync import timegrid
+from drakesync import dynamics, timegrid
 from drakesync.engines.base import Engine
 from drakesync.errors import RunRefused
-from drakesync.native import build, codegen, dynamics
+from drakesync.native import build, codegen
 from drakesync.plan import Plan, as_plan
 from drakesync.results import DIVERGENCE_RAD, SIGNALS, Metrics, Result, compute_metrics, make_result
 from drakesync.scenario import DelayModel, Scenario
