@@ -324,7 +324,6 @@ def _version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from drakesync.scenario import ControllerKind, Engine
     parser = _Parser(
         prog="drakesync",
         description="Delayed synchronisation of robot manipulator networks on Drake.")
@@ -336,6 +335,15 @@ def build_parser() -> argparse.ArgumentParser:
                                      parser_class=_Parser)
     parser.set_defaults(commands=commands.choices)
 
+    for add in (_add_simulate, _add_diagram, _add_native_source, _add_figures, _add_analyze,
+                _add_export_fmu, _add_export_ssp, _add_sweep):
+        add(commands)
+    return parser
+
+
+def _add_simulate(commands) -> None:
+    """The `simulate` command."""
+    from drakesync.scenario import ControllerKind, Engine
     p = commands.add_parser("simulate", help="run a scenario")
     _scenario_arguments(p)
     p.add_argument("--engine", choices=[str(e) for e in Engine], help="simulation.engine")
@@ -349,17 +357,26 @@ def build_parser() -> argparse.ArgumentParser:
                         " HTML file")
     p.set_defaults(func=cmd_simulate)
 
+
+def _add_diagram(commands) -> None:
+    """The `diagram` command."""
     p = commands.add_parser("diagram", help="write the Diagram's Graphviz picture")
     _scenario_arguments(p, duration=False)
     p.add_argument("--out", default="diagrams", help="output folder (default diagrams/)")
     p.add_argument("--depth", type=int, default=1, help="Graphviz nesting depth (default 1)")
     p.set_defaults(func=cmd_diagram)
 
+
+def _add_native_source(commands) -> None:
+    """The `native-source` command."""
     p = commands.add_parser("native-source", help="write the native engine's generated C source")
     _scenario_arguments(p, run_options=False)
     p.add_argument("-o", "--out", default=".", help="output folder (default .)")
     p.set_defaults(func=cmd_native_source)
 
+
+def _add_figures(commands) -> None:
+    """The `figures` command."""
     p = commands.add_parser("figures", help="write the README's figures (paper figs. 4-11)")
     p.add_argument("scenario", nargs="?", default="diagrams/paper.yaml",
                    help="scenario YAML file (default diagrams/paper.yaml)")
@@ -374,6 +391,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="skip the 3-D still frame (needs headless Chromium)")
     p.set_defaults(func=cmd_figures)
 
+
+def _add_analyze(commands) -> None:
+    """The `analyze` command."""
     p = commands.add_parser("analyze", help="delay margins: the paper's bounds, LMIs, exact")
     _scenario_arguments(p, run_options=False)
     p.add_argument("--model", choices=_delay_models(),
@@ -383,6 +403,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="skip the simulated margin (bisection on simulation runs)")
     p.set_defaults(func=cmd_analyze)
 
+
+def _add_export_fmu(commands) -> None:
+    """The `export-fmu` command."""
     p = commands.add_parser("export-fmu", help="export the Diagram as an FMI co-simulation FMU")
     _scenario_arguments(p, run_options=False)
     p.add_argument("-o", "--output", help="FMU file (default <scenario>.fmu, <scenario>3.fmu for --fmi 3)")
@@ -395,8 +418,10 @@ def build_parser() -> argparse.ArgumentParser:
                         " (needs a C compiler at export; the host needs nothing)")
     _robot_and_reference_arguments(p)
     p.set_defaults(func=cmd_export_fmu)
-    _add_export_ssp(commands)
 
+
+def _add_sweep(commands) -> None:
+    """The `sweep` command."""
     p = commands.add_parser("sweep", help="run a delay × gain grid on Dask (README: Sweeps)")
     p.add_argument("scenario", help="scenario YAML file")
     p.add_argument("--set", action="append", metavar="PATH=VALUES",
@@ -417,8 +442,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-margin", action="store_true",
                    help="do not draw the exact delay margin over the picture")
     p.set_defaults(func=cmd_sweep)
-
-    return parser
 
 
 class _OneLineFormatter(logging.Formatter):
