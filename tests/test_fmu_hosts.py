@@ -555,3 +555,46 @@ def test_the_diagram_fmus_runtime_imports_only_what_its_host_needs():
     assert run.returncode == 0, run.stderr[-2000:]
     loaded = set(run.stdout.split())
     assert not loaded & {"tqdm", "matplotlib", "dask", "distributed", "numba", "pyarrow", "fmpy"}, loaded
+
+
+_TWO_INSTANCE_SSD = """<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
+    xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" name="two" version="1.0">
+  <ssd:System name="two">
+    <ssd:Elements>
+      <ssd:Component name="A" source="resources/paper.fmu"/>
+      <ssd:Component name="B" source="resources/paper.fmu"/>
+    </ssd:Elements>
+  </ssd:System>
+</ssd:SystemStructureDescription>
+"""
+
+
+@pytest.mark.slow
+def test_ecos_command_line_runs_an_ssp_of_two_instances_of_one_file(fmus, tmp_path):
+    """ecos's command line on an SSP with two components of one Diagram FMU
+    (it segfaulted at initialization): exit 0, A and B the same numbers."""
+    import csv
+    import os
+    import stat
+    import zipfile
+    ecospy = pytest.importorskip("ecospy")
+    ecos = Path(ecospy.__file__).parent / "binaries" / "ecos"
+    if not ecos.is_file():
+        pytest.skip("ecospy ships no ecos program here")
+    ecos.chmod(ecos.stat().st_mode | stat.S_IXUSR)
+    ssp = tmp_path / "two.ssp"
+    with zipfile.ZipFile(ssp, "w") as z:
+        z.writestr("SystemStructure.ssd", _TWO_INSTANCE_SSD)
+        z.write(fmus[2], "resources/paper.fmu")
+    env = {**os.environ, "DRAKESYNC_FMU_PYTHON": sys.prefix}
+    command = [str(ecos), "simulate", "--path", str(ssp), "--stopTime", "0.205", "--stepSize", "0.01"]
+    run = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path, env=env, timeout=300)
+    if "libtbb" in run.stderr:
+        pytest.skip("ecos needs libtbb12")
+    assert run.returncode == 0, (run.stdout + run.stderr)[-2000:]
+    with (tmp_path / "two.csv").open() as f:
+        rows = [[cell.strip() for cell in row] for row in csv.reader(f)]
+    columns = {name: k for k, name in enumerate(rows[0])}
+    a, b = columns["A::robot1.q[1][REAL]"], columns["B::robot1.q[1][REAL]"]
+    assert len(rows) > 20 and all(row[a] == row[b] for row in rows[1:])
