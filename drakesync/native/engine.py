@@ -30,7 +30,8 @@ from drakesync.scenario import DelayModel, Scenario
 from drakesync.scenario import Engine as EngineName
 from drakesync.trajectory import desired, trajectory_parameters
 
-CORE = Path(__file__).with_name("core.c")
+CORE = Path(__file__).with_name("core.c")          # the closed loop
+DRIVER = Path(__file__).with_name("driver.c")      # its interface, after it in one unit
 METHODS = {"rk4": 0, "dopri5": 1, "rk6": 2}
 # The default integrator: Butcher's sixth-order Runge-Kutta method (7
 # derivatives a step), DEFAULT_SUBSTEPS steps per communication period: on
@@ -87,7 +88,8 @@ ARM_TERMS = ("void arm_terms(int m, const double *q, const double *v, double s, 
 def core_source(n: int) -> str:
     """The fixed core (core.c) for NJ = n as a translation unit of its own:
     one object for every scenario of n-joint arms."""
-    return f"#include <math.h>\n\n#define NJ {n}\n\n{ARM_TERMS};\n\n" + CORE.read_text()
+    return (f"#include <math.h>\n\n#define NJ {n}\n\n{ARM_TERMS};\n\n" + CORE.read_text() + "\n"
+            + DRIVER.read_text())
 
 
 # Each model's traced C function by its name (`codegen.function_name`: the
