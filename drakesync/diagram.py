@@ -34,7 +34,16 @@ from pydrake.systems.primitives import DiscreteTimeDelay, LogVectorOutput, Multi
 
 from drakesync import arm
 from drakesync.controller import SyncController
-from drakesync.network import DESIRED_SIGNALS, Network, link_name, own_history_name, robot_name, system_name
+from drakesync.network import (
+    DESIRED_SIGNALS,
+    SIGNALS_PORT,
+    Network,
+    joint_signal_name,
+    link_name,
+    own_history_name,
+    robot_name,
+    system_name,
+)
 from drakesync.network_link import NetworkLink
 from drakesync.plan import Plan, as_plan
 from drakesync.results import SIGNALS
@@ -124,9 +133,9 @@ class SignalLayout:
     def names(self) -> list[str]:
         """Element names, `robot1.q[1]` ... `q_d[n]` (1-based joints)."""
         n = self.n_joints
-        names = [f"{robot_name(i)}.{signal}[{j + 1}]" for i in range(self.n_robots)
+        names = [joint_signal_name(robot_name(i), signal, j) for i in range(self.n_robots)
                  for signal in self.PER_ROBOT for j in range(n)]
-        return names + [f"{DESIRED_SIGNALS[0]}[{j + 1}]" for j in range(n)]
+        return names + [joint_signal_name(None, DESIRED_SIGNALS[0], j) for j in range(n)]
 
     def split(self, data: np.ndarray) -> dict[str, np.ndarray]:
         """Samples (T, size) -> q, v, e2, tau (T, N, n) and q_d (T, n)."""
@@ -189,7 +198,7 @@ def build_network(
     if logging or signals:
         mux = _add_signals(builder, robots=robots, desired=desired, n=network.n_joints)
         if signals:
-            builder.ExportOutput(mux.get_output_port(), "signals")
+            builder.ExportOutput(mux.get_output_port(), SIGNALS_PORT)
         if logging:
             period = scenario.simulation.log_period if log_period is None else log_period
             log = LogVectorOutput(mux.get_output_port(), builder, period)
@@ -302,7 +311,7 @@ def _add_signals(builder: DiagramBuilder, *, robots: list[_Robot], desired, n: i
     for r in robots:
         logged += [r.plant.get_state_output_port(), r.controller.get_e2_output_port(),
                    r.inverse_dynamics.get_output_port_generalized_force()]
-    mux = builder.AddNamedSystem("signals", Multiplexer([port.size() for port in logged] + [n]))
+    mux = builder.AddNamedSystem(SIGNALS_PORT, Multiplexer([port.size() for port in logged] + [n]))
     for k, port in enumerate(logged):
         builder.Connect(port, mux.get_input_port(k))
     if desired is None:

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import PAPER
 
 fmpy = pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
@@ -30,8 +31,6 @@ from drakesync.engines.diagram import make_simulator  # noqa: E402
 from drakesync.network import system_name  # noqa: E402
 from drakesync.scenario import load_scenario, with_overrides  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
-PAPER = ROOT / "diagrams" / "paper.yaml"
 EXPORT = {"simulation.integrator.accuracy": 1e-4}   # as the `fmus` fixture (conftest.py)
 H = 0.01
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import PAPER, REPO_ROOT
 
 fmpy = pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
@@ -29,8 +30,6 @@ from drakesync.diagram import build_network  # noqa: E402
 from drakesync.engines.diagram import make_simulator  # noqa: E402
 from drakesync.scenario import load_scenario  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
-PAPER = ROOT / "diagrams" / "paper.yaml"
 EXPORT = {"simulation.integrator.accuracy": 1e-4}   # as the `fmus` fixture (conftest.py)
 H = 0.01
 
@@ -183,7 +182,7 @@ def test_saving_state_has_no_side_effect(fmus, fmi):
 # --- items 6, 7: portability -----------------------------------------------
 
 def test_fmu_holds_no_exporter_path_and_no_windows_binary(fmus):
-    forbidden = [str(ROOT).encode(), sys.prefix.encode()]
+    forbidden = [str(REPO_ROOT).encode(), sys.prefix.encode()]
     for fmi, path in fmus.items():
         with zipfile.ZipFile(path) as z:
             names = z.namelist()
@@ -279,8 +278,8 @@ def test_missing_drake_is_one_line_not_a_crash(fmus, clean_venv, tmp_path):
 # --- issue 11: the wheel ---------------------------------------------------
 
 def test_wheel_carries_what_export_fmu_needs(tmp_path):
-    run = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-w", str(tmp_path), str(ROOT)],
-                         capture_output=True, text=True, timeout=600)
+    run = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-w", str(tmp_path),
+                          str(REPO_ROOT)], capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr[-2000:]
     (wheel,) = tmp_path.glob("drakesync-*.whl")
     names = set(zipfile.ZipFile(wheel).namelist())

@@ -14,15 +14,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import PAPER, REPO_ROOT
 
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 pytest.importorskip("pythonfmu3")
 
 
-ROOT = Path(__file__).resolve().parent.parent
-EXAMPLES = ROOT / "fmu"
-PAPER = ROOT / "diagrams" / "paper.yaml"
+EXAMPLES = REPO_ROOT / "fmu"
 EXPORT = {"simulation.integrator.accuracy": 1e-4}   # as the `fmus` fixture (conftest.py)
 
 

@@ -22,6 +22,7 @@ from xml.etree import ElementTree
 
 import numpy as np
 import pytest
+from paths import PAPER, REPO_ROOT
 
 fmpy = pytest.importorskip("fmpy")
 
@@ -41,8 +42,6 @@ from drakesync.network import system_name  # noqa: E402
 from drakesync.scenario import apply_overrides, load_scenario, read_raw, scenario_from_dict  # noqa: E402
 from drakesync.trajectory import desired  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
-PAPER = ROOT / "diagrams" / "paper.yaml"
 H = 0.01
 
 
@@ -443,7 +442,7 @@ def test_source_fmu_builds_the_same_numbers(native_fmus, fmi, tmp_path):
 
 def test_scenarios_it_cannot_carry_are_refused(tmp_path):
     with pytest.raises(ScenarioError, match="gilbert_elliott is not in the FMU"):
-        export_fmu(ROOT / "diagrams" / "paper.yaml", tmp_path / "x.fmu", native=True,
+        export_fmu(REPO_ROOT / "diagrams" / "paper.yaml", tmp_path / "x.fmu", native=True,
                    overrides={"communication.loss_model": "gilbert_elliott",
                               "communication.gilbert_elliott": {"good_to_bad": 0.1, "bad_to_good": 0.3}})
 

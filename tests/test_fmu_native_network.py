@@ -13,10 +13,10 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import PAPER
 
 fmpy = pytest.importorskip("fmpy")
 
@@ -32,8 +32,6 @@ from drakesync.native import NATIVE  # noqa: E402
 from drakesync.plan import estimate_memory  # noqa: E402
 from drakesync.scenario import load_scenario  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
-PAPER = ROOT / "diagrams" / "paper.yaml"
 H = 0.01
 LOSSY = {"communication.loss": 0.3, "communication.jitter": 2, "communication.seed": 5}
 

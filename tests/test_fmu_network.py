@@ -8,10 +8,9 @@ Diagram and native FMUs, exported once per module; runs are ≤ 3 s."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from paths import PAPER, REPO_ROOT
 
 fmpy = pytest.importorskip("fmpy")
 
@@ -27,9 +26,7 @@ from drakesync.scenario import load_scenario  # noqa: E402
 from drakesync.schedule import make_schedule  # noqa: E402
 from drakesync.simulate import simulate  # noqa: E402
 
-ROOT = Path(__file__).resolve().parent.parent
-PAPER = ROOT / "diagrams" / "paper.yaml"
-RING5 = ROOT / "diagrams" / "ring5.yaml"
+RING5 = REPO_ROOT / "diagrams" / "ring5.yaml"
 H = 0.01
 ACCURACY = {"simulation.integrator.accuracy": 1e-4}
 LOSSY = {"communication.loss": 0.3, "communication.jitter": 2, "communication.seed": 5}

@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 import pytest
+from paths import PAPER, REPO_ROOT
 
 from drakesync import cli
 from drakesync.errors import UsageError
@@ -36,9 +37,7 @@ from drakesync.sweep import (
     run_sweep,
 )
 
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "diagrams" / "paper.yaml"
-RING5 = ROOT / "diagrams" / "ring5.yaml"
+RING5 = REPO_ROOT / "diagrams" / "ring5.yaml"
 BIN = Path(sys.executable).parent
 PHYSICS = ("status", "final_tracking_error", "final_sync_error", "settling_time_s",
            "diverged_at_s")

@@ -7,17 +7,15 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from paths import PAPER
 
 from drakesync.errors import UsageError
 from drakesync.sweep import dask_client, make_grid, parse_axes, pictures, read_csv, run_sweep
 from drakesync.sweep.summary import nearest_rank, summarize, wilson_interval, write_summary
 
-ROOT = Path(__file__).resolve().parents[1]
-PAPER = ROOT / "diagrams" / "paper.yaml"
 PAPER_MARGIN_S = 2.41476        # the paper scenario's exact delay margin τ* (Λ = 2)
 
 
