@@ -190,8 +190,8 @@ def build_network(
     plan = as_plan(run)
     scenario, network, schedule = plan.scenario, plan.network, plan.schedule
     builder = DiagramBuilder()
-    desired = _add_desired(builder, scenario=scenario, external=external_trajectory)
-    robots = [_add_robot(builder, plan=plan, i=i, desired=desired) for i in range(network.n_robots)]
+    desired = add_desired(builder, scenario=scenario, external=external_trajectory)
+    robots = [add_robot(builder, plan=plan, i=i, desired=desired) for i in range(network.n_robots)]
     delays = _add_links(builder, network=network, schedule=schedule,
                         controllers=[r.controller for r in robots])
     log = None
@@ -214,7 +214,7 @@ def build_network(
 
 
 @dataclasses.dataclass
-class _Robot:
+class RobotSystems:
     """One robot's systems in the builder."""
 
     plant: MultibodyPlant
@@ -222,7 +222,7 @@ class _Robot:
     inverse_dynamics: InverseDynamics
 
 
-def _add_desired(builder: DiagramBuilder, *, scenario: Scenario, external: bool):
+def add_desired(builder: DiagramBuilder, *, scenario: Scenario, external: bool):
     """The q_d, q̇_d, q̈_d output ports of the sine source, or None where the
     Diagram exports them as inputs (`external`)."""
     if external:
@@ -231,7 +231,7 @@ def _add_desired(builder: DiagramBuilder, *, scenario: Scenario, external: bool)
     return [source.GetOutputPort(name) for name in DESIRED_SIGNALS]
 
 
-def _add_robot(builder: DiagramBuilder, *, plan: Plan, i: int, desired) -> _Robot:
+def add_robot(builder: DiagramBuilder, *, plan: Plan, i: int, desired) -> RobotSystems:
     """robotK.plant, robotK.controller and robotK.inverse_dynamics, wired;
     the plant's applied force exported as `robotK.tau_ext`.  The inverse
     dynamics uses the plan's controller model of the arm (shared by the
@@ -255,7 +255,7 @@ def _add_robot(builder: DiagramBuilder, *, plan: Plan, i: int, desired) -> _Robo
             builder.ExportInput(port, name)
         else:
             builder.ConnectInput(name, port)
-    return _Robot(plant, controller, inv)
+    return RobotSystems(plant, controller, inv)
 
 
 def _add_delay(builder: DiagramBuilder, name: str, *, source, sink, steps: int, n: int,
@@ -303,7 +303,7 @@ def _add_links(builder: DiagramBuilder, *, network: Network, schedule: Schedule 
     return delays
 
 
-def _add_signals(builder: DiagramBuilder, *, robots: list[_Robot], desired, n: int) -> Multiplexer:
+def _add_signals(builder: DiagramBuilder, *, robots: list[RobotSystems], desired, n: int) -> Multiplexer:
     """The `signals` Multiplexer, in `SignalLayout` order.  One Multiplexer
     (and one sink): a sink per signal costs a publish event and a context
     per robot and signal."""
@@ -321,7 +321,7 @@ def _add_signals(builder: DiagramBuilder, *, robots: list[_Robot], desired, n: i
     return mux
 
 
-def _export_robot_outputs(builder: DiagramBuilder, robots: list[_Robot]) -> None:
+def _export_robot_outputs(builder: DiagramBuilder, robots: list[RobotSystems]) -> None:
     """robotK.state, robotK.e2 and robotK.tau as Diagram outputs."""
     for i, r in enumerate(robots):
         builder.ExportOutput(r.plant.get_state_output_port(), system_name(i, "state"))

@@ -350,7 +350,7 @@ def overrides_from_values(spec: FmuSpec, values: dict[str, Any]) -> dict[str, An
     return overrides
 
 
-def _one_loss_and_jitter(scenario: Scenario) -> tuple[float, int]:
+def one_loss_and_jitter(scenario: Scenario) -> tuple[float, int]:
     """The scenario's loss probability and jitter J as the FMU's single
     parameters; ScenarioError (one line) where they are not one number."""
     comm = scenario.communication
@@ -388,7 +388,7 @@ def spec_for(scenario: Scenario, *, scenario_file: str, model_identifier: str, m
         raise ScenarioError("gains.lambda: the FMU has one Lambda parameter (gains.lambda);"
                             " export a scenario whose Lambda is one number")
     comm = scenario.communication
-    loss, jitter = _one_loss_and_jitter(scenario)
+    loss, jitter = one_loss_and_jitter(scenario)
     gains = {key: gain_matrix(value, n_robots, n) for key, value in (("kp", scenario.gains.kp),
                                                                      ("kd", scenario.gains.kd))}
     per_link = comm.link_delays is not None

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drakesync.diagram import _add_desired, _add_robot
+from drakesync.diagram import add_desired, add_robot
 from drakesync.errors import ExportError, ScenarioError
 from drakesync.fmu.ssp import parts
 from drakesync.fmu.ssp.parts import Type
@@ -49,7 +49,7 @@ class RobotDiagram:
         self.variables = parts.robot_part_variables(plan, i)
         self.index = {v.name: k for k, v in enumerate(self.variables)}
         builder = DiagramBuilder()
-        robot = _add_robot(builder, plan=plan, i=i, desired=_add_desired(builder, scenario=plan.scenario,
+        robot = add_robot(builder, plan=plan, i=i, desired=add_desired(builder, scenario=plan.scenario,
                                                                           external=False))
         self.robot = robot
         incoming = plan.robot(i).incoming

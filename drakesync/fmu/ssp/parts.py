@@ -20,7 +20,7 @@ import enum
 import numpy as np
 
 from drakesync.errors import ScenarioError
-from drakesync.fmu.variables import _one_loss_and_jitter, link_delay_name
+from drakesync.fmu.variables import link_delay_name, one_loss_and_jitter
 from drakesync.network import Link, robot_name
 from drakesync.plan import Plan
 from drakesync.results import DIVERGENCE_RAD
@@ -118,7 +118,7 @@ def check_composable(plan: Plan) -> tuple[float, int]:
                             " once per period: give the links at least one period (communication.delay"
                             " or link_delays)")
     try:
-        return _one_loss_and_jitter(plan.scenario)
+        return one_loss_and_jitter(plan.scenario)
     except ScenarioError as why:
         raise ScenarioError(f"{plan.where}: {why}") from None
 
