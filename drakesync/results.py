@@ -13,6 +13,7 @@ import contextlib
 import dataclasses
 import enum
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -174,16 +175,17 @@ def metrics_from_errors(
         status = RunStatus.CONVERGED if converged else RunStatus.BOUNDED
     return Metrics(
         status=status, final_tracking_error=final_track, final_sync_error=final_sync,
-        converged=bool(converged), settling_time_s=_as_written(settling),
-        diverged_at_s=_as_written(diverged_at),
-        sim_time_s=_as_written(t[-1] if sim_time is None or diverged_at is not None else sim_time),
+        converged=bool(converged), settling_time_s=as_written(settling),
+        diverged_at_s=as_written(diverged_at),
+        sim_time_s=as_written(t[-1] if sim_time is None or diverged_at is not None else sim_time),
         engine=str(engine))
 
 
-def _as_written(t: float | None) -> float | None:
+def as_written(t: float | None) -> float | None:
     """A time on the run's grid (k·h, k·p: 706 × 0.01 = 7.0600000000000005)
-    as a user writes it (7.06): rounded to 12 significant digits."""
-    return None if t is None else float(f"{float(t):.12g}")
+    as a user writes it (7.06): rounded to 12 significant digits (None and
+    non-finite times as they are)."""
+    return t if t is None or not math.isfinite(t) else float(f"{float(t):.12g}")
 
 
 def atomic_write(path: Path, write) -> None:

@@ -31,7 +31,6 @@ import csv
 import fcntl
 import io
 import json
-import math
 import os
 import time
 import uuid
@@ -41,7 +40,15 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from drakesync.errors import UsageError
-from drakesync.results import Metrics, Result, RunStatus, atomic_write, atomic_write_text, write_result
+from drakesync.results import (
+    Metrics,
+    Result,
+    RunStatus,
+    as_written,
+    atomic_write,
+    atomic_write_text,
+    write_result,
+)
 from drakesync.sweep.grid import Axis, Point
 
 CSV_NAME = "sweep.csv"
@@ -173,23 +180,22 @@ def csv_row(point: Point, doc: dict, axes: list[Axis]) -> dict:
         row[axis.path] = axis.spell(point.values[axis.path])
     row["engine"] = doc.get("engine") or point.scenario.simulation.engine
     for column in METRIC_COLUMNS:
-        row[column] = _cell(column, doc.get(column))
+        row[column] = cell_text(doc.get(column), instant=column in INSTANT_COLUMNS)
     error = doc.get("error") or ""
     row["error"] = error if len(error) <= MAX_ERROR_CHARS \
         else error[:MAX_ERROR_CHARS - 3] + "..."
     return row
 
 
-def _cell(column: str, value) -> str:
-    """A metric as text: floats at full precision (instants to 12 digits),
-    empty for None."""
+def cell_text(value, *, instant: bool = False) -> str:
+    """A CSV cell: floats at full precision (an `instant`, a time on the log
+    grid, as a user writes it: 7.06, not 7.0600000000000005), empty for
+    None."""
     if value is None:
         return ""
     if not isinstance(value, float):
         return str(value)
-    if column in INSTANT_COLUMNS and math.isfinite(value):
-        value = float(f"{value:.12g}")
-    return repr(value)
+    return repr(as_written(value) if instant else value)
 
 
 def csv_columns(axes: list[Axis]) -> list[str]:

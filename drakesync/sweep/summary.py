@@ -29,6 +29,7 @@ from typing import Any
 from drakesync.errors import UsageError
 from drakesync.results import RunStatus, atomic_write_text
 from drakesync.sweep.grid import SEED, Axis, Point, value_key
+from drakesync.sweep.store import cell_text
 
 SUMMARY_NAME = "summary.csv"
 Z95 = 1.959963984540054         # the two-sided 95 % quantile of the normal distribution
@@ -135,19 +136,6 @@ def summarize(points: list[Point], docs: dict[int, dict], axes: list[Axis]) -> l
     return [group_stats(values, found) for values, found in groups.values()]
 
 
-def _cell(column: str, value) -> str:
-    """A statistic as text: floats at full precision, the settling-time
-    percentiles (instants on the log grid) to 12 digits (7.06, not
-    7.0600000000000005), empty for None."""
-    if value is None:
-        return ""
-    if not isinstance(value, float):
-        return str(value)
-    if column in INSTANT_COLUMNS and math.isfinite(value):
-        value = float(f"{value:.12g}")
-    return repr(value)
-
-
 def write_summary(path: Path, groups: list[GroupStats], axes: list[Axis]) -> None:
     """DIR/summary.csv: the other keys' values and `COLUMNS`, one row per
     group (numbers at full precision; empty where a group has no run)."""
@@ -157,5 +145,6 @@ def write_summary(path: Path, groups: list[GroupStats], axes: list[Axis]) -> Non
     writer.writerow([*(axis.path for axis in others), *COLUMNS])
     for group in groups:
         writer.writerow([*(axis.spell(group.values[axis.path]) for axis in others),
-                         *(_cell(column, getattr(group, column)) for column in COLUMNS)])
+                         *(cell_text(getattr(group, column), instant=column in INSTANT_COLUMNS)
+                           for column in COLUMNS)])
     atomic_write_text(path, buffer.getvalue())
