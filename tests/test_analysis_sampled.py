@@ -145,12 +145,26 @@ def test_paper_scenario_sampled_margin(paper_yaml, lam):
     assert unstable.stable_at_scenario_delay is False and unstable.unstable_roots_at_scenario_delay == 2
 
 
-def test_local_model_is_stable_for_every_delay_by_small_gain(paper_yaml):
+def test_local_model_is_stable_for_every_delay_by_the_torus_test(paper_yaml):
+    """The return difference has no zero on the torus |z| = |w| = 1: the
+    root count of every delay is that of n = 0 (stable); spot checks."""
     net = Network.from_scenario(load_scenario(paper_yaml, overrides={"communication.model": "local"}))
     margin = sampled.sampled_margin(net, model="local")
-    assert margin.stable_for_every_delay and margin.gain < 1
-    steps = {(link.sender, link.receiver): 150 for link in net.links}
-    assert sampled.unstable_roots(sampled.sampled_loop(net, joint=0, model="local", steps=steps)) == 0
+    assert margin.stable_for_every_delay and margin.torus_radius < 1
+    for S in (1, 150, 400):
+        steps = {(link.sender, link.receiver): S for link in net.links}
+        assert sampled.unstable_roots(sampled.sampled_loop(net, joint=0, model="local", steps=steps)) == 0
+
+
+def test_torus_test_on_per_link_delays(diagrams_dir):
+    """ring5 (per-link delays 0.1–0.5 s, multiples 2–10 of 0.05 s): stable
+    for every delay on its ray by the torus test (radius 0.934); the paper
+    scenario at Λ = 2, unstable from 240 periods, fails it (1.046)."""
+    ring = Network.from_scenario(load_scenario(diagrams_dir / "ring5.yaml"))
+    assert sampled.torus_radius(ring) == pytest.approx(0.9339, abs=1e-3)
+    assert all(sampled.unstable_at(ring, n) == 0 for n in (0, 1, 3))
+    paper = Network.from_scenario(load_scenario(diagrams_dir / "paper.yaml"))
+    assert sampled.torus_radius(paper) > 1
 
 
 def test_exact_engine_diverges_one_period_past_the_sampled_margin(paper_yaml):

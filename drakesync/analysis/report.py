@@ -452,7 +452,7 @@ def table_rows(report: dict) -> list[tuple[str, list[str]]]:
 def _sampled_cell(m: dict) -> str:
     """The sampled margin in periods and seconds, and where it fails."""
     if m["stable_for_every_delay"]:
-        return f"every delay (small gain {m['gain']:.3g} < 1)"
+        return f"every delay (torus test {m['torus_radius']:.3g} < 1)"
     if m["unstable_periods"] is None:
         return f"≥ {m['periods']} periods ({m['tau']:.2f} s; scanned, none unstable)"
     h = m["period"]

@@ -39,7 +39,9 @@ mode, each counted alone.
 periods where every link has one delay); the margin is the largest n such
 that the loop is stable at every n' ≤ n (a scan, so no stability switch is
 missed), reported in periods of the longest link and in seconds, with the
-verdict at the scenario's own delays.
+verdict at the scenario's own delays.  First `torus_radius` tests for
+stability at every delay of the ray at once (no zero of the return
+difference on the torus |z| = |w| = 1, w = z^−n).
 """
 
 from __future__ import annotations
@@ -59,6 +61,9 @@ POINTS_PER_TURN = 8           # grid points per turn of the fastest term z^−d 
 MIN_POINTS = 2048             # the coarsest grid of the circle
 MAX_POINTS = 4_000_000        # refinement stops here: undecided
 CHORD = 0.5                   # a segment is resolved when |f(b) − f(a)| ≤ CHORD · min(|f(a)|, |f(b)|)
+TORUS_POINT = 1000            # the ray point at which a power z^−d is read as α·n + β
+TORUS_FLOPS = 1e8             # θ points × companion size³ of the delay-independent test
+TORUS_MARGIN = 1e-3           # its radius must lie this far below 1 (the grid is not a proof)
 ZERO_TOL = 1e-12              # |det| below this (relative) on the circle: a root on it, undecided
 SCAN_CAP_S = 10.0             # how far (s) the scan goes where no unstable delay is found
 MODAL_TOL = 1e-9              # relative size of a Schur-basis entry below the diagonal that counts as 0
@@ -310,30 +315,70 @@ def unstable_at(network: Network, n: int, *, model: str | None = None) -> int | 
     return None if any(c is None for c in counts) else int(sum(counts))
 
 
-def small_gain(network: Network, *, model: str | None = None) -> float:
-    """A delay-independent certificate: the largest, over the circle and
-    the distinct joints, of Σ_d ‖diag(g_e) A_d‖ + Σ_d ‖diag(g_c) C_d‖ (A_d, C_d
-    the coefficients of H_e, H_c at the point n = 2 of the `ray`, where no
-    two of the powers α·n + β coincide; at any n the terms are these or sums
-    of them).  Below 1, with every Φ_i stable, det(I − t·G H) ≠ 0 on the circle
-    for t ∈ [0, 1] at every n, so the winding is 0: stable for every delay on
-    the ray.  θ on a uniform grid of [0, π] and a geometric one towards 0,
-    where g has its fastest features (poles of Φ near z = 1)."""
+def _w_coefficients(loop: SampledLoop, theta: np.ndarray) -> list[np.ndarray]:
+    """C_α(θ), α = 0, 1, ...: det(Σ_α C_α w^α) is det(I − G H) at z = e^{iθ}
+    with every power z^−(α·n + β) of the ray written z^−β w^α (w = z^−n);
+    `loop` at the ray point TORUS_POINT, where α = round(d / TORUS_POINT).
+    Each (M, K, K): K = N, or one scalar per mode ((M, modes, 1, 1))."""
+    ge, gc = loop.transfer(np.exp(1j * theta))
+    modal = loop.modes is not None
+    coefs: dict[int, np.ndarray] = {}
+    for poly, g in zip(loop.modes if modal else (loop.He, loop.Hc), (ge, gc)):
+        for d, A in poly.items():
+            alpha = int(round(d / TORUS_POINT))
+            shift = np.exp(-1j * theta * (d - alpha * TORUS_POINT))
+            term = ((g * A * shift[:, None])[..., None, None] if modal
+                    else g[:, :, None] * A * shift[:, None, None])
+            coefs[alpha] = coefs.get(alpha, 0.0) - term
+    shape = next(iter(coefs.values())).shape
+    coefs[0] = coefs.get(0, 0.0) + np.broadcast_to(np.eye(shape[-1]), shape)
+    return [np.broadcast_to(coefs.get(a, 0.0), shape) for a in range(max(coefs) + 1)]
+
+
+def _root_radius(C: list[np.ndarray]) -> np.ndarray:
+    """max |μ| over the roots μ = 1/w of det(Σ_α C_α w^α) at each θ (block
+    companion in μ); 0 where there is no delayed term."""
+    K, top = C[0].shape[-1], len(C) - 1
+    if top == 0:
+        return np.zeros(C[0].shape[0])
+    companion = np.zeros(C[0].shape[:-2] + (top * K, top * K), dtype=complex)
+    for a in range(1, top + 1):
+        companion[..., :K, (a - 1) * K: a * K] = -np.linalg.solve(C[0], C[a])
+    for a in range(1, top):
+        companion[..., a * K: (a + 1) * K, (a - 1) * K: a * K] = np.eye(K)
+    radius = np.max(np.abs(np.linalg.eigvals(companion)), axis=-1)
+    return radius.reshape(len(radius), -1).max(axis=1)
+
+
+def _torus_grid(loop: SampledLoop) -> np.ndarray:
+    """θ for `torus_radius`: uniform, as fine as the companion's size
+    allows (TORUS_FLOPS), geometric towards z = 1; [0, π] for a real loop
+    (the roots at −θ are the conjugates of those at θ), else [0, 2π]."""
+    size = max(1, round(loop.longest / TORUS_POINT)) * (1 if loop.modes is not None else loop.n_robots)
+    count = int(np.clip(TORUS_FLOPS / size**3, 1_001, 20_001))
+    near = np.geomspace(1e-7, 1e-2, 201)
+    if loop.is_real:
+        return np.unique(np.concatenate([np.linspace(0.0, np.pi, count), near]))
+    return np.unique(np.concatenate([np.linspace(0.0, 2 * np.pi, 2 * count), near, 2 * np.pi - near]))
+
+
+def torus_radius(network: Network, *, model: str | None = None) -> float:
+    """A delay-independent test: the largest |1/w| over the roots w of
+    det(Σ_α C_α(θ) w^α) (`_w_coefficients`), over θ and the distinct joints
+    (inf where some Φ_i is not stable).  Below 1 the return difference
+    F(θ, w) has no zero on the torus |z| = |w| = 1, so along the curve
+    w = z^−n its winding number is wind(F(·, 1)) + n·0 (F's winding in w is
+    0: every root lies outside): the loop at every point n of the `ray`
+    has the root count of the point n = 0.  On a grid of θ (`_torus_grid`):
+    evidence, not a proof, hence TORUS_MARGIN."""
     mults, _ = ray(network)
-    theta = np.unique(np.concatenate([np.linspace(0.0, np.pi, 20_001), np.geomspace(1e-7, 1e-2, 2_001)]))
     worst = 0.0
     for k in distinct_gain_joints(network):
-        loop = sampled_loop(network, joint=k, model=model, steps={key: 2 * m for key, m in mults.items()})
+        loop = sampled_loop(network, joint=k, model=model,
+                            steps={key: TORUS_POINT * m for key, m in mults.items()})
         if loop.open_unstable().any():
             return math.inf
-        ge, gc = loop.transfer(np.exp(1j * theta))
-        if loop.modes is not None:
-            bound = sum(np.abs(ge * A) for A in loop.modes[0].values()) + sum(
-                np.abs(gc * A) for A in loop.modes[1].values())
-        else:
-            bound = sum(np.linalg.norm(ge[:, :, None] * A, 2, axis=(1, 2)) for A in loop.He.values()) + sum(
-                np.linalg.norm(gc[:, :, None] * A, 2, axis=(1, 2)) for A in loop.Hc.values())
-        worst = max(worst, float(np.max(bound)))
+        worst = max(worst, float(np.max(_root_radius(_w_coefficients(loop, _torus_grid(loop))))))
     return worst
 
 
@@ -342,7 +387,8 @@ class SampledMargin:
     """The sampled loop's margin along the `ray` (delays in periods of the
     longest link; seconds = periods·h): stable at every point up to
     `periods` (`tau` s), unstable at `unstable_periods`; both None with
-    `stable_for_every_delay` (the `small_gain` certificate, `gain` < 1);
+    `stable_for_every_delay` (`torus_radius` below 1 − TORUS_MARGIN and the
+    point n = 0 stable);
     `unstable_periods` None and `periods` = `scanned_periods` where the scan
     found no unstable delay up to its end.  `stable_at_scenario_delay` and
     `unstable_roots_at_scenario_delay` (the lifted map's roots outside the
@@ -353,7 +399,7 @@ class SampledMargin:
     unstable_periods: int | None
     scanned_periods: int
     stable_for_every_delay: bool
-    gain: float
+    torus_radius: float
     period: float
     stable_at_scenario_delay: bool | None
     unstable_roots_at_scenario_delay: int | None
@@ -376,14 +422,14 @@ def sampled_margin(network: Network, *, model: str | None = None,
                    guess: float | None = None) -> SampledMargin:
     """The largest whole number of periods (the longest link's) at which
     the sampled loop is stable for that delay and every shorter one on the
-    `ray` (module doc): the `small_gain` certificate, else a scan n = 1,
+    `ray` (module doc): the delay-independent `torus_radius` test, else a scan n = 1,
     2, ... up to the first point that is not stable, at most SCAN_CAP_S (or
     2·`guess` s, e.g. the continuous margin, if larger)."""
     mults, own = ray(network)
     longest, h = max(mults.values(), default=1), network.period
-    gain = small_gain(network, model=model)
-    if gain < 1.0:
-        return SampledMargin(None, None, None, 0, True, gain, h, True, 0)
+    radius = torus_radius(network, model=model)
+    if radius < 1.0 - TORUS_MARGIN and unstable_at(network, 0, model=model) == 0:
+        return SampledMargin(None, None, None, 0, True, radius, h, True, 0)
     last = max(1, int(math.ceil(max(SCAN_CAP_S, 2.0 * (guess or 0.0)) / (longest * h))))
     first, count = _first_unstable(network, last, model=model)
     stable_n = (first or last + 1) - 1
@@ -396,6 +442,6 @@ def sampled_margin(network: Network, *, model: str | None = None,
     return SampledMargin(
         periods=stable_n * longest, tau=stable_n * longest * h,
         unstable_periods=None if first is None else first * longest, scanned_periods=last * longest,
-        stable_for_every_delay=False, gain=gain, period=h,
+        stable_for_every_delay=False, torus_radius=radius, period=h,
         stable_at_scenario_delay=None if own_count is None else own_count == 0,
         unstable_roots_at_scenario_delay=own_count)
