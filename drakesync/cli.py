@@ -108,7 +108,7 @@ def _parse_delays(text: str) -> list[float]:
 def cmd_simulate(args) -> int:
     """Runs a scenario, writes result.npz, metrics.json and plots."""
     scenario = _load(args)
-    delays = _parse_delays(args.compare_delays) if args.compare_delays else None
+    delays = _parse_delays(args.compare_delays) if args.compare_delays is not None else None
     out_dir = check_output_place(args.out or Path("results") / scenario.name, label="--out", folder=True)
     if args.animate:
         check_output_place(args.animate, label="--animate", folder=False)

@@ -328,3 +328,11 @@ def test_damaged_schedule_file_exits_2_with_one_line(case, schedule_outcomes):
     for word in SCHEDULE_CASES[case][1]:
         assert word in lines[0], lines[0]
     assert code == 2
+
+
+def test_an_empty_compare_delays_is_refused():
+    """Issue 23: `--compare-delays ''` ran the scenario once, without a word."""
+    run = subprocess.run([*DRAKESYNC, "simulate", str(PAPER_YAML), "--compare-delays", ""],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 2
+    assert run.stderr.strip().splitlines() == ["drakesync: error: --compare-delays: give at least one delay"]

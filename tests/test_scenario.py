@@ -348,6 +348,8 @@ def test_uniform_delay_with_link_delays_is_refused():
     ({"communication.seed": 7},
      r"communication\.seed: not read: no link is lossy or jittery .* every seed gives the same run"),
     ({"communication.seed": 7, "communication.jitter": [1.0]}, r"communication\.seed: not read"),
+    ({"simulation.controller": "python", "simulation.engine": "exact"},
+     r"simulation\.controller: python is not read by engine exact"),
     # Issue 23: q_d faster than the messages.
     ({"trajectory.frequency": 1e4}, r"trajectory\.frequency: 10000 rad/s \(joint 1\) is above the Nyquist"
                                     r" frequency π/h = 314\.2 rad/s of communication\.period"),

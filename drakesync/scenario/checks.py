@@ -402,10 +402,14 @@ def _warn_timing(scenario: Scenario) -> None:
 
 
 def _warn_unread(scenario: Scenario) -> None:
-    """Communication keys that nothing reads: `delay` beside `link_delays`;
+    """Keys that nothing reads: the Python controller on the exact or
+    native engine; `delay` beside `link_delays`;
     the loss, jitter and seed beside a replayed `schedule`; a seed where no
     link is lossy or jittery."""
-    comm = scenario.communication
+    comm, sim = scenario.communication, scenario.simulation
+    if sim.controller == ControllerKind.PYTHON and sim.engine != Engine.DIAGRAM:
+        _warn(scenario, "simulation.controller", f"python is not read by engine {sim.engine}, which runs"
+              " the controller's equations itself (only engine: diagram builds a controller system)")
     if comm.link_delays is not None and comm.delay != 0:
         _warn(scenario, "communication.delay", f"{comm.delay:g} s is not read: communication.link_delays"
               " set every link's delay (leave delay out)")
