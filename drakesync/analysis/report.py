@@ -281,7 +281,8 @@ def _model_report(scenario: Scenario, model: str, *, simulate_margin: bool, prin
         "sampled": sampled,
         "scenario_delay": tau_s,
         "continuous_spectral_abscissa": abscissa,
-        "stable_at_scenario_delay": sampled["stable_at_scenario_delay"],
+        "stable_at_scenario_delay": (bool(abscissa < 0) if net.direct   # wired directly: not sampled
+                                     else sampled["stable_at_scenario_delay"]),
     }
     if net.scheduled:
         logger.info(f"analyze: {model} model: interval LMI for the varying message ages")

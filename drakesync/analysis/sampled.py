@@ -422,9 +422,11 @@ def sampled_margin(network: Network, *, model: str | None = None,
                    guess: float | None = None) -> SampledMargin:
     """The largest whole number of periods (the longest link's) at which
     the sampled loop is stable for that delay and every shorter one on the
-    `ray` (module doc): the delay-independent `torus_radius` test, else a scan n = 1,
-    2, ... up to the first point that is not stable, at most SCAN_CAP_S (or
-    2·`guess` s, e.g. the continuous margin, if larger)."""
+    `ray` (module doc): the delay-independent `torus_radius` test, else a
+    scan n = 1, 2, ... up to the first point that is not stable, at most
+    SCAN_CAP_S (or 2·`guess` s, e.g. the continuous margin, if larger).
+    A network wired directly (no delay, nothing scheduled) runs no
+    sampled loop: `Network.direct`, which the caller checks."""
     mults, own = ray(network)
     longest, h = max(mults.values(), default=1), network.period
     radius = torus_radius(network, model=model)
@@ -433,11 +435,9 @@ def sampled_margin(network: Network, *, model: str | None = None,
     last = max(1, int(math.ceil(max(SCAN_CAP_S, 2.0 * (guess or 0.0)) / (longest * h))))
     first, count = _first_unstable(network, last, model=model)
     stable_n = (first or last + 1) - 1
-    if own == 0:
-        own_count = None
-    elif own < (first or last + 1):
+    if 1 <= own < (first or last + 1):
         own_count = 0
-    else:
+    else:                                   # n = 0 (no delay, sampled), at the first unstable or beyond
         own_count = count if own == first else unstable_at(network, own, model=model)
     return SampledMargin(
         periods=stable_n * longest, tau=stable_n * longest * h,
