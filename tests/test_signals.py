@@ -107,3 +107,34 @@ def test_ctrl_c_to_a_sweep_in_its_first_points_is_one_line(paper_yaml, tmp_path)
     _until_line(proc, "running on a local Dask cluster")
     line = _stopped_in_one_line(proc, signal.SIGINT, group=True)
     assert "run the same sweep again to resume" in line
+
+
+@pytest.mark.parametrize("engine, signum", [("native", signal.SIGINT), ("native", signal.SIGTERM),
+                                            ("exact", signal.SIGINT)])
+def test_a_signal_stops_a_compiled_loop_within_a_second(engine, signum, paper_yaml, tmp_path):
+    """Issue 23: a long run in C or Numba (ten days of simulated time,
+    logged every second) heard a signal only when the loop returned (32 s
+    later); the loop now returns every few thousand periods."""
+    proc = _start(["simulate", str(paper_yaml), "--engine", engine, "--duration", "864000",
+                   "--set", "simulation.log_period=1", "--no-plots", "--out", str(tmp_path / "run")],
+                  DRAKESYNC_MAX_STEPS="1e9")
+    _wait_until(proc, _running_a_loop(proc))
+    time.sleep(1.0)                                  # well inside the loop (a whole run: a minute or more)
+    sent = time.monotonic()
+    _stopped_in_one_line(proc, signum)
+    assert time.monotonic() - sent < 1.5
+    assert not (tmp_path / "run").exists()
+
+
+LOOP_CPU_S = 6.0        # CPU seconds past the imports, Numba's cache and the C library's load
+
+
+def _running_a_loop(proc: subprocess.Popen):
+    """The process has used LOOP_CPU_S of CPU: it is inside the run."""
+    def seen() -> bool:
+        try:
+            times = psutil.Process(proc.pid).cpu_times()
+        except psutil.Error:
+            return False
+        return times.user + times.system > LOOP_CPU_S
+    return seen

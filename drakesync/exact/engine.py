@@ -205,12 +205,13 @@ class _SampledRun:
         s[..., 1] = net.v0 - qd_dot[0]
         return s, net.initial_messages()
 
-    def _arguments(self):
+    def _arguments(self, *, k_start: int = 0, k_stop: int | None = None):
         """The kernel's arguments before and after `held`, shared by every
-        run of the plan."""
+        run of the plan, for periods k_start ≤ k < k_stop (default: all)."""
         plan = self._plan
         net, table = plan.network, plan.network.table
-        oscillator = _oscillator(plan.scenario, np.arange(self._n_steps + 1) * net.period)
+        k_stop = self._n_steps + 1 if k_stop is None else k_stop
+        oscillator = _oscillator(plan.scenario, np.arange(k_start, k_stop) * net.period)
         head = (self._phi, self._phi_y, self._gamma, self._acc, self._e2_coef,
                 table.ptr, table.sender, table.steps)
         tail = (table.beta, table.weight, table.longest, net.lam, self._local, self._bsum_offset,
@@ -227,13 +228,15 @@ class _SampledRun:
         e2_hist = np.ascontiguousarray(np.broadcast_to(m0[:, n:], (depth, N, n)))
         logs = np.empty((4, self._n_logs, N, n))
         u = np.empty((N, n, 2))
-        head, tail = self._arguments()
         n_logged, diverged_step = 0, -1
-        # In calls of CHUNK_PERIODS periods: Python handles a signal between two.
+        # In calls of CHUNK_PERIODS periods: Python handles a signal between
+        # two, and the trajectory's samples are made per call.
         for k_start in range(0, self._n_steps + 1, CHUNK_PERIODS):
+            k_stop = min(k_start + CHUNK_PERIODS, self._n_steps + 1)
+            head, tail = self._arguments(k_start=k_start, k_stop=k_stop)
             n_logged, diverged_step = run_sampled(
                 *head, held, *tail, s, q_hist, e2_hist, logs, DIVERGENCE_RAD,
-                u, k_start, min(k_start + CHUNK_PERIODS, self._n_steps + 1), n_logged)
+                u, k_start, k_stop, n_logged)
             if diverged_step >= 0:
                 break
         t = np.arange(n_logged) * self._log_every * h

@@ -83,8 +83,8 @@ def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, held, beta,
     (0, n_links) for fixed links; s (N, n, 4) the error state, updated in place; q_hist, e2_hist
     (depth, N, n) the message ring, filled with the initial messages; traj
     (4, n) offset, amplitude, ω, φ; logs (4, T, N, n) receives q, q̇, e2, q̈ at
-    every log_every-th instant; oscillator (n_steps + 1, n, 2) the
-    trajectory's y = (sin, cos)(ω t_k + φ); u (N, n, 2) the held inputs,
+    every log_every-th instant; oscillator (k_stop − k_start, n, 2) the
+    trajectory's y = (sin, cos)(ω t_k + φ) of this call's periods; u (N, n, 2) the held inputs,
     kept between calls; `logged` the samples logged before this call.
     Returns (samples logged, step at which a joint passed `divergence` or
     −1).
@@ -95,7 +95,7 @@ def run_sampled(phi, phi_y, gamma, acc, e2_coef, ptr, sender, steps, held, beta,
         _sampled_inputs(-1, ptr, sender, steps, held, beta, weight, max_steps, lam, local,
                         bsum_offset, q_hist, e2_hist, u)
     for k in range(k_start, k_stop):
-        y = oscillator[k]
+        y = oscillator[k - k_start]
         log = k % log_every == 0
         diverged = _sample(k, s, y, u, traj, e2_coef, acc, q_hist, e2_hist,
                            logs, logged if log else -1, divergence)
