@@ -51,8 +51,8 @@ def direct_q(scenario_file: str | Path, *, stop_time: float, step: float,
     communication point k·step (snapped onto the period grid as the FMU
     does), k = 1..stop_time/step: (t (K,), q (K, N·n)), robot by robot."""
     from drakesync.diagram import build_network
-    from drakesync.scenario import load_scenario
     from drakesync.engines.diagram import make_simulator
+    from drakesync.scenario import load_scenario
     from drakesync.timegrid import snap as on_period_grid
     scenario = load_scenario(scenario_file, overrides=overrides)
     net = build_network(scenario, logging=False)
