@@ -9,6 +9,8 @@ unit an importing tool compiles with the FMI headers:
 
     fmi2_glue.c / fmi3_glue.c     the FMI functions (package data, `c/`):
                                   the one translation unit
+    fmi2_api.inc / fmi3_api.inc   the FMI functions the SSP parts share
+                                  (package data, `c/`; `shared_sources`)
     glue_*.inc                    parameters, stepping, state (package data;
                                   glue_common.inc says which is what)
     network.inc                   the native engine's source for the
@@ -238,6 +240,16 @@ def unsupported(*, fmi: int, defined: set[str]) -> str:
     return "\n".join(out)
 
 
+def shared_sources(unit_text: str, *, fmi: int) -> dict[str, str]:
+    """By file name: the FMI functions every drakesync C FMU shares
+    (`c/fmiN_api.inc`, which the translation unit `unit_text` includes) and,
+    generated, every FMI function neither defines (`unsupported`)."""
+    api = f"fmi{fmi}_api.inc"
+    text = _glue_text(api)
+    defined = binary.defined_functions(unit_text + text)
+    return {api: text, f"fmi{fmi}_unsupported.inc": unsupported(fmi=fmi, defined=defined)}
+
+
 def _glue_text(name: str) -> str:
     return (importlib.resources.files("drakesync.fmu") / "c" / name).read_text()
 
@@ -259,7 +271,7 @@ def stage_sources(scenario: Scenario, spec: FmuSpec, folder: Path, *, fmi: int) 
         "network.inc": f"static {engine.ARM_TERMS};   /* internal linkage (C99 6.2.2) */\n" + source,
         "schedule.inc": _schedule_text(),
         "model_data.h": "",
-        f"fmi{fmi}_unsupported.inc": unsupported(fmi=fmi, defined=binary.defined_functions(glue)),
+        **shared_sources(glue, fmi=fmi),
     }
     untokened = model_data(scenario, spec, table, token="", robot_model=robot_model)
     digest = hashlib.sha256("\0".join([*files.values(), untokened]).encode()).digest()
@@ -383,7 +395,11 @@ over each communication step.</p>
 """
 
 
-def _write_zip(path: Path, members: dict[str, bytes]) -> None:
+def write_zip(path: Path, members: dict[str, bytes]) -> None:
+    """A zip archive of members (name -> bytes) at path, the same bytes for
+    the same members (fixed dates, sorted names), written under a temporary
+    name and renamed."""
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
         for name, data in sorted(members.items()):
@@ -419,6 +435,6 @@ def export_native_fmu(scenario_file: str | Path, output: str | Path, *, fmi: int
         members["modelDescription.xml"] = model_description(spec, fmi=fmi, token=token, sources=names)
         members["documentation/index.html"] = _documentation(spec, fmi).encode()
         output.parent.mkdir(parents=True, exist_ok=True)
-        _write_zip(Path(tmp) / "out.fmu", members)
+        write_zip(Path(tmp) / "out.fmu", members)
         shutil.move(str(Path(tmp) / "out.fmu"), output)
     return output

@@ -2,7 +2,9 @@
 
    One translation unit per FMI version: fmi2_glue.c / fmi3_glue.c define
    GLUE_VR_BASE (the value reference of the variable table's first entry:
-   0 in FMI 2, 1 in FMI 3 where 0 is `time`) and include this file, which
+   0 in FMI 2, 1 in FMI 3 where 0 is `time`) and include this file, then
+   fmi2_api.inc / fmi3_api.inc (the FMI functions the SSP parts share:
+   over GLUE_TIME, GLUE_PHASE and the glue_* functions).  This file
    includes (none of them a translation unit of its own: `.inc`)
      network.inc        the native engine's C (generated arm models +
                         core.c of drakesync/native), used through its ds_*
@@ -89,6 +91,10 @@ typedef struct {
     void *owner;
     int outputs_fresh;                /* v.values' outputs match the parameters (before init) */
 } Instance;
+
+/* What fmi2_api.inc / fmi3_api.inc read of an instance. */
+#define GLUE_TIME(in) ((in)->v.time)
+#define GLUE_PHASE(in) ((in)->v.phase)
 
 typedef struct {
     glue_values v;

@@ -196,13 +196,12 @@ static int step_refused(Instance *in, double t, double dt)
     return ST_OK;
 }
 
-/* One doStep from t (s, the FMU's time) by dt (s); *end receives the
-   time of the state the outputs show (the FMU's time, or where the
+/* One doStep from t (s, the FMU's time) by dt (s); afterwards v.time is
+   the time of the state the outputs show (the FMU's time, or where the
    network diverged).  A target behind the core's time (a step that ends
    within the tolerance of the current time) leaves the core where it is. */
-static int glue_do_step(Instance *in, double t, double dt, double *end)
+static int glue_do_step(Instance *in, double t, double dt)
 {
-    *end = in->v.time;
     const int refused = step_refused(in, t, dt);
     if (refused != ST_OK)
         return refused;
@@ -218,7 +217,6 @@ static int glue_do_step(Instance *in, double t, double dt, double *end)
         return ST_ERROR;
     }
     in->v.time = code ? ds_time(in->sim) : t + dt;
-    *end = in->v.time;
     if (code) {
         double largest = 0.0;
         for (int i = 0; i < DS_N_ROBOTS; i++)

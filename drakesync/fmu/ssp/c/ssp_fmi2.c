@@ -2,163 +2,24 @@
    FMU or of the network FMU of a composed network (drakesync/fmu/ssp).
 
    This file is the one translation unit: it includes ssp_glue.inc (what
-   FMI 2 and FMI 3 share; it says what the unit's files are).  The FMI 2
-   functions these FMUs do not implement (model exchange, FMU states,
-   derivatives) are generated at export into fmi2_unsupported.inc: each
-   logs and returns fmi2Error. */
+   FMI 2 and FMI 3 share; it says what the unit's files are), then
+   fmi2_api.inc (drakesync/fmu/c: the FMI 2 functions the native FMU
+   shares), and defines what differs: these FMUs have no Boolean or String
+   variable.  The FMI 2 functions these FMUs do not implement (model
+   exchange, FMU states, derivatives) are generated at export into
+   fmi2_unsupported.inc: each logs and returns fmi2Error. */
 
 #include "fmi2Functions.h"
 
 #define GLUE_VR_BASE 0
 #include "ssp_glue.inc"
+#include "fmi2_api.inc"
 
-typedef struct {
-    Instance *in;
-    fmi2CallbackFunctions callbacks;
-    char name[128];
-} Fmi2;
-
-static void log_fmi2(void *owner, int status, const char *message)
-{
-    const Fmi2 *c = owner;
-    if (!c->callbacks.logger)
-        return;
-    char escaped[2 * MESSAGE_MAX];                /* the logger is printf-like: '%' doubled */
-    size_t n = 0;
-    for (const char *p = message; *p && n < sizeof escaped - 2; p++) {
-        escaped[n++] = *p;
-        if (*p == '%')
-            escaped[n++] = '%';
-    }
-    escaped[n] = '\0';
-    static const char *const categories[] = {"logAll", "logStatusWarning", "logStatusDiscard",
-                                             "logStatusError"};
-    c->callbacks.logger(c->callbacks.componentEnvironment, c->name, (fmi2Status)status,
-                        categories[status], escaped);
-}
-
-#define INSTANCE(c) (((Fmi2 *)(c))->in)
-#define CHECK(c) do { if (!(c)) return fmi2Error; } while (0)
-/* The per-value call `glue_call` over n value references; the worst status. */
-#define EACH(c, n, glue_call)                                      \
-    do {                                                           \
-        CHECK(c);                                                  \
-        int worst = ST_OK;                                         \
-        for (size_t k = 0; k < (n); k++) {                         \
-            const int st = (glue_call);                            \
-            worst = st > worst ? st : worst;                       \
-        }                                                          \
-        return (fmi2Status)worst;                                  \
-    } while (0)
-
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[])
-{
-    (void)nCategories;
-    (void)categories;
-    CHECK(c);
-    INSTANCE(c)->logging_on = loggingOn;
-    return fmi2OK;
-}
-
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                              fmi2String fmuResourceLocation, const fmi2CallbackFunctions *functions,
-                              fmi2Boolean visible, fmi2Boolean loggingOn)
-{
-    (void)fmuResourceLocation;
-    (void)visible;
-    Fmi2 *c = calloc(1, sizeof(Fmi2));
-    if (!c)
-        return NULL;
-    if (functions)
-        c->callbacks = *functions;
-    snprintf(c->name, sizeof c->name, "%s", instanceName ? instanceName : "");
-    if (fmuType != fmi2CoSimulation) {
-        log_fmi2(c, ST_ERROR, "this FMU is for co-simulation only");
-        free(c);
-        return NULL;
-    }
-    c->in = glue_new(fmuGUID, loggingOn, log_fmi2, c);
-    if (!c->in) {
-        free(c);
-        return NULL;
-    }
-    return c;
-}
-
-void fmi2FreeInstance(fmi2Component c)
-{
-    if (c) {
-        glue_free(INSTANCE(c));
-        free(c);
-    }
-}
-
-fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined, fmi2Real tolerance,
-                               fmi2Real startTime, fmi2Boolean stopTimeDefined, fmi2Real stopTime)
-{
-    (void)toleranceDefined;
-    (void)tolerance;
-    CHECK(c);
-    return (fmi2Status)glue_setup(INSTANCE(c), startTime, stopTimeDefined, stopTime);
-}
-
-fmi2Status fmi2EnterInitializationMode(fmi2Component c)
+/* A get or set of nvr variables of a type these FMUs have none of. */
+static fmi2Status no_variables(fmi2Component c, size_t nvr, const char *what)
 {
     CHECK(c);
-    return (fmi2Status)glue_enter_init(INSTANCE(c));
-}
-
-fmi2Status fmi2ExitInitializationMode(fmi2Component c)
-{
-    CHECK(c);
-    return (fmi2Status)glue_exit_init(INSTANCE(c));
-}
-
-fmi2Status fmi2Terminate(fmi2Component c)
-{
-    CHECK(c);
-    return (fmi2Status)glue_terminate(INSTANCE(c));
-}
-
-fmi2Status fmi2Reset(fmi2Component c)
-{
-    CHECK(c);
-    return (fmi2Status)glue_reset(INSTANCE(c));
-}
-
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[])
-{
-    EACH(c, nvr, glue_get(INSTANCE(c), vr[k], SSP_REAL, &value[k]));
-}
-
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       const fmi2Real value[])
-{
-    EACH(c, nvr, glue_set(INSTANCE(c), vr[k], SSP_REAL, value[k]));
-}
-
-static int get_integer(Instance *in, unsigned vr, fmi2Integer *value)
-{
-    double x = 0.0;
-    const int status = glue_get(in, vr, SSP_INTEGER, &x);
-    *value = (fmi2Integer)x;
-    return status;
-}
-
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Integer value[])
-{
-    EACH(c, nvr, get_integer(INSTANCE(c), vr[k], &value[k]));
-}
-
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Integer value[])
-{
-    EACH(c, nvr, glue_set(INSTANCE(c), vr[k], SSP_INTEGER, (double)value[k]));
+    return nvr ? (fmi2Status)glue_unsupported(INSTANCE(c), what) : fmi2OK;
 }
 
 fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -166,8 +27,7 @@ fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 {
     (void)vr;
     (void)value;
-    CHECK(c);
-    return nvr ? (fmi2Status)glue_unsupported(INSTANCE(c), "a Boolean variable") : fmi2OK;
+    return no_variables(c, nvr, "a Boolean variable");
 }
 
 fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -175,16 +35,14 @@ fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t
 {
     (void)vr;
     (void)value;
-    CHECK(c);
-    return nvr ? (fmi2Status)glue_unsupported(INSTANCE(c), "a Boolean variable") : fmi2OK;
+    return no_variables(c, nvr, "a Boolean variable");
 }
 
 fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2String value[])
 {
     (void)vr;
     (void)value;
-    CHECK(c);
-    return nvr ? (fmi2Status)glue_unsupported(INSTANCE(c), "a String variable") : fmi2OK;
+    return no_variables(c, nvr, "a String variable");
 }
 
 fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
@@ -192,48 +50,7 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 {
     (void)vr;
     (void)value;
-    CHECK(c);
-    return nvr ? (fmi2Status)glue_unsupported(INSTANCE(c), "a String variable") : fmi2OK;
-}
-
-fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
-                      fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint)
-{
-    (void)noSetFMUStatePriorToCurrentPoint;
-    CHECK(c);
-    return (fmi2Status)glue_do_step(INSTANCE(c), currentCommunicationPoint, communicationStepSize);
-}
-
-fmi2Status fmi2CancelStep(fmi2Component c)
-{
-    CHECK(c);
-    return (fmi2Status)glue_unsupported(INSTANCE(c), "fmi2CancelStep");
-}
-
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value)
-{
-    (void)s;
-    CHECK(c && value);
-    *value = fmi2OK;
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value)
-{
-    CHECK(c && value);
-    if (s != fmi2LastSuccessfulTime)
-        return (fmi2Status)glue_unsupported(INSTANCE(c), "fmi2GetRealStatus of that kind");
-    *value = INSTANCE(c)->time;
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value)
-{
-    CHECK(c && value);
-    if (s != fmi2Terminated)
-        return (fmi2Status)glue_unsupported(INSTANCE(c), "fmi2GetBooleanStatus of that kind");
-    *value = fmi2False;
-    return fmi2OK;
+    return no_variables(c, nvr, "a String variable");
 }
 
 #include "fmi2_unsupported.inc"

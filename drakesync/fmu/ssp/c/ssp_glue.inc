@@ -1,7 +1,9 @@
 /* drakesync's SSP parts: what the FMI 2 and FMI 3 glue share (ssp_fmi2.c,
    ssp_fmi3.c: each is one translation unit that defines GLUE_VR_BASE, the
    value reference of the variable table's first entry, 0 in FMI 2 and 1
-   in FMI 3 where 0 is `time`, and includes this file).
+   in FMI 3 where 0 is `time`, and includes this file, then
+   drakesync/fmu/c's fmi2_api.inc / fmi3_api.inc: the FMI functions the
+   native FMU shares, over GLUE_TIME, GLUE_PHASE and the glue_* functions).
 
    unit_data.h (written at export) defines the unit's variable table
    (SSP_VARIABLES: name, kind, type, start, in value reference order) and
@@ -70,6 +72,10 @@ typedef struct {
     unit *u;
     char failed[MESSAGE_MAX];        /* why the instance cannot step (empty: it can) */
 } Instance;
+
+/* What fmi2_api.inc / fmi3_api.inc read of an instance. */
+#define GLUE_TIME(in) ((in)->time)
+#define GLUE_PHASE(in) ((in)->phase)
 
 static void say(Instance *in, int status, const char *format, ...)
 {
@@ -252,6 +258,31 @@ static int glue_set(Instance *in, unsigned vr, int type, double value)
         return ST_ERROR;
     in->values[k] = value;
     return ST_OK;
+}
+
+/* The typed accessors fmi2_api.inc / fmi3_api.inc call (integers are
+   held as doubles). */
+static int glue_get_real(Instance *in, unsigned vr, double *value)
+{
+    return glue_get(in, vr, SSP_REAL, value);
+}
+
+static int glue_set_real(Instance *in, unsigned vr, double value)
+{
+    return glue_set(in, vr, SSP_REAL, value);
+}
+
+static int glue_get_integer(Instance *in, unsigned vr, int *value)
+{
+    double x = 0.0;
+    const int status = glue_get(in, vr, SSP_INTEGER, &x);
+    *value = (int)x;
+    return status;
+}
+
+static int glue_set_integer(Instance *in, unsigned vr, int value)
+{
+    return glue_set(in, vr, SSP_INTEGER, (double)value);
 }
 
 /* --- stepping ----------------------------------------------------------------- */
