@@ -284,7 +284,7 @@ def test_diagram_fmu_refuses_corrupt_bytes_at_deserialize(fmus, fmi):
 # interpreter state released twice at exit) then fails every time, not 2 runs in 4.
 PERTURB = {"MALLOC_PERTURB_": "165"}
 REPEATS = 20               # runs of the heap-at-exit case (issue 22 item 9) without drake
-REPEATS_WITH_DRAKE = 5     # ... and with a whole run (1-1.5 s each; valgrind checks the cause once)
+REPEATS_WITH_DRAKE = 20    # ... and with a whole run (1-1.5 s each; valgrind checks the cause once)
 
 
 @pytest.fixture(scope="module")
@@ -598,3 +598,18 @@ def test_ecos_command_line_runs_an_ssp_of_two_instances_of_one_file(fmus, tmp_pa
     columns = {name: k for k, name in enumerate(rows[0])}
     a, b = columns["A::robot1.q[1][REAL]"], columns["B::robot1.q[1][REAL]"]
     assert len(rows) > 20 and all(row[a] == row[b] for row in rows[1:])
+
+
+@pytest.mark.slow
+def test_a_step_off_the_period_grid_in_fmpys_command_line_exits_cleanly(fmus, tmp_path):
+    """Issue 22 item 9: `fmpy simulate x.fmu --step-size 0.015` (a step that
+    is not a multiple of h) aborted at exit with "corrupted double-linked
+    list" (exit 134); REPEATS runs, each exits 0 with its results."""
+    fmpy_cli = Path(sys.executable).with_name("fmpy")
+    for k in range(REPEATS):
+        out = tmp_path / f"out{k}.csv"
+        run = subprocess.run([str(fmpy_cli), "simulate", str(fmus[2]), "--stop-time", "0.06",
+                              "--step-size", "0.015", "--output-file", str(out)],
+                             capture_output=True, text=True, timeout=120)
+        assert run.returncode == 0, (k, run.returncode, run.stderr[-2000:])
+        assert len(out.read_text().splitlines()) > 2
