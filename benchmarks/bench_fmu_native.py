@@ -120,11 +120,17 @@ def main() -> None:
             if args.fmi == 2:
                 for name, fmu in fmus.items():
                     c_call[name].append(c_call_median(fmu, duration=args.duration, step=args.step))
+    _print_table(args, runs, c_call, fmpy_version=fmpy.__version__)
+
+
+def _print_table(args, runs: dict, c_call: dict, *, fmpy_version: str) -> None:
+    """The README's table from the runs' (CPU s, doStep µs) and the C calls' µs."""
+    cases = list(runs)
     whole = {name: statistics.median(r[0] for r in rs) for name, rs in runs.items()}
     floor = whole["fmpy's floor"]
     inside = {name: statistics.median(r[1] for r in rs) for name, rs in runs.items()}
     print(f"{Path(args.scenario).name}, {args.duration:g} s, FMI {args.fmi}, step {args.step:g} s,"
-          f" fmpy {fmpy.__version__}; medians of {args.repeat}")
+          f" fmpy {fmpy_version}; medians of {args.repeat}")
     print("| | Diagram FMU (accuracy 1e-4) | native FMU | fmpy's floor (no-op doStep) |")
     print("|---|---:|---:|---:|")
     print("| doStep as fmpy calls it, median | " + " | ".join(
@@ -142,6 +148,7 @@ def main() -> None:
           f" whole run {whole['Diagram FMU'] / whole['native FMU']:.1f}×"
           f" faster (target ≥ 5×); fmpy's floor is {floor / whole['native FMU']:.0%}"
           " of the native run")
+
 
 
 if __name__ == "__main__":

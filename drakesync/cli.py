@@ -194,9 +194,10 @@ def cmd_analyze(args) -> int:
     """Prints the stability table; writes DIR/analysis.json and plots."""
     scenario = _load(args)
     from drakesync.analysis.report import analyze, format_table
+    from drakesync.scenario import DelayModel
     out_dir = check_output_place(args.out or Path("results") / scenario.name / "analysis",
                                  label="--out", folder=True)
-    models = (args.model,) if args.model else ("paper", "local")
+    models = (args.model,) if args.model else tuple(DelayModel)
     report = analyze(scenario, models=models, out_dir=out_dir, simulate_margin=not args.no_simulate)
     print(format_table(report))
     print(f"wrote {out_dir / 'analysis.json'} and plots in {out_dir}/")

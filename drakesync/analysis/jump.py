@@ -48,7 +48,7 @@ import scipy.sparse.linalg
 from drakesync.analysis.sampled import distinct_gain_joints, robot_blocks
 from drakesync.errors import UsageError
 from drakesync.network import Network
-from drakesync.scenario import LossModel, Scenario, jitter_probabilities, loss_matrix
+from drakesync.scenario import DelayModel, LossModel, Scenario, jitter_probabilities, loss_matrix
 
 POWER_TOL = 1e-10      # ARPACK tolerance on the second-moment map's dominant eigenvalues
 EIGENVALUES = 6        # how many ARPACK finds (the largest is the radius: one alone may be missed)
@@ -95,7 +95,8 @@ def _check(scenario: Scenario, network: Network) -> None:
     if np.flatnonzero(jitter_probabilities(comm) > 0)[-1] > 0:
         raise JumpNotApplicable(f"{where}: communication.jitter: mean-square stability is computed without"
                                 " jitter (late messages overtake in an order this state does not hold)")
-    if network.model != "local" and any(len(network.incoming(i)) > 1 for i in range(network.n_robots)):
+    if network.model != DelayModel.LOCAL \
+            and any(len(network.incoming(i)) > 1 for i in range(network.n_robots)):
         raise JumpNotApplicable(f"{where}: network.weights: the paper model's Λ e2 term reads the oldest"
                                 " held message, which with several incoming links depends on the ages;"
                                 " use the local model or one incoming link per robot")
@@ -113,7 +114,7 @@ def _inputs(L: _Layout, network: Network, lam: np.ndarray, registers: np.ndarray
     """Rows of u_e, u_c (N each) from the register rows (4 per link);
     `oldest`: per robot, the link whose held message is oldest (the `paper`
     model's Λ_i e2_i term (29) reads it)."""
-    local = network.model == "local"
+    local = network.model == DelayModel.LOCAL
     ue, uc = np.zeros((L.N, L.size)), np.zeros((L.N, L.size))
     for k, link in enumerate(L.links):
         i, j = link.receiver, link.sender
@@ -137,7 +138,7 @@ class _Stepper:
                          links=list(network.links))
         self.phi, self.gamma = robot_blocks(network, joint=joint, model=network.model)
         self.lam = network.lam[:, joint]
-        b = network.beta.sum(axis=1) if network.model == "local" else np.zeros(N)
+        b = network.beta.sum(axis=1) if network.model == DelayModel.LOCAL else np.zeros(N)
         self.eye = np.eye(self.L.size)
         self.now_x = np.array([self.eye[self.L.X(i, 0)] for i in range(N)])
         self.now_e = np.array([b[i] * self.eye[self.L.X(i, 0)] + self.eye[self.L.ue(i)]

@@ -12,7 +12,7 @@ z2 enter (7) only through w, and using w removes the structural root s = 0
 (the shift z1 → z1 − Λ⁻¹c, z2 → z2 + c, invisible in x) that the
 four-state realisation (x, ẋ, z1, z2) has for every delay.  Kp, Kd, Λ are
 N×N diagonal (this joint's gains of every robot).  e2 and the coupling
-carry the delay model's delays (SPEC.md):
+carry the delay model's delays (docs/specification.md):
 
 - `paper` (28)-(29): e2_i(t) = Σ_j β_ij [x_i(t − τ_ji) − x_j(t − τ_ji)];
   coupling_i = Σ_j K_ij [e2_i(t − τ_ji) − e2_j(t − τ_ji)] + Λ_i e2_i(t − τ̄_i)
@@ -40,6 +40,7 @@ from collections import defaultdict
 import numpy as np
 
 from drakesync.network import Network, laplacian
+from drakesync.scenario import DelayModel
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,10 +60,6 @@ class DelaySystem:
     def dim(self) -> int:
         return self.A0.shape[0]
 
-    @property
-    def max_mult(self) -> int:
-        return max(self.mults) if self.mults else 0
-
     def delays(self, tau: float) -> np.ndarray:
         """The delays in seconds at reported delay τ (s)."""
         return np.asarray(self.mults, dtype=float) * (tau / self.tau_of_unit)
@@ -76,11 +73,6 @@ class DelaySystem:
         """Real matrices (a whole closed loop); False for a complex mode
         (`modal_systems`), whose roots are not closed under conjugation."""
         return not (np.iscomplexobj(self.A0) or any(np.iscomplexobj(A) for A in self.mats))
-
-    def matrix_polynomial(self, z: complex) -> np.ndarray:
-        """M(z) = A0 + Σ A_m z^m (z = e^{−s u} on the characteristic equation)."""
-        return self.A0 + sum((A * z**m for m, A in zip(self.mults, self.mats)),
-                             np.zeros_like(self.A0, dtype=complex))
 
     @classmethod
     def from_dict(cls, mats: dict[int, np.ndarray], *, tau_of_unit: int = 1) -> DelaySystem:
@@ -132,7 +124,7 @@ def _forms(network: Network, *, joint: int, model: str) -> tuple[list[dict], lis
     K, beta = network.K, network.beta
     unit = np.eye(N)
     zero = lambda: np.zeros(N)  # noqa: E731
-    paper = model == "paper"
+    paper = model == DelayModel.PAPER
 
     # e2_i = Σ_j β_ij [x_i − x_j(link j->i)], own sample like-aged under `paper` (28)
     e2 = []

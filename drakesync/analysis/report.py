@@ -77,8 +77,8 @@ from drakesync.analysis.sampled import sampled_margin
 from drakesync.errors import ScenarioError, UsageError
 from drakesync.network import Network, robot_name
 from drakesync.plan import prepare
-from drakesync.results import atomic_write_text
-from drakesync.scenario import Engine, Scenario, graph_components, with_overrides
+from drakesync.results import RunStatus, atomic_write_text
+from drakesync.scenario import DelayModel, Engine, Scenario, graph_components, with_overrides
 from drakesync.simulate import engine_of, simulate
 
 logger = logging.getLogger(__name__)
@@ -172,7 +172,7 @@ def _margin_run(scenario: Scenario, tau: float, *, duration: float, engine: str,
         "simulation.log_period": scenario.communication.period,
         "simulation.integrator.accuracy": SIM_ACCURACY, "robots": exciting_positions(scenario)})
     result = simulate(s)
-    if result.status == "diverged":
+    if result.status == RunStatus.DIVERGED:
         return {"tau": tau, "growth_rate": math.inf, "unstable": True, "status": "diverged"}
     err = np.max(np.abs(result.q - result.q_d[:, None, :]), axis=(1, 2))
     t = result.t
@@ -370,13 +370,13 @@ def assumptions(scenario: Scenario) -> dict:
             "graph_components": [[robot_name(i) for i in c] for c in comps], "notes": notes}
 
 
-def analyze(scenario: Scenario, *, models=("paper", "local"), out_dir=None,
+def analyze(scenario: Scenario, *, models=tuple(DelayModel), out_dir=None,
             simulate_margin: bool = True) -> dict:
     """The stability report of `scenario` for each delay model (module
     doc); writes out_dir/analysis.json and the plots when out_dir is given.
     Each stage is logged (INFO) as it starts."""
     for model in models:
-        if model not in ("paper", "local"):
+        if model not in tuple(DelayModel):
             raise UsageError(f"unknown delay model '{model}' (use paper or local)")
     report = {"scenario": scenario.name, "lambda": Network.from_scenario(scenario).lam.tolist(),
               "period": scenario.communication.period, "assumptions": assumptions(scenario)}

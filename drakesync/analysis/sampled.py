@@ -54,6 +54,7 @@ import numpy as np
 import scipy.linalg
 
 from drakesync.network import Network, laplacian
+from drakesync.scenario import DelayModel
 
 Poly = dict[int, np.ndarray]    # Laurent polynomial in z⁻¹: {power d: (N, N) coefficient of z^−d}
 
@@ -74,7 +75,7 @@ def robot_blocks(network: Network, *, joint: int, model: str) -> tuple[np.ndarra
     Γ (u_e, u_c)_k on X = (x, ẋ, w) (module doc)."""
     N, h = network.n_robots, network.period
     kp, kd, lam = (g[:, joint] for g in (network.kp, network.kd, network.lam))
-    if model == "local":
+    if model == DelayModel.LOCAL:
         b = network.beta.sum(axis=1)
         g = network.K.sum(axis=1) + lam                                    # Σ_j K_ij + Λ_i (local 29)
     else:
@@ -116,7 +117,7 @@ def input_polys(network: Network, *, steps: dict[tuple[int, int], int], model: s
     """H_e, H_c (module doc) at link delays `steps` (periods, keyed (sender,
     receiver)) for joint `joint`: u_e = H_e(z) x, u_c = H_c(z) x."""
     N = network.n_robots
-    paper = model != "local"
+    paper = model != DelayModel.LOCAL
     He: Poly = {}
     for link in network.links:
         i, j, S = link.receiver, link.sender, steps[(link.sender, link.receiver)]
