@@ -42,7 +42,7 @@ MARK_STYLES = {RunStatus.DIVERGED: dict(marker="x", color="red", s=60, label="di
                RunStatus.FAILED: dict(marker="s", facecolors="none", edgecolors="black", s=60,
                                       label="failed"),
                NOT_RUN: dict(marker=".", color="black", s=20, label="not run")}
-MARGIN_LABEL = "exact delay margin τ* (linearised)"
+MARGIN_LABEL = "exact delay margin τ* (linearised, continuous-delay model)"
 
 
 def _label_grid_axes(ax, ax_x, ax_y, xs, xlabels, ys, ylabels, *, legend: dict) -> None:
@@ -281,7 +281,7 @@ FRACTION_HEATMAP_NAME = "fraction_converged_heatmap.png"
 CERTIFICATES_NAME = "certificates.json"     # cached largest certified extra ages E
 # The analysis has no certificate for time-varying delays or packet loss yet:
 # the pictures draw the constant-delay exact margin and say so.
-BOUNDARY_LABEL = ("longest delay τ + J·h = τ* (constant-delay exact margin, linearised;"
+BOUNDARY_LABEL = ("longest delay τ + J·h = τ* (constant continuous delay, exact margin, linearised;"
                   " not a certificate for varying delays or loss)")
 
 
