@@ -87,7 +87,7 @@ DIAGRAM_INTEGRATOR = {"scheme": "runge_kutta5", "error_control": False, "max_ste
 EXACT_TARGETS = {3: 1e-4, 100: 3e-3, 1000: 3e-2}
 # Issue 14's targets for the native engine at its default accuracy.
 NATIVE_TARGETS = {3: 2e-4, 100: 5e-3, 1000: 1e-1}
-# The native rows: engine name -> simulate_native options.
+# The native rows: engine name -> NATIVE.run options.
 NATIVE = {"native": {}, "native-rk4": {"method": "rk4", "substeps": 1, "signals": ("q",)},
           "native-full": {"full_dynamics": True}}
 MEMORY_CHECK = {"n_robots": 1000, "duration": 60.0, "log_period": 0.01, "limit_mb": 2048.0}

@@ -204,7 +204,7 @@ def compare_integrators(scenario, duration: float) -> None:
     from drakesync.simulate import simulate
     scenario = with_overrides(scenario, {"simulation.duration": duration})
     ref = simulate(_with_integrator(scenario, REFERENCE))
-    print(f"reference {REFERENCE}: {ref.metrics['wall_time_s']:.1f} s wall", flush=True)
+    print(f"reference {REFERENCE}: {ref.metrics.wall_time_s:.1f} s wall", flush=True)
     for choice in INTEGRATOR_CHOICES:
         s = _with_integrator(scenario, choice)
         r = run_sim(s, duration)
