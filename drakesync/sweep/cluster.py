@@ -188,6 +188,20 @@ def _remote_client(scheduler: str):
         client.close()
 
 
+# The option multiprocessing passes to its resource tracker process: the
+# tracker, not this process, warns at shutdown about the semaphores of worker
+# processes that Ctrl-C ended ("There appear to be 1 leaked semaphore
+# objects"); it cleans them up either way, and the one line stays one line.
+RESOURCE_TRACKER_WARNING = "ignore:resource_tracker:UserWarning"
+
+
+def _quiet_resource_tracker() -> None:
+    """Has the resource tracker that the local cluster starts ignore its
+    leaked-objects warning (it takes this interpreter's -W options)."""
+    if RESOURCE_TRACKER_WARNING not in sys.warnoptions:
+        sys.warnoptions.append(RESOURCE_TRACKER_WARNING)
+
+
 @contextlib.contextmanager
 def dask_client(scheduler: str | None = None, *, n_workers: int | None = None,
                 dashboard: bool = True):
@@ -200,6 +214,7 @@ def dask_client(scheduler: str | None = None, *, n_workers: int | None = None,
             yield from _remote_client(scheduler)
         return
     check_main_guarded()
+    _quiet_resource_tracker()
     with contextlib.ExitStack() as stack:
         stack.enter_context(_no_sync_cancel_noise())
         stack.enter_context(_quiet_dask())
