@@ -76,7 +76,7 @@ from drakesync.analysis.margins import exact_margin
 from drakesync.analysis.sampled import sampled_margin
 from drakesync.errors import ScenarioError, UsageError
 from drakesync.network import Network, robot_name
-from drakesync.plan import prepare
+from drakesync.plan import Plan, as_plan, prepare
 from drakesync.results import RunStatus, atomic_write_text
 from drakesync.scenario import DelayModel, Engine, Scenario, graph_components, with_overrides
 from drakesync.simulate import engine_of, simulate
@@ -257,9 +257,12 @@ def jensen_report(systems: list[DelaySystem], *, guess: float | None) -> dict:
             "per_joint_group": [b.as_dict() for b in bounds]}
 
 
-def _model_report(scenario: Scenario, model: str, *, simulate_margin: bool, printed: dict) -> dict:
-    s = with_overrides(scenario, {"communication.model": model})
-    net = Network.from_scenario(s)
+def _model_report(plan: Plan, model: str, *, simulate_margin: bool, printed: dict) -> dict:
+    """One delay model's rows, on the plan (prepared again only where the
+    scenario's own model is the other one)."""
+    if plan.network.model != model:
+        plan = prepare(with_overrides(plan.scenario, {"communication.model": model}))
+    net = plan.network
     systems = joint_systems(net, model=model)
     first = systems[0]
     logger.info(f"analyze: {model} model: exact margin ({first.dim} states,"
@@ -286,20 +289,20 @@ def _model_report(scenario: Scenario, model: str, *, simulate_margin: bool, prin
     }
     if net.scheduled:
         logger.info(f"analyze: {model} model: interval LMI for the varying message ages")
-        report["varying"] = varying_report(s, model=model)
+        report["varying"] = varying_report(plan, model=model)
     if simulate_margin:
-        report["simulated"] = _simulated_report(s, exact=exact, sampled=sampled)
+        report["simulated"] = _simulated_report(plan, exact=exact, sampled=sampled)
     return report
 
 
-def _simulated_report(scenario: Scenario, *, exact: dict, sampled: dict) -> dict:
+def _simulated_report(plan: Plan, *, exact: dict, sampled: dict) -> dict:
     """Item 6 where the sampled loop has a finite margin: the runs (one
     uniform delay; per-link delays are dropped, so the margin they are
     checked against is that of the uniform loop) start from it and their
     bracket is checked against it (`bracket_check`; not where the runs
     follow a schedule of lost or late messages, which the margin is not
     about)."""
-    net = Network.from_scenario(scenario)
+    scenario, net = plan.scenario, plan.network
     if len({link.steps for link in net.links}) > 1:
         uniform = with_overrides(scenario, {"communication.link_delays": None})
         sampled = sampled_margin(Network.from_scenario(uniform), guess=exact["tau"]).as_dict()
@@ -314,13 +317,14 @@ def _simulated_report(scenario: Scenario, *, exact: dict, sampled: dict) -> dict
     return bracket_check(sim, sampled)
 
 
-def varying_report(scenario: Scenario, *, model: str) -> dict:
+def varying_report(plan: Plan, *, model: str) -> dict:
     """Item 7: the interval LMI's largest certified extra age (periods)
     beside the scenario's jitter and its schedule's worst extra age."""
+    scenario = plan.scenario
     cert = varying.loss_certificate(scenario, seeds=[scenario.communication.seed], model=model)
     late = varying.schedule_extra_periods(scenario)
-    h = scenario.communication.period
-    delays = [link.delay for link in Network.from_scenario(scenario).links]
+    h = plan.grid.period
+    delays = [link.delay for link in plan.network.links]
     ages = (None if cert.extra_periods is None
             else [min(delays), max(delays) + (cert.extra_periods + 1) * h])   # s, over the links
     return cert.as_dict() | {"period": h, "certified_ages_s": ages, "schedule_extra_periods": late,
@@ -329,10 +333,9 @@ def varying_report(scenario: Scenario, *, model: str) -> dict:
                                                       and late <= cert.extra_periods)}
 
 
-def printed_lmi_report(scenario: Scenario) -> dict:
+def printed_lmi_report(net: Network) -> dict:
     """Item 3: (41) as printed on (36)'s matrices, and its soundness check
     (`not_applicable` on a directed graph)."""
-    net = Network.from_scenario(scenario)
     if net.directed:
         return not_applicable("(41)")
     groups = {}
@@ -347,12 +350,13 @@ def printed_lmi_report(scenario: Scenario) -> dict:
             "soundness": lmi.soundness_check(SCALAR_EXACT, tau_cap=LMI_CAP_S)}
 
 
-def assumptions(scenario: Scenario) -> dict:
-    """Where `scenario` departs from what the linear analysis assumes (an
+def assumptions(run: Plan | Scenario) -> dict:
+    """Where the scenario departs from what the linear analysis assumes (an
     exact controller model, so that (7) cancels the arm; a connected graph),
     each as a note, also given as a warning."""
-    scale = scenario.controller_model.mass_scale
-    net = Network.from_scenario(scenario)
+    plan = as_plan(run)
+    scale = plan.scenario.controller_model.mass_scale
+    net = plan.network
     comps = graph_components(net.K, net.beta)
     notes = []
     if scale != 1.0:
@@ -370,19 +374,21 @@ def assumptions(scenario: Scenario) -> dict:
             "graph_components": [[robot_name(i) for i in c] for c in comps], "notes": notes}
 
 
-def analyze(scenario: Scenario, *, models=tuple(DelayModel), out_dir=None,
+def analyze(run: Plan | Scenario, *, models=tuple(DelayModel), out_dir=None,
             simulate_margin: bool = True) -> dict:
-    """The stability report of `scenario` for each delay model (module
-    doc); writes out_dir/analysis.json and the plots when out_dir is given.
-    Each stage is logged (INFO) as it starts."""
+    """The stability report of a plan (a Scenario is prepared first) for
+    each delay model (module doc); writes out_dir/analysis.json and the
+    plots when out_dir is given.  Each stage is logged (INFO) as it starts."""
     for model in models:
         if model not in tuple(DelayModel):
             raise UsageError(f"unknown delay model '{model}' (use paper or local)")
-    report = {"scenario": scenario.name, "lambda": Network.from_scenario(scenario).lam.tolist(),
-              "period": scenario.communication.period, "assumptions": assumptions(scenario)}
+    plan = as_plan(run)
+    scenario = plan.scenario
+    report = {"scenario": scenario.name, "lambda": plan.network.lam.tolist(),
+              "period": plan.grid.period, "assumptions": assumptions(plan)}
     logger.info("analyze: printed LMI (41)")
-    printed = printed_lmi_report(scenario)
-    report["models"] = {m: _model_report(scenario, m, simulate_margin=simulate_margin, printed=printed)
+    printed = printed_lmi_report(plan.network)
+    report["models"] = {m: _model_report(plan, m, simulate_margin=simulate_margin, printed=printed)
                         for m in models}
     if out_dir is not None:
         out = Path(out_dir)
