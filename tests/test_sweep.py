@@ -416,3 +416,17 @@ def test_interrupt_ends_the_sweep_at_once(tmp_path, signum, group):
                                 else "drakesync: terminated: ")
     assert "of 3 points done" in lines[-1] and "again to resume" in lines[-1]
     assert len(read_csv(out / "sweep.csv")) >= 1
+
+
+@pytest.mark.slow
+def test_more_workers_than_cores_start_and_shut_down_quietly(tmp_path):
+    """Issue 23: `--workers 10` on 2 cores printed distributed's
+    CommClosedError tracebacks as the workers stopped (not reproduced since
+    the workers' logs are silenced; this holds it)."""
+    run = subprocess.run([str(BIN / "drakesync"), "sweep", str(PAPER), "--workers", "10", "--no-plots",
+                          "--out", str(tmp_path / "s"), "--set", "simulation.engine=exact",
+                          "--set", "simulation.duration=1", "--set", "communication.delay=0:0.7:0.1"],
+                         capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr[-3000:]
+    assert "Traceback" not in run.stderr and "CommClosedError" not in run.stderr, run.stderr[-3000:]
+    assert len(read_csv(tmp_path / "s" / "sweep.csv")) == 8
