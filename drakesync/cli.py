@@ -167,11 +167,11 @@ def cmd_diagram(args) -> int:
 
 def cmd_native_source(args) -> int:
     """Writes the native engine's generated C source DIR/<scenario>_native.c."""
-    from drakesync.native import build, engine
+    from drakesync.native import engine
     from drakesync.results import atomic_write_text
     scenario = _load(args)
     out_dir = check_output_place(args.out, label="-o", folder=True)
-    source, _, _ = engine.generate_source(scenario, cache=build.cache_dir())
+    source, _, _ = engine.generate_source(scenario)
     path = out_dir / f"{scenario.name}_native.c"
     atomic_write_text(path, source)
     print(f"wrote {path}")

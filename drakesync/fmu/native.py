@@ -262,7 +262,7 @@ def stage_sources(scenario: Scenario, spec: FmuSpec, folder: Path, *, fmi: int) 
     """Writes the FMU's C sources into folder; returns their names (the
     translation unit first) and the FMU's token (GUID), a hash of them."""
     build.require_compiler()
-    source, _, robot_model = engine.generate_source(scenario, cache=build.cache_dir())
+    source, _, robot_model = engine.generate_source(scenario)
     table = variable_table(spec)
     glue = _glue_text(f"fmi{fmi}_glue.c")
     files = {

@@ -132,7 +132,7 @@ def model_source(run: Plan | Scenario) -> tuple[str, list[Path], np.ndarray]:
     return header + "\n".join(functions) + "\n" + dispatch, files, robot_model
 
 
-def generate_source(run: Plan | Scenario, *, cache: Path | None) -> tuple[str, list[Path], np.ndarray]:
+def generate_source(run: Plan | Scenario) -> tuple[str, list[Path], np.ndarray]:
     """(C source as one translation unit: the generated part, then the core;
     model files, (N,) model index of each robot)."""
     plan = as_plan(run)

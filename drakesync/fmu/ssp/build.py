@@ -19,7 +19,7 @@ from drakesync.fmu import binary, native
 from drakesync.fmu.native import write_zip
 from drakesync.fmu.ssp import parts
 from drakesync.fmu.ssp.parts import Kind, Part, Type
-from drakesync.native import build, engine
+from drakesync.native import engine
 from drakesync.plan import Plan, prepare
 from drakesync.scenario import load_scenario
 
@@ -40,7 +40,7 @@ def sources(plan: Plan, part: Part, *, fmi: int) -> dict[str, str]:
     files = {unit(fmi): glue, "ssp_glue.inc": _c_text("ssp_glue.inc"), **native.shared_sources(glue, fmi=fmi)}
     if part.robot:
         files["ssp_robot.inc"] = _c_text("ssp_robot.inc")
-        files["network.inc"] = engine.generate_source(plan, cache=build.cache_dir())[0]
+        files["network.inc"] = engine.generate_source(plan)[0]
     else:
         files["ssp_network.inc"] = _c_text("ssp_network.inc")
         files["schedule.inc"] = (importlib.resources.files("drakesync.native") / "schedule.c").read_text()
@@ -150,7 +150,7 @@ def build_fmu(plan: Plan, part: Part, output: Path, *, fmi: int = 2) -> Path:
 
 def robot_parts(plan: Plan) -> list[Part]:
     """Every robot's part of the plan."""
-    _, _, robot_model = engine.generate_source(plan, cache=build.cache_dir())
+    _, _, robot_model = engine.generate_source(plan)
     substeps = engine.default_substeps(plan)
     return [parts.robot_part(plan, i, robot_model=robot_model, method=engine.METHODS[engine.DEFAULT_METHOD],
                              substeps=substeps) for i in range(plan.network.n_robots)]
