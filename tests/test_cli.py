@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from paths import PAPER as PAPER_YAML
+from paths import REPO_ROOT
 
 from drakesync.cli import main
 from drakesync.results import compute_metrics
@@ -176,3 +177,16 @@ def test_figures_skip_the_scene_when_chromium_crashes(paper_yaml, tmp_path, monk
     (note,) = [line for line in capsys.readouterr().err.splitlines() if "scene.png" in line]
     assert note.startswith("drakesync: warning: skipped scene.png:") and "SIGTRAP (exit -5)" in note
     assert (out / "fig04_joints.png").is_file() and not (out / "scene.png").exists()
+
+
+def test_native_source_writes_one_unit_that_compiles(tmp_path):
+    """`native-source` writes the generated arms' code and the core (core.c
+    then driver.c) as one translation unit, with no path of this machine."""
+    import shutil
+    assert main(["native-source", PAPER, "-o", str(tmp_path)]) == 0
+    source = tmp_path / "paper_native.c"
+    text = source.read_text()
+    assert "ds_create" in text and "arm_terms" in text and str(REPO_ROOT) not in text
+    if shutil.which("cc"):
+        run = subprocess.run(["cc", "-fsyntax-only", "-Wall", str(source)], capture_output=True, text=True)
+        assert run.returncode == 0, run.stderr[:2000]
