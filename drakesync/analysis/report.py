@@ -288,7 +288,8 @@ def _model_report(plan: Plan, model: str, *, simulate_margin: bool, printed: dic
                                      else sampled["stable_at_scenario_delay"]),
     }
     if net.scheduled:
-        logger.info(f"analyze: {model} model: interval LMI for the varying message ages")
+        logger.info(f"analyze: {model} model: interval LMI for the varying message ages (a bisection"
+                    " of LMI solves: 15-25 s on the paper scenario on 2 cores, longer for larger networks)")
         report["varying"] = varying_report(plan, model=model)
     if simulate_margin:
         report["simulated"] = _simulated_report(plan, exact=exact, sampled=sampled)
