@@ -98,3 +98,10 @@ def test_a_robots_part_of_the_plan(diagrams_dir):
     assert [link.sender for link in robot.incoming] == [1, 3]
     np.testing.assert_array_equal(robot.kp, prepared.network.kp[2])
     assert robot.arm is prepared.arms[0] and robot.arm.robots == (0, 1, 2, 3, 4)
+
+
+def test_a_native_fmu_export_derives_everything_once(paper_yaml, tmp_path, counts):
+    """The native FMU's spec, sources and constants read one plan."""
+    from drakesync.fmu.native import export_native_fmu
+    export_native_fmu(paper_yaml, tmp_path / "paper.fmu")
+    assert counts == {"network": 1, "planar_2link.urdf": 1}

@@ -79,7 +79,7 @@ from drakesync.fmu.variables import (
 )
 from drakesync.native import build, engine
 from drakesync.network import leader_signal_names, robot_signal_names
-from drakesync.plan import prepare
+from drakesync.plan import Plan, prepare
 from drakesync.results import DIVERGENCE_RAD
 from drakesync.scenario import Scenario, load_scenario
 from drakesync.trajectory import trajectory_parameters
@@ -172,8 +172,9 @@ def _arrays(scenario: Scenario, found: dict, robot_model: np.ndarray) -> str:
             + _c_array("double", "DS_DELAY_FILE", _file_delays(scenario).ravel()))
 
 
-def model_data(scenario: Scenario, spec: FmuSpec, table, *, token: str, robot_model: np.ndarray) -> str:
+def model_data(plan: Plan, spec: FmuSpec, table, *, token: str, robot_model: np.ndarray) -> str:
     """The text of model_data.h: the scenario's constants and variable table."""
+    scenario = plan.scenario
     n_robots = scenario.n_robots
     found = _indices(spec, table)
     index = found["index"]
@@ -193,7 +194,7 @@ def model_data(scenario: Scenario, spec: FmuSpec, table, *, token: str, robot_mo
         f"#define DS_LOG_PERIOD {float(sim.log_period)!r}",
         f"#define DS_DIVERGENCE {float(DIVERGENCE_RAD)!r}",
         f"#define DS_METHOD {engine.METHODS[engine.DEFAULT_METHOD]}",
-        f"#define DS_SUBSTEPS {engine.default_substeps(prepare(scenario))}",   # as the native engine
+        f"#define DS_SUBSTEPS {engine.default_substeps(plan)}",   # as the native engine
         f"#define DS_HAS_BETA {int(spec.has_beta)}",
         f"#define DS_DIRECTED {int(spec.directed)}",
         f"#define DS_N_DELAYS {len(found['delays'])}",
@@ -258,11 +259,12 @@ def _schedule_text() -> str:
     return (importlib.resources.files("drakesync.native") / "schedule.c").read_text()
 
 
-def stage_sources(scenario: Scenario, spec: FmuSpec, folder: Path, *, fmi: int) -> tuple[list[str], str]:
-    """Writes the FMU's C sources into folder; returns their names (the
-    translation unit first) and the FMU's token (GUID), a hash of them."""
+def stage_sources(plan: Plan, spec: FmuSpec, folder: Path, *, fmi: int) -> tuple[list[str], str]:
+    """Writes the FMU's C sources of the plan into folder; returns their
+    names (the translation unit first) and the FMU's token (GUID), a hash of
+    them."""
     build.require_compiler()
-    source, _, robot_model = engine.generate_source(scenario)
+    source, _, robot_model = engine.generate_source(plan)
     table = variable_table(spec)
     glue = _glue_text(f"fmi{fmi}_glue.c")
     files = {
@@ -273,10 +275,10 @@ def stage_sources(scenario: Scenario, spec: FmuSpec, folder: Path, *, fmi: int) 
         "model_data.h": "",
         **shared_sources(glue, fmi=fmi),
     }
-    untokened = model_data(scenario, spec, table, token="", robot_model=robot_model)
+    untokened = model_data(plan, spec, table, token="", robot_model=robot_model)
     digest = hashlib.sha256("\0".join([*files.values(), untokened]).encode()).digest()
     token = "{" + str(uuid.UUID(bytes=digest[:16], version=4)) + "}"
-    files["model_data.h"] = model_data(scenario, spec, table, token=token, robot_model=robot_model)
+    files["model_data.h"] = model_data(plan, spec, table, token=token, robot_model=robot_model)
     folder.mkdir(parents=True, exist_ok=True)
     for name, text in files.items():
         (folder / name).write_text(text)
@@ -418,14 +420,14 @@ def export_native_fmu(scenario_file: str | Path, output: str | Path, *, fmi: int
     compiler) when the build fails."""
     if fmi not in binary.PLATFORMS:
         raise UsageError(f"--fmi {fmi}: use 2 or 3")
-    scenario = load_scenario(scenario_file, overrides=overrides)
-    ident = model_identifier(scenario.name)
-    spec = spec_for(scenario, scenario_file="", model_identifier=ident, module_name="",
+    plan = prepare(load_scenario(scenario_file, overrides=overrides))       # derived once, read below
+    ident = model_identifier(plan.scenario.name)
+    spec = spec_for(plan, scenario_file="", model_identifier=ident, module_name="",
                     versions={"drakesync": importlib.metadata.version("drakesync")})
     output = Path(output)
     with tempfile.TemporaryDirectory(prefix="drakesync_native_fmu_") as tmp:
         folder = Path(tmp) / "sources"
-        names, token = stage_sources(scenario, spec, folder, fmi=fmi)
+        names, token = stage_sources(plan, spec, folder, fmi=fmi)
         library = Path(tmp) / f"{ident}.so"
         compile_binary(folder, names[0], library)
         members = {f"sources/{name}": (folder / name).read_bytes() for name in names}

@@ -39,12 +39,12 @@ from drakesync.diagram import SignalLayout
 from drakesync.errors import ScenarioError
 from drakesync.network import (
     DESIRED_SIGNALS,
-    Network,
     joint_signal_name,
     leader_signal_names,
     robot_name,
     robot_signal_names,
 )
+from drakesync.plan import Plan, as_plan
 from drakesync.scenario import (
     MAX_JITTER_PERIODS,
     LossModel,
@@ -350,10 +350,11 @@ def overrides_from_values(spec: FmuSpec, values: dict[str, Any]) -> dict[str, An
     return overrides
 
 
-def one_loss_and_jitter(scenario: Scenario) -> tuple[float, int]:
+def one_loss_and_jitter(run: Plan | Scenario) -> tuple[float, int]:
     """The scenario's loss probability and jitter J as the FMU's single
     parameters; ScenarioError (one line) where they are not one number."""
-    comm = scenario.communication
+    plan = as_plan(run)
+    scenario, comm = plan.scenario, plan.scenario.communication
     if comm.schedule is not None:
         raise ScenarioError("communication.schedule: the FMU draws its arrival schedule from"
                             " communication.seed (one loss probability and one J parameter), it"
@@ -362,7 +363,7 @@ def one_loss_and_jitter(scenario: Scenario) -> tuple[float, int]:
         raise ScenarioError("communication.loss_model: gilbert_elliott is not in the FMU, which has"
                             " one loss probability parameter (communication.loss, independent losses);"
                             " export it with loss_model: bernoulli and one communication.loss")
-    links = Network.from_scenario(scenario).links
+    links = plan.network.links
     loss = loss_matrix(comm, scenario.n_robots)[[k.sender for k in links], [k.receiver for k in links]]
     if np.any(loss != loss[:1]):
         raise ScenarioError("communication.loss: the FMU has one loss probability parameter for every"
@@ -378,22 +379,24 @@ def one_loss_and_jitter(scenario: Scenario) -> tuple[float, int]:
     return float(loss[0]) if loss.size else 0.0, len(p) - 1
 
 
-def spec_for(scenario: Scenario, *, scenario_file: str, model_identifier: str, module_name: str,
+def spec_for(run: Plan | Scenario, *, scenario_file: str, model_identifier: str, module_name: str,
              versions: dict[str, str]) -> FmuSpec:
-    """The spec of a scenario's FMU (written at export).  versions: what the
-    host must run (`python`: "3.11", `drake`, `drakesync`)."""
+    """The spec of a plan's FMU (a Scenario is prepared; written at export).
+    versions: what the host must run (`python`: "3.11", `drake`,
+    `drakesync`)."""
+    plan = as_plan(run)
+    scenario = plan.scenario
     n_robots, n = scenario.n_robots, scenario.n_joints
     lam = gain_matrix(scenario.gains.lam, n_robots, n)
     if not np.all(lam == lam.flat[0]):
         raise ScenarioError("gains.lambda: the FMU has one Lambda parameter (gains.lambda);"
                             " export a scenario whose Lambda is one number")
     comm = scenario.communication
-    loss, jitter = one_loss_and_jitter(scenario)
+    loss, jitter = one_loss_and_jitter(plan)
     gains = {key: gain_matrix(value, n_robots, n) for key, value in (("kp", scenario.gains.kp),
                                                                      ("kd", scenario.gains.kd))}
     per_link = comm.link_delays is not None
-    links = sorted([k.sender, k.receiver] for k in Network.from_scenario(scenario).links) if per_link \
-        else None
+    links = sorted([k.sender, k.receiver] for k in plan.network.links) if per_link else None
     spec = FmuSpec(
         format=SPEC_FORMAT, robots=[robot_name(i) for i in range(n_robots)], n_joints=n,
         per_joint={key: [bool(np.any(row != row[0])) for row in m] for key, m in gains.items()},

@@ -118,7 +118,7 @@ def check_composable(plan: Plan) -> tuple[float, int]:
                             " once per period: give the links at least one period (communication.delay"
                             " or link_delays)")
     try:
-        return one_loss_and_jitter(plan.scenario)
+        return one_loss_and_jitter(plan)
     except ScenarioError as why:
         raise ScenarioError(f"{plan.where}: {why}") from None
 
