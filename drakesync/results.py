@@ -118,10 +118,6 @@ class Result:
     def status(self) -> RunStatus:
         return self.metrics.status
 
-    def without_arrays(self) -> Result:
-        """The same run with its metrics and schedule only."""
-        return dataclasses.replace(self, arrays={})
-
 
 def make_result(*, scenario: Scenario, metrics: Metrics, t: np.ndarray, q_d: np.ndarray,
                 signals: dict[str, np.ndarray | None], schedule: Schedule | None) -> Result:

@@ -72,8 +72,9 @@ def simulate(run: Plan | Scenario, *, progress: bool = False, **options) -> Resu
     `progress`: the Diagram engine's bar on a terminal for runs longer than
     2 s; `options`: the engine's own (`NativeEngine.run`: tau_ext, method,
     substeps, full_dynamics, signals)."""
-    plan = check_runnable(run)
-    engine = engine_of(plan.scenario.simulation.engine)
+    plan = as_plan(run)
+    check_limits(plan)
+    engine = engine_of(plan.scenario.simulation.engine)       # its run checks its assumptions
     if engine is DIAGRAM:
         options["progress"] = progress
     return engine.run(plan, **options)
