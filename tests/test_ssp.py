@@ -422,21 +422,25 @@ def test_diagram_robot_swapped_in_agrees(examples, ssps, diagram_robot2, tmp_pat
 
 # --- the parameter sets are what the masters apply -------------------------
 
-def _with_parameters(archive: Path, out: Path, component: str, values: dict) -> Path:
-    """archive with resources/<component>.ssv's values replaced."""
+def _with_parameters(archive: Path, out: Path, component: str | None, values: dict) -> Path:
+    """archive with resources/<component>.ssv's values replaced (component
+    None: in every .ssv that has them); each name must be in one at least."""
     from xml.etree import ElementTree
 
     ssv = "{http://ssp-standard.org/SSP1/SystemStructureParameterValues}"
+    found = set()
     with zipfile.ZipFile(archive) as z, zipfile.ZipFile(out, "w") as w:
         for name in z.namelist():
             data = z.read(name)
-            if name == f"resources/{component}.ssv":
+            if name == f"resources/{component}.ssv" or (component is None and name.endswith(".ssv")):
                 root = ElementTree.fromstring(data)
                 for parameter in root.iter(f"{ssv}Parameter"):
                     if parameter.get("name") in values:
                         parameter[0].set("value", str(values[parameter.get("name")]))
+                        found.add(parameter.get("name"))
                 data = ElementTree.tostring(root)
             w.writestr(name, data)
+    assert found == set(values), set(values) - found
     return out
 
 
@@ -526,19 +530,89 @@ def test_a_sequential_master_in_either_order(examples, zero_and_one, paper_yaml,
     assert np.abs(q - (as_one if network_first else exact)).max() <= BOUND
 
 
+GAINS = {"kp[1]": 12.0, "kp[2]": 12.0, "kd[1]": 17.0, "kd[2]": 17.0, "lambda[1]": 3.0, "lambda[2]": 3.0}
+PAPER_K = [[0.0, 0.8, 0.5], [0.8, 0.0, 0.2], [0.5, 0.2, 0.0]]
+
+
 @pytest.mark.parametrize("kind", ["native", "diagram"])
 def test_robot_gains_from_its_parameter_set(examples, ssps, diagram_robot2, tmp_path, kind):
-    """robot2.ssv with kp = 12 (the scenario: 10): either kind of robot 2
-    runs the scenario with that gain (the Diagram robot at 1e-7)."""
+    """robot2.ssv with kp = 12, kd = 17, Λ = 3 (the scenario: 10, 15, 2):
+    either kind of robot 2 runs the scenario with those gains (the Diagram
+    robot at 1e-7)."""
     path, scenario_file, _ = ssps("paper")
     if kind == "diagram":
         path = _swapped(path, diagram_robot2, tmp_path / "mixed.ssp")
-    edited = _with_parameters(path, tmp_path / "edited.ssp", "robot2", {"kp[1]": 12.0, "kp[2]": 12.0})
+    edited = _with_parameters(path, tmp_path / "edited.ssp", "robot2", GAINS)
     _, q = examples["run_ssp_fmpy"].run(edited, stop_time=2.0)
     native = examples["ssp_common"].native_q
-    changed = native(scenario_file, overrides={"gains.kp": [18, 12, 15]}, steps=200)
+    changed = native(scenario_file, overrides={"gains.kp": [18, 12, 15], "gains.kd": [20, 17, 25],
+                                               "gains.lambda": [2, 3, 2]}, steps=200)
     assert np.abs(q - changed).max() <= (BOUND if kind == "native" else 1e-7)
     assert np.abs(q - native(scenario_file, steps=200)).max() > 1e-4
+
+
+def _weights(edits: dict) -> tuple[list, dict]:
+    """The paper's K (β = K) with edits {(I, J): K_IJ} (1-based), and the
+    parameters that say so: K_IJ in robot I's .ssv, β_IJ in every .ssv."""
+    K = [row[:] for row in PAPER_K]
+    values = {}
+    for (a, b), x in edits.items():
+        K[a - 1][b - 1] = x
+        values[f"network.weights_{a}_{b}"] = values[f"network.beta_{a}_{b}"] = x
+    return K, values
+
+
+@pytest.mark.parametrize("master, edits", [
+    ("fmpy", {(2, 3): 0.6}), ("libcosim", {(2, 3): 0.6}),
+    ("fmpy", {(1, 2): 0.0}),                 # robot 1 ignores robot 2: a zero weight on a link of the export
+])
+def test_weights_from_the_parameter_sets_are_a_fresh_export(examples, ssps, tmp_path, master, edits):
+    """The paper archive with K_IJ = β_IJ edited in the parameter sets
+    (K in the receiver's .ssv, β in every part's): the run is
+    `simulate --engine native` of the scenario with that weight (the
+    initial messages are computed from the β parameters at initialization),
+    not the exported one."""
+    run = master_or_skip(examples, master)
+    path, scenario_file, _ = ssps("paper")
+    K, values = _weights(edits)
+    edited = _with_parameters(path, tmp_path / "weights.ssp", None, values)
+    _, q = run(edited, stop_time=2.0)
+    native = examples["ssp_common"].native_q
+    assert np.abs(q - native(scenario_file, overrides={"network.weights": K}, steps=200)).max() <= BOUND
+    assert np.abs(q - native(scenario_file, steps=200)).max() > 1e-4
+
+
+@pytest.mark.parametrize("component, name", [
+    ("robot1", "network.weights_1_2"), ("network", "network.beta_1_2"), ("robot3", "network.beta_1_2")])
+def test_a_weight_without_its_link_is_refused_at_initialization(examples, ssps, tmp_path, capfd, component,
+                                                                name):
+    """The leader chain 1 -> 2 -> 3 has no link 2 -> 1: K_12 or β_12 > 0 in a
+    part's .ssv is refused at exit-initialization (Error status, one line
+    in the logger naming the part, the parameter and the fix)."""
+    from fmpy.fmi1 import FMICallException
+
+    path, _, _ = ssps("directed")
+    edited = _with_parameters(path, tmp_path / "structure.ssp", component, {name: 0.3})
+    with pytest.raises(FMICallException, match=r"ExitInitializationMode failed with status 3 \(error\)"):
+        examples["run_ssp_fmpy"].run(edited, stop_time=0.1)
+    assert (f"parameters refused: {component}: {name} = 0.3 needs the link robot2 -> robot1, which the"
+            " exported network does not have (the graph is the archive's structure): export the scenario"
+            " again with this weight") in capfd.readouterr().out
+
+
+@pytest.mark.filterwarnings("ignore:.*communication.delay.*is not read")
+def test_link_delays_from_the_network_parameter_set(examples, ssps, tmp_path):
+    """network.ssv with link 1 -> 2 at 0.3 s and 3 -> 1 at 0.8 s (the export:
+    0.5 s, no delay line in the robots to outgrow): the native run of the
+    scenario with those link delays."""
+    path, scenario_file, _ = ssps("paper")
+    edited = _with_parameters(path, tmp_path / "delays.ssp", "network",
+                              {"communication.link_delays_1_2": 0.3, "communication.link_delays_3_1": 0.8})
+    _, q = examples["run_ssp_fmpy"].run(edited, stop_time=2.0)
+    delays = [[0.0, 0.3, 0.5], [0.5, 0.0, 0.5], [0.8, 0.5, 0.0]]
+    native = examples["ssp_common"].native_q(scenario_file, overrides={"communication.link_delays": delays},
+                                             steps=200)
+    assert np.abs(q - native).max() <= BOUND
 
 
 def test_network_draws_its_schedule_further_on_demand(examples, paper_yaml, tmp_path):

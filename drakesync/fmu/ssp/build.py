@@ -37,7 +37,8 @@ def sources(plan: Plan, part: Part, *, fmi: int) -> dict[str, str]:
     """The part's C sources by file name (the translation unit first), its
     token (GUID) defined in unit_data.h."""
     glue = _c_text(unit(fmi))
-    files = {unit(fmi): glue, "ssp_glue.inc": _c_text("ssp_glue.inc"), **native.shared_sources(glue, fmi=fmi)}
+    files = {unit(fmi): glue, **{name: _c_text(name) for name in ("ssp_glue.inc", "ssp_weights.inc")},
+             **native.shared_sources(glue, fmi=fmi)}
     if part.robot:
         files["ssp_robot.inc"] = _c_text("ssp_robot.inc")
         files["network.inc"] = engine.generate_source(plan)[0]

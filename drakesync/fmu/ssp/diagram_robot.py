@@ -29,7 +29,7 @@ from drakesync.errors import ExportError, ScenarioError
 from drakesync.fmu.ssp import parts
 from drakesync.fmu.ssp.parts import Type
 from drakesync.fmu.variables import model_identifier
-from drakesync.network import OLDEST, robot_name, system_name
+from drakesync.network import OLDEST, laplacian, robot_name, system_name
 from drakesync.plan import Plan, prepare
 from drakesync.scenario.loading import scenario_from_dict, scenario_to_dict
 
@@ -128,9 +128,11 @@ class RobotDiagram:
 
 def runner(scenario: dict, robot: int, values: list) -> RobotDiagram:
     """The slave's RobotDiagram of an embedded scenario (scenario_to_dict)
-    with robot `robot`'s gains those of the parameters in `values` (as the
-    native robot reads kp[j], kd[j], lambda[j]); ScenarioError (one line)
-    for a gain that is not positive."""
+    with robot `robot`'s gains and the graph's weights those of the
+    parameters in `values` (as the native robot reads kp[j], kd[j],
+    lambda[j], its row of network.weights_I_J and every network.beta_I_J);
+    ScenarioError (one line) for a gain that is not positive or a weight
+    the native robot refuses (`parts.graph_weights`)."""
     plan = prepare(scenario_from_dict(scenario))
     index = {v.name: k for k, v in enumerate(parts.robot_part_variables(plan, robot))}
     n = plan.network.n_joints
@@ -142,6 +144,8 @@ def runner(scenario: dict, robot: int, values: list) -> RobotDiagram:
         matrix = np.array(getattr(plan.network, field), dtype=float)
         matrix[robot] = gains
         setattr(plan.network, field, matrix)
+    plan.network.K, plan.network.beta = parts.graph_weights(plan, robot, values)
+    plan.network.Kc = laplacian(plan.network.K)
     return RobotDiagram(plan=plan, i=robot)
 
 

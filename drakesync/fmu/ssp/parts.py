@@ -20,8 +20,8 @@ import enum
 import numpy as np
 
 from drakesync.errors import ScenarioError
-from drakesync.fmu.variables import link_delay_name, one_loss_and_jitter
-from drakesync.network import Link, robot_name
+from drakesync.fmu.variables import link_delay_name, one_loss_and_jitter, pair_name
+from drakesync.network import Link, Network, robot_name
 from drakesync.plan import Plan
 from drakesync.results import DIVERGENCE_RAD
 from drakesync.scenario import DelayModel
@@ -123,14 +123,66 @@ def check_composable(plan: Plan) -> tuple[float, int]:
         raise ScenarioError(f"{plan.where}: {why}") from None
 
 
+def others(net: Network, a: int) -> list[int]:
+    """The robots other than a, ascending: the columns of row a's weights."""
+    return [b for b in range(net.n_robots) if b != a]
+
+
+def weight_variables(net: Network, rows) -> list[Var]:
+    """`network.weights_I_J` (K_IJ, eq. 7) of rows I, every J != I: the
+    scenario's network.weights[I-1][J-1], row the receiver."""
+    return [Var(pair_name("weights", a, b), Kind.PARAMETER, start=float(net.K[a, b]), unit="1/s",
+                description=f"K_{a + 1}{b + 1}: robot {a + 1}'s weight of robot {b + 1}'s e2 (7); > 0 only"
+                            " on a link of the export")
+            for a in rows for b in others(net, a)]
+
+
+def beta_variables(net: Network) -> list[Var]:
+    """`network.beta_I_J` (β_IJ, eq. 5) of every ordered pair I != J: every
+    part reads all of them (the initial messages, docs/specification.md:
+    initial history), so each part's .ssv holds the same values."""
+    return [Var(pair_name("beta", a, b), Kind.PARAMETER, start=float(net.beta[a, b]), unit="1/s",
+                description=f"beta_{a + 1}{b + 1} of eq. (5), the same in every part; > 0 only on a link"
+                            " of the export")
+            for a in range(net.n_robots) for b in others(net, a)]
+
+
+def graph_weights(plan: Plan, i: int, values) -> tuple[np.ndarray, np.ndarray]:
+    """(K, β) (N, N) of robot i's parameter `values` (its variable table's
+    order): its row of K and every β, the export's K elsewhere.
+    ScenarioError (one line, as the C parts' `read_weights`) for a weight
+    that is negative or not finite, or > 0 on a pair the export has no link
+    for (the graph is the archive's structure)."""
+    net = plan.network
+    index = {v.name: k for k, v in enumerate(robot_part_variables(plan, i))}
+    linked = np.zeros((net.n_robots, net.n_robots), dtype=bool)
+    for link in net.links:
+        linked[link.receiver, link.sender] = True
+    K, beta = net.K.copy(), net.beta.copy()
+    for matrix, dense, rows in (("weights", K, [i]), ("beta", beta, range(net.n_robots))):
+        for a, b in [(row, b) for row in rows for b in others(net, row)]:
+            name, x = pair_name(matrix, a, b), float(values[index[pair_name(matrix, a, b)]])
+            if not (np.isfinite(x) and x >= 0.0):
+                raise ScenarioError(f"parameters refused: {robot_name(i)}: {name} must be a non-negative"
+                                    f" number, got {x:g}")
+            if x != 0.0 and not linked[a, b]:
+                raise ScenarioError(f"parameters refused: {robot_name(i)}: {name} = {x:g} needs the link"
+                                    f" {robot_name(b)} -> {robot_name(a)}, which the exported network does"
+                                    " not have (the graph is the archive's structure): export the scenario"
+                                    " again with this weight")
+            dense[a, b] = x
+    return K, beta
+
+
 def robot_part_variables(plan: Plan, i: int) -> list[Var]:
     """Robot i's variables, by value reference (either kind of robot FMU)."""
-    part, n = plan.robot(i), plan.network.n_joints
+    part, net, n = plan.robot(i), plan.network, plan.network.n_joints
     senders = [link.sender for link in part.incoming]
     out = []
     for key, gain, unit in (("kp", part.kp, "1/s2"), ("kd", part.kd, "1/s"), ("lambda", part.lam, "1/s")):
         out += [Var(name, Kind.PARAMETER, start=float(g), unit=unit, description=f"{key} of eq. (7)")
                 for name, g in zip(joints(key, n), gain)]
+    out += weight_variables(net, [i]) + beta_variables(net)
     out += [Var(name, Kind.INPUT, unit="N.m", description="external torque") for name in joints("tau_ext", n)]
     out.append(Var("held_until", Kind.INPUT, Type.INTEGER,
                    description="the deliveries hold on (t_{K-1}, t_K], K this value"))
@@ -151,6 +203,21 @@ def initial_deliveries(plan: Plan, i: int) -> np.ndarray:
     return np.concatenate([*rows, m0[i][n:]])
 
 
+def graph_data(plan: Plan, index: dict[str, int]) -> list[str]:
+    """What both kinds of part read of the graph (ssp_weights.inc): the
+    links (by receiver, then sender), every robot's q0 and where the β
+    parameters start."""
+    net = plan.network
+    return [f"#define SSP_PERIOD {net.period!r}",
+            f"#define NJ {net.n_joints}",
+            f"#define SSP_N {net.n_robots}",
+            f"#define SSP_L {len(net.links)}",
+            f"#define SSP_INDEX_BETA {index[pair_name('beta', 0, 1)]}",
+            _c_array("int", "SSP_SENDER", net.table.sender),
+            _c_array("int", "SSP_RECEIVER", net.table.receiver),
+            _c_array("double", "SSP_Q0", net.q0.ravel())]
+
+
 def robot_part(plan: Plan, i: int, *, robot_model: np.ndarray, method: int, substeps: int) -> Part:
     """Robot i's part (0-based)."""
     net, part = plan.network, plan.robot(i)
@@ -161,8 +228,8 @@ def robot_part(plan: Plan, i: int, *, robot_model: np.ndarray, method: int, subs
     data = "\n".join([
         f"#define SSP_NAME {_c_string(part.name)}",
         "#define SSP_ROBOT 1",
-        f"#define SSP_PERIOD {net.period!r}",
-        f"#define NJ {net.n_joints}",
+        *graph_data(plan, index),
+        f"#define RB_ROBOT {i}",
         f"#define RB_MODEL {int(robot_model[i])}",
         f"#define RB_SCALE {float(plan.scenario.controller_model.mass_scale)!r}",
         f"#define RB_LINKS {len(incoming)}",
@@ -173,6 +240,7 @@ def robot_part(plan: Plan, i: int, *, robot_model: np.ndarray, method: int, subs
         f"#define RB_INDEX_KP {index['kp[1]']}",
         f"#define RB_INDEX_KD {index['kd[1]']}",
         f"#define RB_INDEX_LAM {index['lambda[1]']}",
+        f"#define RB_INDEX_WEIGHT {index[pair_name('weights', i, others(net, i)[0])]}",
         f"#define RB_INDEX_TAU_EXT {index['tau_ext[1]']}",
         f"#define RB_INDEX_HELD_UNTIL {index['held_until']}",
         f"#define RB_INDEX_DELIVERY {index['held_until'] + 1}",
@@ -180,13 +248,10 @@ def robot_part(plan: Plan, i: int, *, robot_model: np.ndarray, method: int, subs
         f"#define RB_INDEX_OUT {index['q[1]']}",
         f"#define RB_INDEX_PERIOD {index['period']}",
         variable_rows(variables),
-        _c_array("double", "RB_BETA", [net.beta[i, k.sender] for k in incoming]),
-        _c_array("double", "RB_WEIGHT", [net.K[i, k.sender] for k in incoming]),
+        _c_array("int", "RB_SENDER", [k.sender for k in incoming]),
         _c_array("double", "RB_TRAJ", np.concatenate([p[key] for key in ("offset", "amplitude", "frequency",
                                                                           "phase")])),
         _c_array("double", "RB_Q0", part.q0), _c_array("double", "RB_V0", part.v0),
-        _c_array("double", "RB_M0", net.initial_messages()[i]),
-        _c_array("double", "RB_INITIAL", initial_deliveries(plan, i)),
     ])
     return Part(name=part.name, variables=tuple(variables), data=data, robot=True)
 
@@ -200,7 +265,7 @@ def _network_variables(plan: Plan, loss: float, jitter: int) -> list[Var]:
             Var("communication.jitter", Kind.PARAMETER, Type.INTEGER, start=jitter,
                 description="J: extra delay 0 .. J periods, equally likely"),
             Var("communication.seed", Kind.PARAMETER, Type.INTEGER, start=int(comm.seed),
-                description="the realisation of losses and jitter")]
+                description="the realisation of losses and jitter"), *beta_variables(net)]
     for i in range(net.n_robots):
         out += [Var(f"{robot_name(i)}.{name}", Kind.INPUT, description="message sent")
                 for name in message_names("", n)]
@@ -226,8 +291,7 @@ def network_part(plan: Plan) -> Part:
     data = "\n".join([
         '#define SSP_NAME "network"',
         "#define SSP_ROBOT 0",
-        f"#define SSP_PERIOD {net.period!r}",
-        f"#define NJ {net.n_joints}",
+        *graph_data(plan, index),
         f"#define NW_N {net.n_robots}",
         f"#define NW_L {len(net.links)}",
         f"#define NW_DURATION {float(plan.grid.duration)!r}",
@@ -242,9 +306,5 @@ def network_part(plan: Plan) -> Part:
         f"#define NW_SENDER_LIST {', '.join(str(int(s)) for s in table.sender)}",
         f"#define NW_RECEIVER_LIST {', '.join(str(int(r)) for r in table.receiver)}",
         variable_rows(variables),
-        _c_array("int", "NW_SENDER", table.sender), _c_array("int", "NW_RECEIVER", table.receiver),
-        _c_array("double", "NW_BETA", table.beta),
-        _c_array("double", "NW_Q0", net.q0.ravel()),
-        _c_array("double", "NW_M0", net.initial_messages().ravel()),
     ])
     return Part(name="network", variables=tuple(variables), data=data, robot=False)

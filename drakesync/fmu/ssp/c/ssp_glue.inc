@@ -7,7 +7,8 @@
 
    unit_data.h (written at export) defines the unit's variable table
    (SSP_VARIABLES: name, kind, type, start, in value reference order) and
-   its constants, and SSP_ROBOT (1: robot, 0: network); the unit's text
+   its constants, and SSP_ROBOT (1: robot, 0: network); ssp_weights.inc
+   reads the graph's weights for both; the unit's text
    (ssp_robot.inc or ssp_network.inc) defines
 
      unit *unit_new(const double *values, double stop_time, char *why)
@@ -43,10 +44,11 @@ typedef struct { const char *name; int kind, type; double start; } ssp_variable;
 #define TIME_TOLERANCE 1e-9          /* relative to max(1, |t|), as the native FMU */
 
 #include "unit_data.h"
+#include "ssp_weights.inc"
 
 #if SSP_ROBOT
-static void arm_terms(int m, const double *q, const double *v, double s, double *M, double *b,
-                      double *M1, double *b1);
+static void arm_terms(int m, const double *q, const double *v, const double *a, double s,
+                      double *tau, double *r, double *M1);
 #define DS_HELD_FROM_OUTSIDE
 #include "network.inc"
 #include "ssp_robot.inc"

@@ -5,11 +5,11 @@
    delays; lost and late messages).
 
    unit_data.h gives (NW_*): the robots NW_N, the links NW_L (by receiver,
-   then sender: NW_SENDER, NW_RECEIVER, NW_BETA of each), NW_Q0 and
-   NW_M0 (the initial messages, (N, 2 NJ)), NW_DURATION (the bundled
-   run, s), and the variables' indices:
+   then sender: SSP_SENDER, SSP_RECEIVER), NW_DURATION (the bundled run,
+   s), and the variables' indices:
      parameters  communication.link_delays_J_I per link (s)   NW_INDEX_DELAY
                  communication.loss, .jitter (Integer), .seed (Integer)
+                 network.beta_I_J, every I != J              SSP_INDEX_BETA
      inputs      per robot: robotK.q[j], robotK.e2[j]         NW_INDEX_IN
                  per robot: robotK.period (Integer)          NW_INDEX_PERIOD
      outputs     held_until (Integer)                         NW_INDEX_HELD_UNTIL
@@ -18,8 +18,8 @@
                  robotI.own_oldest.e2[j]                      NW_INDEX_OUT
 
    The network keeps every message by send period m (m = −1: the initial
-   message; m = 0 the message at t = 0, computed here as each robot's core
-   does, so that a master that starts its connections at zero changes
+   message, from the β parameters and every q0 (ssp_weights.inc); m = 0
+   the message at t = 0, computed here as each robot's core does, so that a master that starts its connections at zero changes
    nothing); a robot's message with period m ≥ 1 is stored when it comes.
    The step from t_k delivers for (t_{k+1}, t_{k+2}] (held_until = k + 2):
    link l holds send period held[k + 1][l] (k + 1 − S without a schedule),
@@ -43,6 +43,7 @@ typedef struct {
     double loss;
     int jitter;
     unsigned long long seed;
+    double beta[NW_N * NW_N];                 /* β (N, N) of the parameters */
 } unit;
 
 /* The arrival schedule over n periods (the draw of every engine: a longer
@@ -117,22 +118,24 @@ static int read_parameters(unit *u, const double *values, char *why)
         return -1;
     }
     u->scheduled = NW_L > 0 && (u->loss > 0.0 || u->jitter > 0);
-    return 0;
+    return read_weights(values, SSP_INDEX_BETA, 0, SSP_N, u->beta, why);
 }
 
 /* The message of t = 0 of robot i as its core computes it: q0 and the e2
    of the initial messages, Σ β_ij (q_i − q_j)(0) in link order. */
 static void first_message(unit *u, int i)
 {
+    const double *m0 = message(u, -1, 0);
     double *m = message(u, 0, i);
     for (int j = 0; j < NJ; j++) {
-        m[j] = NW_Q0[i * NJ + j];
+        m[j] = SSP_Q0[i * NJ + j];
         m[NJ + j] = 0.0;
     }
     for (int l = 0; l < NW_L; l++)
-        if (NW_RECEIVER[l] == i)
+        if (SSP_RECEIVER[l] == i)
             for (int j = 0; j < NJ; j++)
-                m[NJ + j] += NW_BETA[l] * (NW_M0[i * NW_MSG + j] - NW_M0[NW_SENDER[l] * NW_MSG + j]);
+                m[NJ + j] += u->beta[i * NW_N + SSP_SENDER[l]]
+                             * (m0[i * NW_MSG + j] - m0[SSP_SENDER[l] * NW_MSG + j]);
 }
 
 static unit *unit_new(const double *values, double stop_time, char *why)
@@ -151,10 +154,9 @@ static unit *unit_new(const double *values, double stop_time, char *why)
         free(u);
         return NULL;
     }
-    for (int i = 0; i < NW_N; i++) {
-        memcpy(message(u, -1, i), NW_M0 + i * NW_MSG, NW_MSG * sizeof(double));
+    initial_messages(u->beta, message(u, -1, 0));
+    for (int i = 0; i < NW_N; i++)
         first_message(u, i);
-    }
     return u;
 }
 
@@ -173,8 +175,8 @@ static long sent(const unit *u, long p, int l)
     long m = u->scheduled ? u->held[p * NW_L + l] : p - u->steps[l];
     if (m < -1)
         m = -1;
-    const long have = u->newest[NW_SENDER[l]] < u->newest[NW_RECEIVER[l]] ? u->newest[NW_SENDER[l]]
-                                                                         : u->newest[NW_RECEIVER[l]];
+    const long have = u->newest[SSP_SENDER[l]] < u->newest[SSP_RECEIVER[l]] ? u->newest[SSP_SENDER[l]]
+                                                                         : u->newest[SSP_RECEIVER[l]];
     return m < have ? m : have;
 }
 
@@ -187,8 +189,8 @@ static void deliver(const unit *u, long p, double *values)
         oldest[i] = p;
     for (int l = 0; l < NW_L; l++) {
         const long m = sent(u, p, l);
-        const int i = NW_RECEIVER[l];
-        memcpy(out, message(u, m, NW_SENDER[l]), NW_MSG * sizeof(double));
+        const int i = SSP_RECEIVER[l];
+        memcpy(out, message(u, m, SSP_SENDER[l]), NW_MSG * sizeof(double));
         memcpy(out + NW_MSG, message(u, m, i), NW_MSG * sizeof(double));
         out += 2 * NW_MSG;
         oldest[i] = m < oldest[i] ? m : oldest[i];
