@@ -54,11 +54,14 @@ def step_of(ssp: str | Path) -> float:
     return float(found.get("baseStepSize"))
 
 
-def native_q(scenario_file: str | Path, *, overrides: dict | None = None, steps: int) -> np.ndarray:
-    """(steps, N·n) q of `simulate --engine native` at t_k, k = 1 .. steps."""
+def native_q(scenario_file: str | Path, *, overrides: dict | None = None, steps: int,
+             tau_ext=None) -> np.ndarray:
+    """(steps, N·n) q of `simulate --engine native` at t_k, k = 1 .. steps;
+    tau_ext: the external torques (`NativeEngine.run`'s: None, (periods, N,
+    n) N.m or a function of t_k)."""
     from drakesync.scenario import load_scenario
     from drakesync.simulate import simulate
 
     scenario = load_scenario(scenario_file, overrides={**(overrides or {}), "simulation.engine": "native"})
-    q = simulate(scenario).q
+    q = simulate(scenario, tau_ext=tau_ext).q
     return q[1:steps + 1].reshape(steps, -1)

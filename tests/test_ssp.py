@@ -134,7 +134,7 @@ def test_archive_holds_one_fmu_per_robot_and_the_network(ssps):
     path, _, _ = ssps("paper")
     with zipfile.ZipFile(path) as z:
         names = set(z.namelist())
-    parts = ("robot1", "robot2", "robot3", "network")
+    parts = ("robot1", "robot2", "robot3", "network", "torques")
     assert names == {"SystemStructure.ssd", *(f"resources/{p}.fmu" for p in parts),
                      *(f"resources/{p}.ssv" for p in parts)}
 
@@ -173,8 +173,9 @@ def test_pyssp_standard_reads_the_archive(ssps, tmp_path):
     with SSD(tmp_path / "SystemStructure.ssd") as ssd:
         ssd.__check_compliance__()
         assert ssd.system.check_connections() == []
-        assert [e.name for e in ssd.system.elements] == [f"robot{k}" for k in range(1, 6)] + ["network"]
-        assert len(ssd.connections()) == 5 * 2 * 2 + 5 + 5 + 10 * 4 * 2 + 5 * 2
+        assert [e.name for e in ssd.system.elements] == [f"robot{k}" for k in range(1, 6)] + ["network",
+                                                                                             "torques"]
+        assert len(ssd.connections()) == 5 * 2 * 2 + 5 + 5 + 10 * 4 * 2 + 5 * 2 + 5 * 2
     for ssv in sorted((tmp_path / "resources").glob("*.ssv")):
         with SSV(ssv) as parameters:
             parameters.__check_compliance__()
@@ -626,3 +627,28 @@ def test_network_draws_its_schedule_further_on_demand(examples, paper_yaml, tmp_
     native = examples["ssp_common"].native_q(paper_yaml, overrides={**LOSSY, "simulation.duration": 3},
                                              steps=300)
     assert np.abs(q - native).max() <= BOUND
+
+
+# --- external torques: the torques component, wired to every tau_ext --------
+
+TORQUE = {"robot2.torque[1]": 0.5, "robot2.torque[2]": -0.3}
+
+
+@pytest.mark.parametrize("master", ["fmpy", "libcosim", "ecos"])
+def test_external_torque_through_the_ssp(examples, ssps, tmp_path, master):
+    """torques.ssv with robot 2's torque (0.5, -0.3) N.m: robot 2's tau_ext,
+    wired from the torques component, is `simulate --engine native` with
+    that torque held, from t = 0 where the master exchanges at
+    initialization (libcosim, ecos), from t_1 in FMPy's runner, whose
+    connections start at 0 (fmu/README.md)."""
+    run = master_or_skip(examples, master)
+    path, scenario_file, _ = ssps("paper")
+    edited = _with_parameters(path, tmp_path / "torque.ssp", "torques", TORQUE)
+    _, q = run(edited, stop_time=2.0)
+    torque = np.zeros((200, 3, 2))
+    torque[:, 1] = [0.5, -0.3]
+    if master == "fmpy":
+        torque[0] = 0.0
+    native = examples["ssp_common"].native_q(scenario_file, steps=200, tau_ext=torque)
+    assert np.abs(q - native).max() <= BOUND
+    assert np.abs(q - examples["ssp_common"].native_q(scenario_file, steps=200)).max() > 1e-4

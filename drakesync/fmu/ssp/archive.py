@@ -7,9 +7,11 @@ by robot as an SSP 1.0 archive (System Structure and Parameterization):
                             osp:FixedStepAlgorithm annotation)
     resources/robotK.fmu    (FMI 2, or FMI 3 with fmi=3) robot K's arm and controller (`parts.robot_part`)
     resources/network.fmu   every link's delay line, loss, jitter, seed
-    resources/robotK.ssv,   the parameter sets (gains; delays, loss, jitter,
-    resources/network.ssv   seed) bound to their components, each named
-                            PARAMETER_SET
+    resources/torques.fmu   the robots' external torques, held at its
+                            parameters (0), wired to each robot's tau_ext
+    resources/*.ssv         the parameter sets (gains, weights; delays,
+                            loss, jitter, seed, β; torques) bound to their
+                            components, each named PARAMETER_SET
 
 fmu/README.md says how each master runs it.
 """
@@ -46,7 +48,8 @@ def _q(ns: str, tag: str) -> str:
 def connections(plan: Plan) -> list[tuple[str, str, str, str]]:
     """(start component, start connector, end component, end connector) of
     every connection: each robot's message and period to the network, the
-    network's deliveries and held_until to each robot."""
+    network's deliveries and held_until to each robot, the torques
+    component's robotK.tau_ext[j] to robot K's tau_ext[j]."""
     net, n = plan.network, plan.network.n_joints
     out = []
     for i in range(net.n_robots):
@@ -56,13 +59,14 @@ def connections(plan: Plan) -> list[tuple[str, str, str, str]]:
         out.append((NETWORK, "held_until", name, "held_until"))
         senders = [link.sender for link in net.incoming(i)]
         out += [(NETWORK, f"{name}.{signal}", name, signal) for signal in parts.delivery_names(senders, n)]
+        out += [(parts.TORQUES, f"{name}.{signal}", name, signal) for signal in parts.joints("tau_ext", n)]
     return out
 
 
 def _component(elements, part: Part, *, source: str, parameters: str, wired: set[str]) -> None:
     """Part's ssd:Component: a connector for each parameter, output and
-    wired input (fmpy's runner refuses an input without a connection:
-    `tau_ext[j]` is declared where a user wires it)."""
+    wired input (every input is wired: FMPy's runner refuses an input
+    connector without a connection)."""
     component = ElementTree.SubElement(elements, _q(SSD, "Component"), name=part.name, source=source,
                                        type="application/x-fmu-sharedlibrary")
     connectors = ElementTree.SubElement(component, _q(SSD, "Connectors"))
@@ -129,8 +133,8 @@ def export_ssp(scenario_file: str | Path, output: str | Path, *, overrides: dict
     if fmi not in binary.PLATFORMS:
         raise UsageError(f"--fmi {fmi}: use 2 or 3")
     plan = prepare(load_scenario(scenario_file, overrides=overrides))
-    network = parts.network_part(plan)
-    all_parts = [*build.robot_parts(plan), network]
+    network = parts.network_part(plan)         # first: it refuses what a composed network cannot carry
+    all_parts = [*build.robot_parts(plan), network, parts.torques_part(plan)]
     output = Path(output)
     with tempfile.TemporaryDirectory(prefix="drakesync_ssp_") as tmp:
         members = {"SystemStructure.ssd": system_structure(plan, all_parts)}

@@ -36,6 +36,17 @@ class Kind(enum.IntEnum):
     OUTPUT = 2
 
 
+class Unit(enum.IntEnum):
+    """A part's kind (SSP_UNIT of ssp_glue.inc): its C text."""
+
+    NETWORK = 0
+    ROBOT = 1
+    TORQUES = 2
+
+
+TORQUES = "torques"             # the external torques' component
+
+
 class Type(enum.IntEnum):
     """A variable's type (the C enum of ssp_fmi2.c)."""
 
@@ -63,7 +74,7 @@ class Part:
     name: str
     variables: tuple[Var, ...]
     data: str
-    robot: bool
+    unit: Unit
 
     def index(self, name: str) -> int:
         return next(k for k, v in enumerate(self.variables) if v.name == name)
@@ -227,7 +238,7 @@ def robot_part(plan: Plan, i: int, *, robot_model: np.ndarray, method: int, subs
     incoming: list[Link] = list(part.incoming)
     data = "\n".join([
         f"#define SSP_NAME {_c_string(part.name)}",
-        "#define SSP_ROBOT 1",
+        f"#define SSP_UNIT {int(Unit.ROBOT)}",
         *graph_data(plan, index),
         f"#define RB_ROBOT {i}",
         f"#define RB_MODEL {int(robot_model[i])}",
@@ -253,7 +264,7 @@ def robot_part(plan: Plan, i: int, *, robot_model: np.ndarray, method: int, subs
                                                                           "phase")])),
         _c_array("double", "RB_Q0", part.q0), _c_array("double", "RB_V0", part.v0),
     ])
-    return Part(name=part.name, variables=tuple(variables), data=data, robot=True)
+    return Part(name=part.name, variables=tuple(variables), data=data, unit=Unit.ROBOT)
 
 
 def _network_variables(plan: Plan, loss: float, jitter: int) -> list[Var]:
@@ -290,7 +301,7 @@ def network_part(plan: Plan) -> Part:
     first_link = net.links[0]
     data = "\n".join([
         '#define SSP_NAME "network"',
-        "#define SSP_ROBOT 0",
+        f"#define SSP_UNIT {int(Unit.NETWORK)}",
         *graph_data(plan, index),
         f"#define NW_N {net.n_robots}",
         f"#define NW_L {len(net.links)}",
@@ -307,4 +318,26 @@ def network_part(plan: Plan) -> Part:
         f"#define NW_RECEIVER_LIST {', '.join(str(int(r)) for r in table.receiver)}",
         variable_rows(variables),
     ])
-    return Part(name="network", variables=tuple(variables), data=data, robot=False)
+    return Part(name="network", variables=tuple(variables), data=data, unit=Unit.NETWORK)
+
+
+def torques_part(plan: Plan) -> Part:
+    """The external torques' part: parameters `robotK.torque[j]` (N.m, 0),
+    held on its outputs `robotK.tau_ext[j]`, which go to robot K's
+    `tau_ext[j]` (ssp_torques.inc)."""
+    net, n = plan.network, plan.network.n_joints
+    robots = [robot_name(i) for i in range(net.n_robots)]
+    variables = [Var(f"{r}.{name}", Kind.PARAMETER, unit="N.m", description=f"{r}'s external torque, held")
+                 for r in robots for name in joints("torque", n)]
+    variables += [Var(f"{r}.{name}", Kind.OUTPUT, unit="N.m", description=f"to {r}'s input {name}")
+                  for r in robots for name in joints("tau_ext", n)]
+    data = "\n".join([
+        f"#define SSP_NAME {_c_string(TORQUES)}",
+        f"#define SSP_UNIT {int(Unit.TORQUES)}",
+        f"#define SSP_PERIOD {net.period!r}",
+        f"#define TQ_N {net.n_robots * n}",
+        "#define TQ_INDEX_TORQUE 0",
+        f"#define TQ_INDEX_OUT {net.n_robots * n}",
+        variable_rows(variables),
+    ])
+    return Part(name=TORQUES, variables=tuple(variables), data=data, unit=Unit.TORQUES)

@@ -7,9 +7,10 @@
 
    unit_data.h (written at export) defines the unit's variable table
    (SSP_VARIABLES: name, kind, type, start, in value reference order) and
-   its constants, and SSP_ROBOT (1: robot, 0: network); ssp_weights.inc
-   reads the graph's weights for both; the unit's text
-   (ssp_robot.inc or ssp_network.inc) defines
+   its constants, and SSP_UNIT (SSP_UNIT_ROBOT, _NETWORK, _TORQUES);
+   ssp_weights.inc reads the graph's weights for a robot and the network;
+   the unit's text (ssp_robot.inc, ssp_network.inc or ssp_torques.inc)
+   defines
 
      unit *unit_new(const double *values, double stop_time, char *why)
      void  unit_free(unit *u)
@@ -37,6 +38,9 @@
 
 enum { ST_OK = 0, ST_WARNING = 1, ST_DISCARD = 2, ST_ERROR = 3 };
 enum { SSP_PARAMETER, SSP_INPUT, SSP_OUTPUT };
+#define SSP_UNIT_NETWORK 0             /* parts.Unit */
+#define SSP_UNIT_ROBOT 1
+#define SSP_UNIT_TORQUES 2
 enum { SSP_REAL, SSP_INTEGER };
 typedef struct { const char *name; int kind, type; double start; } ssp_variable;
 
@@ -44,17 +48,20 @@ typedef struct { const char *name; int kind, type; double start; } ssp_variable;
 #define TIME_TOLERANCE 1e-9          /* relative to max(1, |t|), as the native FMU */
 
 #include "unit_data.h"
-#include "ssp_weights.inc"
 
-#if SSP_ROBOT
-static void arm_terms(int m, const double *q, const double *v, const double *a, double s,
-                      double *tau, double *r, double *M1);
+#if SSP_UNIT == SSP_UNIT_ROBOT
+#include "ssp_weights.inc"
+static void arm_terms(int m, const double *q, const double *v, double s, double *M, double *b,
+                      double *M1, double *b1);
 #define DS_HELD_FROM_OUTSIDE
 #include "network.inc"
 #include "ssp_robot.inc"
-#else
+#elif SSP_UNIT == SSP_UNIT_NETWORK
+#include "ssp_weights.inc"
 #include "schedule.inc"
 #include "ssp_network.inc"
+#else
+#include "ssp_torques.inc"
 #endif
 
 enum { PHASE_INSTANTIATED, PHASE_INIT, PHASE_STEP, PHASE_TERMINATED };
