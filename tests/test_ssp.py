@@ -404,20 +404,23 @@ def diagram_robot2(tmp_path_factory, paper_yaml):
     return fmu
 
 
-@pytest.mark.parametrize("stop_time", [pytest.param(3.0), pytest.param(30.0, marks=pytest.mark.slow)])
-def test_diagram_robot_swapped_in_agrees(examples, ssps, diagram_robot2, tmp_path, stop_time):
+@pytest.mark.parametrize("master, stop_time", [
+    ("fmpy", 3.0), ("libcosim", 3.0), ("ecos", 3.0), pytest.param("fmpy", 30.0, marks=pytest.mark.slow)])
+def test_diagram_robot_swapped_in_agrees(examples, ssps, diagram_robot2, tmp_path, master, stop_time):
     """robot2 as its Drake Diagram (accuracy 1e-8), robots 1 and 3 and the
     network native: the native run to 1e-7 rad (2.0e-9 over 30 s here),
-    and the same variables as the native robot."""
+    and the same variables as the native robot.  libcosim steps it on a
+    worker thread and ecos through its C++ library: the FMU's wrapper and
+    thread pinning are the network's Diagram FMU's."""
+    run = master_or_skip(examples, master)
     path, scenario_file, _ = ssps("paper")
     with zipfile.ZipFile(path) as z:
         (tmp_path / "inside.fmu").write_bytes(z.read("resources/robot2.fmu"))
     assert _variables(diagram_robot2) == _variables(tmp_path / "inside.fmu")
-    t, q = examples["run_ssp_fmpy"].run(_swapped(path, diagram_robot2, tmp_path / "mixed.ssp"),
-                                        stop_time=stop_time)
+    t, q = run(_swapped(path, diagram_robot2, tmp_path / "mixed.ssp"), stop_time=stop_time)
     native = examples["ssp_common"].native_q(scenario_file, steps=len(t))
     error = np.abs(q - native).max()
-    print(f"Diagram robot2, {stop_time} s: max |dq| = {error:.2e}")
+    print(f"Diagram robot2 in {master}, {stop_time} s: max |dq| = {error:.2e}")
     assert 0 < error <= 1e-7
 
 
@@ -563,23 +566,28 @@ def _weights(edits: dict) -> tuple[list, dict]:
     return K, values
 
 
-@pytest.mark.parametrize("master, edits", [
-    ("fmpy", {(2, 3): 0.6}), ("libcosim", {(2, 3): 0.6}),
-    ("fmpy", {(1, 2): 0.0}),                 # robot 1 ignores robot 2: a zero weight on a link of the export
+@pytest.mark.parametrize("master, edits, robot2", [
+    ("fmpy", {(2, 3): 0.6}, "native"), ("libcosim", {(2, 3): 0.6}, "native"),
+    ("fmpy", {(1, 2): 0.0}, "native"),       # robot 1 ignores robot 2: a zero weight on a link of the export
+    ("libcosim", {(2, 3): 0.6, (1, 2): 0.0}, "diagram"),
 ])
-def test_weights_from_the_parameter_sets_are_a_fresh_export(examples, ssps, tmp_path, master, edits):
+def test_weights_from_the_parameter_sets_are_a_fresh_export(examples, ssps, request, tmp_path, master, edits,
+                                                            robot2):
     """The paper archive with K_IJ = β_IJ edited in the parameter sets
     (K in the receiver's .ssv, β in every part's): the run is
     `simulate --engine native` of the scenario with that weight (the
     initial messages are computed from the β parameters at initialization),
-    not the exported one."""
+    not the exported one; with robot 2 its Diagram FMU too (1e-7)."""
     run = master_or_skip(examples, master)
     path, scenario_file, _ = ssps("paper")
+    if robot2 == "diagram":
+        path = _swapped(path, request.getfixturevalue("diagram_robot2"), tmp_path / "mixed.ssp")
     K, values = _weights(edits)
     edited = _with_parameters(path, tmp_path / "weights.ssp", None, values)
     _, q = run(edited, stop_time=2.0)
     native = examples["ssp_common"].native_q
-    assert np.abs(q - native(scenario_file, overrides={"network.weights": K}, steps=200)).max() <= BOUND
+    bound = BOUND if robot2 == "native" else 1e-7
+    assert np.abs(q - native(scenario_file, overrides={"network.weights": K}, steps=200)).max() <= bound
     assert np.abs(q - native(scenario_file, steps=200)).max() > 1e-4
 
 
