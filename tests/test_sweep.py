@@ -303,15 +303,24 @@ def _one_error_line(err: str) -> str:
     return err
 
 
-def test_uniform_delay_sweep_of_link_delays_is_refused(tmp_path, capsys):
+def test_uniform_delay_sweep_of_link_delays_is_refused(tmp_path, capsys, client):
     """ring5 sets every link's delay: a delay sweep over it would give
-    identical runs under different labels."""
+    identical runs under different labels.  The fix the line names (drop
+    link_delays with an explicit null) runs the sweep."""
     out = tmp_path / "ring"
-    assert cli.main(["sweep", str(RING5), "--set", "communication.delay=0,1",
-                     "--out", str(out)]) == 2
+    delays = "communication.delay=0.1,1.5"
+    assert cli.main(["sweep", str(RING5), "--set", delays, "--out", str(out)]) == 2
     err = _one_error_line(capsys.readouterr().err)
     assert "link_delays" in err and "communication.delay" in err
     assert not out.exists()
+    fix = err.rsplit("--set ", 1)[1].strip()
+    assert fix == "communication.link_delays=null"
+    grid = [fix, delays, "simulation.duration=4"]
+    run_sweep(RING5, parse_axes(grid), out, client=client, plots=False)
+    rows = {float(r["communication.delay"]): r for r in read_csv(out / "sweep.csv")}
+    assert set(rows) == {0.1, 1.5} and all(r["communication.link_delays"] == "null" for r in rows.values())
+    # Each row ran its own uniform delay: 1.5 s on every link ends far less synchronised.
+    assert float(rows[1.5]["final_sync_error"]) > 10 * float(rows[0.1]["final_sync_error"])
 
 
 @pytest.mark.parametrize("where", ["inside a file", "/proc"])

@@ -159,9 +159,7 @@ def parse_axis(item: str) -> Axis:
         texts = _split_top_level(text)
         if any(not p for p in texts):
             raise UsageError(f"{where}: an empty value in the list '{text}'")
-        values = [_yaml_value(p, where) for p in texts]
-        if any(v is None for v in values):
-            raise UsageError(f"{where}: an empty value in the list '{text}'")
+        values = [_yaml_value(p, where) for p in texts]   # an explicit null clears a key
     _refuse_repeats(values, texts, where)
     return Axis(path=path, values=tuple(values), texts=tuple(texts))
 
