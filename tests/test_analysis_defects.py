@@ -81,7 +81,7 @@ def test_largest_extra_periods_bisects_from_a_large_start(monkeypatch, paper_yam
     answer used to be the start (40) where the true E is 45."""
     tried = []
 
-    def certificate(scenario, *, extra_periods, model=None):
+    def certificate(scenario, *, extra_periods, model=None, order=None):
         tried.append(extra_periods)
         return {"holds": extra_periods <= 45}
 

@@ -2,6 +2,8 @@
 item 4): the jump-linear system against the deterministic sampled margin
 and against Monte Carlo runs of the exact engine."""
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -77,13 +79,14 @@ def test_analyze_reports_the_mean_square_verdict(monkeypatch, paper_yaml):
 def _adversarial(S: int, E: int):
     """Periodic age schedules of two links within [S, S + E] periods: held
     at the oldest age, sawtooth lost runs (phase-shifted between the links),
-    hold at the oldest age, drop to S and climb back."""
+    hold at the oldest age, drop (to S or half way) and hold there, then
+    climb back, the links in or out of phase."""
     yield np.full((1, 2), S + E)
     saw = np.arange(S, S + E + 1)
     for shift in range(0, E + 1, max(1, E // 3)):
         yield np.stack([saw, np.roll(saw, shift)], axis=1)
-    for hold in (1, 5, 20):
-        seq = np.array([S + E] * hold + list(range(S, S + E)))
+    for hold, low, dwell in itertools.product((1, 5, 16, 32), (S, S + E // 2), (1, 8)):
+        seq = np.array([S + E] * hold + [low] * dwell + list(range(low + 1, S + E)))
         for shift in (0, len(seq) // 2):
             yield np.stack([seq, np.roll(seq, shift)], axis=1)
 
@@ -113,20 +116,30 @@ def test_age_pattern_growth_matches_the_exact_engine(tmp_path, paper_yaml):
     assert rate == pytest.approx(-0.488, abs=0.001)
 
 
+@pytest.mark.slow
 def test_interval_lmi_is_sound_against_adversarial_schedules(paper_yaml):
-    """Every adversarial schedule within the certified ages (E = 6 extra
-    periods on the two-robot network) decays; the first that grows is the
-    constant age S + 17 (the sampled margin, 27 periods): the certificate
-    covers 6/17 of the destabilising extra age."""
+    """The Wirtinger LMI (order 1, the default at this size) certifies E = 9
+    extra periods on the two-robot network where the Jensen one (order 0)
+    certifies 6, and every adversarial schedule within E = 9 decays.  The
+    first that grows is at E = 16: 16 periods at age 26, a drop to 10 held
+    8 periods, the climb back (growth 1.000076 per period; every schedule
+    of the family decays at E = 15, the constant age first grows at 17).
+    So the certificate covers 9/16 of the destabilising extra age (6/16
+    before).  Values from `varying.largest_extra_periods(s, order=…)` and
+    a search over 2876 such schedules per E with `jump.age_pattern_growth`."""
     from drakesync.analysis import varying
     s = two_robots(paper_yaml, **{"communication.delay": 0.1})
     net = Network.from_scenario(s)
+    assert varying.certificate_order(net) == 1
+    assert varying.largest_extra_periods(s, order=0) == 6
     certified = varying.largest_extra_periods(s)
-    assert certified == 6
+    assert certified == 9
     for E in range(certified + 1):
         assert max(jump.age_pattern_growth(net, a) for a in _adversarial(10, E)) < 1
-    growth = {E: max(jump.age_pattern_growth(net, a) for a in _adversarial(10, E)) for E in (16, 17)}
-    assert growth[16] < 1 < growth[17]
+    growth = {E: max(jump.age_pattern_growth(net, a) for a in _adversarial(10, E)) for E in (15, 16)}
+    assert growth[15] < 1 < growth[16]
+    constant = [jump.age_pattern_growth(net, np.full((1, 2), 10 + E)) for E in (16, 17)]
+    assert constant[0] < 1 < constant[1]
 
 
 @pytest.mark.slow

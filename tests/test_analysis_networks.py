@@ -101,7 +101,7 @@ def test_analyze_reports_paper_conditions_not_applicable_on_directed_graph(paper
 TWO_ROBOTS = {"robots": [{"name": "robot1", "q0": [2.5, 2.5]}, {"name": "robot2", "q0": [-2.0, -2.0]}],
               "network.weights": [[0, 3.0], [3.0, 0]], "gains.kp": 15, "gains.kd": 20,
               "gains.lambda": 1.0, "communication.delay": 0.1}
-TWO_ROBOTS_CERTIFIED = 6    # periods beyond the 10 of the link: ages in [0.10, 0.17] s
+TWO_ROBOTS_CERTIFIED = 9    # periods beyond the 10 of the link, the Wirtinger LMI: ages in [0.10, 0.20] s
 
 
 def test_varying_loop_at_constant_ages_is_the_closed_loop(paper_yaml):
@@ -132,6 +132,23 @@ def test_interval_lmi_on_benchmark():
     assert holds(4.4, 4.401) and not holds(4.5, 4.501)
 
 
+def test_bessel_legendre_interval_lmi_on_benchmark():
+    """The same benchmark with the tighter orders (lmi module doc): order 1
+    (Wirtinger, S-procedure on the sub-interval averages) certifies h(t) ∈
+    [0, 2.11] where order 0 stops at 1.8575; a thin interval at 6.0 is
+    certified by order 2 and none at 6.15, below the exact margin 6.1725 s
+    (values from these bisections)."""
+    A0, Ad = np.array([[-2.0, 0.0], [0.0, -0.9]]), np.array([[-1.0, 0.0], [-1.0, -1.0]])
+
+    def holds(lo, hi, order):
+        return lmi.interval_lmi_holds(VaryingDelaySystem(A0=A0, cols=np.arange(2), mats=(Ad,),
+                                                         lower=(lo,), upper=(hi,)), order=order)
+    bound = lmi.largest_delay(lambda h: holds(0.0, h, 1), tau_cap=10.0, tol=1e-3)
+    assert bound.tau == pytest.approx(2.11, abs=2e-3)
+    assert holds(6.0, 6.001, 2) and not holds(6.0, 6.001, 1)
+    assert not any(holds(tau, tau + 1e-3, order) for tau in (6.15, 6.2) for order in (1, 2))
+
+
 def test_varying_delay_certificate_is_sound_on_monte_carlo_runs(paper_yaml):
     """The certified ages lie below the constant-delay margin, and exact-engine
     runs whose schedules stay inside them converge (3 seeds, jitter up to the
@@ -153,10 +170,10 @@ def test_varying_delay_certificate_is_sound_on_monte_carlo_runs(paper_yaml):
 
 def test_loss_certificate_counts_the_covered_seeds(paper_yaml):
     s = load_scenario(paper_yaml, overrides=TWO_ROBOTS | {"communication.jitter": 3,
-                                                          "communication.loss": 0.1})
+                                                          "communication.loss": 0.3})
     seeds = range(1, 11)
     cert = varying.loss_certificate(s, seeds=seeds)
-    assert (cert.jitter, cert.extra_periods, cert.burst) == (3, TWO_ROBOTS_CERTIFIED, 3)
+    assert (cert.jitter, cert.extra_periods, cert.burst, cert.order) == (3, TWO_ROBOTS_CERTIFIED, 6, 1)
     late = [varying.schedule_extra_periods(with_overrides(s, {"communication.seed": k})) for k in seeds]
     assert cert.within == pytest.approx(np.mean([x <= TWO_ROBOTS_CERTIFIED for x in late]))
     assert 0 < cert.within < 1                  # some schedules lose more than 3 in a row

@@ -45,7 +45,43 @@ strictly when t* > FEASIBLE_T.  `largest_delay` bisects on τ.
   (D_j = Y_{j−1} − Y_j) gives V̇ ≤ −ε|X(t)|² for every such delay: a sound
   certificate (the standard derivative-free form of that paper's theorem
   for several interval delays; Fridman 2014, ch. 3 and 7, for the sampled
-  loop seen as a time-varying delay).
+  loop seen as a time-varying delay).  That is `order` 0.
+- `order` N ≥ 1 (`interval_lmi_values(system, order=N)`): the
+  Bessel–Legendre inequality on the segments, Wirtinger's on the varying
+  intervals.  On [0, 1] the shifted Legendre polynomials ℓ_i (ℓ_i(1) = 1,
+  ℓ_i(0) = (−1)^i, ∫ ℓ_iℓ_l = δ_il/(2i + 1), ℓ_i' = Σ_{l<i} γ_il ℓ_l with
+  γ_il = (2l + 1)(1 − (−1)^(i+l))) give, for y on a segment [α, β] of
+  length δ (Bessel's inequality for the projection of ẏ on ℓ_0..ℓ_N, then
+  integration by parts; A. Seuret, F. Gouaisbaut, "Hierarchy of LMI
+  conditions for the stability analysis of time-delay systems", Systems &
+  Control Letters 81 (2015) 1–7, Lemma 3),
+      δ ∫_α^β ẏᵀZẏ ≥ Σ_{i=0}^{N} (2i + 1) χ_iᵀZχ_i,
+      χ_i = y(β) − (−1)^i y(α) − Σ_{l<i} γ_il Ω_l,  Ω_l = ∫_0^1 ℓ_l(u) y(α + uδ) du
+  (N = 0: Jensen; N = 1: the Wirtinger-based inequality of A. Seuret,
+  F. Gouaisbaut, Automatica 49 (2013) 2860–2866).  The moments of segment j
+  (α = t − c_j, β = t − c_{j−1}) move as δ_j Ω̇_{j,l} = χ_{j,l}, so with
+  P on η = (X, Ω_{j,l} for every j and l < N) the functional
+      V = ηᵀPη + Σ_j ∫ yᵀQ_j y + Σ_j δ_j ∫∫ ẏᵀZ_j ẏ + Σ_k ε_k ∫∫ ż_kᵀR_k ż_k
+  has V̇ = 2ηᵀP η̇ + … with η̇ = (Γξ, χ_{j,l}/δ_j) linear in ξ, which now
+  holds the Ω_{j,l}: nothing depends on h_k(t).  On a varying interval,
+  split at t − h_k, Wirtinger's inequality on each part (averages ν1_k over
+  [t − h_k, t − a_k], ν2_k over [t − b_k, t − h_k], two more ξ entries) and
+  the reciprocally convex combination with R̃ = diag(R_k, R_k) (the 3 of
+  Wirtinger's second term as √3 on its vector) give
+      ε_k ∫_{t−b_k}^{t−a_k} żᵀR_kż ≥ ωᵀW_kω,  W_k = [[R̃, S_k], [S_kᵀ, R̃]] ⪰ 0,
+      ω = (z_a − z_h, √3(z_a + z_h − 2ν1), z_h − z_b, √3(z_h + z_b − 2ν2))
+  for every h_k (Seuret & Gouaisbaut 2013, section 4; Park et al. 2011).
+  Alone, free ν's would make the Wirtinger terms vanish (Jensen again);
+  what ties them to the functional is that the interval's own average
+  Ω̄_k = C_k Σ_j (δ_j/ε_k) Ω_{j,0} (its segments) is α ν1 + (1 − α) ν2 with
+  α = (h_k − a_k)/ε_k ∈ [0, 1].  Instead of the 2^K vertices in α that the
+  usual affine-in-h(t) functional needs (K independent delays: 36 on the
+  paper scenario), this enters as an S-procedure: (ν1 − Ω̄) = (1 − α)(ν1 − ν2)
+  and (Ω̄ − ν2) = α(ν1 − ν2), so (ν1 − Ω̄)ᵀT_k(Ω̄ − ν2) ≥ 0 for every
+  T_k ⪰ 0: Φ + Σ_k Θ_k ≺ 0 (ξᵀΘ_kξ that form, ≥ 0 on every admissible ξ)
+  still gives V̇ ≤ ξᵀΦξ < −Σ_k ξᵀΘ_kξ ≤ 0.  It
+  remains derivative-free (no bound on ḣ_k); N = 1 certifies h̄ = 2.11 on
+  the benchmark where order 0 gives 1.8575 (`test_interval_lmi_on_benchmark`).
 """
 
 from __future__ import annotations
@@ -60,6 +96,7 @@ from drakesync.analysis.linear_model import DelaySystem, VaryingDelaySystem
 RANK_TOL = 1e-12          # singular values below this (relative) are 0 in a delayed term's rank
 FEASIBLE_T = 1e-7          # t* above this: the LMI holds strictly (t* → 0⁺ where it fails)
 SCALAR_SYSTEM = (-0.5, -1.0)   # x' = −0.5 x − x(t − τ) of the soundness check
+ROOT3 = np.sqrt(3.0)           # Wirtinger's weight 3 on the second term, as √3 on its vector
 
 
 def _sym_basis(d: int) -> list[np.ndarray]:
@@ -85,12 +122,34 @@ def _solve_lmi(phi, sizes: list[int]) -> float:
     return _solve_on_basis(values, sizes)
 
 
-def _solve_on_basis(values: list[np.ndarray], sizes: list[int], *, tied: tuple[int, ...] = ()) -> float:
+@dataclasses.dataclass(frozen=True)
+class Tie:
+    """Structure of unknown X_index, made of square blocks of `block` rows:
+    every diagonal block equal (the R of [[R, S], [Sᵀ, R]] in the
+    reciprocally convex lemma) and the blocks (p, q) in `zeros` zero."""
+
+    index: int
+    block: int
+    zeros: tuple[tuple[int, int], ...] = ()
+
+
+def _add_tie(prog: MathematicalProgram, xs, size: int, tie: Tie) -> None:
+    c = tie.block
+    index = {pair: i for i, pair in enumerate(zip(*np.triu_indices(size)))}
+    for q in range(1, size // c):
+        for a, b in zip(*np.triu_indices(c)):
+            prog.AddLinearEqualityConstraint(xs[index[a, b]] == xs[index[q * c + a, q * c + b]])
+    for p, q in tie.zeros:
+        for a in range(c):
+            for b in range(c):
+                prog.AddLinearEqualityConstraint(xs[index[p * c + a, q * c + b]] == 0.0)
+
+
+def _solve_on_basis(values: list[np.ndarray], sizes: list[int], *, tied: tuple[Tie, ...] = ()) -> float:
     """max t s.t. −Φ ⪰ tI, X_k ⪰ tI, Σ tr X_k = 1, where Φ = Σ_k Σ_i x_{k,i}
     values[k][i] (values[k]: (s_k(s_k+1)/2, n, n), Φ on X_k's `_sym_basis`,
-    s_k = sizes[k]); for k in `tied`, X_k (2c square) has equal diagonal
-    c×c blocks (the [[R, S], [Sᵀ, R]] of the reciprocally convex lemma).
-    Returns t* (−inf if it fails)."""
+    s_k = sizes[k]), each `Tie` imposing its structure.  Returns t* (−inf
+    if it fails)."""
     bases = [_sym_basis(d) for d in sizes]
     dim = values[0].shape[1]
     prog = MathematicalProgram()
@@ -105,11 +164,8 @@ def _solve_on_basis(values: list[np.ndarray], sizes: list[int], *, tied: tuple[i
         Fk = [np.zeros_like(basis[0]), -np.eye(sizes[k])] + basis
         prog.AddLinearMatrixInequalityConstraint(Fk, np.concatenate([t, xs]))
         trace_row += [float(np.trace(E)) for E in basis]
-    for k in tied:
-        c = sizes[k] // 2
-        index = {pair: i for i, pair in enumerate(zip(*np.triu_indices(sizes[k])))}
-        for a, b in zip(*np.triu_indices(c)):
-            prog.AddLinearEqualityConstraint(variables[k][index[a, b]] == variables[k][index[a + c, b + c]])
+    for tie in tied:
+        _add_tie(prog, variables[tie.index], sizes[tie.index], tie)
     prog.AddLinearEqualityConstraint(np.array([trace_row]), [1.0], np.concatenate(variables))
     prog.AddLinearCost([-1.0], t)
     result = ClarabelSolver().Solve(prog)
@@ -262,62 +318,145 @@ def _factors(system: VaryingDelaySystem) -> dict[int, tuple[np.ndarray, np.ndarr
     return factors
 
 
-def interval_lmi_values(system: VaryingDelaySystem) -> tuple[list[np.ndarray], list[int], tuple[int, ...]]:
-    """Φ of the interval time-varying delay LMI (module doc) on the basis of
-    each unknown (P; Q_j, Z_j per segment; W_k per varying delay), their
-    sizes and the tied ones (W_k), for `_solve_on_basis`.  A varying delay
-    k enters through z_k = C_k y (`_factors`: as many numbers as the rank
-    of its term, one for the pairwise differences of the models), so R_k,
-    W_k and the ξ entry z_k(t − h_k(t)) have r_k rows."""
-    d, c, cols = system.dim, len(system.cols), system.cols
+def _legendre_gammas(order: int) -> np.ndarray:
+    """γ_il = (2l + 1)(1 − (−1)^(i+l)) for l < i ≤ order (0 elsewhere): the
+    shifted Legendre polynomials' derivatives, ℓ_i' = Σ_l γ_il ℓ_l on [0, 1]."""
+    i, l = np.meshgrid(np.arange(order + 1), np.arange(order + 1), indexing="ij")
+    return np.where(l < i, (2 * l + 1) * (1 - (-1.0) ** (i + l)), 0.0)
+
+
+@dataclasses.dataclass
+class _Xi:
+    """Row selectors of ξ's parts (module doc) in an identity of ξ's size
+    plus the c rows r of the Schur complement (last): X; y(t − c_j) (Y[j],
+    Y[0] = y(t)); Ω_{j,l} (segment j = [t − c_{j+1}, t − c_j], l < order);
+    z_k(t − h_k(t)) per varying delay k; its sub-interval averages ν1_k, ν2_k
+    (order ≥ 1)."""
+
+    points: list[float]
+    X: np.ndarray
+    Y: list[np.ndarray]
+    Om: list[list[np.ndarray]]
+    Zv: dict[int, np.ndarray]
+    Nu: dict[int, tuple[np.ndarray, np.ndarray]]
+    r: np.ndarray
+
+
+def _xi(system: VaryingDelaySystem, factors: dict, order: int) -> _Xi:
+    d, c = system.dim, len(system.cols)
     points = sorted({0.0, *system.lower, *system.upper})
     m = len(points) - 1
-    factors = _factors(system)
-    n = d + c * m + sum(C.shape[0] for _, C in factors.values())
-    I = np.eye(n + c)             # ξ and, last, the c rows r of the Schur complement
-    r = I[n:]
-    X = I[:d]
-    Y = [X[cols]] + [I[d + c * j: d + c * (j + 1)] for j in range(m)]            # y(t − c_j)
-    starts = np.cumsum([d + c * m] + [C.shape[0] for _, C in factors.values()])
-    Zv = {k: I[a: a + C.shape[0]] for (k, (_, C)), a in zip(factors.items(), starts)}   # z_k(t − h_k(t))
-    at = {p: j for j, p in enumerate(points)}
-    G = system.A0 @ X                                                           # Ẋ = Γ ξ
-    for k, A in enumerate(system.mats):
-        G = G + (factors[k][0] @ Zv[k] if k in factors else A @ Y[at[system.lower[k]]])
-    V = G[cols]                                                                 # ẏ = C Ẋ
-    # ẏᵀUẏ (U = Σ δ_j² Z_j + Σ ε_k² C_kᵀR_kC_k) as its Schur complement [[·, VᵀU], [UV, −U]]: sparse
-    # in the unknowns, where VᵀUV would fill Φ densely for each of them.
-    schur = lambda L, R: 2.0 * _congruence(L, R) - _congruence(L, L)  # noqa: E731  (L = r, R = V)
-    values, sizes = [2.0 * _congruence(X, G)], [d]
-    for j in range(1, m + 1):
-        delta, D = points[j] - points[j - 1], Y[j - 1] - Y[j]
-        values.append(_congruence(Y[j - 1], Y[j - 1]) - _congruence(Y[j], Y[j]))        # Q_j
-        values.append(delta**2 * schur(r, V) - _congruence(D, D))                      # Z_j, Jensen
-        sizes += [c, c]
-    tied = []
+    ranks = [C.shape[0] for _, C in factors.values()]
+    blocks = [d] + [c] * m + [c] * (m * order) + ranks + ([u for u in ranks for _ in (0, 1)] if order else [])
+    ends = np.cumsum(blocks)
+    I = np.eye(ends[-1] + c)
+    rows = [I[e - u: e] for u, e in zip(blocks, ends)]
+    Y = [rows[0][system.cols]] + rows[1: m + 1]
+    Om = [rows[1 + m + order * j: 1 + m + order * (j + 1)] for j in range(m)]
+    first = 1 + m + m * order
+    Zv = dict(zip(factors, rows[first: first + len(ranks)]))
+    nus = rows[first + len(ranks):]
+    Nu = {k: (nus[2 * i], nus[2 * i + 1]) for i, k in enumerate(factors)} if order else {}
+    return _Xi(points=points, X=rows[0], Y=Y, Om=Om, Zv=Zv, Nu=Nu, r=I[ends[-1]:])
+
+
+def _segment_terms(system: VaryingDelaySystem, xi: _Xi, G: np.ndarray, order: int) -> tuple[list, list]:
+    """P's term (on η = (X, Ω_{j,l})) and Q_j, Z_j's (Bessel–Legendre of
+    order `order` on each segment): values and sizes."""
+    gamma = _legendre_gammas(order)
+    Y, Om, points = xi.Y, xi.Om, xi.points
+    m = len(points) - 1
+    # χ_{j,i} = y(t − c_j) − (−1)^i y(t − c_{j+1}) − Σ_{l<i} γ_il Ω_{j,l}: δ_j Ω̇_{j,i} (i < N) and the
+    # Bessel–Legendre terms (i ≤ N)
+    chi = [[Y[j] - (-1.0) ** i * Y[j + 1] - sum((gamma[i, l] * Om[j][l] for l in range(i)), 0 * Y[j])
+            for i in range(order + 1)] for j in range(m)]
+    H = np.vstack([xi.X] + [Om[j][l] for j in range(m) for l in range(order)])
+    Hdot = np.vstack([G] + [chi[j][l] / (points[j + 1] - points[j]) for j in range(m) for l in range(order)])
+    values, sizes = [2.0 * _congruence(H, Hdot)], [H.shape[0]]
+    V = G[system.cols]
+    for j in range(m):
+        delta = points[j + 1] - points[j]
+        values.append(_congruence(Y[j], Y[j]) - _congruence(Y[j + 1], Y[j + 1]))          # Q_j
+        bessel = sum((2 * i + 1) * _congruence(x, x) for i, x in enumerate(chi[j]))
+        values.append(delta**2 * _schur(xi.r, V) - bessel)                                # Z_j
+        sizes += [len(system.cols)] * 2
+    return values, sizes
+
+
+def _schur(L: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """ẏᵀUẏ (ẏ = Rξ) as its Schur complement [[·, RᵀU], [UR, −U]] on the
+    rows L = r: sparse in the unknowns, where RᵀUR would fill Φ densely."""
+    return 2.0 * _congruence(L, R) - _congruence(L, L)
+
+
+def _varying_terms(system: VaryingDelaySystem, xi: _Xi, factors: dict, V: np.ndarray, *,
+                   first: int) -> tuple[list, list, list]:
+    """W_k (reciprocally convex, Jensen or, with ν, Wirtinger) and T_k (the
+    S-procedure on C_kΩ_k between ν1_k and ν2_k) per varying delay k:
+    values, sizes and ties; `first`: the index of the first unknown."""
+    at = {p: j for j, p in enumerate(xi.points)}
+    values, sizes, tied = [], [], []
     for k, (_, C) in factors.items():
         a, b = at[system.lower[k]], at[system.upper[k]]
-        eps = system.upper[k] - system.lower[k]
-        Gk = np.vstack([C @ Y[a] - Zv[k], Zv[k] - C @ Y[b]])
-        zero = np.zeros((C.shape[0], n + c))
-        values.append(eps**2 * schur(np.vstack([C @ r, zero]), np.vstack([C @ V, zero]))
-                      - _congruence(Gk, Gk))                                           # W_k, (RCC)
-        tied.append(len(sizes))
-        sizes.append(2 * C.shape[0])
-    return values, sizes, tuple(tied)
+        eps, u, z = system.upper[k] - system.lower[k], C.shape[0], xi.Zv[k]
+        za, zb = C @ xi.Y[a], C @ xi.Y[b]
+        omega = [za - z, z - zb]
+        if k in xi.Nu:
+            nu1, nu2 = xi.Nu[k]
+            omega = [za - z, ROOT3 * (za + z - 2 * nu1), z - zb, ROOT3 * (z + zb - 2 * nu2)]
+        G = np.vstack(omega)
+        pick = np.vstack([C @ xi.r, np.zeros((G.shape[0] - u, xi.r.shape[1]))])
+        values.append(eps**2 * _schur(pick, np.vstack([C @ V, pick[u:]])) - _congruence(G, G))   # W_k
+        blocks = len(omega)
+        tied.append(Tie(first + len(sizes), u, ((0, 1), (2, 3)) if blocks == 4 else ()))
+        sizes.append(blocks * u)
+        if k in xi.Nu:
+            mean = sum(((xi.points[j + 1] - xi.points[j]) / eps) * xi.Om[j][0] for j in range(a, b))
+            values.append(_congruence(nu1 - C @ mean, C @ mean - nu2))                            # T_k
+            sizes.append(u)
+    return values, sizes, tied
 
 
-def interval_unknowns(system: VaryingDelaySystem) -> int:
-    """Scalar unknowns of the interval LMI: P, Q_j and Z_j per segment, W_k
-    per varying delay (on the r_k numbers of z_k, `_factors`)."""
+def interval_lmi_values(system: VaryingDelaySystem, *, order: int = 0) -> tuple[list, list[int], tuple]:
+    """Φ of the interval time-varying delay LMI of Bessel–Legendre order
+    `order` (module doc; 0: Jensen, the fast one) on the basis of each
+    unknown (P; Q_j, Z_j per segment; W_k and, order ≥ 1, T_k per varying
+    delay), their sizes and ties (`Tie`: W_k's structure), for
+    `_solve_on_basis`.  A varying delay k enters through z_k = C_k y
+    (`_factors`: as many numbers as the rank of its term, one for the
+    pairwise differences of the models), so R_k, W_k's blocks, T_k and the
+    ξ entries z_k(t − h_k(t)), ν1_k, ν2_k have r_k rows."""
+    factors = _factors(system)
+    xi = _xi(system, factors, order)
+    at = {p: j for j, p in enumerate(xi.points)}
+    G = system.A0 @ xi.X                                                        # Ẋ = Γ ξ
+    for k, A in enumerate(system.mats):
+        G = G + (factors[k][0] @ xi.Zv[k] if k in factors else A @ xi.Y[at[system.lower[k]]])
+    values, sizes = _segment_terms(system, xi, G, order)
+    more, more_sizes, tied = _varying_terms(system, xi, factors, G[system.cols], first=len(sizes))
+    return values + more, sizes + more_sizes, tuple(tied)
+
+
+def interval_unknowns(system: VaryingDelaySystem, *, order: int = 0) -> int:
+    """Scalar unknowns of the interval LMI of order `order` (before W_k's
+    ties): P on X and the N·m moments, Q_j and Z_j per segment, W_k (and,
+    order ≥ 1, T_k) per varying delay (on the r_k numbers of z_k, `_factors`)."""
     d, c = system.dim, len(system.cols)
-    points = {0.0, *system.lower, *system.upper}
+    m = len({0.0, *system.lower, *system.upper}) - 1
     ranks = [C.shape[0] for _, C in _factors(system).values()]
-    return d * (d + 1) // 2 + (len(points) - 1) * c * (c + 1) + sum(u * (2 * u + 1) for u in ranks)
+    p = d + order * c * m
+    per_delay = [(2 * u * (4 * u + 1) + u * (u + 1) // 2) if order else u * (2 * u + 1) for u in ranks]
+    return p * (p + 1) // 2 + m * c * (c + 1) + sum(per_delay)
 
 
-def interval_lmi_holds(system: VaryingDelaySystem) -> bool:
-    """True when the interval LMI certifies `system` for every delay
-    function h_k(t) ∈ [lower[k], upper[k]] (no bound on ḣ_k needed)."""
-    values, sizes, tied = interval_lmi_values(system)
+def interval_lmi_name(order: int) -> str:
+    """The interval LMI of order `order` by its inequality's name."""
+    return {0: "Jensen", 1: "Wirtinger"}.get(order, f"Bessel–Legendre order {order}")
+
+
+def interval_lmi_holds(system: VaryingDelaySystem, *, order: int = 0) -> bool:
+    """True when the interval LMI of Bessel–Legendre order `order` certifies
+    `system` for every delay function h_k(t) ∈ [lower[k], upper[k]] (no
+    bound on ḣ_k needed)."""
+    values, sizes, tied = interval_lmi_values(system, order=order)
     return _solve_on_basis(values, sizes, tied=tied) > FEASIBLE_T

@@ -494,7 +494,7 @@ def _varying_cell(v: dict) -> str:
     if v["extra_periods"] is None:
         return "none certified"
     burst = "" if v["burst"] is None else f", lost run ≤ {v['burst']} beside jitter {v['jitter']}"
-    return f"{v['extra_periods']}{burst}"
+    return f"{v['extra_periods']}{burst} ({lmi.interval_lmi_name(v['order'])} LMI)"
 
 
 def _applicable(entry: dict, cell) -> str:

@@ -8,9 +8,14 @@ messages ages the held sample by up to B more periods.  So every message is
 used at an age in [S h, (S + J + B + 1) h] (the last h: the sample held over
 a period), and the e2 a message carries was built from messages of the same
 ages: the closed loop is an interval time-varying delay system
-(`linear_model.varying_loop`), which the interval LMI (`lmi.interval_lmi_values`:
-Jensen and the reciprocally convex combination) certifies for every
-realisation at once.
+(`linear_model.varying_loop`), which the interval LMI (`lmi.interval_lmi_values`)
+certifies for every realisation at once.  Two orders of it (`order`): 1, the
+tighter (Wirtinger's inequality and Legendre moments in the functional: E = 9
+where order 0 certifies 6 on two robots at 0.1 s), where its unknowns stay
+within TIGHT_MAX_UNKNOWNS (seconds a solve there, about a minute on the
+paper scenario's 675); 0 (Jensen's inequality, the fast one: about a second
+a solve on the paper scenario) beyond, or where asked for
+(`certificate_order`).
 
 - `varying_delay_certificate(scenario, tau_min=, tau_max=)`: every link's
   message at any age in [τ_min, τ_max] (s).
@@ -49,6 +54,7 @@ from drakesync.schedule import make_schedule
 logger = logging.getLogger(__name__)
 
 MAX_UNKNOWNS = 2000       # scalar unknowns of the interval LMI beyond which it is not solved
+TIGHT_MAX_UNKNOWNS = 400  # unknowns of the order-1 LMI up to which it is the default (else order 0)
 MAX_BURST_PERIODS = 64    # the longest lost run `loss_certificate` tries
 
 
@@ -57,51 +63,79 @@ def max_jitter_periods(scenario: Scenario) -> int:
     return int(np.flatnonzero(jitter_probabilities(scenario.communication) > 0)[-1])
 
 
-def _certify(net: Network, ages: dict[tuple[int, int], tuple[float, float]], *, model: str) -> dict:
-    """The interval LMI for each distinct joint loop at these link ages (s)."""
+def _link_ages(net: Network, extra_periods: int) -> dict[tuple[int, int], tuple[float, float]]:
+    """Each link's message age range (s): [S h, (S + extra_periods + 1) h]."""
+    h = net.period
+    return {(link.sender, link.receiver): (link.steps * h, (link.steps + extra_periods + 1) * h)
+            for link in net.links}
+
+
+def _loops(net: Network, ages: dict, *, model: str) -> tuple[list[list[int]], list]:
+    """The distinct joint groups and each one's `varying_loop` at these ages."""
     groups = distinct_joints(joint_systems(net, model=model))
-    systems = [varying_loop(net, joint=g[0], ages=ages, model=model) for g in groups]
-    unknowns = max(lmi.interval_unknowns(s) for s in systems)
+    return groups, [varying_loop(net, joint=g[0], ages=ages, model=model) for g in groups]
+
+
+def certificate_order(net: Network, *, model: str | None = None) -> int:
+    """The interval LMI's default order for this network: 1 where its
+    unknowns (at E = 0) stay within TIGHT_MAX_UNKNOWNS, else 0."""
+    _, systems = _loops(net, _link_ages(net, 0), model=model or net.model)
+    return int(max(lmi.interval_unknowns(s, order=1) for s in systems) <= TIGHT_MAX_UNKNOWNS)
+
+
+def _certify(net: Network, ages: dict[tuple[int, int], tuple[float, float]], *, model: str,
+             order: int | None) -> dict:
+    """The interval LMI of order `order` (None: `certificate_order`) for
+    each distinct joint loop at these link ages (s)."""
+    order = certificate_order(net, model=model) if order is None else int(order)
+    groups, systems = _loops(net, ages, model=model)
+    unknowns = max(lmi.interval_unknowns(s, order=order) for s in systems)
     if unknowns > MAX_UNKNOWNS:
-        return {"holds": None, "unknowns": unknowns,
+        return {"holds": None, "unknowns": unknowns, "order": order,
                 "skipped": f"not solved: {unknowns} unknowns (limit {MAX_UNKNOWNS})"}
-    holds = [lmi.interval_lmi_holds(s) for s in systems]
-    return {"holds": all(holds), "unknowns": unknowns,
+    holds = [lmi.interval_lmi_holds(s, order=order) for s in systems]
+    return {"holds": all(holds), "unknowns": unknowns, "order": order,
             "per_joint_group": [{"joints": [k + 1 for k in g], "holds": h} for g, h in zip(groups, holds)]}
 
 
 def varying_delay_certificate(scenario: Scenario, *, tau_min: float, tau_max: float,
-                              model: str | None = None) -> dict:
-    """Whether the interval LMI certifies the scenario's closed loop (delay
-    model `model`, default the scenario's) when every link's message is
-    used at any age in [tau_min, tau_max] (s), changing at will from one
-    moment to the next.  Returns {"holds", "tau_min", "tau_max", "unknowns",
+                              model: str | None = None, order: int | None = None) -> dict:
+    """Whether the interval LMI of order `order` (None: `certificate_order`)
+    certifies the scenario's closed loop (delay model `model`, default the
+    scenario's) when every link's message is used at any age in
+    [tau_min, tau_max] (s), changing at will from one moment to the next.
+    Returns {"holds", "tau_min", "tau_max", "unknowns", "order",
     "per_joint_group"} ("holds" None and "skipped" past MAX_UNKNOWNS)."""
     net = Network.from_scenario(scenario)
     ages = {(link.sender, link.receiver): (float(tau_min), float(tau_max)) for link in net.links}
     return {"tau_min": float(tau_min), "tau_max": float(tau_max)} | _certify(
-        net, ages, model=model or net.model)
+        net, ages, model=model or net.model, order=order)
 
 
-def extra_age_certificate(scenario: Scenario, *, extra_periods: int, model: str | None = None) -> dict:
-    """The interval LMI with each link's message at an age in
-    [S h, (S + extra_periods + 1) h] (S its own delay in periods; the + 1:
-    the sample held over a period)."""
+def extra_age_certificate(scenario: Scenario, *, extra_periods: int, model: str | None = None,
+                          order: int | None = None) -> dict:
+    """The interval LMI of order `order` (None: `certificate_order`) with
+    each link's message at an age in [S h, (S + extra_periods + 1) h] (S
+    its own delay in periods; the + 1: the sample held over a period)."""
     net = Network.from_scenario(scenario)
-    h = net.period
-    ages = {(link.sender, link.receiver): (link.steps * h, (link.steps + extra_periods + 1) * h)
-            for link in net.links}
-    return {"extra_periods": int(extra_periods), "period": h} | _certify(net, ages, model=model or net.model)
+    return {"extra_periods": int(extra_periods), "period": net.period} | _certify(
+        net, _link_ages(net, extra_periods), model=model or net.model, order=order)
 
 
 def largest_extra_periods(scenario: Scenario, *, model: str | None = None, start: int = 0,
-                          limit: int = MAX_BURST_PERIODS) -> int | None:
-    """The largest E ≤ limit with `extra_age_certificate` holding (the LMI
-    holds on a range of E): bisection between the largest E known to hold
-    and the smallest known to fail, trying `start` first where it is in
-    (0, limit]; about log2(limit + 2) solves.  None where not even E = 0
-    (the held sample alone) is certified."""
-    holds = lambda e: bool(extra_age_certificate(scenario, extra_periods=e, model=model)["holds"])  # noqa: E731
+                          limit: int = MAX_BURST_PERIODS, order: int | None = None) -> int | None:
+    """The largest E ≤ limit with `extra_age_certificate` of order `order`
+    (None: `certificate_order`) holding (the LMI holds on a range of E):
+    bisection between the largest E known to hold and the smallest known
+    to fail, trying `start` first where it is in (0, limit]; about
+    log2(limit + 2) solves.  None where not even E = 0 (the held sample
+    alone) is certified."""
+    if order is None:
+        order = certificate_order(Network.from_scenario(scenario), model=model)
+
+    def holds(e: int) -> bool:
+        return bool(extra_age_certificate(scenario, extra_periods=e, model=model, order=order)["holds"])
+
     lo, hi = -1, limit + 1                                            # lo holds (−1: none), hi fails
     mid = int(start) if 0 < start <= limit else (lo + hi) // 2
     while hi - lo > 1:
@@ -130,29 +164,37 @@ class LossCertificate:
     the interval LMI certifies beside jitter J = `jitter`, as the largest
     extra age `extra_periods` = J + burst; `within`: the share of `seeds`
     whose drawn schedules never exceed it (the nominal loop exponentially
-    stable for each of those schedules; module doc)."""
+    stable for each of those schedules; module doc); `order`: the LMI's
+    (`certificate_order`)."""
 
     jitter: int
     extra_periods: int | None
     burst: int | None
     seeds: list[int]
     within: float | None
+    order: int
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
 
 
-def loss_certificate(scenario: Scenario, *, seeds=(), model: str | None = None) -> LossCertificate:
+def loss_certificate(scenario: Scenario, *, seeds=(), model: str | None = None,
+                     order: int | None = None) -> LossCertificate:
     """The equivalent time-varying delay of a lossy, jittery network (module
-    doc) and the share of `seeds` (values of `communication.seed`) whose
+    doc), certified by the LMI of order `order` (None: `certificate_order`),
+    and the share of `seeds` (values of `communication.seed`) whose
     schedules the certificate covers."""
     J = max_jitter_periods(scenario)
-    extra = largest_extra_periods(scenario, model=model, start=J)
+    if order is None:
+        order = certificate_order(Network.from_scenario(scenario), model=model)
+    extra = largest_extra_periods(scenario, model=model, start=J, order=order)
     seeds = [int(s) for s in seeds]
     within = None
     if seeds:
         lates = [schedule_extra_periods(with_overrides(scenario, {"communication.seed": s})) for s in seeds]
         within = float(np.mean([extra is not None and late <= extra for late in lates]))
     burst = None if extra is None or extra < J else extra - J
-    logger.info(f"loss certificate: extra age {extra} periods (jitter {J}), {within} of {len(seeds)} seeds")
-    return LossCertificate(jitter=J, extra_periods=extra, burst=burst, seeds=seeds, within=within)
+    logger.info(f"loss certificate: extra age {extra} periods (jitter {J}, LMI order {order}),"
+                f" {within} of {len(seeds)} seeds")
+    return LossCertificate(jitter=J, extra_periods=extra, burst=burst, seeds=seeds, within=within,
+                           order=order)
