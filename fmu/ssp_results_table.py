@@ -1,6 +1,7 @@
 """The SSP section's table of fmu/README.md in one command: each master
 (FMPy's SSP runner, libcosim, ecos, fmucontainer's container FMU in fmpy)
-× scenario (paper, ring5, a lossy jittery seeded paper) × max |Δq| (rad)
+× scenario (paper, ring5, a lossy jittery seeded paper, the paper with
+robot 2 as its Drake Diagram FMU at accuracy 1e-8) × max |Δq| (rad)
 between the composed run and `drakesync simulate --engine native`, over
 every robot, joint and communication point of 30 s.
 
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -21,11 +23,13 @@ import run_ssp_libcosim
 from ssp_common import native_q, step_of
 
 ROOT = Path(__file__).resolve().parent.parent
+DIAGRAM_ROBOT = "paper, robot 2 its Drake Diagram FMU"
 SCENARIOS = {
     "paper": ("paper.yaml", {}),
     "ring5": ("ring5.yaml", {}),
     "paper, loss 0.3, J = 2, seed 5": ("paper.yaml", {"communication.loss": 0.3, "communication.jitter": 2,
                                                        "communication.seed": 5}),
+    DIAGRAM_ROBOT: ("paper.yaml", {}),
 }
 MASTERS = {"fmpy.ssp": run_ssp_fmpy.run, "libcosim": run_ssp_libcosim.run, "ecos": run_ssp_ecos.run,
            "fmucontainer → fmpy": run_ssp_container.run}
@@ -39,6 +43,22 @@ def cell(run, ssp: Path, native: np.ndarray, stop_time: float) -> str:
     return f"{np.abs(q - native).max():.1e}"
 
 
+def with_diagram_robot(ssp: Path, scenario: Path, folder: Path) -> Path:
+    """The archive with resources/robot2.fmu replaced by robot 2's Diagram
+    FMU (`drakesync export-fmu --robot 2`, integrator accuracy 1e-8)."""
+    from drakesync.fmu.ssp import export_robot_fmu
+
+    robot = export_robot_fmu(scenario, folder / "robot2_diagram.fmu", robot=2, native=False,
+                             overrides={"simulation.integrator.accuracy": 1e-8})
+    mixed = folder / "mixed.ssp"
+    with zipfile.ZipFile(ssp) as z, zipfile.ZipFile(mixed, "w") as w:
+        for name in z.namelist():
+            if name != "resources/robot2.fmu":
+                w.writestr(name, z.read(name))
+        w.write(robot, "resources/robot2.fmu")
+    return mixed
+
+
 def main() -> None:
     from drakesync.fmu.ssp import export_ssp
 
@@ -50,6 +70,8 @@ def main() -> None:
         for label, (file, overrides) in SCENARIOS.items():
             scenario = ROOT / "diagrams" / file
             ssp = export_ssp(scenario, Path(folder) / f"{len(rows)}.ssp", overrides=overrides)
+            if label == DIAGRAM_ROBOT:
+                ssp = with_diagram_robot(ssp, scenario, Path(folder))
             native = native_q(scenario, overrides=overrides, steps=round(stop_time / step_of(ssp)))
             rows.append([label, *(cell(run, ssp, native, stop_time) for run in MASTERS.values())])
     print("| scenario | " + " | ".join(MASTERS) + " |")

@@ -175,7 +175,7 @@ def test_pyssp_standard_reads_the_archive(ssps, tmp_path):
         assert ssd.system.check_connections() == []
         assert [e.name for e in ssd.system.elements] == [f"robot{k}" for k in range(1, 6)] + ["network",
                                                                                              "torques"]
-        assert len(ssd.connections()) == 5 * 2 * 2 + 5 + 5 + 10 * 4 * 2 + 5 * 2 + 5 * 2
+        assert len(ssd.connections()) == 5 * 2 * 2 + 5 + 5 + 5 + 10 * 4 * 2 + 5 * 2 + 5 * 2
     for ssv in sorted((tmp_path / "resources").glob("*.ssv")):
         with SSV(ssv) as parameters:
             parameters.__check_compliance__()
@@ -366,17 +366,18 @@ def test_each_ssp_script_prints_the_native_run(examples, ssps, repo_root, tmp_pa
 
 @pytest.mark.slow
 def test_results_table_script(repo_root, tmp_path):
-    """fmu/ssp_results_table.py: the README's table, every cell a number ≤ 1e-9 or n/a."""
+    """fmu/ssp_results_table.py: the README's table, every cell a number ≤ 1e-9 (1e-7 in the row of the
+    Diagram robot) or n/a."""
     script = repo_root / "fmu" / "ssp_results_table.py"
     done = subprocess.run([sys.executable, str(script), "--stop-time", "1"], capture_output=True, text=True,
                           cwd=tmp_path, timeout=600)
     assert done.returncode == 0, done.stderr[-2000:]
     rows = [line.split("|")[2:-1] for line in done.stdout.splitlines() if line.startswith("| paper")
             or line.startswith("| ring5")]
-    assert len(rows) == 3
-    for row in rows:
+    assert len(rows) == 4
+    for row, bound in zip(rows, (BOUND, BOUND, BOUND, 1e-7)):
         for value in row:
-            assert value.strip().startswith("n/a") or float(value) <= BOUND, row
+            assert value.strip().startswith("n/a") or float(value) <= bound, row
 
 
 # --- a Drake Diagram robot in the SSP: export-fmu --robot K ---------------
@@ -607,6 +608,21 @@ def test_a_weight_without_its_link_is_refused_at_initialization(examples, ssps, 
     assert (f"parameters refused: {component}: {name} = 0.3 needs the link robot2 -> robot1, which the"
             " exported network does not have (the graph is the archive's structure): export the scenario"
             " again with this weight") in capfd.readouterr().out
+
+
+def test_a_beta_that_the_parts_do_not_share_is_refused(examples, ssps, tmp_path, capfd):
+    """β_23 edited in network.ssv alone: the robots' beta_digest is not the
+    network's, so the network refuses the first message it stores (Error,
+    one line), instead of a run that is no scenario's."""
+    from fmpy.fmi1 import FMICallException
+
+    path, _, _ = ssps("paper")
+    edited = _with_parameters(path, tmp_path / "beta.ssp", "network", {"network.beta_2_3": 0.6})
+    with pytest.raises(FMICallException, match=r"DoStep failed with status 3 \(error\)"):
+        examples["run_ssp_fmpy"].run(edited, stop_time=0.1)
+    out = capfd.readouterr().out
+    assert "doStep from t = 0.01 s: robot1's network.beta_I_J differ from the network's (beta_digest" in out
+    assert "give every part's .ssv the same network.beta_I_J" in out
 
 
 @pytest.mark.filterwarnings("ignore:.*communication.delay.*is not read")

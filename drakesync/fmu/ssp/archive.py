@@ -47,7 +47,7 @@ def _q(ns: str, tag: str) -> str:
 
 def connections(plan: Plan) -> list[tuple[str, str, str, str]]:
     """(start component, start connector, end component, end connector) of
-    every connection: each robot's message and period to the network, the
+    every connection: each robot's message, period and beta_digest to the network, the
     network's deliveries and held_until to each robot, the torques
     component's robotK.tau_ext[j] to robot K's tau_ext[j]."""
     net, n = plan.network, plan.network.n_joints
@@ -56,6 +56,7 @@ def connections(plan: Plan) -> list[tuple[str, str, str, str]]:
         name = robot_name(i)
         out += [(name, signal, NETWORK, f"{name}.{signal}") for signal in parts.message_names("", n)]
         out.append((name, "period", NETWORK, f"{name}.period"))
+        out.append((name, "beta_digest", NETWORK, f"{name}.beta_digest"))
         out.append((NETWORK, "held_until", name, "held_until"))
         senders = [link.sender for link in net.incoming(i)]
         out += [(NETWORK, f"{name}.{signal}", name, signal) for signal in parts.delivery_names(senders, n)]

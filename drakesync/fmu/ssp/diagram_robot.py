@@ -79,6 +79,8 @@ class RobotDiagram:
         robot.plant.SetVelocities(plant_context, part.v0)
         self.diagram.GetInputPort(system_name(i, "tau_ext")).FixValue(self.context, np.zeros(n))
         self.k = 0
+        self.digest = parts.beta_digest([plan.network.beta[a, b] for a in range(plan.network.n_robots)
+                                         for b in parts.others(plan.network, a)])
         self.kept: dict[int, np.ndarray] = {}
         self.hold(parts.initial_deliveries(plan, i))          # before t = 0
         self.simulator.Initialize()
@@ -132,6 +134,7 @@ class RobotDiagram:
             for j in range(n):
                 values[self.index[f"{signal}[{j + 1}]"]] = float(value[j])
         values[self.index["period"]] = self.k
+        values[self.index["beta_digest"]] = self.digest
 
 
 def runner(scenario: dict, robot: int, values: list) -> RobotDiagram:

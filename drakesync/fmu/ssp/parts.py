@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import struct
 
 import numpy as np
 
@@ -202,7 +203,18 @@ def robot_part_variables(plan: Plan, i: int) -> list[Var]:
         out += [Var(name, Kind.OUTPUT, unit=unit, description=f"{signal} of {part.name}")
                 for name in joints(signal, n)]
     out.append(Var("period", Kind.OUTPUT, Type.INTEGER, description="k of the outputs' time t_k = k h"))
+    out.append(Var("beta_digest", Kind.OUTPUT, Type.INTEGER,
+                   description="digest of its network.beta_I_J, which the network compares with its own"))
     return out
+
+
+def beta_digest(beta: list[float]) -> int:
+    """ssp_weights.inc's beta_digest of the β parameters' values in their
+    order: FNV-1a of their bytes (−0.0 as 0.0), in 1 .. 2^31 − 1."""
+    h = 2166136261
+    for byte in b"".join(struct.pack("=d", 0.0 if x == 0.0 else float(x)) for x in beta):
+        h = ((h ^ byte) * 16777619) & 0xFFFFFFFF
+    return (h & 0x7FFFFFFF) or 1
 
 
 def initial_deliveries(plan: Plan, i: int) -> np.ndarray:
@@ -258,6 +270,7 @@ def robot_part(plan: Plan, i: int, *, robot_model: np.ndarray, method: int, subs
         f"#define RB_DELIVERY_LEN {4 * net.n_joints * len(incoming) + net.n_joints}",
         f"#define RB_INDEX_OUT {index['q[1]']}",
         f"#define RB_INDEX_PERIOD {index['period']}",
+        f"#define RB_INDEX_DIGEST {index['beta_digest']}",
         variable_rows(variables),
         _c_array("int", "RB_SENDER", [k.sender for k in incoming]),
         _c_array("double", "RB_TRAJ", np.concatenate([p[key] for key in ("offset", "amplitude", "frequency",
@@ -282,6 +295,8 @@ def _network_variables(plan: Plan, loss: float, jitter: int) -> list[Var]:
                 for name in message_names("", n)]
     out += [Var(f"{robot_name(i)}.period", Kind.INPUT, Type.INTEGER, description="its send period")
             for i in range(net.n_robots)]
+    out += [Var(f"{robot_name(i)}.beta_digest", Kind.INPUT, Type.INTEGER,
+                description="its beta_digest (0: not checked)") for i in range(net.n_robots)]
     out.append(Var("held_until", Kind.OUTPUT, Type.INTEGER,
                    description="the deliveries hold on (t_{K-1}, t_K], K this value"))
     by_receiver = {i: [k.sender for k in net.incoming(i)] for i in range(net.n_robots)}
@@ -312,6 +327,7 @@ def network_part(plan: Plan) -> Part:
         f"#define NW_INDEX_SEED {index['communication.seed']}",
         f"#define NW_INDEX_IN {index['robot1.q[1]']}",
         f"#define NW_INDEX_PERIOD {index['robot1.period']}",
+        f"#define NW_INDEX_DIGEST {index['robot1.beta_digest']}",
         f"#define NW_INDEX_HELD_UNTIL {index['held_until']}",
         f"#define NW_INDEX_OUT {index['held_until'] + 1}",
         f"#define NW_SENDER_LIST {', '.join(str(int(s)) for s in table.sender)}",

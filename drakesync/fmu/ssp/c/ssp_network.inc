@@ -12,6 +12,7 @@
                  network.beta_I_J, every I != J              SSP_INDEX_BETA
      inputs      per robot: robotK.q[j], robotK.e2[j]         NW_INDEX_IN
                  per robot: robotK.period (Integer)          NW_INDEX_PERIOD
+                 per robot: robotK.beta_digest (Integer)     NW_INDEX_DIGEST
      outputs     held_until (Integer)                         NW_INDEX_HELD_UNTIL
                  per link j -> i: robotI.from_robotJ.q[j], .e2[j],
                  robotI.own_robotJ.q[j], .e2[j]; then per robot
@@ -44,6 +45,7 @@ typedef struct {
     int jitter;
     unsigned long long seed;
     double beta[NW_N * NW_N];                 /* β (N, N) of the parameters */
+    long digest;                              /* beta_digest of its β parameters */
 } unit;
 
 /* The arrival schedule over n periods (the draw of every engine: a longer
@@ -118,6 +120,7 @@ static int read_parameters(unit *u, const double *values, char *why)
         return -1;
     }
     u->scheduled = NW_L > 0 && (u->loss > 0.0 || u->jitter > 0);
+    u->digest = beta_digest(values);
     return read_weights(values, SSP_INDEX_BETA, 0, SSP_N, u->beta, why);
 }
 
@@ -213,6 +216,13 @@ static int unit_step(unit *u, double *values, char *why)
         const long m = (long)values[NW_INDEX_PERIOD + i];
         if (m <= u->newest[i])
             continue;                             /* before any message, or already stored */
+        const long digest = (long)values[NW_INDEX_DIGEST + i];
+        if (digest != 0 && digest != u->digest) {
+            snprintf(why, MESSAGE_MAX, "doStep from t = %.6g s: robot%d's network.beta_I_J differ from the"
+                     " network's (beta_digest %ld, the network's %ld): give every part's .ssv the same"
+                     " network.beta_I_J", u->k * SSP_PERIOD, i + 1, digest, u->digest);
+            return ST_ERROR;
+        }
         if (m != u->newest[i] + 1 || m > u->k + 1) {
             snprintf(why, MESSAGE_MAX, "doStep from t = %.6g s: robot%d's message of period %ld"
                      " follows that of period %ld: a robot FMU missed a step", u->k * SSP_PERIOD,

@@ -16,6 +16,7 @@
                  then own_oldest.e2[j]            RB_INDEX_DELIVERY (RB_DELIVERY_LEN)
      outputs     q[j], v[j], tau[j], e2[j]        RB_INDEX_OUT
                  period                           RB_INDEX_PERIOD (Integer)
+                 beta_digest                      RB_INDEX_DIGEST (Integer, ssp_weights.inc)
 
    The network's deliveries with held_until = K hold on (t_{K−1}, t_K]; a
    step from t_k uses those of K = k + 1: the inputs of this step where
@@ -44,6 +45,7 @@ typedef struct {
     double weight[RB_LINKS + 1];             /* K_ij (7) */
     double initial[RB_DELIVERY_LEN];         /* the deliveries before any message */
     double m0[SSP_N * 2 * NJ];               /* every robot's initial message */
+    long digest;                             /* beta_digest of its β parameters */
 } unit;
 
 /* held_inputs of core.c from one robot's deliveries: (e2, coupling) under
@@ -87,6 +89,7 @@ static int read_graph(unit *u, const double *values, char *why)
         memcpy(u->initial + l * 4 * NJ + 2 * NJ, own, 2 * NJ * sizeof(double));
     }
     memcpy(u->initial + RB_LINKS * 4 * NJ, own + NJ, NJ * sizeof(double));
+    u->digest = beta_digest(values);
     return 0;
 }
 
@@ -142,6 +145,7 @@ static void unit_outputs(unit *u, double *values)
     double *out = values + RB_INDEX_OUT;
     ds_outputs(u->sim, out, out + NJ, out + 3 * NJ, out + 2 * NJ);
     values[RB_INDEX_PERIOD] = (double)u->k;
+    values[RB_INDEX_DIGEST] = (double)u->digest;
 }
 
 /* The deliveries for the step from t_k (see the top), or NULL. */

@@ -7,7 +7,11 @@
    (β_IJ of eq. 5, every ordered pair I != J, by I then J).  A robot part
    also has its row of network.weights_I_J (K_IJ, eq. 7).  The weights are
    parameters; the links are the archive's structure: a weight > 0 on a
-   pair without a link is refused (docs/specification.md: the network). */
+   pair without a link is refused (docs/specification.md: the network).
+   Every part must hold the same β: a robot outputs beta_digest, the
+   network compares it with its own (beta_digest). */
+
+#include <stdint.h>
 
 /* 1 where the export has the link b -> a (robot a receives robot b's messages). */
 static int linked(int a, int b)
@@ -46,6 +50,24 @@ static int read_weights(const double *values, int first, int a_from, int a_to, d
             k++;
         }
     return 0;
+}
+
+/* FNV-1a of the β parameters' bytes (−0.0 read as 0.0), in 1 .. 2^31 − 1
+   (an FMI Integer): parts.beta_digest computes the same. */
+static long beta_digest(const double *values)
+{
+    uint32_t h = 2166136261u;
+    for (int k = 0; k < SSP_N * (SSP_N - 1); k++) {
+        const double x = values[SSP_INDEX_BETA + k] == 0.0 ? 0.0 : values[SSP_INDEX_BETA + k];
+        unsigned char bytes[sizeof x];
+        memcpy(bytes, &x, sizeof x);
+        for (size_t b = 0; b < sizeof x; b++) {
+            h ^= bytes[b];
+            h *= 16777619u;
+        }
+    }
+    h &= 0x7fffffffu;
+    return h ? (long)h : 1;
 }
 
 /* Every robot's initial message m_i = [q_i(0), Σ_j β_ij (q_i(0) − q_j(0))]
