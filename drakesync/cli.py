@@ -233,7 +233,7 @@ def _export_robot_fmu(args) -> int:
     output = check_output_place(args.output or default, folder=False, label="-o")
     path = export_robot_fmu(args.scenario, output, robot=args.robot, overrides=_overrides(args),
                             native=args.native)
-    kind = "native C core" if args.native else "Drake Diagram in Python, drakesync from the host's Python"
+    kind = "native C core" if args.native else "Drake Diagram in Python, drakesync bundled"
     print(f"wrote {path} (FMI 2.0 co-simulation, robot{args.robot} alone, {kind};"
           " its inputs are the network FMU's deliveries: fmu/README.md)")
     return 0
@@ -252,7 +252,7 @@ def _robot_and_reference_arguments(p: argparse.ArgumentParser) -> None:
     """export-fmu's --robot K and --reference DIR."""
     p.add_argument("--robot", type=int, metavar="K",
                    help="robot K alone, the FMU of robot K in export-ssp's archive (--native: its C core;"
-                        " else its Drake Diagram, drakesync from the host's Python)")
+                        " else its Drake Diagram, which needs Python with drake on the host)")
     p.add_argument("--reference", metavar="DIR",
                    help="also write NAME_ref.csv, NAME_ref.opt and ReadMe.txt (FMI reference results)"
                         " into DIR")
@@ -273,8 +273,8 @@ def cmd_export_ssp(args) -> int:
     from drakesync.fmu.ssp import export_ssp
     output = check_output_place(args.output or f"{Path(args.scenario).stem}.ssp", folder=False, label="-o")
     path = export_ssp(args.scenario, output, overrides=_overrides(args), fmi=args.fmi)
-    print(f"wrote {path} (SSP 1.0: one FMI {args.fmi}.0 FMU per robot and one for the network;"
-          " master step = h)")
+    print(f"wrote {path} (SSP 1.0: one FMI {args.fmi}.0 FMU per robot, one for the network and one for the"
+          " external torques; master step = h)")
     return 0
 
 
