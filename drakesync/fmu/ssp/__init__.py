@@ -1,10 +1,12 @@
-"""A robot network composed from parts in SSP 1.0: one FMU per robot and
-one for the network (`export_ssp`), and a robot alone (`export_robot_fmu`).
+"""A robot network composed from parts in SSP 1.0: one FMU per robot, one
+for the network and one for the external torques (`export_ssp`), and a
+robot alone (`export_robot_fmu`).
 
-    parts          the two FMU kinds' variables and C data (robot, network)
+    parts          the FMU kinds' variables and C data (robot, network, torques)
     build          compiles a part into a self-contained FMI 2 or 3 FMU
     archive        SystemStructure.ssd, the .ssv parameter sets, the .ssp
-    diagram_robot  a robot as its Drake Diagram (pythonfmu), the same variables
+    diagram_robot  a robot as its Drake Diagram (pythonfmu and the Diagram
+                   FMU's C wrapper), the same variables
     reference      NAME_ref.csv / .opt / ReadMe.txt for `export-fmu --reference`
 
 fmu/README.md ("Co-simulation robot by robot") says what each part

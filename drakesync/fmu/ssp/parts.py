@@ -1,15 +1,20 @@
-"""The two FMU kinds of a composed network: their variables and the C data
-(`unit_data.h`) that drakesync/fmu/ssp/c/ssp_fmi2.c compiles with.
+"""The three FMU kinds of a composed network (`Unit`): their variables and
+the C data (`unit_data.h`) that drakesync/fmu/ssp/c/ssp_fmi2.c compiles with.
 
 A robot part is robot K's arm and controller (the native core of one
 robot, core.c with DS_HELD_FROM_OUTSIDE); the network part holds every
 link's delay line, loss and jitter and draws the arrival schedule in C
-(drakesync/native/schedule.c).  Robot K's message [q, e2] (its outputs
-`q[j]`, `e2[j]`, stamped with `period`) goes to the network's inputs
-`robotK.q[j]`, `robotK.e2[j]`, `robotK.period`; the network's deliveries
-`robotI.from_robotJ.*`, `robotI.own_robotJ.*`, `robotI.own_oldest.e2[j]`
-and `held_until` go to robot I's inputs of the same names without the
-`robotI.` prefix (docs/specification.md: communication and delays).
+(drakesync/native/schedule.c); the torques part holds each robot's
+external torque.  Robot K's message [q, e2] (its outputs `q[j]`, `e2[j]`,
+stamped with `period`) and its `beta_digest` go to the network's inputs
+`robotK.q[j]`, `robotK.e2[j]`, `robotK.period`, `robotK.beta_digest`; the
+network's deliveries `robotI.from_robotJ.*`, `robotI.own_robotJ.*`,
+`robotI.own_oldest.e2[j]` and `held_until` go to robot I's inputs of the
+same names without the `robotI.` prefix, the torques part's
+`robotI.tau_ext[j]` to its `tau_ext[j]` (docs/specification.md:
+communication and delays).  The graph's weights are parameters
+(`network.weights_I_J` of robot I, `network.beta_I_J` of every robot and
+the network: ssp_weights.inc); which robots are linked is the export's.
 """
 
 from __future__ import annotations
