@@ -3,18 +3,27 @@
 and 3) and prints time and every `robotK.q[j]` at each communication
 point t_k = k h as CSV.
 
-    python fmu/run_ssp_ecos.py paper.ssp [--stop-time 30]
+    python fmu/run_ssp_ecos.py paper.ssp [--stop-time 30] [--command-line]
 
 `init(parameter_set="initialValues")` applies the parameter sets bound to
 the components (every .ssv of the archive has that name); ecos needs
-Debian's libtbb12 (run_ecos.py).
+Debian's libtbb12 (run_ecos.py).  `--command-line` runs ecospy's `ecos`
+program instead (`ecos simulate --path paper.ssp`: a process without
+Python, which a Diagram robot FMU starts itself from $DRAKESYNC_FMU_PYTHON,
+this Python's environment by default); it writes 6 decimals.
 """
 
 from __future__ import annotations
 
+import csv
+import os
+import subprocess
+import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
+from run_ecos import ecos_program
 from ssp_common import parse_arguments, print_csv, q_names, step_of
 
 
@@ -38,7 +47,36 @@ def run(ssp: str | Path, *, stop_time: float) -> tuple[np.ndarray, np.ndarray]:
     return h * np.arange(1, steps + 1), q
 
 
+def run_command_line(ssp: str | Path, *, stop_time: float) -> tuple[np.ndarray, np.ndarray]:
+    """The same from `ecos simulate` (6 decimals; at least 10 steps, see
+    run_ecos.py); RuntimeError with ecos's last line where it fails."""
+    h = step_of(ssp)
+    names = [name.replace(".", "::", 1) + "[REAL]" for name in q_names(ssp)]
+    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+    env.setdefault("DRAKESYNC_FMU_PYTHON", sys.prefix)
+    with tempfile.TemporaryDirectory(prefix="drakesync_ecos_ssp_") as folder:
+        done = subprocess.run([str(ecos_program()), "simulate", "--path", str(Path(ssp).absolute()),
+                               "--stopTime", repr(stop_time + h / 2), "--stepSize", repr(h)],
+                              capture_output=True, text=True, cwd=folder, env=env)
+        tables = list(Path(folder).glob("*.csv"))
+        if done.returncode != 0 or len(tables) != 1:
+            last = (done.stderr.strip() or done.stdout.strip() or "no output").splitlines()[-1]
+            raise RuntimeError(f"ecos exited {done.returncode}: {last}")
+        with tables[0].open() as f:
+            rows = [[cell.strip() for cell in row] for row in csv.reader(f)]
+    columns = [rows[0].index(name) for name in ["time", *names]]
+    data = np.array([[float(row[k]) for k in columns] for row in rows[1:]])
+    later = data[:, 0] > h / 2            # each row: the values at its time
+    return data[later, 0], data[later, 1:]
+
+
 if __name__ == "__main__":
+    import argparse
+
+    extra = argparse.ArgumentParser(add_help=False)
+    extra.add_argument("--command-line", action="store_true")
+    known, rest = extra.parse_known_args()
+    sys.argv[1:] = rest
     args = parse_arguments(__doc__.splitlines()[0])
-    t, q = run(args.ssp, stop_time=args.stop_time)
+    t, q = (run_command_line if known.command_line else run)(args.ssp, stop_time=args.stop_time)
     print_csv(t, q, q_names(args.ssp))

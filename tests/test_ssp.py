@@ -425,6 +425,19 @@ def test_diagram_robot_swapped_in_agrees(examples, ssps, diagram_robot2, tmp_pat
     assert 0 < error <= 1e-7
 
 
+def test_diagram_robot_in_the_ecos_command_line(examples, ssps, diagram_robot2, tmp_path):
+    """`ecos simulate` is a process without Python: the Diagram robot's
+    wrapper loads libpython from $DRAKESYNC_FMU_PYTHON (run_ssp_ecos.py
+    --command-line); the CSV's 6 decimals are the native run's."""
+    master_or_skip(examples, "ecos")
+    path, scenario_file, _ = ssps("paper")
+    t, q = examples["run_ssp_ecos"].run_command_line(_swapped(path, diagram_robot2, tmp_path / "mixed.ssp"),
+                                                     stop_time=1.0)
+    np.testing.assert_allclose(t, 0.01 * np.arange(1, 101), rtol=0, atol=1e-9)
+    native = examples["ssp_common"].native_q(scenario_file, steps=100)
+    assert np.abs(q - native).max() <= 1e-6
+
+
 # --- the parameter sets are what the masters apply -------------------------
 
 def _with_parameters(archive: Path, out: Path, component: str | None, values: dict) -> Path:
@@ -623,6 +636,31 @@ def test_a_beta_that_the_parts_do_not_share_is_refused(examples, ssps, tmp_path,
     out = capfd.readouterr().out
     assert "doStep from t = 0.01 s: robot1's network.beta_I_J differ from the network's (beta_digest" in out
     assert "give every part's .ssv the same network.beta_I_J" in out
+
+
+def test_the_diagram_robot_reads_the_weights_as_the_native_one(diagrams_dir):
+    """parts.graph_weights (the Diagram robot's reading of its parameters):
+    robot 2 of the leader chain with K_21 = 0.7, β_21 = 0.4 gives those
+    (and the export's β_32), and refuses K_23 > 0 (no link 3 -> 2) and a
+    negative β with the C parts' lines."""
+    from drakesync.errors import ScenarioError
+    from drakesync.fmu.ssp import parts
+    from drakesync.plan import prepare
+    from drakesync.scenario import load_scenario
+
+    file, overrides = SCENARIOS["directed"]
+    plan = prepare(load_scenario(diagrams_dir / file, overrides=overrides))
+    variables = parts.robot_part_variables(plan, 1)
+
+    def values(**edits):
+        return [edits.get(v.name.replace("network.", "").replace(".", "_"), v.start) for v in variables]
+    K, beta = parts.graph_weights(plan, 1, values(weights_2_1=0.7, beta_2_1=0.4))
+    assert K[1].tolist() == [0.7, 0.0, 0.0] and beta[1, 0] == 0.4 and beta[2, 1] == 0.5
+    with pytest.raises(ScenarioError, match=r"^parameters refused: robot2: network.weights_2_3 = 0.3 needs"
+                                            r" the link robot3 -> robot2, which the exported network does"):
+        parts.graph_weights(plan, 1, values(weights_2_3=0.3))
+    with pytest.raises(ScenarioError, match=r"network.beta_3_2 must be a non-negative number, got -1"):
+        parts.graph_weights(plan, 1, values(beta_3_2=-1.0))
 
 
 @pytest.mark.filterwarnings("ignore:.*communication.delay.*is not read")
