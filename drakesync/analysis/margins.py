@@ -81,7 +81,7 @@ def _smallest(candidates: list[tuple[float | None, float | None]]) -> tuple[floa
 def _joint_margin(system: DelaySystem, group: list[int], laplacian: np.ndarray | None,
                   collocation: bool) -> dict:
     """Every method's margin of one distinct joint loop and the smallest."""
-    by_crossing = spectral.margin_by_crossings(system)
+    by_crossing, found = spectral.crossing_search(system)
     modal = (None if laplacian is None
              else modal_margin(system, laplacian=laplacian, whole=by_crossing.tau))
     answers = [(by_crossing.tau, by_crossing.omega)]
@@ -97,7 +97,7 @@ def _joint_margin(system: DelaySystem, group: list[int], laplacian: np.ndarray |
         entry["collocation"] = by_colloc.as_dict()
     entry["tau"], entry["omega"] = _smallest(answers)
     entry["difference"] = max(_difference(a[0], b[0]) for a in answers for b in answers)
-    entry["all_crossings"] = [vars(c) for c in spectral.crossings(system)[:6]] if by_crossing.tau else []
+    entry["all_crossings"] = [vars(c) for c in found[:6]] if by_crossing.tau else []
     if modal is not None:
         entry["modal"] = modal
     return entry

@@ -47,6 +47,7 @@ difference on the torus |z| = |w| = 1, w = z^−n).
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections import defaultdict
 
@@ -55,6 +56,8 @@ import scipy.linalg
 
 from drakesync.network import Network, laplacian
 from drakesync.scenario import DelayModel
+
+logger = logging.getLogger(__name__)
 
 Poly = dict[int, np.ndarray]    # Laurent polynomial in z⁻¹: {power d: (N, N) coefficient of z^−d}
 
@@ -65,6 +68,8 @@ CHORD = 0.5                   # a segment is resolved when |f(b) − f(a)| ≤ C
 TORUS_POINT = 1000            # the ray point at which a power z^−d is read as α·n + β
 TORUS_FLOPS = 1e8             # θ points × companion size³ of the delay-independent test
 TORUS_MARGIN = 1e-3           # its radius must lie this far below 1 (the grid is not a proof)
+TORUS_MAX_COST = 1e10         # θ points × companion size³ beyond which the torus test is not run (~1 min)
+CHUNK_BYTES = 64 << 20        # memory of one batch of θ points (return difference, companion)
 ZERO_TOL = 1e-12              # |det| below this (relative) on the circle: a root on it, undecided
 SCAN_CAP_S = 10.0             # how far (s) the scan goes where no unstable delay is found
 MODAL_TOL = 1e-9              # relative size of a Schur-basis entry below the diagonal that counts as 0
@@ -138,6 +143,15 @@ def input_polys(network: Network, *, steps: dict[tuple[int, int], int], model: s
     return He, Hc
 
 
+def _in_chunks(f, theta: np.ndarray, per_point: int) -> np.ndarray:
+    """f(θ) (θ (M,) -> (M, ...)) in batches whose `per_point` complex values
+    per point stay within CHUNK_BYTES."""
+    step = max(1, CHUNK_BYTES // (16 * per_point))
+    if len(theta) <= step:
+        return f(theta)
+    return np.concatenate([f(theta[a: a + step]) for a in range(0, len(theta), step)])
+
+
 def _evaluate(poly: Poly, theta: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     """Σ_d A_d z^−d at z = e^{iθ} (θ (M,)); (M, *shape)."""
     if not poly:
@@ -195,7 +209,12 @@ class SampledLoop:
 
     def return_difference(self, theta: np.ndarray) -> np.ndarray:
         """det(I − diag(g_e) H_e − diag(g_c) H_c) at z = e^{iθ}: (M,), or
-        (M, N) per mode where the loop splits."""
+        (M, N) per mode where the loop splits; θ in batches of CHUNK_BYTES."""
+        N, powers = self.n_robots, len(self.He) + len(self.Hc)
+        per_point = powers + (N if self.modes is not None else 4 * N * N)
+        return _in_chunks(self._return_difference, theta, per_point)
+
+    def _return_difference(self, theta: np.ndarray) -> np.ndarray:
         z = np.exp(1j * theta)
         ge, gc = self.transfer(z)
         N = self.n_robots
@@ -351,19 +370,39 @@ def _root_radius(C: list[np.ndarray]) -> np.ndarray:
     return radius.reshape(len(radius), -1).max(axis=1)
 
 
+def _torus_size(loop: SampledLoop) -> int:
+    """The side of `_root_radius`'s companion at the ray point TORUS_POINT."""
+    return max(1, round(loop.longest / TORUS_POINT)) * (1 if loop.modes is not None else loop.n_robots)
+
+
 def _torus_grid(loop: SampledLoop) -> np.ndarray:
     """θ for `torus_radius`: uniform, as fine as the companion's size
     allows (TORUS_FLOPS), geometric towards z = 1; [0, π] for a real loop
     (the roots at −θ are the conjugates of those at θ), else [0, 2π]."""
-    size = max(1, round(loop.longest / TORUS_POINT)) * (1 if loop.modes is not None else loop.n_robots)
-    count = int(np.clip(TORUS_FLOPS / size**3, 1_001, 20_001))
+    count = int(np.clip(TORUS_FLOPS / _torus_size(loop)**3, 1_001, 20_001))
     near = np.geomspace(1e-7, 1e-2, 201)
     if loop.is_real:
         return np.unique(np.concatenate([np.linspace(0.0, np.pi, count), near]))
     return np.unique(np.concatenate([np.linspace(0.0, 2 * np.pi, 2 * count), near, 2 * np.pi - near]))
 
 
-def torus_radius(network: Network, *, model: str | None = None) -> float:
+def _loop_torus_radius(loop: SampledLoop) -> float:
+    """`torus_radius` of one joint's loop at the ray point TORUS_POINT, θ
+    in batches of CHUNK_BYTES (the companion is size² per point)."""
+    copies = 1 if loop.modes is None else len(next(iter(loop.modes[1].values())))   # one per mode
+    per_point = 4 * copies * _torus_size(loop) ** 2       # the companion, its coefficients, eigvals
+    radius = _in_chunks(lambda theta: _root_radius(_w_coefficients(loop, theta)), _torus_grid(loop),
+                        per_point)
+    return float(np.max(radius))
+
+
+def torus_cost(loop: SampledLoop) -> float:
+    """θ points × companion size³ of `torus_radius` on `loop` (its flops
+    up to a constant: 1e9 takes about 8 s on one core)."""
+    return len(_torus_grid(loop)) * float(_torus_size(loop)) ** 3
+
+
+def torus_radius(network: Network, *, model: str | None = None) -> float | None:
     """A delay-independent test: the largest |1/w| over the roots w of
     det(Σ_α C_α(θ) w^α) (`_w_coefficients`), over θ and the distinct joints
     (inf where some Φ_i is not stable).  Below 1 the return difference
@@ -371,16 +410,21 @@ def torus_radius(network: Network, *, model: str | None = None) -> float:
     w = z^−n its winding number is wind(F(·, 1)) + n·0 (F's winding in w is
     0: every root lies outside): the loop at every point n of the `ray`
     has the root count of the point n = 0.  On a grid of θ (`_torus_grid`):
-    evidence, not a proof, hence TORUS_MARGIN."""
+    evidence, not a proof, hence TORUS_MARGIN.  None (logged) where its
+    cost (`torus_cost`) is over TORUS_MAX_COST: the eigenvalues of a
+    companion of (longest delay / shortest) × N rows at a thousand θ."""
     mults, _ = ray(network)
-    worst = 0.0
-    for k in distinct_gain_joints(network):
-        loop = sampled_loop(network, joint=k, model=model,
-                            steps={key: TORUS_POINT * m for key, m in mults.items()})
-        if loop.open_unstable().any():
-            return math.inf
-        worst = max(worst, float(np.max(_root_radius(_w_coefficients(loop, _torus_grid(loop))))))
-    return worst
+    steps = {key: TORUS_POINT * m for key, m in mults.items()}
+    loops = [sampled_loop(network, joint=k, model=model, steps=steps) for k in distinct_gain_joints(network)]
+    if any(loop.open_unstable().any() for loop in loops):
+        return math.inf
+    cost = sum(torus_cost(loop) for loop in loops)
+    if cost > TORUS_MAX_COST:
+        logger.info(f"sampled loop: the delay-independent torus test is not run: companions of"
+                    f" {max(_torus_size(loop) for loop in loops)} rows at {len(_torus_grid(loops[0]))} θ"
+                    f" points ({cost:.1e} flops, limit {TORUS_MAX_COST:.0e}); the delays are scanned")
+        return None
+    return max(_loop_torus_radius(loop) for loop in loops)
 
 
 @dataclasses.dataclass
@@ -400,7 +444,7 @@ class SampledMargin:
     unstable_periods: int | None
     scanned_periods: int
     stable_for_every_delay: bool
-    torus_radius: float
+    torus_radius: float | None
     period: float
     stable_at_scenario_delay: bool | None
     unstable_roots_at_scenario_delay: int | None
@@ -431,7 +475,7 @@ def sampled_margin(network: Network, *, model: str | None = None,
     mults, own = ray(network)
     longest, h = max(mults.values(), default=1), network.period
     radius = torus_radius(network, model=model)
-    if radius < 1.0 - TORUS_MARGIN and unstable_at(network, 0, model=model) == 0:
+    if radius is not None and radius < 1.0 - TORUS_MARGIN and unstable_at(network, 0, model=model) == 0:
         return SampledMargin(None, None, None, 0, True, radius, h, True, 0)
     last = max(1, int(math.ceil(max(SCAN_CAP_S, 2.0 * (guess or 0.0)) / (longest * h))))
     first, count = _first_unstable(network, last, model=model)

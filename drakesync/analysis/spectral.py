@@ -48,21 +48,38 @@ INITIAL_INTERVALS = 64     # first partition of θ ∈ [0, π] in the crossing s
 LEAF_RAD = 1e-3            # θ-width (rad) at which an uncertified interval is a leaf
 MAX_OPEN = 200_000         # uncertified intervals at one level before the search gives up
 AXIS_TOL = 1e-9            # |Re s| of a refined crossing
+CHUNK_BYTES = 64 << 20     # memory of one batch of θ points in the crossing search
+
+
+_STACKED: dict[int, tuple[DelaySystem, np.ndarray]] = {}   # the last system's `_stacked`, by id
+
+
+def _stacked(system: DelaySystem) -> np.ndarray:
+    """The delayed matrices as one (p, d·d) complex array (kept for the
+    last system asked: Newton asks for it at every step)."""
+    hit = _STACKED.get(id(system))
+    if hit is None or hit[0] is not system:
+        _STACKED.clear()
+        stack = np.asarray(system.mats, dtype=complex).reshape(len(system.mats), -1)
+        hit = _STACKED[id(system)] = (system, stack)
+    return hit[1]
+
+
+def _delay_sum(system: DelaySystem, weights: np.ndarray) -> np.ndarray:
+    """Σ_k weights[k] mats[k] (weights (p,), complex): (d, d), one product."""
+    if not system.mats:
+        return np.zeros((system.dim, system.dim), dtype=complex)
+    return (weights @ _stacked(system)).reshape(system.dim, system.dim)
 
 
 def characteristic_matrix(system: DelaySystem, s: complex, tau: float) -> np.ndarray:
     """Δ(s) = s I − A0 − Σ A_m e^{−s τ_m} at reported delay τ (s); (d, d)."""
-    D = s * np.eye(system.dim) - system.A0
-    for h, A in zip(system.delays(tau), system.mats):
-        D = D - A * np.exp(-s * h)
-    return D
+    return s * np.eye(system.dim) - system.A0 - _delay_sum(system, np.exp(-s * system.delays(tau)))
 
 
 def _dDelta_ds(system: DelaySystem, s: complex, tau: float) -> np.ndarray:
-    D = np.eye(system.dim, dtype=complex)
-    for h, A in zip(system.delays(tau), system.mats):
-        D = D + h * A * np.exp(-s * h)
-    return D
+    h = system.delays(tau)
+    return np.eye(system.dim) + _delay_sum(system, h * np.exp(-s * h))
 
 
 def newton_root(system: DelaySystem, s: complex, tau: float, *, iters: int = 30,
@@ -171,6 +188,27 @@ class Crossing:
     period: float   # the family repeats every `period` seconds of τ
 
 
+def _delay_rows(system: DelaySystem) -> tuple[np.ndarray, np.ndarray, list[slice]]:
+    """The delayed matrices by their non-zero rows (a delay term feeds one
+    receiver's rows): A_m = E_m R_m with R_m = A_m[rows_m] and E_m the
+    identity's columns rows_m.  Returns the rows R_m stacked (Σ r_m, d), their
+    row indices (Σ r_m,) and each m's slice of them."""
+    rows, index, segments, start = [], [], [], 0
+    for A in system.mats:
+        nonzero = np.flatnonzero(np.any(A != 0, axis=1))
+        rows.append(A[nonzero])
+        index.append(nonzero)
+        segments.append(slice(start, start + len(nonzero)))
+        start += len(nonzero)
+    return np.concatenate(rows), np.concatenate(index), segments
+
+
+def theta_chunk(values: int) -> int:
+    """θ points per batch when each point needs `values` complex numbers:
+    a batch stays within CHUNK_BYTES."""
+    return max(1, CHUNK_BYTES // (16 * values))
+
+
 def _circle_eigen(system: DelaySystem, thetas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Eigenvalues λ_k of M(e^{−iθ}) for each θ (rad; shape (t,)) and how
     far each is certified off the axis (rad): no eigenvalue of M(e^{−iθ'})
@@ -180,14 +218,25 @@ def _circle_eigen(system: DelaySystem, thetas: np.ndarray) -> tuple[np.ndarray, 
     and |e^{−imθ'} − e^{−imθ}| ≤ m |θ' − θ|: by Gershgorin, every eigenvalue
     at θ' lies in a disc around some λ_k of radius |θ' − θ| L_k, with
     L_k = Σ_m m Σ_j |(V⁻¹A_mV)_kj|, which misses the axis while
-    |θ' − θ| < reach_k = |Re λ_k| / L_k (times a safety factor for rounding)."""
+    |θ' − θ| < reach_k = |Re λ_k| / L_k (times a safety factor for rounding).
+    V⁻¹A_mV = (V⁻¹)[:, rows_m] (R_m V) (`_delay_rows`: r_m rows, not d); θ
+    in batches of `theta_chunk` points (memory CHUNK_BYTES, whatever t)."""
     mults = np.asarray(system.mults, dtype=float)
-    mats = np.asarray(system.mats)
-    M = system.A0 + np.einsum("tp,pij->tij", np.exp(-1j * np.outer(thetas, mults)), mats)
-    ev, V = np.linalg.eig(M)
-    with np.errstate(all="ignore"):
-        T = np.linalg.inv(V)[:, None] @ mats[None] @ V[:, None]           # (t, p, d, d)
-        reach = 0.99 * np.abs(ev.real) / np.einsum("tpkj,p->tk", np.abs(T), mults)
+    rows, index, segments = _delay_rows(system)
+    d = system.dim
+    ev = np.empty((len(thetas), d), dtype=complex)
+    reach = np.empty((len(thetas), d))
+    mats = np.asarray(system.mats).reshape(len(mults), d * d)
+    step = theta_chunk(4 * d * d + 2 * d * len(index))      # M, V, V⁻¹, a product; both factors
+    for start in range(0, len(thetas), step):
+        part = slice(start, start + step)
+        M = system.A0 + (np.exp(-1j * np.outer(thetas[part], mults)) @ mats).reshape(-1, d, d)
+        ev[part], V = np.linalg.eig(M)
+        with np.errstate(all="ignore"):
+            left, right = np.linalg.inv(V)[:, :, index], rows @ V          # (t, d, Σr), (t, Σr, d)
+            gain = sum(m * np.abs(left[:, :, seg] @ right[:, seg]).sum(axis=2)
+                       for m, seg in zip(mults, segments))
+            reach[part] = 0.99 * np.abs(ev[part].real) / gain
     return ev, np.nan_to_num(reach, nan=0.0)
 
 
@@ -247,8 +296,8 @@ def _newton_step(system: DelaySystem, omega: float, u: float) -> np.ndarray | No
         return None
     # det Δ ≈ det Δ0 (1 + tr(Δ⁻¹ dΔ)): solve tr(Δ⁻¹ ∂Δ/∂ω) dω + tr(Δ⁻¹ ∂Δ/∂u) du = −1
     dD_domega = 1j * _dDelta_ds(system, s, tau)
-    dD_du = sum((m * s * A * np.exp(-s * m * u) for m, A in zip(system.mults, system.mats)),
-                np.zeros_like(D))
+    mults = np.asarray(system.mults, dtype=float)
+    dD_du = _delay_sum(system, mults * s * np.exp(-s * mults * u))
     a, b = np.trace(Dinv @ dD_domega), np.trace(Dinv @ dD_du)
     try:
         return np.linalg.solve(np.array([[a.real, b.real], [a.imag, b.imag]]), [-1.0, 0.0])
@@ -348,17 +397,22 @@ def delay_free_stable(system: DelaySystem) -> bool:
     return bool(np.max(np.linalg.eigvals(system.total()).real) < 0)
 
 
+def crossing_search(system: DelaySystem) -> tuple[Margin, list[Crossing]]:
+    """`margin_by_crossings` and the `crossings` it rests on (none where the
+    delay-free system is unstable), from one search."""
+    if not delay_free_stable(system):
+        return Margin(0.0, None, False, "crossings"), []
+    found = crossings(system)
+    if not found:
+        return Margin(None, None, True, "crossings"), found
+    return Margin(found[0].tau, found[0].omega, True, "crossings"), found
+
+
 def margin_by_crossings(system: DelaySystem) -> Margin:
     """Method 2: the smallest crossing delay; `tau=None` (stable for every
     delay) when the delay-free system is stable and no root ever reaches
     the imaginary axis."""
-    stable0 = delay_free_stable(system)
-    if not stable0:
-        return Margin(0.0, None, False, "crossings")
-    found = crossings(system)
-    if not found:
-        return Margin(None, None, True, "crossings")
-    return Margin(found[0].tau, found[0].omega, True, "crossings")
+    return crossing_search(system)[0]
 
 
 def _bisect(f, lo: float, hi: float, *, xtol: float) -> float:
