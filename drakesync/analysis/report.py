@@ -323,7 +323,7 @@ def varying_report(plan: Plan, *, model: str) -> dict:
     beside the scenario's jitter and its schedule's worst extra age."""
     scenario = plan.scenario
     cert = varying.loss_certificate(scenario, seeds=[scenario.communication.seed], model=model)
-    late = varying.schedule_extra_periods(scenario)
+    late = varying.held_extra_periods(plan.schedule)
     h = plan.grid.period
     delays = [link.delay for link in plan.network.links]
     ages = (None if cert.extra_periods is None

@@ -49,7 +49,7 @@ from drakesync.analysis import lmi
 from drakesync.analysis.linear_model import distinct_joints, joint_systems, varying_loop
 from drakesync.network import Network
 from drakesync.scenario import Scenario, jitter_probabilities, with_overrides
-from drakesync.schedule import make_schedule
+from drakesync.schedule import Schedule, make_schedule
 
 logger = logging.getLogger(__name__)
 
@@ -144,18 +144,22 @@ def largest_extra_periods(scenario: Scenario, *, model: str | None = None, start
     return lo if lo >= 0 else None
 
 
-def schedule_extra_periods(scenario: Scenario) -> int:
+def held_extra_periods(schedule: Schedule | None) -> int:
     """The largest number of periods, beyond its own delay, by which any
-    link's held message is late in the scenario's drawn schedule (jitter and
-    lost runs together; 0 without a schedule).  The initial message
+    link's held message is late in `schedule` (jitter and lost runs
+    together; 0 without a schedule).  The initial message
     (`schedule.INITIAL`) counts as sent at t_{−1}, as the engines read it:
     held while the first messages are lost, it ages as any other."""
-    net = Network.from_scenario(scenario)
-    schedule = make_schedule(scenario, net)
     if schedule is None:
         return 0
     late = np.arange(schedule.n_periods)[:, None] - schedule.held - schedule.steps[None, :]
     return int(np.max(late, initial=0))
+
+
+def schedule_extra_periods(scenario: Scenario) -> int:
+    """`held_extra_periods` of the scenario's drawn schedule (a `Plan`
+    holds it already: `held_extra_periods(plan.schedule)`)."""
+    return held_extra_periods(make_schedule(scenario, Network.from_scenario(scenario)))
 
 
 @dataclasses.dataclass
