@@ -19,7 +19,7 @@ vectors as (angular, linear) pairs of 3-vectors in body coordinates):
     mass_matrix        the composite-rigid-body algorithm: M(q) of bodies only
 
 and `arm_terms` assembles the terms of (1) and (7) as the native core wants
-them, for one or more mass scales from one pass of the recursions:
+them, from one pass of the recursions, where
 
     M(q, s) = s M_rb(q) + diag(ρ),   b(q, q̇, s) = s (C q̇ − τ_g) + D q̇
 
@@ -380,22 +380,27 @@ def mass_matrix(tables: ArmTables, poses):
     return M
 
 
-def arm_terms(tables: ArmTables, cos_q, sin_q, v, scales) -> list:
-    """[(M (n×n nested lists), b (n)) for each mass scale s in `scales`] of
-    (1) and (7): M(q, s) = s M_rb(q) + diag(ρ), b(q, q̇, s) = s (C q̇ − τ_g)
-    + D q̇ (module docstring), from one pass of the recursions."""
+def arm_terms(tables: ArmTables, cos_q, sin_q, v, vdot, scale) -> tuple[list, list, list]:
+    """(τ, r, M1) of (1) and (7) at the controller model's mass scale
+    `scale`, from one pass of the recursions (module docstring):
+
+        τ  = M(q, s) q̇' + b(q, q̇, s) = s τ_rb + ρ q̇' + D q̇       (7), n
+        r  = τ − (M(q, 1) q̇' + b(q, q̇, 1)) = (s − 1) τ_rb          n
+        M1 = M(q, 1) = M_rb(q) + diag(ρ)                            n×n nested lists
+
+    with τ_rb = M_rb(q) q̇' + C(q, q̇) q̇ − τ_g(q) the rigid-body inverse
+    dynamics at q̇' = `vdot` (one Newton-Euler pass), so that the arm driven
+    by τ + τ_ext moves as q̈ = q̇' + M1⁻¹ (r + τ_ext) (1): no product of a
+    mass matrix with a vector, and no second set of terms for the arm."""
     poses = kinematics(tables, cos_q, sin_q)
-    bias = inverse_dynamics(tables, poses, v, [0.0] * tables.n)
-    rigid = mass_matrix(tables, poses)
-    terms = []
-    for s in scales:
-        M = [[mul(s, x) for x in row] for row in rigid]
-        b = []
-        for k, j in enumerate(tables.joints):
-            M[k][k] = add(M[k][k], j.reflected_inertia)
-            b.append(add(mul(s, bias[k]), mul(j.damping, v[k])))
-        terms.append((M, b))
-    return terms
+    rigid = inverse_dynamics(tables, poses, v, vdot)
+    tau = [add(add(mul(scale, t), mul(j.reflected_inertia, a)), mul(j.damping, w))
+           for t, j, a, w in zip(rigid, tables.joints, vdot, v)]
+    error = sub(scale, 1.0)
+    M1 = mass_matrix(tables, poses)
+    for k, j in enumerate(tables.joints):
+        M1[k][k] = add(M1[k][k], j.reflected_inertia)
+    return tau, [mul(error, t) for t in rigid], M1
 
 
 def torques(tables: ArmTables, q, v, vdot):

@@ -302,6 +302,6 @@ def test_a_process_traces_each_arm_model_once(diagrams_dir, monkeypatch):
     from drakesync.native import codegen, program
     scenario = load_scenario(diagrams_dir / "arms6.yaml", overrides={"gains.kp": 12})
     first = program(scenario)
-    monkeypatch.setattr(codegen, "c_function", lambda *a, **k: pytest.fail("traced again"))
+    monkeypatch.setattr(codegen, "trace_model", lambda *a, **k: pytest.fail("traced again"))
     again = program(load_scenario(diagrams_dir / "arms6.yaml", overrides={"gains.kp": 13}))
     assert again.cache_hit and again.path == first.path and again.source == first.source

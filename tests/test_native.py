@@ -66,28 +66,40 @@ def _max_diff(a, b) -> float:
 
 @pytest.mark.parametrize("model", [None, "damped_3joint.urdf", "planar_2link_heavy.urdf"])
 def test_generated_terms_match_multibody_plant(model):
+    """The engine's arm_terms (ds_arm_terms, one lane) against Drake: the
+    controller's τ at mass scale s, r = τ − M(q, 1) a − b(q, q̇, 1) and M(q, 1)."""
     n = 3 if model == "damped_3joint.urdf" else 2
     scenario = _with_models(_paper(), [model] * 3, q0=[[0.1] * n] * 3)
     lib = program(scenario).library
     plant, _ = arm.make_controller_model(scenario=scenario, robot_index=0)
-    context = plant.CreateDefaultContext()
+    lanes = lib.ds_lanes()
+    K = np.empty(lib.ds_arm_terms(0, *[None] * 10))
+    K_models = np.full(lanes, -1, dtype=np.int32)
     rng = np.random.default_rng(3)
     for _ in range(20):
-        q, v = rng.uniform(-3, 3, n), rng.uniform(-5, 5, n)
-        scale = rng.uniform(0.5, 2.0)
-        for index in range(1, plant.num_bodies()):
-            body = plant.get_body(BodyIndex(index))
-            body.SetMass(context, scale * body.default_mass())
-        plant.SetPositions(context, q)
-        plant.SetVelocities(context, v)
-        forces = MultibodyForces(plant)
-        plant.CalcForceElementsContribution(context, forces)
-        M_ref = plant.CalcMassMatrix(context)
-        b_ref = plant.CalcInverseDynamics(context, np.zeros(n), forces)
-        M, b = np.empty(n * n), np.empty(n)
-        lib.ds_arm_terms(0, *(engine._out(a) for a in (q, v)), scale, engine._out(M), engine._out(b))
-        np.testing.assert_allclose(M.reshape(n, n), M_ref, rtol=1e-12, atol=1e-12 * np.abs(M_ref).max())
-        np.testing.assert_allclose(b, b_ref, rtol=1e-12, atol=1e-12 * np.abs(b_ref).max())
+        q, v, vdot = rng.uniform(-3, 3, n), rng.uniform(-5, 5, n), rng.uniform(-5, 5, n)
+        scale = np.array([rng.uniform(0.5, 2.0)])
+        references = []
+        for s in (scale[0], 1.0):
+            context = plant.CreateDefaultContext()
+            for index in range(1, plant.num_bodies()):
+                body = plant.get_body(BodyIndex(index))
+                body.SetMass(context, s * body.default_mass())
+            plant.SetPositions(context, q)
+            plant.SetVelocities(context, v)
+            forces = MultibodyForces(plant)
+            plant.CalcForceElementsContribution(context, forces)
+            references.append((plant.CalcMassMatrix(context),
+                               plant.CalcInverseDynamics(context, vdot, forces)))
+        (_, tau_ref), (M_ref, tau_1) = references
+        inputs = [np.repeat(x[:, None], lanes, axis=1) for x in (q, v, vdot)]
+        tau, r, M1 = np.empty((n, lanes)), np.empty((n, lanes)), np.empty((n * n, lanes))
+        model_index = np.zeros(1, dtype=np.int32)
+        lib.ds_arm_terms(1, model_index.ctypes.data_as(engine._int_p), *(engine._out(x) for x in inputs),
+                         engine._out(scale), *(engine._out(x) for x in (tau, r, M1, K)),
+                         K_models.ctypes.data_as(engine._int_p))
+        for got, want in ((tau[:, 0], tau_ref), (r[:, 0], tau_ref - tau_1), (M1[:, 0].reshape(n, n), M_ref)):
+            np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
 
 
 # --- against the Diagram -------------------------------------------------------

@@ -1,9 +1,12 @@
 /* drakesync native engine: the closed loop of a robot network (docs/specification.md).
 
-   This text follows a header that defines NJ (joints per arm) and
-   declares arm_terms(m, q, v, s, M, b, M1, b1), M(q, s) (NJ×NJ, row-major)
-   and b(q, v, s) (NJ) of arm model m, and where M1 is not NULL M(q, 1) and
-   b(q, v, 1) into M1, b1, which the generated part defines
+   This text follows a header that defines NJ (joints per arm), lanes.c
+   (DS_LANES, ds_sincos) and declares arm_terms(n, model, q, v, a, s, tau, r, M1): of n
+   ≤ DS_LANES robots, lane l of arm model model[l] at mass scale s[l], the
+   controller's tau = M(q, s) a + b(q, v, s) (NJ), and where not NULL
+   r = tau − M(q, 1) a − b(q, v, 1) (NJ) and M1 = M(q, 1) (NJ×NJ,
+   row-major), the lanes interleaved (entry k of lane l at k DS_LANES + l),
+   which the generated part defines
    (drakesync/native/codegen.py traces them from recursive algorithms):
    the engine compiles the two as separate units, an FMU as one.
    Nothing here depends on the network: sizes, gains, links and delays are
@@ -17,6 +20,7 @@
      v̇_des = q̈_d − Kp e − Kd ė − Λ (q̇ − q̇_d) + coupling          (7)
      τ  = M(q, s_i) v̇_des + b(q, q̇, s_i)      controller model   (7)
      M(q, 1) q̈ = τ + τ_ext − b(q, q̇, 1)       the arm             (1)
+        i.e. q̈ = v̇_des + M(q, 1)⁻¹ (r + τ_ext), r = τ − M(q, 1) v̇_des − b(q, q̇, 1)
      ż1 = q − q_d,   ż2 = e2
 
    with e2 and the coupling of (5)/(28) and (7)/(29):
@@ -70,7 +74,7 @@ typedef struct {
     int method;              /* 0: RK4, 1: Dormand-Prince 5 (fixed step), 2: Butcher RK6 */
     int local;               /* delay model: 1 local, 0 paper */
     int direct;              /* 1: every delay zero, continuous wiring */
-    int cancel;              /* 1: use τ − b = M v̇_des where s_i = 1 (see robot) */
+    int cancel;              /* 1: use r = 0 where s_i = 1 (see robot) */
     double h;                /* communication period, s */
     double divergence;       /* a joint beyond this (rad) or NaN stops the run */
     const int *model;        /* (N) arm model of each robot */
@@ -118,6 +122,10 @@ typedef struct {
     double turn_dt;                /* the step of turn (NAN: none) */
     double turn[MAX_STAGES][NJ][2];  /* sin, cos (ω c_r dt) of each stage r and joint */
     double stage_d[MAX_STAGES][3 * NJ];  /* q_d, q̇_d, q̈_d at each stage's time */
+    double *lane_K;                /* (lane_slots, arm_terms(0)) the arms' numbers, by lanes */
+    int *lane_models;              /* (lane_slots, DS_LANES) the models lane_K holds */
+    int lane_slots;                /* ceil(N / DS_LANES) + 1: derivative's batches, ds_torques */
+    int lane_K_len;                /* doubles of one slot of lane_K */
     int leader_on;                 /* 1: leader replaces the sine (ds_hold_leader) */
     double leader[3 * NJ];         /* the held q_d, q̇_d, q̈_d */
 } ds_sim;
@@ -149,28 +157,50 @@ static const tableau METHODS[3] = {
 
 /* --- small linear algebra ---------------------------------------------- */
 
-/* Solves A x = r in place (r becomes x) for a symmetric positive definite
-   A (NJ×NJ, overwritten by its LDLᵀ factors). */
-static void solve_spd(double *A, double *r)
+/* Solves A_l x_l = r_l in place (r_l becomes x_l) on the DS_LANES lanes
+   l side by side (their chains of dependent operations overlap), each A_l
+   symmetric positive definite (NJ×NJ, row-major, lanes interleaved as
+   arm_terms writes M1: entry (j, k) of lane l at (j NJ + k) DS_LANES + l;
+   only the lower triangle is read), r_l at j DS_LANES + l: A_l = L D Lᵀ
+   row by row with the forward substitution, then the back substitution. */
+static void solve_spd(const double *A, double *r)
 {
+    double L[NJ][NJ][DS_LANES], W[NJ][NJ][DS_LANES], dinv[NJ][DS_LANES];
     for (int j = 0; j < NJ; j++) {
-        for (int k = 0; k < j; k++)
-            A[j * NJ + j] -= A[j * NJ + k] * A[j * NJ + k] * A[k * NJ + k];
-        for (int i = j + 1; i < NJ; i++) {
-            double sum = A[i * NJ + j];
-            for (int k = 0; k < j; k++)
-                sum -= A[i * NJ + k] * A[j * NJ + k] * A[k * NJ + k];
-            A[i * NJ + j] = sum / A[j * NJ + j];
+        double d[DS_LANES], y[DS_LANES];
+        for (int l = 0; l < DS_LANES; l++) {
+            d[l] = A[(j * NJ + j) * DS_LANES + l];
+            y[l] = r[j * DS_LANES + l];
+        }
+        for (int k = 0; k < j; k++) {
+            double a[DS_LANES];
+            for (int l = 0; l < DS_LANES; l++)
+                a[l] = A[(j * NJ + k) * DS_LANES + l];
+            for (int m = 0; m < k; m++)
+                for (int l = 0; l < DS_LANES; l++)
+                    a[l] -= W[j][m][l] * L[k][m][l];
+            for (int l = 0; l < DS_LANES; l++) {
+                W[j][k][l] = a[l];                                   /* L_jk d_k */
+                L[j][k][l] = a[l] * dinv[k][l];
+                d[l] -= a[l] * L[j][k][l];
+                y[l] -= L[j][k][l] * r[k * DS_LANES + l];
+            }
+        }
+        for (int l = 0; l < DS_LANES; l++) {
+            dinv[j][l] = 1.0 / d[l];
+            r[j * DS_LANES + l] = y[l];
         }
     }
-    for (int i = 0; i < NJ; i++)
-        for (int k = 0; k < i; k++)
-            r[i] -= A[i * NJ + k] * r[k];
-    for (int i = 0; i < NJ; i++)
-        r[i] /= A[i * NJ + i];
-    for (int i = NJ - 1; i >= 0; i--)
+    for (int i = NJ - 1; i >= 0; i--) {
+        double x[DS_LANES];
+        for (int l = 0; l < DS_LANES; l++)
+            x[l] = r[i * DS_LANES + l] * dinv[i][l];
         for (int k = i + 1; k < NJ; k++)
-            r[i] -= A[k * NJ + i] * r[k];
+            for (int l = 0; l < DS_LANES; l++)
+                x[l] -= L[k][i][l] * r[k * DS_LANES + l];
+        for (int l = 0; l < DS_LANES; l++)
+            r[i * DS_LANES + l] = x[l];
+    }
 }
 
 /* --- the closed loop --------------------------------------------------- */
@@ -188,10 +218,12 @@ static void desired_joint(const ds_tables *tb, int j, double sn, double cs, doub
 /* q_d, q̇_d, q̈_d at t: d[0..NJ), d[NJ..2NJ), d[2NJ..3NJ). */
 static void desired(const ds_tables *tb, double t, double *d)
 {
-    for (int j = 0; j < NJ; j++) {
-        const double angle = tb->traj[2 * NJ + j] * t + tb->traj[3 * NJ + j];
-        desired_joint(tb, j, sin(angle), cos(angle), d);
-    }
+    double angle[NJ], sn[NJ], cs[NJ];
+    for (int j = 0; j < NJ; j++)
+        angle[j] = tb->traj[2 * NJ + j] * t + tb->traj[3 * NJ + j];
+    ds_sincos(NJ, angle, sn, cs);
+    for (int j = 0; j < NJ; j++)
+        desired_joint(tb, j, sn[j], cs[j], d);
 }
 
 /* e2 and coupling of directly wired robots at state x (5), (7). */
@@ -237,30 +269,33 @@ static inline void sampled_signals(const ds_sim *S, int i, const double *q, doub
     }
 }
 
-/* τ = M v̇_des + b (7) of one robot: M (NJ×NJ), b and vdot (NJ) into tau. */
-static inline void torque(const double *M, const double *b, const double *vdot, double *tau)
-{
-    for (int r = 0; r < NJ; r++) {
-        double tau_r = b[r];
-        for (int k = 0; k < NJ; k++)
-            tau_r += M[r * NJ + k] * vdot[k];
-        tau[r] = tau_r;
-    }
-}
+/* Up to DS_LANES robots whose arms' terms one arm_terms call computes
+   (see derivative); lanes interleaved as arm_terms reads them. */
+typedef struct {
+    int n;                               /* lanes in use */
+    int slot;                            /* of S->lane_K */
+    int robot[DS_LANES], model[DS_LANES];
+    int solve[DS_LANES];                 /* q̈ = v̇_des + M1⁻¹ (r + τ_ext) */
+    int cancel[DS_LANES];                /* r = 0 (see robot) */
+    double q[NJ * DS_LANES], v[NJ * DS_LANES], a[NJ * DS_LANES], s[DS_LANES];
+    double tau[NJ * DS_LANES], r[NJ * DS_LANES], M1[NJ * NJ * DS_LANES];
+} ds_batch;
 
 /* Robot i at its state xi = (q, q̇, z1, z2) with e2 and coupling c and the
-   desired values d (see desired): the rates dxi, the controller's torque
-   tau_i and its v̇_des vdot_i (each where not NULL). */
+   desired values d (see desired): the rates dxi with q̈ = v̇_des and its
+   v̇_des vdot_i (each where not NULL); where its arm's terms are needed
+   (the controller's torque wanted, or q̈ under model error or pushed), a
+   lane of B. */
 static inline void robot(const ds_sim *S, int i, const double *d, const double *xi,
-                         const double *e2, const double *c, double *dxi, double *tau_i,
-                         double *vdot_i)
+                         const double *e2, const double *c, double *dxi, double *vdot_i,
+                         int want_tau, ds_batch *B)
 {
     const ds_tables *tb = &S->tb;
     const double *q = xi, *v = xi + NJ, *z1 = xi + 2 * NJ, *z2 = xi + 3 * NJ;
     const double *lam = tb->lam + i * NJ, *kp = tb->kp + i * NJ, *kd = tb->kd + i * NJ;
     const double *tau_ext = S->tau_ext + i * NJ;
     const double s = tb->scale[i];
-    double vdot[NJ], M[NJ * NJ], b[NJ], tau[NJ], rhs[NJ];
+    double vdot[NJ];
     for (int j = 0; j < NJ; j++) {
         const double err = q[j] - d[j];
         const double e = err + lam[j] * z1[j] + z2[j];                           /* (4), (6) */
@@ -273,51 +308,79 @@ static inline void robot(const ds_sim *S, int i, const double *d, const double *
     int pushed = 0;
     for (int j = 0; j < NJ; j++)
         pushed |= tau_ext[j] != 0.0;
-    /* With the controller's model equal to the arm (s = 1) and tb->cancel,
-       τ − b = M v̇_des exactly, so q̈ = v̇_des + M⁻¹ τ_ext: the terms are
-       evaluated only for τ and a pushed arm. */
+    /* The arm under τ + τ_ext moves as q̈ = v̇_des + M(q, 1)⁻¹ (r + τ_ext) (1),
+       r = τ − M(q, 1) v̇_des − b(q, q̇, 1) (see arm_terms).  With the
+       controller's model equal to the arm (s = 1) and tb->cancel, r = 0
+       exactly: the terms are evaluated only for τ and a pushed arm. */
     const int cancel = tb->cancel && s == 1.0;
-    /* Under model error one call also gives the arm's own terms (s = 1). */
-    const int both = dxi && !cancel && s != 1.0;
-    double M1[NJ * NJ], b1[NJ];
-    if (tau_i || !cancel || pushed)
-        arm_terms(tb->model[i], q, v, s, M, b, both ? M1 : NULL, both ? b1 : NULL);
-    if (tau_i || !cancel) {
-        torque(M, b, vdot, tau);                                                 /* τ (7) */
-        for (int r = 0; r < NJ; r++)
-            rhs[r] = tau[r] + tau_ext[r];
-        if (tau_i)
-            memcpy(tau_i, tau, sizeof tau);
-    }
-    if (!dxi)
+    const int solve = dxi && (!cancel || pushed);
+    if (dxi)
+        for (int j = 0; j < NJ; j++) {
+            dxi[j] = v[j];
+            dxi[NJ + j] = vdot[j];
+            dxi[2 * NJ + j] = q[j] - d[j];                                       /* ż1 */
+            dxi[3 * NJ + j] = e2[j];                                             /* ż2 */
+        }
+    if (!want_tau && !solve)
         return;
-    if (cancel) {
-        for (int r = 0; r < NJ; r++)
-            rhs[r] = tau_ext[r];
-        if (pushed)
-            solve_spd(M, rhs);                                                    /* M⁻¹ τ_ext */
-        for (int r = 0; r < NJ; r++)
-            rhs[r] += vdot[r];
-    } else {
-        for (int r = 0; r < NJ; r++)
-            rhs[r] -= both ? b1[r] : b[r];
-        solve_spd(both ? M1 : M, rhs);                                            /* q̈ (1) */
-    }
+    const int l = B->n++;
+    B->robot[l] = i;
+    B->model[l] = tb->model[i];
+    B->s[l] = s;
+    B->solve[l] = solve;
+    B->cancel[l] = cancel;
     for (int j = 0; j < NJ; j++) {
-        dxi[j] = v[j];
-        dxi[NJ + j] = rhs[j];
-        dxi[2 * NJ + j] = q[j] - d[j];                                           /* ż1 */
-        dxi[3 * NJ + j] = e2[j];                                                 /* ż2 */
+        B->q[j * DS_LANES + l] = q[j];
+        B->v[j * DS_LANES + l] = v[j];
+        B->a[j * DS_LANES + l] = vdot[j];
     }
+}
+
+/* The arms' terms of B's robots: their torques τ (7) into tau (N, NJ, where
+   not NULL), their q̈ += M1⁻¹ (r + τ_ext) (1) into dx; B emptied. */
+static void finish(const ds_sim *S, ds_batch *B, double *dx, double *tau)
+{
+    if (B->n == 0)
+        return;
+    int solve = 0, error = 0;
+    for (int l = 0; l < B->n; l++) {
+        solve |= B->solve[l];
+        error |= B->solve[l] && !B->cancel[l];
+    }
+    arm_terms(B->n, B->model, B->q, B->v, B->a, B->s, B->tau, error ? B->r : NULL,
+              solve ? B->M1 : NULL, S->lane_K + (long)B->slot * S->lane_K_len,
+              S->lane_models + B->slot * DS_LANES);
+    for (int l = 0; tau && l < B->n; l++)
+        for (int j = 0; j < NJ; j++)
+            tau[B->robot[l] * NJ + j] = B->tau[j * DS_LANES + l];                /* τ (7) */
+    if (solve) {
+        for (int l = 0; l < DS_LANES; l++) {
+            const int on = l < B->n && B->solve[l];
+            const double *tau_ext = S->tau_ext + (on ? B->robot[l] : 0) * NJ;
+            for (int j = 0; j < NJ; j++) {
+                const double r = error && !B->cancel[l] ? B->r[j * DS_LANES + l] : 0.0;
+                B->r[j * DS_LANES + l] = on ? r + tau_ext[j] : 0.0;
+            }
+        }
+        solve_spd(B->M1, B->r);                                                  /* q̈ (1) */
+        for (int l = 0; l < B->n; l++)
+            for (int j = 0; B->solve[l] && j < NJ; j++)
+                dx[B->robot[l] * X_LEN + NJ + j] += B->r[j * DS_LANES + l];
+    }
+    B->n = 0;
+    B->slot++;
 }
 
 /* dx = f(t, x) of the whole network (dx NULL: none) with d the desired
    values at t (see desired); tau (N, NJ) the controllers' torques, e2_out
-   (N, NJ) each robot's e2 and vdot (N, NJ) each v̇_des, where not NULL. */
+   (N, NJ) each robot's e2 and vdot (N, NJ) each v̇_des, where not NULL.
+   The arms' terms are computed DS_LANES robots at a time (finish). */
 static void derivative(ds_sim *S, const double *d, const double *x, double *dx, double *tau,
                        double *e2_out, double *vdot)
 {
     const ds_tables *tb = &S->tb;
+    ds_batch B;
+    B.n = B.slot = 0;
     if (tb->direct)
         direct_signals(S, x);
     for (int i = 0; i < tb->n_robots; i++) {
@@ -329,11 +392,14 @@ static void derivative(ds_sim *S, const double *d, const double *x, double *dx, 
         } else {
             sampled_signals(S, i, xi, e2, c);
         }
-        robot(S, i, d, xi, e2, c, dx ? dx + i * X_LEN : NULL, tau ? tau + i * NJ : NULL,
-              vdot ? vdot + i * NJ : NULL);
+        robot(S, i, d, xi, e2, c, dx ? dx + i * X_LEN : NULL, vdot ? vdot + i * NJ : NULL, tau != NULL,
+              &B);
         if (e2_out)
             memcpy(e2_out + i * NJ, e2, sizeof e2);
+        if (B.n == DS_LANES)
+            finish(S, &B, dx, tau);
     }
+    finish(S, &B, dx, tau);
 }
 
 static long mod(long a, long m)
@@ -451,14 +517,15 @@ static void stage_desired(ds_sim *S, const tableau *m, double t, double dt)
             }
         S->turn_dt = dt;
     }
-    for (int j = 0; j < NJ; j++) {
-        const double angle = tb->traj[2 * NJ + j] * t + tb->traj[3 * NJ + j];
-        const double sn = sin(angle), cs = cos(angle);
+    double angle[NJ], sn[NJ], cs[NJ];
+    for (int j = 0; j < NJ; j++)
+        angle[j] = tb->traj[2 * NJ + j] * t + tb->traj[3 * NJ + j];
+    ds_sincos(NJ, angle, sn, cs);
+    for (int j = 0; j < NJ; j++)
         for (int r = 0; r < m->stages; r++) {
             const double sr = S->turn[r][j][0], cr = S->turn[r][j][1];
-            desired_joint(tb, j, sn * cr + cs * sr, cs * cr - sn * sr, S->stage_d[r]);
+            desired_joint(tb, j, sn[j] * cr + cs[j] * sr, cs[j] * cr - sn[j] * sr, S->stage_d[r]);
         }
-    }
 }
 
 /* One explicit Runge-Kutta step of length dt from time t. */

@@ -109,12 +109,19 @@ DS_API ds_sim *ds_create(const ds_tables *tables)
     S->state_len = HEADER + N * X_LEN + N * 2 * NJ + 2 * D * N * NJ;
     const long scratch = (MAX_STAGES + 1) * N * X_LEN + 3 * N * NJ + 2 * N;
     S->state = malloc((size_t)(S->state_len + scratch) * F);
-    if (!S->tables_mem || !S->state) {
+    S->lane_slots = (int)((N + DS_LANES - 1) / DS_LANES + 1);
+    S->lane_K_len = arm_terms(0, NULL, NULL, NULL, NULL, NULL, NULL, NULL, NULL, NULL, NULL);
+    S->lane_K = malloc((size_t)S->lane_slots * ((size_t)S->lane_K_len * F + DS_LANES * I));
+    if (!S->tables_mem || !S->state || !S->lane_K) {
         free(S->tables_mem);
         free(S->state);
+        free(S->lane_K);
         free(S);
         return NULL;
     }
+    S->lane_models = (int *)(S->lane_K + (long)S->lane_slots * S->lane_K_len);
+    for (int k = 0; k < S->lane_slots * DS_LANES; k++)
+        S->lane_models[k] = -1;                            /* no numbers yet */
     char *cursor = S->tables_mem;
     ds_tables *tb = &S->tb;
     *tb = *tables;
@@ -164,6 +171,7 @@ DS_API void ds_free(ds_sim *S)
     if (S) {
         free(S->tables_mem);
         free(S->state);
+        free(S->lane_K);
         free(S);
     }
 }
@@ -291,21 +299,41 @@ DS_API int ds_run(ds_sim *S, long n_logs, const double *log_t, long n_tau, const
 }
 
 /* τ = M(q, s_i) v̇_des + b(q, q̇, s_i) (7) of every robot at n samples of
-   q, v, vdot (n, N, NJ) into tau (n, N, NJ): what ds_outputs computes. */
+   q, v, vdot (n, N, NJ) into tau (n, N, NJ): what ds_outputs computes,
+   DS_LANES entries a call. */
 DS_API void ds_torques(const ds_sim *S, long n, const double *q, const double *v, const double *vdot,
                 double *tau)
 {
     const ds_tables *tb = &S->tb;
-    double M[NJ * NJ], b[NJ];
-    for (long e = 0; e < n * tb->n_robots; e++) {
-        const int i = (int)(e % tb->n_robots);
-        arm_terms(tb->model[i], q + e * NJ, v + e * NJ, tb->scale[i], M, b, NULL, NULL);
-        torque(M, b, vdot + e * NJ, tau + e * NJ);
+    ds_batch B;
+    B.slot = S->lane_slots - 1;
+    for (long first = 0; first < n * tb->n_robots; first += DS_LANES) {
+        const long rest = n * tb->n_robots - first;
+        B.n = rest < DS_LANES ? (int)rest : DS_LANES;
+        for (int l = 0; l < B.n; l++) {
+            const long e = first + l;
+            B.model[l] = tb->model[e % tb->n_robots];
+            B.s[l] = tb->scale[e % tb->n_robots];
+            for (int j = 0; j < NJ; j++) {
+                B.q[j * DS_LANES + l] = q[e * NJ + j];
+                B.v[j * DS_LANES + l] = v[e * NJ + j];
+                B.a[j * DS_LANES + l] = vdot[e * NJ + j];
+            }
+        }
+        arm_terms(B.n, B.model, B.q, B.v, B.a, B.s, B.tau, NULL, NULL,
+                  S->lane_K + (long)B.slot * S->lane_K_len, S->lane_models + B.slot * DS_LANES);
+        for (int l = 0; l < B.n; l++)
+            for (int j = 0; j < NJ; j++)
+                tau[(first + l) * NJ + j] = B.tau[j * DS_LANES + l];
     }
 }
 
-/* M(q, s) and b(q, v, s) of arm model m (for tests against Drake). */
-DS_API void ds_arm_terms(int m, const double *q, const double *v, double s, double *M, double *b)
+/* DS_LANES, and arm_terms itself (for tests against Drake): K and
+   K_models as arm_terms wants them. */
+DS_API int ds_lanes(void) { return DS_LANES; }
+
+DS_API int ds_arm_terms(int n, const int *model, const double *q, const double *v, const double *a,
+                        const double *s, double *tau, double *r, double *M1, double *K, int *K_models)
 {
-    arm_terms(m, q, v, s, M, b, NULL, NULL);
+    return arm_terms(n, model, q, v, a, s, tau, r, M1, K, K_models);
 }

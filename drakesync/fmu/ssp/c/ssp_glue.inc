@@ -51,8 +51,8 @@ typedef struct { const char *name; int kind, type; double start; } ssp_variable;
 
 #if SSP_UNIT == SSP_UNIT_ROBOT
 #include "ssp_weights.inc"
-static void arm_terms(int m, const double *q, const double *v, double s, double *M, double *b,
-                      double *M1, double *b1);
+static int arm_terms(int n, const int *model, const double *q, const double *v, const double *a,
+                     const double *s, double *tau, double *r, double *M1, double *K, int *K_models);
 #define DS_HELD_FROM_OUTSIDE
 #include "network.inc"
 #include "ssp_robot.inc"
