@@ -425,6 +425,25 @@ def test_diagram_robot_swapped_in_agrees(examples, ssps, diagram_robot2, tmp_pat
     assert 0 < error <= 1e-7
 
 
+@pytest.mark.slow
+def test_diagram_robot_with_its_model_file(examples, diagrams_dir, tmp_path):
+    """arms6 (three UR5e arms from a URDF the scenario names): robot 2's
+    Diagram FMU bundles the scenario and its model file, and swapped into
+    the archive it is the native run in libcosim (accuracy 1e-8, 1 s)."""
+    pytest.importorskip("pythonfmu")
+    from drakesync.fmu.ssp import export_robot_fmu, export_ssp
+
+    run = master_or_skip(examples, "libcosim")
+    scenario = diagrams_dir / "arms6.yaml"
+    robot = export_robot_fmu(scenario, tmp_path / "robot2.fmu", robot=2, native=False,
+                             overrides={"simulation.integrator.accuracy": 1e-8})
+    with zipfile.ZipFile(robot) as z:
+        assert "resources/models/2_ur5e.urdf" in z.namelist()
+    mixed = _swapped(export_ssp(scenario, tmp_path / "arms6.ssp"), robot, tmp_path / "mixed.ssp")
+    _, q = run(mixed, stop_time=1.0)
+    assert np.abs(q - examples["ssp_common"].native_q(scenario, steps=100)).max() <= 1e-7
+
+
 def test_diagram_robot_in_the_ecos_command_line(examples, ssps, diagram_robot2, tmp_path):
     """`ecos simulate` is a process without Python: the Diagram robot's
     wrapper loads libpython from $DRAKESYNC_FMU_PYTHON (run_ssp_ecos.py
