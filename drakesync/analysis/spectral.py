@@ -283,61 +283,132 @@ def _crossing_seeds(system: DelaySystem) -> list[tuple[complex, complex]]:
     return seeds
 
 
-def _newton_step(system: DelaySystem, omega: float, u: float) -> np.ndarray | None:
-    """One Newton step (dω, du) on Δ(iω; u) = 0 in the real unknowns (ω, u):
-    the two real equations are Re and Im of log det's increment; None where
-    Δ is exactly singular (a root) or the step is undefined."""
-    tau = u * system.tau_of_unit
-    s = 1j * omega
-    D = characteristic_matrix(system, s, tau)
+def _batch_inv(D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """D⁻¹ of each (d, d) of D (n, d, d), and which D are exactly singular
+    (their inverse left NaN)."""
     try:
-        Dinv = np.linalg.inv(D)
+        return np.linalg.inv(D), np.zeros(len(D), dtype=bool)
     except np.linalg.LinAlgError:
-        return None
+        out, singular = np.full_like(D, np.nan), np.zeros(len(D), dtype=bool)
+        for k, Dk in enumerate(D):
+            try:
+                out[k] = np.linalg.inv(Dk)
+            except np.linalg.LinAlgError:
+                singular[k] = True
+        return out, singular
+
+
+def _batch_solve2(J: np.ndarray) -> np.ndarray:
+    """J⁻¹ (−1, 0) for each real 2×2 J (n, 2, 2): (n, 2), NaN where J is singular."""
+    rhs = np.broadcast_to([-1.0, 0.0], (len(J), 2))[..., None]
+    try:
+        return np.linalg.solve(J, rhs)[..., 0]
+    except np.linalg.LinAlgError:
+        out = np.full((len(J), 2), np.nan)
+        for k, Jk in enumerate(J):
+            try:
+                out[k] = np.linalg.solve(Jk, [-1.0, 0.0])
+            except np.linalg.LinAlgError:
+                pass
+        return out
+
+
+def _characteristic_batch(system: DelaySystem, omega: np.ndarray, u: np.ndarray, *,
+                          derivatives: bool = True) -> tuple[np.ndarray, ...]:
+    """Δ(iω; u) at each (ω, u) (n,), u the delay unit, and with
+    `derivatives` ∂Δ/∂ω and ∂Δ/∂u: (n, d, d) each."""
+    d, mults = system.dim, np.asarray(system.mults, dtype=float)
+    s = 1j * omega[:, None]
+    h = mults * u[:, None]                                               # (n, p) delays in units of u
+    E = np.exp(-s * h)
+    stack = lambda w: (w @ _stacked(system)).reshape(-1, d, d)  # noqa: E731
+    D = -stack(E)
+    D -= system.A0
+    D[:, np.arange(d), np.arange(d)] += s
+    if not derivatives:
+        return (D,)
+    dD_domega = stack(1j * h * E)
+    dD_domega[:, np.arange(d), np.arange(d)] += 1j
+    return D, dD_domega, stack(mults * s * E)
+
+
+def _newton_steps(system: DelaySystem, omega: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """One Newton step (dω, du) on Δ(iω; u) = 0 in the real unknowns (ω, u)
+    at each of n points: the two real equations are Re and Im of log det's
+    increment.  (n, 2); NaN where Δ is exactly singular (a root) or the step
+    is undefined."""
+    D, dD_domega, dD_du = _characteristic_batch(system, omega, u)
+    Dinv, singular = _batch_inv(D)
     # det Δ ≈ det Δ0 (1 + tr(Δ⁻¹ dΔ)): solve tr(Δ⁻¹ ∂Δ/∂ω) dω + tr(Δ⁻¹ ∂Δ/∂u) du = −1
-    dD_domega = 1j * _dDelta_ds(system, s, tau)
-    mults = np.asarray(system.mults, dtype=float)
-    dD_du = _delay_sum(system, mults * s * np.exp(-s * mults * u))
-    a, b = np.trace(Dinv @ dD_domega), np.trace(Dinv @ dD_du)
-    try:
-        return np.linalg.solve(np.array([[a.real, b.real], [a.imag, b.imag]]), [-1.0, 0.0])
-    except np.linalg.LinAlgError:
-        return None
+    a = np.einsum("nij,nji->n", Dinv, dD_domega)
+    b = np.einsum("nij,nji->n", Dinv, dD_du)
+    J = np.stack([np.stack([a.real, b.real], -1), np.stack([a.imag, b.imag], -1)], -2)
+    steps = _batch_solve2(np.nan_to_num(J))
+    steps[singular] = np.nan
+    return steps
 
 
-def _refine_crossing(system: DelaySystem, omega: float, u: float) -> tuple[float, float, bool]:
-    """Newton on Δ(iω; u) = 0 in (ω, u), u the delay unit.  A root of
-    multiplicity m (a Jordan block of the Laplacian: equal modes repeated)
-    makes Newton on log det converge linearly, each step 1 − 1/m of the
-    last: the step is then scaled by m (estimated from that ratio).  Such a
-    root is known only to about eps^(1/m), where the iterates wander: when
-    Newton does not converge, the iterate with the smallest |det Δ| is
-    returned (with False)."""
-    previous, best = None, (np.inf, omega, u)
+def _scaled_step(step: np.ndarray, previous: np.ndarray, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A Newton step (n, 2) scaled by the root's multiplicity m where the
+    steps shrink linearly (each 1 − 1/m of the last, `_refine_crossings`),
+    then damped (a Newton step on log det is good only near the root); and
+    the unscaled sizes (n,)."""
+    size = np.hypot(step[:, 0], step[:, 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = size / previous
+        linear = (ratio > 0.3) & (ratio < 0.98)
+        step = np.where(linear[:, None], step * np.round(1.0 / (1.0 - ratio))[:, None], step)
+    damp = np.minimum(1.0, 0.2 * np.maximum(np.abs(omega), 1e-3) / np.maximum(np.abs(step[:, 0]), 1e-300))
+    return step * damp[:, None], size
+
+
+def _refine_crossings(system: DelaySystem, omega: np.ndarray, u: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Newton on Δ(iω; u) = 0 in (ω, u), u the delay unit, from each of n
+    starts at once.  A root of multiplicity m (a Jordan block of the
+    Laplacian: equal modes repeated) makes Newton on log det converge
+    linearly, each step 1 − 1/m of the last: the step is then scaled by m
+    (estimated from that ratio).  Such a root is known only to about
+    eps^(1/m), where the iterates wander: when Newton does not converge,
+    the iterate with the smallest |det Δ| is returned (with False).
+    Returns ω, u and converged, each (n,)."""
+    omega, u = np.array(omega, dtype=float), np.array(u, dtype=float)
+    n = len(omega)
+    previous, step = np.full(n, np.nan), np.zeros((n, 2))
+    best = np.full(n, np.inf), omega.copy(), u.copy()           # |det Δ| (log), ω, u
+    open_, converged = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
     for _ in range(60):
-        step = _newton_step(system, omega, u)
-        if step is None:
-            return omega, u, True
-        size = float(np.hypot(*step))
-        if previous is not None and 0.3 < size / previous < 0.98:
-            step = step * round(1.0 / (1.0 - size / previous))     # multiplicity m
-        previous = size
-        # Damp: a Newton step on log det is good only near the root.
-        step *= min(1.0, 0.2 * max(abs(omega), 1e-3) / max(abs(step[0]), 1e-300))
-        omega, u = omega + step[0], u + step[1]
-        if abs(step[0]) < 1e-14 * max(1.0, abs(omega)) and abs(step[1]) < 1e-14 * max(1.0, u):
-            return omega, u, True
-        residual = np.linalg.slogdet(characteristic_matrix(system, 1j * omega, u * system.tau_of_unit))[1]
-        best = min(best, (residual, omega, u))
-    if abs(step[0]) < 1e-9 and abs(step[1]) < 1e-9:
-        return omega, u, True
-    return best[1], best[2], False
+        k = np.flatnonzero(open_)
+        if not len(k):
+            break
+        raw = _newton_steps(system, omega[k], u[k])
+        root = np.isnan(raw[:, 0])                                # Δ singular: a root
+        converged[k[root]], open_[k[root]] = True, False
+        k, raw = k[~root], raw[~root]
+        step[k], previous[k] = _scaled_step(raw, previous[k], omega[k])
+        omega[k] += step[k, 0]
+        u[k] += step[k, 1]
+        done = ((np.abs(step[k, 0]) < 1e-14 * np.maximum(1.0, np.abs(omega[k])))
+                & (np.abs(step[k, 1]) < 1e-14 * np.maximum(1.0, u[k])))
+        converged[k[done]], open_[k[done]] = True, False
+        k = k[~done]
+        D = _characteristic_batch(system, omega[k], u[k], derivatives=False)[0]
+        residual = np.linalg.slogdet(D)[1]
+        better = residual < best[0][k]
+        for array, value in zip(best, (residual, omega[k], u[k])):
+            array[k[better]] = value[better]
+    small = open_ & (np.abs(step[:, 0]) < 1e-9) & (np.abs(step[:, 1]) < 1e-9)
+    converged |= small
+    wander = open_ & ~small
+    omega[wander], u[wander] = best[1][wander], best[2][wander]
+    return omega, u, converged
 
 
-def _crossing_from(system: DelaySystem, z: complex, lam: complex, scale: float) -> Crossing | None:
-    """The crossing near an eigenvalue λ ≈ iω of M(z), |z| = 1, refined by
-    Newton (None when λ is not near a crossing; for a real system one with
-    ω > 0, the conjugate of λ at z̄ standing for λ < 0)."""
+def _crossing_start(system: DelaySystem, z: complex, lam: complex,
+                    scale: float) -> tuple[float, float] | None:
+    """(ω, u) to start Newton from for an eigenvalue λ ≈ iω of M(z), |z| = 1
+    (None where λ is on the real axis; for a real system one with ω > 0,
+    the conjugate of λ at z̄ standing for λ < 0)."""
     if abs(lam.imag) < 1e-9 * scale:
         return None
     if system.is_real and lam.imag < 0:
@@ -347,10 +418,17 @@ def _crossing_from(system: DelaySystem, z: complex, lam: complex, scale: float) 
     u0 = theta / abs(omega)
     if u0 <= 1e-12:
         u0 += 2 * np.pi / abs(omega)
-    # A root of multiplicity m (a Jordan block) is found only to about eps^(1/m): Newton then
-    # stops short of its tolerance, and the singular value below decides.
-    omega_r, u_r, _ = _refine_crossing(system, omega, u0)
-    if omega_r * omega <= 0:
+    return omega, u0
+
+
+def _crossing_at(system: DelaySystem, omega0: float, omega_r: float, u_r: float,
+                 scale: float) -> Crossing | None:
+    """The crossing Newton reached from ω0 (`_refine_crossings`), or None
+    where it is not one (ω changed sign, or Δ(iω) not singular).  A root
+    of multiplicity m (a Jordan block) is found only to about eps^(1/m):
+    Newton then stops short of its tolerance, and the singular value
+    decides."""
+    if omega_r * omega0 <= 0:
         return None
     period = 2 * np.pi / abs(omega_r)
     u_r = u_r % period
@@ -370,8 +448,12 @@ def crossings(system: DelaySystem) -> list[Crossing]:
         return []
     result: list[Crossing] = []
     scale = 1.0 + np.linalg.norm(system.A0, 2) + sum(np.linalg.norm(A, 2) for A in system.mats)
-    for z, lam in _crossing_seeds(system):
-        found = _crossing_from(system, z, lam, scale)
+    starts = [x for z, lam in _crossing_seeds(system) if (x := _crossing_start(system, z, lam, scale))]
+    if not starts:
+        return []
+    omega0, u0 = np.array(starts).T
+    for w0, w, u in zip(omega0, *_refine_crossings(system, omega0, u0)[:2]):
+        found = _crossing_at(system, w0, w, u, scale)
         if found and all(abs(c.tau - found.tau) > 1e-9 or abs(c.omega - found.omega) > 1e-7
                          for c in result):
             result.append(found)
