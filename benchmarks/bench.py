@@ -40,10 +40,12 @@ benchmarks/results.json and benchmarks/cost.png (or under --out).
 arms) beside the paper scenario as the reference, at mass scales 1 and 1.3,
 repeats interleaved (medians): the native engine's build with an empty
 cache (cold), then in a new process (warm) and again in the first process
-(rebuild: the traced code kept as well), its run per simulated second and
-its distance from a tight Diagram run (RK5, accuracy 1e-10) of the same
-scenario, and the exact engine's build, run and distance (mass scale 1
-only: it refuses model error).  Writes arms.json under --out (default
+(rebuild: the traced code kept as well), its run per simulated second (the
+wall time of the metrics, and the thread's CPU time of the same advance,
+which the other work of a loaded machine moves less) and its distance from
+a tight Diagram run (RK5, accuracy 1e-10) of the same scenario, and the
+exact engine's build, run and distance (mass scale 1 only: it refuses
+model error).  Writes arms.json under --out (default
 benchmarks/).
 """
 
@@ -69,6 +71,8 @@ import numpy as np  # noqa: E402 (after the thread setting)
 import oracles  # noqa: E402
 
 from drakesync.native import NATIVE as NATIVE_ENGINE
+from drakesync.native import engine as native_engine
+from drakesync.plan import prepare
 from drakesync.random_networks import random_network
 from drakesync.results import RunStatus
 from drakesync.scenario import Engine as EngineName
@@ -372,7 +376,8 @@ TIGHT_DIAGRAM = {"simulation.engine": EngineName.DIAGRAM, "simulation.integrator
 # issue 24's targets for the 7-joint network (the paper scenario's rows are their reference)
 ARMS_TARGETS = {(EngineName.NATIVE, "cold build s"): 5.0, (EngineName.NATIVE, "warm build s"): 0.2,
                 (EngineName.NATIVE, "rebuild in process s"): 0.2,
-                (EngineName.NATIVE, "s per sim s"): 1e-3, (EngineName.EXACT, "build s"): 2.0}
+                (EngineName.NATIVE, "s per sim s"): 1e-3, (EngineName.NATIVE, "CPU s per sim s"): 1e-3,
+                (EngineName.EXACT, "build s"): 2.0}
 
 
 def _with_empty_cache(function):
@@ -404,6 +409,19 @@ def _build_in_new_process(path: Path, overrides: dict) -> float:
     return float(done.stdout.split()[-1])
 
 
+def _native_cpu_s(scenario: Scenario) -> float:
+    """The thread's CPU time of the native engine's advance of `scenario`
+    (`Simulation.run` without τ: what `wall_time_s` times), s per simulated s."""
+    plan = prepare(scenario)
+    simulation = native_engine.Simulation(native_engine.program(plan), plan,
+                                          substeps=native_engine.default_substeps(plan))
+    start = time.thread_time()
+    simulation.run(plan.grid.log_times, signals=("q", "v", "e2"))
+    spent = time.thread_time() - start
+    simulation.close()
+    return spent / scenario.simulation.duration
+
+
 def _arms_repeat(path: Path, overrides: dict) -> tuple[dict, dict]:
     """One repeat of `path` with `overrides`: ({(engine, measurement):
     value}, {engine: q}).  The native engine built into an empty cache
@@ -419,7 +437,8 @@ def _arms_repeat(path: Path, overrides: dict) -> tuple[dict, dict]:
     values = {(EngineName.NATIVE, "cold build s"): cold.metrics.build_time_s,
               (EngineName.NATIVE, "warm build s"): warm_s,
               (EngineName.NATIVE, "rebuild in process s"): again.metrics.build_time_s,
-              (EngineName.NATIVE, "s per sim s"): again.metrics.wall_time_s / duration}
+              (EngineName.NATIVE, "s per sim s"): again.metrics.wall_time_s / duration,
+              (EngineName.NATIVE, "CPU s per sim s"): _native_cpu_s(native)}
     q = {EngineName.NATIVE: again.q}
     if native.controller_model.mass_scale == 1.0:
         exact = simulate(load_scenario(path, overrides={**overrides, "simulation.engine": EngineName.EXACT}))

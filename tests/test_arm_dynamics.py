@@ -191,6 +191,22 @@ def test_lanes_of_several_models_equal_one_model_calls(compiled):
                     np.testing.assert_array_equal(x[lane], y[0])
 
 
+def test_a_model_of_known_frames_is_numbered_not_traced(compiled, monkeypatch):
+    """The 7-joint arm's traced function given the payload model's tables
+    (`trace_model`'s `like`: a process's next model of the same frames) is
+    the payload model's own trace, its numbers bitwise; a model of other
+    frames is traced."""
+    tables = {name: dynamics.arm_tables(compiled[name][0], where=name, engine=Engine.NATIVE)
+              for name in ("iiwa14.urdf", "iiwa14_payload_5kg.urdf", "ur5e.urdf")}
+    bare = codegen.trace_model(tables["iiwa14.urdf"])
+    payload = codegen.trace_model(tables["iiwa14_payload_5kg.urdf"])
+    with monkeypatch.context() as patch:
+        patch.setattr(dynamics, "arm_terms", lambda *args, **kwargs: pytest.fail("traced again"))
+        renumbered = codegen.trace_model(tables["iiwa14_payload_5kg.urdf"], like=bare)
+    assert renumbered == payload and renumbered.constants != bare.constants
+    assert codegen.trace_model(tables["ur5e.urdf"], like=bare) == codegen.trace_model(tables["ur5e.urdf"])
+
+
 def test_sincos_is_within_two_ulp_of_libm(compiled):
     """The generated code's sine and cosine (arms.c's ds_sincos) against
     NumPy's: within 2 ulp on |x| < 1e5 (of 2⁻⁸ near a zero of the function,

@@ -92,8 +92,7 @@ class _Number:
         if isinstance(other, _Node):
             return NotImplemented
         a, b = (other, self) if swap else (self, other)
-        value = {"+": lambda x, y: x + y, "-": lambda x, y: x - y, "*": lambda x, y: x * y}[operator](
-            *(x.value if isinstance(x, _Number) else float(x) for x in (a, b)))
+        value = _OPERATIONS[operator](*(x.value if isinstance(x, _Number) else float(x) for x in (a, b)))
         return self.trace.number(value, (operator, *(self.trace.ref(x) for x in (a, b))))
 
     def __add__(self, other):
@@ -240,6 +239,10 @@ class _Trace:
     def _text(self, value) -> str:
         return self._name(value.index) if isinstance(value, _Node) else self._constant(self.ref(value))
 
+    def recipes(self) -> list[tuple]:
+        """Each `_Number`'s recipe (`number`'s `how`), by key."""
+        return list(self._numbers)
+
     def constant_values(self) -> tuple[float, ...]:
         """The numbers K of the last `c_body`, in their order."""
         values = {number.key: number.value for number in self._numbers.values()}
@@ -250,11 +253,51 @@ class _Trace:
 class Traced:
     """One model's traced terms: its structure's C function (`text`, named
     `name`: the hash of the text, so that models of one structure share
-    it) and the model's numbers, K of that function."""
+    it) and the model's numbers, K of that function; how they were computed
+    (`numbers`: each `_Number`'s recipe, by key; `refs`: what each entry of
+    K is) from the mass properties of tables whose frames were `frames`
+    (`frames_digest`), so that another model of those frames needs no
+    tracing (`trace_model`'s `like`)."""
 
     name: str
     text: str
     constants: tuple[float, ...]
+    frames: bytes
+    numbers: tuple[tuple, ...]
+    refs: tuple[tuple, ...]
+
+
+# The JointTable field of each mass property's name in a `_Number` recipe.
+_MASS_FIELDS = {"m": "mass", "h": "first_moment", "Io": "inertia", "D": "damping",
+                "rho": "reflected_inertia"}
+_OPERATIONS = {"+": lambda x, y: x + y, "-": lambda x, y: x - y, "*": lambda x, y: x * y}
+
+
+def frames_digest(tables: dynamics.ArmTables) -> bytes:
+    """What the traced code's structure depends on: the tree, the frames,
+    the motion subspaces and gravity (not the mass properties)."""
+    parts = [tables.gravity] + [np.concatenate([[j.parent], np.ravel(j.rotation), np.ravel(j.position),
+                                                j.motion]) for j in tables.joints]
+    return b"".join(np.ascontiguousarray(p, dtype=float).tobytes() for p in parts)
+
+
+def _renumbered(like: Traced, tables: dynamics.ArmTables) -> tuple[float, ...]:
+    """K of `like`'s function for the mass properties of `tables`: its
+    numbers' recipes evaluated again, in the order (and so with the
+    roundings) of the tracing."""
+    values: list[float] = []
+
+    def value(ref) -> float:
+        return ref[1] if ref[0] == "const" else values[ref[1]]
+    for how in like.numbers:
+        if isinstance(how[0], int):
+            joint, field, entry = how
+            values.append(float(np.ravel(getattr(tables.joints[joint], _MASS_FIELDS[field]))[entry]))
+        elif how[0] == "neg":
+            values.append(-value(how[1]))
+        else:
+            values.append(_OPERATIONS[how[0]](value(how[1]), value(how[2])))
+    return tuple(value(ref) for ref in like.refs)
 
 
 def function_name(tables: dynamics.ArmTables) -> str:
@@ -282,11 +325,15 @@ def _with_numbers(tables: dynamics.ArmTables, trace: _Trace) -> dynamics.ArmTabl
     return dataclasses.replace(tables, joints=tuple(joints))
 
 
-def trace_model(tables: dynamics.ArmTables) -> Traced:
+def trace_model(tables: dynamics.ArmTables, *, like: Traced | None = None) -> Traced:
     """The terms of `tables` (`dynamics.arm_terms`) as a lanes function
     (lanes.c's ds_lanes_fn): the controller's τ (7) at mass scale s and
     acceleration a, and where not NULL r = τ − (M(q, 1) a + b(q, v, 1)) and
-    the arm's M1 = M(q, 1)."""
+    the arm's M1 = M(q, 1).  Where `like` was traced from tables of the same
+    frames, its function with the numbers of `tables`, without tracing."""
+    frames = frames_digest(tables)
+    if like is not None and like.frames == frames:
+        return dataclasses.replace(like, constants=_renumbered(like, tables))
     trace = _Trace()
     n = tables.n
     q, v, a = ([trace.leaf(f"{x}[{k}]") for k in range(n)] for x in "qva")
@@ -302,7 +349,8 @@ def trace_model(tables: dynamics.ArmTables) -> Traced:
             f"    ds_sincos({n} * DS_LANES, (const double *)q, (double *)sin_q, (double *)cos_q);\n"
             + "\n".join(body) + "\n}\n")
     name = f"arm_terms_{hashlib.sha256(text.encode()).hexdigest()[:16]}"
-    return Traced(name=name, text=f"static void {name}{text}", constants=trace.constant_values())
+    return Traced(name=name, text=f"static void {name}{text}", constants=trace.constant_values(),
+                  frames=frames, numbers=tuple(trace.recipes()), refs=tuple(trace.constants))
 
 
 def arm_unit(models: list[tuple[str, Traced]], *, n: int) -> str:

@@ -94,17 +94,20 @@ def core_source(n: int) -> str:
 # Each model's traced terms by its name (`codegen.function_name`: the hash
 # of the model's tables and of the code that traces them), kept for the
 # process: a sweep worker's points, or an FMU export after a run, trace each
-# model once (a 7-joint arm takes 0.03-0.1 s).
+# model once (a 7-joint arm takes 0.03-0.1 s), and each set of frames once.
 _TRACED: dict[str, codegen.Traced] = {}
 
 
 def _arm_function(plant, model_file: Path) -> tuple[str, codegen.Traced]:
     """(C name, traced terms) of one model (`codegen.trace_model`), traced
-    once per process."""
+    once per process; a model of the frames of one traced before (the same
+    arm, another payload) takes its function with its own numbers."""
     tables = dynamics.arm_tables(plant, where=model_file.name, engine=EngineName.NATIVE)
     name = codegen.function_name(tables)
     if name not in _TRACED:
-        _TRACED[name] = codegen.trace_model(tables)
+        frames = codegen.frames_digest(tables)
+        like = next((traced for traced in _TRACED.values() if traced.frames == frames), None)
+        _TRACED[name] = codegen.trace_model(tables, like=like)
     return name, _TRACED[name]
 
 
