@@ -8,7 +8,7 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from drakesync.analysis import sampled, spectral
+from drakesync.analysis import plots, sampled, spectral
 from drakesync.analysis.linear_model import closed_loop
 from drakesync.network import Network
 from drakesync.scenario import load_scenario
@@ -106,3 +106,16 @@ def test_torus_test_over_its_cost_is_not_run(paper_yaml, monkeypatch, caplog):
     assert margin.torus_radius is None
     assert (margin.periods, margin.unstable_periods) == PAPER_SAMPLED_LAMBDA2
     assert "torus test is not run" in caplog.text and "4.4e+06 flops, limit 1e+06" in caplog.text
+
+
+def test_stability_chart_over_its_budget_is_not_drawn(paper_yaml, tmp_path, monkeypatch, caplog):
+    """Where the first Λ's margin says the chart's curve would take over
+    CHART_BUDGET_S, the chart is not drawn (one logged line), not computed
+    for minutes."""
+    monkeypatch.setattr(plots, "CHART_BUDGET_S", 0.0)
+    path = tmp_path / "stability_chart.png"
+    with caplog.at_level(logging.INFO, logger="drakesync.analysis.plots"):
+        drawn = plots.stability_chart(load_scenario(paper_yaml), {"models": {"paper": {}, "local": {}}}, path)
+    assert drawn is False and not path.exists()
+    assert "stability chart is not drawn" in caplog.text and "'paper' loop" in caplog.text
+    assert "'local'" not in caplog.text            # the first model over budget ends the chart

@@ -14,6 +14,8 @@
 
 from __future__ import annotations
 
+import logging
+import time
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -26,7 +28,10 @@ from drakesync.network import Network
 from drakesync.plots import save_figure
 from drakesync.scenario import Scenario, with_overrides
 
+logger = logging.getLogger(__name__)
+
 CHART_LAMBDAS = np.linspace(0.25, 4.0, 16)   # Λ grid of the stability chart, 1/s
+CHART_BUDGET_S = 120.0                       # the longest a curve of the chart may take (per model)
 CURVE_POINTS = 40                            # delays per rightmost-root curve
 CURVE_NODES = 16                             # collocation nodes per rightmost root of a curve
 EXACT_MARK = "exact margin (continuous delays)"
@@ -76,16 +81,23 @@ def rightmost_plot(scenario: Scenario, report: dict, path: Path) -> None:
     save_figure(fig, path)
 
 
-def _chart_margins(scenario: Scenario, model: str) -> np.ndarray:
+def _chart_margins(scenario: Scenario, model: str) -> np.ndarray | None:
     """The exact margin τ* (s) of the continuous-delay model at each Λ of
     CHART_LAMBDAS (crossing search and Laplacian modes, the smaller); NaN
-    where the loop is stable for every delay."""
+    where the loop is stable for every delay.  None (logged) where the
+    first Λ's time says the whole curve would take over CHART_BUDGET_S."""
     margins = []
+    start = time.perf_counter()
     for lam in CHART_LAMBDAS:
         net = Network.from_scenario(with_overrides(scenario, {"communication.model": model,
                                                               "gains.lambda": float(lam)}))
         tau = exact_margin(joint_systems(net, model=model), laplacian=net.Kc, collocation=False)["tau"]
         margins.append(np.nan if tau is None else tau)
+        expected = (time.perf_counter() - start) * len(CHART_LAMBDAS)
+        if len(margins) == 1 and expected > CHART_BUDGET_S:
+            logger.info(f"plots: the stability chart is not drawn: its {len(CHART_LAMBDAS)} exact margins of"
+                        f" the '{model}' loop would take about {expected:.0f} s (limit {CHART_BUDGET_S:g} s)")
+            return None
     return np.array(margins)
 
 
@@ -98,9 +110,15 @@ def _hatch_every_delay(ax, stable_all: np.ndarray, *, color, hatch: str, label: 
         label = None
 
 
-def stability_chart(scenario: Scenario, report: dict, path: Path) -> None:
+def stability_chart(scenario: Scenario, report: dict, path: Path) -> bool:
+    """Draws the chart; False (nothing written) where a curve is over its
+    time budget (`_chart_margins`)."""
+    curves = {}
+    for model in report["models"]:
+        curves[model] = _chart_margins(scenario, model)
+        if curves[model] is None:
+            return False
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    curves = {model: _chart_margins(scenario, model) for model in report["models"]}
     top = max((np.nanmax(c) for c in curves.values() if np.isfinite(c).any()), default=0.0)
     top = 1.3 * top if top > 0 else 5.0
     for (model, margins), hatch in zip(curves.items(), ("//", "\\\\")):
@@ -124,11 +142,13 @@ def stability_chart(scenario: Scenario, report: dict, path: Path) -> None:
     ax.legend(fontsize=8)
     fig.tight_layout()
     save_figure(fig, path)
+    return True
 
 
 def write_plots(scenario: Scenario, report: dict, out_dir: Path) -> list[str]:
-    """Writes both pictures into out_dir; returns their file names."""
+    """Writes both pictures into out_dir (the chart not where it is over
+    its time budget); returns the names of those written."""
     out_dir = Path(out_dir)
     rightmost_plot(scenario, report, out_dir / "rightmost.png")
-    stability_chart(scenario, report, out_dir / "stability_chart.png")
-    return ["rightmost.png", "stability_chart.png"]
+    chart = stability_chart(scenario, report, out_dir / "stability_chart.png")
+    return ["rightmost.png", *(["stability_chart.png"] if chart else [])]

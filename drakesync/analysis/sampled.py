@@ -157,8 +157,8 @@ def _evaluate(poly: Poly, theta: np.ndarray, shape: tuple[int, ...]) -> np.ndarr
     if not poly:
         return np.zeros((len(theta), *shape), dtype=complex)
     powers = np.array(sorted(poly))
-    coefs = np.array([np.broadcast_to(poly[d], shape) for d in powers])
-    return np.einsum("mp,p...->m...", np.exp(-1j * np.outer(theta, powers)), coefs)
+    coefs = np.array([np.broadcast_to(poly[d], shape) for d in powers], dtype=complex)
+    return (np.exp(-1j * np.outer(theta, powers)) @ coefs.reshape(len(powers), -1)).reshape(-1, *shape)
 
 
 @dataclasses.dataclass
