@@ -41,11 +41,11 @@ import drakesync
 from drakesync.errors import ExportError, UsageError
 from drakesync.fmu import description
 from drakesync.fmu.binary import PLATFORMS, build_binary
+from drakesync.fmu.native import write_zip
 from drakesync.fmu.variables import (
     SPEC_FILE,
     STOP_TIME_CHANNEL,
     TIME_CHANNEL,
-    FmuSpec,
     model_identifier,
     spec_for,
 )
@@ -70,7 +70,7 @@ def _checked_environment(python_environment: str | Path) -> Path:
     return path
 
 
-def _slave_file(name: str) -> Path:
+def slave_file(name: str) -> Path:
     return Path(str(importlib.resources.files("drakesync.fmu") / "slave" / name))
 
 
@@ -81,7 +81,7 @@ def versions() -> dict[str, str]:
             "drakesync": importlib.metadata.version("drakesync")}
 
 
-def _stage_scenario(scenario: Scenario, folder: Path) -> None:
+def stage_scenario(scenario: Scenario, folder: Path) -> None:
     """Writes scenario.yaml (and the model files it names) into folder."""
     from pydrake.common.yaml import yaml_dump
     data = scenario_to_dict(scenario)
@@ -96,7 +96,7 @@ def _stage_scenario(scenario: Scenario, folder: Path) -> None:
         f"# drakesync scenario '{scenario.name}' as exported into this FMU\n" + yaml_dump(data))
 
 
-def _stage_package(folder: Path) -> None:
+def stage_package(folder: Path) -> None:
     """drakesync's own files (Python, models, the slave sources) into folder/drakesync."""
     source = Path(drakesync.__file__).parent
     shutil.copytree(source, folder / "drakesync",
@@ -124,38 +124,53 @@ def _take_channel(root: ElementTree.Element, name: str) -> int:
     return int(vr)
 
 
-def _finish(fmu: Path, *, fmi: int, spec: FmuSpec, stage: Path) -> None:
-    """The FMU's final contents (module doc): rewritten in place."""
-    builder = SLAVES[fmi][1]
-    with zipfile.ZipFile(fmu) as z:
+def build_pythonfmu(script: Path, *, builder: str, project: list[str], work: Path,
+                    flags: tuple[str, ...] = ()) -> Path:
+    """Runs `builder` (pythonfmu or pythonfmu3) on the slave `script` with
+    the resources `project` (paths) into work/out; returns the FMU it
+    built (ExportError, with its last line, where it fails)."""
+    out = work / "out"
+    out.mkdir()
+    run = subprocess.run([sys.executable, "-m", builder, "build", "-f", str(script), "-d", str(out),
+                          *flags, *project], cwd=work, capture_output=True, text=True)
+    built = sorted(out.glob("*.fmu"))
+    if run.returncode != 0 or len(built) != 1:
+        last = (run.stderr.strip() or run.stdout.strip() or "no output").splitlines()[-1]
+        _log.error("%s build output:\n%s%s", builder, run.stdout, run.stderr)
+        raise ExportError(f"{builder} build failed ({run.returncode}): {last}")
+    return built[0]
+
+
+def finish(built: Path, output: Path, *, fmi: int, work: Path, describe=None,
+           documentation: str | None = None) -> None:
+    """pythonfmu's FMU `built` finished at `output` (module doc): no Windows
+    binaries or C++ sources, the slave's hidden channels out of the model
+    description, `describe(root)` (where given) edits the rest of it,
+    drakesync's binary wrapper in place of pythonfmu's and, where given,
+    the `documentation` page; `work` a scratch folder."""
+    with zipfile.ZipFile(built) as z:
         members = {info.filename: z.read(info.filename) for info in z.infolist()
                    if not info.is_dir() and not _dropped(info.filename)}
     root = ElementTree.fromstring(members["modelDescription.xml"])
     stop_vr = _take_channel(root, STOP_TIME_CHANNEL) if fmi == 3 else 0
     time_vr = _take_channel(root, TIME_CHANNEL) if fmi == 2 else 0
-    description.finish_description(root, spec, fmi=fmi,
-                                   tool=f"{builder} {importlib.metadata.version(builder)}")
+    if describe is not None:
+        describe(root)
     ElementTree.indent(root)
     members["modelDescription.xml"] = (
         b'<?xml version="1.0" encoding="UTF-8"?>\n' + ElementTree.tostring(root, encoding="utf-8"))
     platform = f"binaries/{PLATFORMS[fmi]}/"
     (inner_name,) = [name for name in members if name.startswith(platform) and name.endswith(".so")]
-    inner = stage.parent / "inner.so"
+    inner = work / "inner.so"
     inner.write_bytes(members.pop(inner_name))
-    binaries = stage.parent / "binaries"
+    binaries = work / "binaries"
     build_binary(fmi=fmi, inner=inner, folder=binaries, model_identifier=Path(inner_name).stem,
                  time_vr=time_vr, stop_vr=stop_vr)
     for path in binaries.iterdir():
         members[platform + path.name] = path.read_bytes()
-    members["documentation/index.html"] = description.documentation(spec).encode()
-    tmp = fmu.with_name(fmu.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as z:
-        for name, data in members.items():
-            info = zipfile.ZipInfo(name, date_time=(2020, 1, 1, 0, 0, 0))
-            info.external_attr = (0o755 if name.endswith(".so") else 0o644) << 16
-            info.compress_type = zipfile.ZIP_DEFLATED
-            z.writestr(info, data)
-    tmp.replace(fmu)
+    if documentation is not None:
+        members["documentation/index.html"] = documentation.encode()
+    write_zip(output, members)
 
 
 def export_fmu(
@@ -187,7 +202,7 @@ def export_fmu(
     with tempfile.TemporaryDirectory(prefix="drakesync_fmu_") as tmp:
         stage = Path(tmp) / "stage"
         stage.mkdir()
-        _stage_scenario(scenario, stage)
+        stage_scenario(scenario, stage)
         digest = hashlib.sha1((stage / SCENARIO_FILE).read_bytes()).hexdigest()[:8]
         module = f"drakesync_{ident}_fmi{fmi}_{digest}"
         spec = spec_for(scenario, scenario_file=SCENARIO_FILE, model_identifier=ident,
@@ -195,21 +210,14 @@ def export_fmu(
         (stage / SPEC_FILE).write_text(spec.to_json())
         if environment is not None:
             (stage / ENVIRONMENT_FILE).write_text(f"{environment}\n")
-        shutil.copy2(_slave_file(HOST_MODULE), stage / HOST_MODULE)
-        _stage_package(stage)
+        shutil.copy2(slave_file(HOST_MODULE), stage / HOST_MODULE)
+        stage_package(stage)
         project = sorted(str(p) for p in stage.iterdir())
         script = stage / f"{module}.py"   # beside the spec: the builder imports it there
-        shutil.copy2(_slave_file(slave), script)
-        built = Path(tmp) / "out" / f"{ident}.fmu"
-        built.parent.mkdir()
-        command = [sys.executable, "-m", builder, "build", "-f", str(script), "-d", str(built.parent),
-                   "--handle-state", "--serialize-state", *project]
-        run = subprocess.run(command, cwd=tmp, capture_output=True, text=True)
-        if run.returncode != 0 or not built.is_file():
-            last = (run.stderr.strip() or run.stdout.strip() or "no output").splitlines()[-1]
-            _log.error("%s build output:\n%s%s", builder, run.stdout, run.stderr)
-            raise ExportError(f"{builder} build failed ({run.returncode}): {last}")
-        _finish(built, fmi=fmi, spec=spec, stage=stage)
-        output.parent.mkdir(parents=True, exist_ok=True)
-        shutil.move(str(built), output)
+        shutil.copy2(slave_file(slave), script)
+        built = build_pythonfmu(script, builder=builder, project=project, work=Path(tmp),
+                                flags=("--handle-state", "--serialize-state"))
+        tool = f"{builder} {importlib.metadata.version(builder)}"
+        finish(built, output, fmi=fmi, work=Path(tmp), documentation=description.documentation(spec),
+               describe=lambda root: description.finish_description(root, spec, fmi=fmi, tool=tool))
     return output

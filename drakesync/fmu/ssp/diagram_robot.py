@@ -20,29 +20,23 @@ from __future__ import annotations
 import hashlib
 import json
 import shutil
-import subprocess
-import sys
 import tempfile
-import zipfile
 from pathlib import Path
-from xml.etree import ElementTree
 
 import numpy as np
 
 from drakesync.diagram import add_desired, add_robot
-from drakesync.errors import ExportError, ScenarioError
-from drakesync.fmu.binary import PLATFORMS, build_binary
+from drakesync.errors import ScenarioError
 from drakesync.fmu.export import (
     HOST_MODULE,
     SCENARIO_FILE,
-    _dropped,
-    _slave_file,
-    _stage_package,
-    _stage_scenario,
-    _take_channel,
+    build_pythonfmu,
+    finish,
+    slave_file,
+    stage_package,
+    stage_scenario,
     versions,
 )
-from drakesync.fmu.native import write_zip
 from drakesync.fmu.ssp import parts
 from drakesync.fmu.ssp.parts import Type
 from drakesync.fmu.variables import SPEC_FILE, TIME_CHANNEL, model_identifier
@@ -148,7 +142,7 @@ class RobotDiagram:
 
 def runner(resources: str | Path, robot: int, values: list) -> RobotDiagram:
     """The slave's RobotDiagram of the scenario in its resources folder
-    (scenario.yaml and the model files it names, `export._stage_scenario`)
+    (scenario.yaml and the model files it names, `export.stage_scenario`)
     with robot `robot`'s gains and the graph's weights those of the
     parameters in `values` (as the native robot reads kp[j], kd[j],
     lambda[j], its row of network.weights_I_J and every network.beta_I_J);
@@ -252,37 +246,13 @@ class {cls}(Fmi2Slave):
 '''
 
 
-def _finish(built: Path, output: Path, *, work: Path) -> None:
-    """pythonfmu's FMU as the network's Diagram FMU is finished
-    (drakesync.fmu.export): no Windows binaries, the hidden time channel
-    out of the model description, drakesync's C wrapper in place of
-    pythonfmu's binary (`binary.build_binary`), which goes beside it."""
-    with zipfile.ZipFile(built) as z:
-        members = {info.filename: z.read(info.filename) for info in z.infolist()
-                   if not info.is_dir() and not _dropped(info.filename)}
-    root = ElementTree.fromstring(members["modelDescription.xml"])
-    time_vr = _take_channel(root, TIME_CHANNEL)
-    ElementTree.indent(root)
-    members["modelDescription.xml"] = (b'<?xml version="1.0" encoding="UTF-8"?>\n'
-                                       + ElementTree.tostring(root, encoding="utf-8"))
-    platform = f"binaries/{PLATFORMS[2]}/"
-    (inner_name,) = [name for name in members if name.startswith(platform) and name.endswith(".so")]
-    inner = work / "inner.so"
-    inner.write_bytes(members.pop(inner_name))
-    binaries = work / "binaries"
-    build_binary(fmi=2, inner=inner, folder=binaries, model_identifier=Path(inner_name).stem, time_vr=time_vr)
-    for path in binaries.iterdir():
-        members[platform + path.name] = path.read_bytes()
-    write_zip(output, members)
-
-
 def _stage(plan: Plan, robot: int, stage: Path) -> str:
     """The slave's resources in stage (the slave, drakesync_fmu_host, the
     bundled drakesync, drakesync_fmu.json, scenario.yaml and the model
     files it names); returns the slave's class and module name (unique to
     scenario, robot and version)."""
     scenario = plan.scenario
-    _stage_scenario(scenario, stage)
+    stage_scenario(scenario, stage)
     spec = {"versions": versions(), "robot": robot - 1,
             "variables": [(v.name, int(v.kind), int(v.type == Type.INTEGER), float(v.start))
                           for v in parts.robot_part_variables(plan, robot - 1)],
@@ -293,8 +263,8 @@ def _stage(plan: Plan, robot: int, stage: Path) -> str:
     digest = hashlib.sha1((text + (stage / SCENARIO_FILE).read_text()).encode()).hexdigest()[:8]
     ident = f"drakesync_{model_identifier(scenario.name)}_robot{robot}_diagram_{digest}"
     (stage / SPEC_FILE).write_text(text)
-    shutil.copy2(_slave_file(HOST_MODULE), stage / HOST_MODULE)
-    _stage_package(stage)
+    shutil.copy2(slave_file(HOST_MODULE), stage / HOST_MODULE)
+    stage_package(stage)
     (stage / f"{ident}.py").write_text(SLAVE.format(cls=ident))
     return ident
 
@@ -311,11 +281,6 @@ def export_diagram_robot_fmu(plan: Plan, output: Path, *, robot: int) -> Path:
         stage.mkdir()
         ident = _stage(plan, robot, stage)
         project = sorted(str(p) for p in stage.iterdir() if p.name != f"{ident}.py")
-        done = subprocess.run([sys.executable, "-m", "pythonfmu", "build", "-f", str(stage / f"{ident}.py"),
-                               "-d", tmp, *project], capture_output=True, text=True, cwd=tmp)
-        built = Path(tmp) / f"{ident}.fmu"
-        if done.returncode != 0 or not built.is_file():
-            why = (done.stderr or done.stdout).strip().splitlines() or ["no output"]
-            raise ExportError(f"pythonfmu failed to build {output.name}: {why[-1][:200]}")
-        _finish(built, output, work=Path(tmp))
+        built = build_pythonfmu(stage / f"{ident}.py", builder="pythonfmu", project=project, work=Path(tmp))
+        finish(built, output, fmi=2, work=Path(tmp))
     return output
