@@ -22,8 +22,10 @@ def run(ssp: str | Path, *, stop_time: float) -> tuple[np.ndarray, np.ndarray]:
     """(t (K,), q (K, N·n)) at t_k, k = 1 .. K (s, rad)."""
     from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
 
+    log_output_level(CosimLogLevel.WARNING)   # its debug lines go to stdout, between the CSV's
     h = step_of(ssp)
     execution = CosimExecution.from_ssp_file(ssp_path=str(ssp), step_size=round(h * 1e9))
     observer = CosimObserver.create_last_value()
