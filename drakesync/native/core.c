@@ -509,11 +509,16 @@ static void stage_desired(ds_sim *S, const tableau *m, double t, double dt)
             memcpy(S->stage_d[r], S->leader, sizeof S->leader);
         return;
     }
-    if (dt != S->turn_dt) {
+    if (dt != S->turn_dt) {              /* (a step's length moves by an ulp from period to period) */
+        double angle[MAX_STAGES * NJ], sn[MAX_STAGES * NJ], cs[MAX_STAGES * NJ];
+        for (int r = 0; r < MAX_STAGES; r++)             /* c[r] = 0 past the method's stages */
+            for (int j = 0; j < NJ; j++)
+                angle[r * NJ + j] = tb->traj[2 * NJ + j] * m->c[r] * dt;
+        ds_sincos(MAX_STAGES * NJ, angle, sn, cs);
         for (int r = 0; r < m->stages; r++)
             for (int j = 0; j < NJ; j++) {
-                S->turn[r][j][0] = sin(tb->traj[2 * NJ + j] * m->c[r] * dt);
-                S->turn[r][j][1] = cos(tb->traj[2 * NJ + j] * m->c[r] * dt);
+                S->turn[r][j][0] = sn[r * NJ + j];
+                S->turn[r][j][1] = cs[r * NJ + j];
             }
         S->turn_dt = dt;
     }
