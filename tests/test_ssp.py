@@ -733,3 +733,17 @@ def test_external_torque_through_the_ssp(examples, ssps, tmp_path, master):
     native = examples["ssp_common"].native_q(scenario_file, steps=200, tau_ext=torque)
     assert np.abs(q - native).max() <= BOUND
     assert np.abs(q - examples["ssp_common"].native_q(scenario_file, steps=200)).max() > 1e-4
+
+
+@pytest.mark.parametrize("master", ["fmpy", "libcosim"])
+def test_example_script_prints_only_csv(examples, ssps, repo_root, master):
+    """`python fmu/run_ssp_MASTER.py paper.ssp`: stdout is the CSV alone (a
+    header and a row of numbers per step; libcosim logged its debug lines
+    there, between the rows)."""
+    master_or_skip(examples, master)
+    path, _, _ = ssps("paper")
+    done = subprocess.run([sys.executable, str(repo_root / "fmu" / f"run_ssp_{master}.py"), str(path),
+                           "--stop-time", "0.05"], capture_output=True, text=True, check=True)
+    header, *rows = done.stdout.splitlines()
+    assert header.startswith("time,robot1.q[1]")
+    assert len(rows) == 5 and all(len([float(x) for x in row.split(",")]) == 7 for row in rows)
