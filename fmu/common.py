@@ -5,6 +5,8 @@ compared with (`results_table.py`)."""
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import re
 import sys
 from pathlib import Path
@@ -36,6 +38,21 @@ def q_names(fmu: str | Path) -> list[str]:
     names = [v.name for v in read_model_description(str(fmu)).modelVariables
              if re.fullmatch(r"robot\d+\.q\[\d+\]", v.name)]
     return sorted(names, key=lambda n: [int(x) for x in re.findall(r"\d+", n)])
+
+
+@contextlib.contextmanager
+def c_output_to_stderr():
+    """What C code loaded in this process writes to stdout (file
+    descriptor 1) goes to stderr meanwhile, so the CSV on stdout stays
+    the CSV alone (fmucontainer's runtime prints its notes there)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    os.dup2(2, 1)
+    try:
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def print_csv(t: np.ndarray, q: np.ndarray, names: list[str]) -> None:

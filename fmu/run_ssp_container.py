@@ -18,6 +18,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from common import c_output_to_stderr
 from ssp_common import parse_arguments, print_csv, q_names, step_of
 
 
@@ -48,7 +49,9 @@ def run(ssp: str | Path, *, stop_time: float) -> tuple[np.ndarray, np.ndarray]:
     h, names = step_of(ssp), q_names(ssp)
     with tempfile.TemporaryDirectory(prefix="drakesync_container_") as folder:
         fmu = build(ssp, Path(folder))
-        rows = fmpy.simulate_fmu(str(fmu), stop_time=stop_time, step_size=h, output_interval=h, output=names)
+        with c_output_to_stderr():
+            rows = fmpy.simulate_fmu(str(fmu), stop_time=stop_time, step_size=h, output_interval=h,
+                                     output=names)
     later = rows["time"] > h / 2
     return rows["time"][later], np.column_stack([rows[name] for name in names])[later]
 

@@ -735,11 +735,11 @@ def test_external_torque_through_the_ssp(examples, ssps, tmp_path, master):
     assert np.abs(q - examples["ssp_common"].native_q(scenario_file, steps=200)).max() > 1e-4
 
 
-@pytest.mark.parametrize("master", ["fmpy", "libcosim"])
+@pytest.mark.parametrize("master", MASTERS)
 def test_example_script_prints_only_csv(examples, ssps, repo_root, master):
     """`python fmu/run_ssp_MASTER.py paper.ssp`: stdout is the CSV alone (a
     header and a row of numbers per step; libcosim logged its debug lines
-    there, between the rows)."""
+    there, between the rows; fmucontainer's runtime prints its notes there)."""
     master_or_skip(examples, master)
     path, _, _ = ssps("paper")
     done = subprocess.run([sys.executable, str(repo_root / "fmu" / f"run_ssp_{master}.py"), str(path),
