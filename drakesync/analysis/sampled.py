@@ -386,20 +386,24 @@ def _torus_grid(loop: SampledLoop) -> np.ndarray:
     return np.unique(np.concatenate([np.linspace(0.0, 2 * np.pi, 2 * count), near, 2 * np.pi - near]))
 
 
+def _torus_copies(loop: SampledLoop) -> int:
+    """Companions per θ point: one, or one per mode where the loop splits."""
+    return 1 if loop.modes is None else len(next(iter(loop.modes[1].values())))
+
+
 def _loop_torus_radius(loop: SampledLoop) -> float:
     """`torus_radius` of one joint's loop at the ray point TORUS_POINT, θ
     in batches of CHUNK_BYTES (the companion is size² per point)."""
-    copies = 1 if loop.modes is None else len(next(iter(loop.modes[1].values())))   # one per mode
-    per_point = 4 * copies * _torus_size(loop) ** 2       # the companion, its coefficients, eigvals
+    per_point = 4 * _torus_copies(loop) * _torus_size(loop) ** 2   # the companions, coefficients, eigvals
     radius = _in_chunks(lambda theta: _root_radius(_w_coefficients(loop, theta)), _torus_grid(loop),
                         per_point)
     return float(np.max(radius))
 
 
 def torus_cost(loop: SampledLoop) -> float:
-    """θ points × companion size³ of `torus_radius` on `loop` (its flops
+    """θ points × companions × size³ of `torus_radius` on `loop` (its flops
     up to a constant: 1e9 takes about 8 s on one core)."""
-    return len(_torus_grid(loop)) * float(_torus_size(loop)) ** 3
+    return len(_torus_grid(loop)) * _torus_copies(loop) * float(_torus_size(loop)) ** 3
 
 
 def torus_radius(network: Network, *, model: str | None = None) -> float | None:
