@@ -65,12 +65,19 @@ def test_circle_eigen_memory_is_its_batch_not_its_points(paper_yaml, monkeypatch
     assert reach.min() > 0                        # finite, non-zero reaches throughout
 
 
-def test_mid_size_crossing_margin_is_the_collocation_margin(paper_yaml):
-    """The crossing search on the 24-state ring (every Newton seed refined
-    at once) and collocation, an independent method, give the same first
-    crossing (0.598427 s, ω 4.6918 rad/s)."""
+def test_mid_size_crossing_margin_is_the_collocation_margin(paper_yaml, monkeypatch):
+    """The crossing search on the 24-state ring, its θ points and Newton
+    seeds in batches of 1 MB (the seeds refined together, batch by batch),
+    and collocation, an independent method, give the same first crossing
+    (0.598427 s, ω 4.6918 rad/s)."""
     system = closed_loop(ring8(paper_yaml), joint=0)
+    monkeypatch.setattr(spectral, "CHUNK_BYTES", 1 << 20)
+    batches = []
+    refine = spectral._refine_crossings
+    monkeypatch.setattr(spectral, "_refine_crossings",
+                        lambda s, omega, u: batches.append(len(omega)) or refine(s, omega, u))
     by_crossing = spectral.margin_by_crossings(system)
+    assert len(batches) >= 2 and max(batches) == spectral.theta_chunk(8 * 24 * 24)
     by_colloc = spectral.margin_by_collocation(system, tau_max=1.25 * by_crossing.tau, steps=10)
     assert by_crossing.tau == pytest.approx(0.598427, abs=1e-6)
     assert by_colloc.tau == pytest.approx(by_crossing.tau, abs=1e-9)

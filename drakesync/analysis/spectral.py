@@ -48,7 +48,7 @@ INITIAL_INTERVALS = 64     # first partition of θ ∈ [0, π] in the crossing s
 LEAF_RAD = 1e-3            # θ-width (rad) at which an uncertified interval is a leaf
 MAX_OPEN = 200_000         # uncertified intervals at one level before the search gives up
 AXIS_TOL = 1e-9            # |Re s| of a refined crossing
-CHUNK_BYTES = 64 << 20     # memory of one batch of θ points in the crossing search
+CHUNK_BYTES = 64 << 20     # memory of one batch of θ points (or Newton seeds) in the crossing search
 
 
 _STACKED: dict[int, tuple[DelaySystem, np.ndarray]] = {}   # the last system's `_stacked`, by id
@@ -204,8 +204,8 @@ def _delay_rows(system: DelaySystem) -> tuple[np.ndarray, np.ndarray, list[slice
 
 
 def theta_chunk(values: int) -> int:
-    """θ points per batch when each point needs `values` complex numbers:
-    a batch stays within CHUNK_BYTES."""
+    """θ points (or Newton seeds) per batch when each needs `values`
+    complex numbers: a batch stays within CHUNK_BYTES."""
     return max(1, CHUNK_BYTES // (16 * values))
 
 
@@ -452,7 +452,10 @@ def crossings(system: DelaySystem) -> list[Crossing]:
     if not starts:
         return []
     omega0, u0 = np.array(starts).T
-    for w0, w, u in zip(omega0, *_refine_crossings(system, omega0, u0)[:2]):
+    step = theta_chunk(8 * system.dim ** 2)          # seeds per batch: Δ, its derivatives, Δ⁻¹, products
+    refined = [_refine_crossings(system, omega0[a: a + step], u0[a: a + step])[:2]
+               for a in range(0, len(omega0), step)]
+    for w0, w, u in zip(omega0, *(np.concatenate(r) for r in zip(*refined))):
         found = _crossing_at(system, w0, w, u, scale)
         if found and all(abs(c.tau - found.tau) > 1e-9 or abs(c.omega - found.omega) > 1e-7
                          for c in result):
