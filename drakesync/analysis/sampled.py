@@ -41,7 +41,11 @@ that the loop is stable at every n' ≤ n (a scan, so no stability switch is
 missed), reported in periods of the longest link and in seconds, with the
 verdict at the scenario's own delays.  First `torus_radius` tests for
 stability at every delay of the ray at once (no zero of the return
-difference on the torus |z| = |w| = 1, w = z^−n).
+difference on the torus |z| = |w| = 1, w = z^−n); its companions have
+(longest delay / ray unit) × N rows, so past TORUS_MAX_COST (720 rows for
+twelve robots with delay multiples up to 60: an hour) it is not run, the
+line logged saying so, and the scan alone decides.  Every evaluation on
+the circle goes in batches of CHUNK_BYTES.
 """
 
 from __future__ import annotations

@@ -19,7 +19,10 @@ which a root reaches the imaginary axis):
    θ ∈ [0, π] is bisected until each interval is either certified free of
    such points by a Gershgorin bound in M's eigenvector basis
    (`_circle_eigen`) or shorter than LEAF_RAD; each leaf's eigenvalue
-   nearest the axis is refined by Newton on Δ(iω; u) = 0 in (ω, u).  When
+   nearest the axis is refined by Newton on Δ(iω; u) = 0 in (ω, u), every
+   seed at once.  θ and the seeds go in batches of CHUNK_BYTES, so memory
+   does not grow with the leaves (4000 of them on a 36-state loop with
+   delay multiples up to 60, whose bound certifies nothing: 15 s).  When
    none exists and the delay-free system is stable, the system is stable
    for every delay: a certificate, not a scan of delays.  (The algebraic
    form of the same test, the Kronecker sum M(z) ⊕ M(1/z) as a matrix
@@ -47,7 +50,6 @@ from drakesync.analysis.linear_model import DelaySystem
 INITIAL_INTERVALS = 64     # first partition of θ ∈ [0, π] in the crossing search
 LEAF_RAD = 1e-3            # θ-width (rad) at which an uncertified interval is a leaf
 MAX_OPEN = 200_000         # uncertified intervals at one level before the search gives up
-AXIS_TOL = 1e-9            # |Re s| of a refined crossing
 CHUNK_BYTES = 64 << 20     # memory of one batch of θ points (or Newton seeds) in the crossing search
 
 
