@@ -1,13 +1,15 @@
 /* drakesync native engine: the closed loop of a robot network (docs/specification.md).
 
    This text follows a header that defines NJ (joints per arm), lanes.c
-   (DS_LANES, ds_sincos) and declares arm_terms(n, model, q, v, a, s, tau, r, M1): of n
-   ≤ DS_LANES robots, lane l of arm model model[l] at mass scale s[l], the
-   controller's tau = M(q, s) a + b(q, v, s) (NJ), and where not NULL
-   r = tau − M(q, 1) a − b(q, v, 1) (NJ) and M1 = M(q, 1) (NJ×NJ,
-   row-major), the lanes interleaved (entry k of lane l at k DS_LANES + l),
-   which the generated part defines
-   (drakesync/native/codegen.py traces them from recursive algorithms):
+   (DS_LANES, ds_sincos) and declares arm_terms(n, model, q, v, a, s, tau,
+   r, M1, K, K_models): of n ≤ DS_LANES robots, lane l of arm model
+   model[l] at mass scale s[l], the controller's tau = M(q, s) a +
+   b(q, v, s) (NJ), and where not NULL r = tau − M(q, 1) a − b(q, v, 1)
+   (NJ) and M1 = M(q, 1) (NJ×NJ, row-major), the lanes interleaved (entry
+   k of lane l at k DS_LANES + l); K, K_models the lanes' numbers it keeps
+   (ds_sim.lane_K; arm_terms with n = 0 returns K's size).  The generated
+   part defines it (drakesync/native/codegen.py traces it from recursive
+   algorithms):
    the engine compiles the two as separate units, an FMU as one.
    Nothing here depends on the network: sizes, gains, links and delays are
    the run-time tables of ds_tables, so one compiled library serves every
