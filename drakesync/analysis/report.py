@@ -44,9 +44,11 @@ Laplacian eigenvalue κ (`linear_model.modal_systems`), where it splits
 
 7. `varying` (scenarios whose links follow a schedule: loss, jitter): the
    interval LMI (varying.py) for message ages in [S h, (S + E + 1) h] per
-   link: the largest extra age E (periods) it certifies, the longest lost
-   run that leaves beside the jitter J, and the scenario's own schedule's
-   worst extra age (`schedule_extra_periods`), covered or not.  It
+   link (`order`: 1, Wirtinger's, where small enough, else 0, Jensen's;
+   `varying.certificate_order`): the largest extra age E (periods) it
+   certifies, the longest lost run that leaves beside the jitter J, and
+   the scenario's own schedule's worst extra age (`held_extra_periods`),
+   covered or not.  It
    certifies the nominal loop exponentially stable for every schedule
    within those ages (`certifies`), not a loss rate and not convergence.
    `mean_square` (jump.py): for Bernoulli or Gilbert–Elliott loss without
