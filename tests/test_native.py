@@ -131,10 +131,18 @@ def test_paper_scenario_agrees_with_the_diagram(name, delay):
 
 
 @pytest.mark.parametrize("case", ["ring5", "mass_scale", "damped_3joint", "mixed_models",
-                                  "random10_link_delays"])
+                                  "ring5_mixed_model_error", "random10_link_delays"])
 def test_other_networks_agree_with_the_diagram(case):
     if case == "ring5":
         scenario = load_scenario(DIAGRAMS / "ring5.yaml", overrides={"simulation.duration": 2.0, **TIGHT})
+    elif case == "ring5_mixed_model_error":
+        # Five arms under model error: the arms' terms four robots a call and
+        # one more, lanes of one structure (the 2-link arm, heavy or not) and
+        # of another (joint frames away from the child's origin).
+        ring = load_scenario(DIAGRAMS / "ring5.yaml", overrides={"simulation.duration": 2.0, **TIGHT,
+                                                                  "controller_model.mass_scale": 1.2})
+        scenario = _with_models(ring, [None, "planar_2link_heavy.urdf", "offset_joints_2link.sdf", None,
+                                       "planar_2link_heavy.urdf"])
     elif case == "mass_scale":
         scenario = _paper(**TIGHT, **{"controller_model.mass_scale": 1.3})
     elif case == "damped_3joint":
