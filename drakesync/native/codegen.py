@@ -345,7 +345,7 @@ def trace_model(tables: dynamics.ArmTables, *, like: Traced | None = None) -> Tr
     text = ("(const ds_vdu *K, const ds_vdu *q, const ds_vdu *v, const ds_vdu *a,\n"
             "    const ds_vdu *scale, ds_vdu *tau, ds_vdu *r, ds_vdu *M1)\n"
             "{\n    const ds_vd s = *scale;\n    (void)K; (void)v; (void)a; (void)s;\n"
-            f"    ds_vd cos_q[{n}], sin_q[{n}];\n"
+            f"    ds_vdu cos_q[{n}], sin_q[{n}];\n"
             f"    ds_sincos({n} * DS_LANES, (const double *)q, (double *)sin_q, (double *)cos_q);\n"
             + "\n".join(body) + "\n}\n")
     name = f"arm_terms_{hashlib.sha256(text.encode()).hexdigest()[:16]}"

@@ -16,8 +16,9 @@
 #if defined(__GNUC__)
 #define DS_LANES 4
 typedef double ds_vd __attribute__((vector_size(DS_LANES * sizeof(double))));
-/* the same, at any double's address (arrays of the caller) */
-typedef double ds_vdu __attribute__((vector_size(DS_LANES * sizeof(double)), aligned(sizeof(double))));
+/* the same at any double's address, and of any double (arrays of doubles read as lanes) */
+typedef double ds_vdu __attribute__((vector_size(DS_LANES * sizeof(double)), aligned(sizeof(double)),
+                                     may_alias));
 #define DS_LANE(x, l) ((x)[l])
 #else
 #define DS_LANES 1
