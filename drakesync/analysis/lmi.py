@@ -343,6 +343,7 @@ class _Xi:
 
 
 def _xi(system: VaryingDelaySystem, factors: dict, order: int) -> _Xi:
+    """ξ's layout for `system` at this order (`_factors`' ranks for z_k, ν)."""
     d, c = system.dim, len(system.cols)
     points = sorted({0.0, *system.lower, *system.upper})
     m = len(points) - 1
@@ -392,7 +393,7 @@ def _schur(L: np.ndarray, R: np.ndarray) -> np.ndarray:
 def _varying_terms(system: VaryingDelaySystem, xi: _Xi, factors: dict, V: np.ndarray, *,
                    first: int) -> tuple[list, list, list]:
     """W_k (reciprocally convex, Jensen or, with ν, Wirtinger) and T_k (the
-    S-procedure on C_kΩ_k between ν1_k and ν2_k) per varying delay k:
+    S-procedure: the interval's average Ω̄_k between ν1_k and ν2_k) per varying delay k:
     values, sizes and ties; `first`: the index of the first unknown."""
     at = {p: j for j, p in enumerate(xi.points)}
     values, sizes, tied = [], [], []
