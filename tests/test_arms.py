@@ -242,6 +242,20 @@ def test_analyze_command_on_arms7(diagrams_dir, tmp_path, capsys):
     assert row.count("True (0.3 s)") == 2, row
 
 
+def test_analyze_command_on_arms6(diagrams_dir, tmp_path, capsys):
+    """analyze on the 6-joint network (11 path delays): the Jensen LMI of
+    1035 unknowns is not solved (a bisection of minute-long solves took
+    about 25 minutes), the rest is reported in seconds: the continuous and
+    the sampled loop stable for every delay."""
+    assert main(["analyze", str(diagrams_dir / "arms6.yaml"), "--no-simulate", "--out", str(tmp_path)]) == 0
+    rows = dict(line.split("  ", 1) for line in capsys.readouterr().out.splitlines()
+                if line.startswith(("Jensen LMI", "exact margin, continuous", "sampled loop", "stable at")))
+    assert rows["Jensen LMI (sound) [s]"].split() == ["not", "solved", "(too", "large)"] * 2
+    assert rows["exact margin, continuous delays [s]"].count("stable for every delay") == 2
+    assert rows["sampled loop (what runs): stable up to"].count("every delay (torus test") == 2
+    assert rows["stable at the scenario's delay (sampled)"].count("True (0.3 s)") == 2
+
+
 # --- both FMUs ----------------------------------------------------------------------
 
 

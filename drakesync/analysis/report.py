@@ -92,7 +92,10 @@ SIM_WIDTH_S = 0.02           # the simulated bracket's target width
 LMI_CAP_S = 20.0             # the largest delay an LMI bisection tries
 CERTIFIES = ("uniform exponential stability of the nominal loop for every schedule whose message ages"
              " stay within certified_ages_s, however they switch; not a loss rate, not convergence")
-JENSEN_MAX_UNKNOWNS = 1500   # scalar unknowns of the Jensen LMI beyond which it is not solved
+# Scalar unknowns of the Jensen LMI beyond which it is not solved: one Clarabel solve took
+# 58 s at 1035 unknowns (arms6, 108 rows) and 204 s at 1794 (arms7, 144 rows) on 2 cores,
+# and a bisection is 10-25 solves; the paper scenario's has 225 (27 rows, a fraction of a second).
+JENSEN_MAX_UNKNOWNS = 600
 
 
 def not_applicable(what: str) -> dict:
