@@ -129,6 +129,27 @@ def test_analyze_table_says_total_loss_is_not_covered(monkeypatch, paper_yaml):
     assert "191 (not covered)" in format_table(report)
 
 
+def test_an_interval_lmi_too_large_to_solve_is_not_none_certified(monkeypatch, paper_yaml, caplog, tmp_path):
+    """Past MAX_UNKNOWNS the LMI is not solved: the table said "none
+    certified" and "not covered" (a bisection of skipped solves read as
+    failures), and a sweep picture cached None as "not even E = 0".  The
+    report also reads the plan's schedule: none is drawn again."""
+    monkeypatch.setattr(varying, "MAX_UNKNOWNS", 10)
+    drawn = []
+    monkeypatch.setattr(varying, "make_schedule", lambda *a: drawn.append(a) or make_schedule(*a))
+    s = load_scenario(paper_yaml, overrides=TWO_ROBOTS | {
+        "communication.delay": 0.1, "communication.loss": 0.3, "simulation.duration": 2.0})
+    report = analyze(s, models=("paper",), simulate_margin=False)
+    v = report["models"]["paper"]["varying"]
+    assert v["skipped"].startswith("not solved:") and v["extra_periods"] is None and not drawn
+    table = format_table(report)
+    assert "not solved (too large)" in table and "(the LMI was not solved)" in table
+    assert "none certified" not in table and "not covered" not in table
+    with caplog.at_level("WARNING"):
+        assert ExtraAgeCache(tmp_path / "certificates.json").largest("d", s) is None
+    assert "interval LMI is not solved" in caplog.text
+
+
 def test_monte_carlo_share_at_total_loss_is_zero(tmp_path, paper_yaml):
     """A sweep with loss 1.0 drew its cells "≥1.00 certified": every seed
     holds the initial message for the whole run, so none is covered."""

@@ -195,5 +195,9 @@ class ExtraAgeCache(_JsonCache):
         """E of `age_scenario(scenario)`, whose digest is `digest`."""
         def compute(base: Scenario) -> int | None:
             logger.info("certifying the varying message ages (interval LMI, bisection)")
-            return varying.largest_extra_periods(base)
+            try:
+                return varying.largest_extra_periods(base)
+            except varying.LmiNotSolved as why:
+                logger.warning(f"no certified extra age drawn: the interval LMI is {why}")
+                return None
         return self._values({None: (digest, age_scenario(scenario))}, compute)[None]

@@ -327,8 +327,8 @@ def varying_report(plan: Plan, *, model: str) -> dict:
     """Item 7: the interval LMI's largest certified extra age (periods)
     beside the scenario's jitter and its schedule's worst extra age."""
     scenario = plan.scenario
-    cert = varying.loss_certificate(scenario, seeds=[scenario.communication.seed], model=model)
-    late = varying.held_extra_periods(plan.schedule)
+    seed, late = scenario.communication.seed, varying.held_extra_periods(plan.schedule)
+    cert = varying.loss_certificate(scenario, seeds=[seed], model=model, late={seed: late})
     h = plan.grid.period
     delays = [link.delay for link in plan.network.links]
     ages = (None if cert.extra_periods is None
@@ -454,7 +454,7 @@ def table_rows(report: dict) -> list[tuple[str, list[str]]]:
         row("interval LMI: any switching of ages ≤ S+E [E]", lambda r: _varying_cell(r["varying"]))
         row("schedule's worst extra age [periods]", lambda r: (
             f"{r['varying']['schedule_extra_periods']}"
-            f" ({'covered' if r['varying']['schedule_covered'] else 'not covered'})"))
+            f" ({_covered_text(r['varying'])})"))
         row("mean-square stable (at the loss rate)",
             lambda r: _mean_square_cell(r["varying"]["mean_square"]))
     if all("simulated" in models[m] for m in models):
@@ -495,7 +495,15 @@ def _mean_square_cell(m: dict) -> str:
     return f"{m['stable']} (ρ = {m['radius']:.6f}, E|x|² rate {m['rate_per_s']:+.3g}/s)"
 
 
+def _covered_text(v: dict) -> str:
+    if v["skipped"]:
+        return "the LMI was not solved"
+    return "covered" if v["schedule_covered"] else "not covered"
+
+
 def _varying_cell(v: dict) -> str:
+    if v["skipped"]:
+        return "not solved (too large)"
     if v["extra_periods"] is None:
         return "none certified"
     burst = "" if v["burst"] is None else f", lost run ≤ {v['burst']} beside jitter {v['jitter']}"

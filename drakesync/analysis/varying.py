@@ -58,6 +58,11 @@ TIGHT_MAX_UNKNOWNS = 400  # unknowns of the order-1 LMI up to which it is the de
 MAX_BURST_PERIODS = 64    # the longest lost run `loss_certificate` tries
 
 
+class LmiNotSolved(Exception):
+    """The interval LMI was not solved: past MAX_UNKNOWNS (the message says
+    its size).  Not "none certified": nothing was tried."""
+
+
 def max_jitter_periods(scenario: Scenario) -> int:
     """J: the largest extra delay (periods) with a non-zero probability."""
     return int(np.flatnonzero(jitter_probabilities(scenario.communication) > 0)[-1])
@@ -129,12 +134,15 @@ def largest_extra_periods(scenario: Scenario, *, model: str | None = None, start
     bisection between the largest E known to hold and the smallest known
     to fail, trying `start` first where it is in (0, limit]; about
     log2(limit + 2) solves.  None where not even E = 0 (the held sample
-    alone) is certified."""
+    alone) is certified; LmiNotSolved where the LMI is too large to solve."""
     if order is None:
         order = certificate_order(Network.from_scenario(scenario), model=model)
 
     def holds(e: int) -> bool:
-        return bool(extra_age_certificate(scenario, extra_periods=e, model=model, order=order)["holds"])
+        result = extra_age_certificate(scenario, extra_periods=e, model=model, order=order)
+        if result["holds"] is None:
+            raise LmiNotSolved(result["skipped"])
+        return result["holds"]
 
     lo, hi = -1, limit + 1                                            # lo holds (−1: none), hi fails
     mid = int(start) if 0 < start <= limit else (lo + hi) // 2
@@ -169,7 +177,8 @@ class LossCertificate:
     extra age `extra_periods` = J + burst; `within`: the share of `seeds`
     whose drawn schedules never exceed it (the nominal loop exponentially
     stable for each of those schedules; module doc); `order`: the LMI's
-    (`certificate_order`)."""
+    (`certificate_order`); `skipped`: why the LMI was not solved (too
+    large: then nothing is certified because nothing was tried)."""
 
     jitter: int
     extra_periods: int | None
@@ -177,26 +186,37 @@ class LossCertificate:
     seeds: list[int]
     within: float | None
     order: int
+    skipped: str | None = None
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
 
 
 def loss_certificate(scenario: Scenario, *, seeds=(), model: str | None = None,
-                     order: int | None = None) -> LossCertificate:
+                     order: int | None = None, late: dict[int, int] | None = None) -> LossCertificate:
     """The equivalent time-varying delay of a lossy, jittery network (module
     doc), certified by the LMI of order `order` (None: `certificate_order`),
     and the share of `seeds` (values of `communication.seed`) whose
-    schedules the certificate covers."""
+    schedules the certificate covers.  late: `held_extra_periods` of the
+    seeds whose schedules are drawn already (seed -> periods; the others
+    are drawn here)."""
     J = max_jitter_periods(scenario)
     if order is None:
         order = certificate_order(Network.from_scenario(scenario), model=model)
-    extra = largest_extra_periods(scenario, model=model, start=J, order=order)
     seeds = [int(s) for s in seeds]
+    try:
+        extra = largest_extra_periods(scenario, model=model, start=J, order=order)
+    except LmiNotSolved as why:
+        logger.info(f"loss certificate: the interval LMI is {why}")
+        return LossCertificate(jitter=J, extra_periods=None, burst=None, seeds=seeds, within=None,
+                               order=order, skipped=str(why))
     within = None
     if seeds:
-        lates = [schedule_extra_periods(with_overrides(scenario, {"communication.seed": s})) for s in seeds]
-        within = float(np.mean([extra is not None and late <= extra for late in lates]))
+        drawn = late or {}
+        lates = [drawn[s] if s in drawn
+                 else schedule_extra_periods(with_overrides(scenario, {"communication.seed": s}))
+                 for s in seeds]
+        within = float(np.mean([extra is not None and x <= extra for x in lates]))
     burst = None if extra is None or extra < J else extra - J
     logger.info(f"loss certificate: extra age {extra} periods (jitter {J}, LMI order {order}),"
                 f" {within} of {len(seeds)} seeds")
