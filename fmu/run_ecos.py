@@ -45,20 +45,20 @@ def ecos_program() -> Path:
     return ecos
 
 
-def run(fmu: str | Path, *, stop_time: float, step: float) -> tuple[np.ndarray, np.ndarray]:
-    """(t (K,), q (K, N·n)) at t = k·step, k = 1..K (s, rad; 6 decimals);
-    RuntimeError with ecos's last line where it fails."""
+def ecos_csv(path: str | Path, *, stop_time: float, step: float) -> list[list[str]]:
+    """`ecos simulate` of an FMU or an SSP at `path` up to stop_time with a
+    step (s): the CSV it writes (6 decimals), as rows of stripped cells,
+    the header first; RuntimeError with ecos's last line where it fails."""
     if round(stop_time / step) < MIN_STEPS:
         raise RuntimeError(f"ecos needs at least {MIN_STEPS} steps (ecospy 0.7.2's progress report divides"
                            " by steps // 10: a floating-point exception)")
     # ecos adds up its steps and stops once the sum passes stopTime: at
     # stopTime itself it would drop the last point where rounding puts the sum
     # a hair past it (30 × 0.01 s = 0.30000000000000004), hence half a step more.
-    names = q_names(fmu)
     env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
     env.setdefault("DRAKESYNC_FMU_PYTHON", sys.prefix)
     with tempfile.TemporaryDirectory(prefix="drakesync_ecos_") as folder:
-        done = subprocess.run([str(ecos_program()), "simulate", "--path", str(Path(fmu).absolute()),
+        done = subprocess.run([str(ecos_program()), "simulate", "--path", str(Path(path).absolute()),
                                "--stopTime", repr(stop_time + step / 2), "--stepSize", repr(step)],
                               capture_output=True, text=True, cwd=folder, env=env)
         tables = list(Path(folder).glob("*.csv"))
@@ -66,7 +66,14 @@ def run(fmu: str | Path, *, stop_time: float, step: float) -> tuple[np.ndarray, 
             last = (done.stderr.strip() or done.stdout.strip() or "no output").splitlines()[-1]
             raise RuntimeError(f"ecos exited {done.returncode}: {last}")
         with tables[0].open() as f:
-            rows = [[cell.strip() for cell in row] for row in csv.reader(f)]
+            return [[cell.strip() for cell in row] for row in csv.reader(f)]
+
+
+def run(fmu: str | Path, *, stop_time: float, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """(t (K,), q (K, N·n)) at t = k·step, k = 1..K (s, rad; 6 decimals);
+    RuntimeError with ecos's last line where it fails."""
+    names = q_names(fmu)
+    rows = ecos_csv(fmu, stop_time=stop_time, step=step)
     header = rows[0]
     columns = [header.index("time")] + [next(k for k, h in enumerate(header) if h.endswith(f"::{name}[REAL]"))
                                         for name in names]

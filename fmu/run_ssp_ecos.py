@@ -15,15 +15,11 @@ this Python's environment by default); it writes 6 decimals.
 
 from __future__ import annotations
 
-import csv
-import os
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
-from run_ecos import ecos_program
+from run_ecos import ecos_csv
 from ssp_common import parse_arguments, print_csv, q_names, step_of
 
 
@@ -48,22 +44,11 @@ def run(ssp: str | Path, *, stop_time: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def run_command_line(ssp: str | Path, *, stop_time: float) -> tuple[np.ndarray, np.ndarray]:
-    """The same from `ecos simulate` (6 decimals; at least 10 steps, see
-    run_ecos.py); RuntimeError with ecos's last line where it fails."""
+    """The same from `ecos simulate` (`run_ecos.ecos_csv`: 6 decimals, at
+    least MIN_STEPS steps); RuntimeError with ecos's last line where it fails."""
     h = step_of(ssp)
     names = [name.replace(".", "::", 1) + "[REAL]" for name in q_names(ssp)]
-    env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
-    env.setdefault("DRAKESYNC_FMU_PYTHON", sys.prefix)
-    with tempfile.TemporaryDirectory(prefix="drakesync_ecos_ssp_") as folder:
-        done = subprocess.run([str(ecos_program()), "simulate", "--path", str(Path(ssp).absolute()),
-                               "--stopTime", repr(stop_time + h / 2), "--stepSize", repr(h)],
-                              capture_output=True, text=True, cwd=folder, env=env)
-        tables = list(Path(folder).glob("*.csv"))
-        if done.returncode != 0 or len(tables) != 1:
-            last = (done.stderr.strip() or done.stdout.strip() or "no output").splitlines()[-1]
-            raise RuntimeError(f"ecos exited {done.returncode}: {last}")
-        with tables[0].open() as f:
-            rows = [[cell.strip() for cell in row] for row in csv.reader(f)]
+    rows = ecos_csv(ssp, stop_time=stop_time, step=h)
     columns = [rows[0].index(name) for name in ["time", *names]]
     data = np.array([[float(row[k]) for k in columns] for row in rows[1:]])
     later = data[:, 0] > h / 2            # each row: the values at its time
