@@ -14,7 +14,7 @@ from common import print_csv
 
 SSD = "{http://ssp-standard.org/SSP1/SystemStructureDescription}"
 
-__all__ = ["parse_arguments", "q_names", "native_q", "print_csv", "step_of"]
+__all__ = ["parse_arguments", "q_names", "native_q", "print_csv", "replace_robot", "step_of"]
 
 
 def parse_arguments(description: str) -> argparse.Namespace:
@@ -42,6 +42,19 @@ def q_names(ssp: str | Path) -> list[str]:
             names += [f"{robot}.{c.get('name')}" for c in component.iter(f"{SSD}Connector")
                       if c.get("name").startswith("q[")]
     return names
+
+
+def replace_robot(ssp: str | Path, robot_fmu: str | Path, out: Path, *, robot: int = 2) -> Path:
+    """The archive `ssp` with resources/robotK.fmu (K = `robot`) replaced by
+    `robot_fmu` (an FMU with the same variables: another kind, a user's),
+    written at `out`."""
+    member = f"resources/robot{robot}.fmu"
+    with zipfile.ZipFile(ssp) as z, zipfile.ZipFile(out, "w") as w:
+        for name in z.namelist():
+            if name != member:
+                w.writestr(name, z.read(name))
+        w.write(robot_fmu, member)
+    return out
 
 
 def stop_time_of(ssp: str | Path) -> float:

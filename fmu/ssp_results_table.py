@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import tempfile
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +19,7 @@ import run_ssp_container
 import run_ssp_ecos
 import run_ssp_fmpy
 import run_ssp_libcosim
-from ssp_common import native_q, step_of
+from ssp_common import native_q, replace_robot, step_of
 
 ROOT = Path(__file__).resolve().parent.parent
 DIAGRAM_ROBOT = "paper, robot 2 its Drake Diagram FMU"
@@ -50,13 +49,7 @@ def with_diagram_robot(ssp: Path, scenario: Path, folder: Path) -> Path:
 
     robot = export_robot_fmu(scenario, folder / "robot2_diagram.fmu", robot=2, native=False,
                              overrides={"simulation.integrator.accuracy": 1e-8})
-    mixed = folder / "mixed.ssp"
-    with zipfile.ZipFile(ssp) as z, zipfile.ZipFile(mixed, "w") as w:
-        for name in z.namelist():
-            if name != "resources/robot2.fmu":
-                w.writestr(name, z.read(name))
-        w.write(robot, "resources/robot2.fmu")
-    return mixed
+    return replace_robot(ssp, robot, folder / "mixed.ssp")
 
 
 def main() -> None:

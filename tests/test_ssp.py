@@ -382,14 +382,10 @@ def test_results_table_script(repo_root, tmp_path):
 
 # --- a Drake Diagram robot in the SSP: export-fmu --robot K ---------------
 
-def _swapped(archive: Path, robot_fmu: Path, out: Path) -> Path:
-    """archive with resources/robot2.fmu replaced by robot_fmu."""
-    with zipfile.ZipFile(archive) as z, zipfile.ZipFile(out, "w") as w:
-        for name in z.namelist():
-            if name != "resources/robot2.fmu":
-                w.writestr(name, z.read(name))
-        w.write(robot_fmu, "resources/robot2.fmu")
-    return out
+def _swapped(examples, archive: Path, robot_fmu: Path, out: Path) -> Path:
+    """archive with resources/robot2.fmu replaced by robot_fmu (as the
+    results table script does)."""
+    return examples["ssp_common"].replace_robot(archive, robot_fmu, out)
 
 
 @pytest.fixture(scope="module")
@@ -418,7 +414,7 @@ def test_diagram_robot_swapped_in_agrees(examples, ssps, diagram_robot2, tmp_pat
     with zipfile.ZipFile(path) as z:
         (tmp_path / "inside.fmu").write_bytes(z.read("resources/robot2.fmu"))
     assert _variables(diagram_robot2) == _variables(tmp_path / "inside.fmu")
-    t, q = run(_swapped(path, diagram_robot2, tmp_path / "mixed.ssp"), stop_time=stop_time)
+    t, q = run(_swapped(examples, path, diagram_robot2, tmp_path / "mixed.ssp"), stop_time=stop_time)
     native = examples["ssp_common"].native_q(scenario_file, steps=len(t))
     error = np.abs(q - native).max()
     print(f"Diagram robot2 in {master}, {stop_time} s: max |dq| = {error:.2e}")
@@ -439,7 +435,7 @@ def test_diagram_robot_with_its_model_file(examples, diagrams_dir, tmp_path):
                              overrides={"simulation.integrator.accuracy": 1e-8})
     with zipfile.ZipFile(robot) as z:
         assert "resources/models/2_ur5e.urdf" in z.namelist()
-    mixed = _swapped(export_ssp(scenario, tmp_path / "arms6.ssp"), robot, tmp_path / "mixed.ssp")
+    mixed = _swapped(examples, export_ssp(scenario, tmp_path / "arms6.ssp"), robot, tmp_path / "mixed.ssp")
     _, q = run(mixed, stop_time=1.0)
     assert np.abs(q - examples["ssp_common"].native_q(scenario, steps=100)).max() <= 1e-7
 
@@ -450,8 +446,8 @@ def test_diagram_robot_in_the_ecos_command_line(examples, ssps, diagram_robot2, 
     --command-line); the CSV's 6 decimals are the native run's."""
     master_or_skip(examples, "ecos")
     path, scenario_file, _ = ssps("paper")
-    t, q = examples["run_ssp_ecos"].run_command_line(_swapped(path, diagram_robot2, tmp_path / "mixed.ssp"),
-                                                     stop_time=1.0)
+    mixed = _swapped(examples, path, diagram_robot2, tmp_path / "mixed.ssp")
+    t, q = examples["run_ssp_ecos"].run_command_line(mixed, stop_time=1.0)
     np.testing.assert_allclose(t, 0.01 * np.arange(1, 101), rtol=0, atol=1e-9)
     native = examples["ssp_common"].native_q(scenario_file, steps=100)
     assert np.abs(q - native).max() <= 1e-6
@@ -578,7 +574,7 @@ def test_robot_gains_from_its_parameter_set(examples, ssps, diagram_robot2, tmp_
     robot at 1e-7)."""
     path, scenario_file, _ = ssps("paper")
     if kind == "diagram":
-        path = _swapped(path, diagram_robot2, tmp_path / "mixed.ssp")
+        path = _swapped(examples, path, diagram_robot2, tmp_path / "mixed.ssp")
     edited = _with_parameters(path, tmp_path / "edited.ssp", "robot2", GAINS)
     _, q = examples["run_ssp_fmpy"].run(edited, stop_time=2.0)
     native = examples["ssp_common"].native_q
@@ -614,7 +610,7 @@ def test_weights_from_the_parameter_sets_are_a_fresh_export(examples, ssps, requ
     run = master_or_skip(examples, master)
     path, scenario_file, _ = ssps("paper")
     if robot2 == "diagram":
-        path = _swapped(path, request.getfixturevalue("diagram_robot2"), tmp_path / "mixed.ssp")
+        path = _swapped(examples, path, request.getfixturevalue("diagram_robot2"), tmp_path / "mixed.ssp")
     K, values = _weights(edits)
     edited = _with_parameters(path, tmp_path / "weights.ssp", None, values)
     _, q = run(edited, stop_time=2.0)
