@@ -191,8 +191,9 @@ ZERO_AS_ONE = [[0, 0.01, 0.02], [0.01, 0, 0.5], [0.5, 0.5, 0]]
 def zero_and_one(tmp_path_factory, paper_yaml):
     from drakesync.fmu.ssp import export_ssp
 
-    return export_ssp(paper_yaml, tmp_path_factory.mktemp("zero") / "zero.ssp",
-                      overrides={"communication.link_delays": ZERO_AND_ONE})
+    with pytest.warns(UserWarning, match=r"link 1->2 has no delay \(0 periods\).*one period late"):
+        return export_ssp(paper_yaml, tmp_path_factory.mktemp("zero") / "zero.ssp",
+                          overrides={"communication.link_delays": ZERO_AND_ONE})
 
 
 @pytest.mark.filterwarnings("ignore:.*communication.delay.*is not read")

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import struct
+import warnings
 
 import numpy as np
 
@@ -128,12 +129,21 @@ def variable_rows(variables) -> str:
 
 def check_composable(plan: Plan) -> tuple[float, int]:
     """The scenario's one loss probability and jitter J; ScenarioError (one
-    line) for what a composed network cannot carry."""
+    line) for what a composed network cannot carry, a warning for a link of
+    0 periods (a master that exchanges after every step delivers it one
+    period late: fmu/README.md)."""
     if plan.network.direct:
         raise ScenarioError(f"{plan.where}: communication.delay: every link has zero delay, which is"
                             " continuous wiring of the controllers; the parts of an SSP exchange messages"
                             " once per period: give the links at least one period (communication.delay"
                             " or link_delays)")
+    zero = [f"{link.sender + 1}->{link.receiver + 1}" for link in plan.network.links if link.steps == 0]
+    if zero:
+        warnings.warn(f"{plan.where}: communication.link_delays: link {', '.join(zero)} has no delay (0"
+                      " periods); fmpy.ssp, libcosim, ecos and fmucontainer exchange after every step and"
+                      " deliver its messages one period late, so their run is not the monolithic one (a"
+                      " robots-first sequential master's is: fmu/README.md, 'What happens at 0 and 1"
+                      " period'); give it at least one period to compose the same network", stacklevel=2)
     try:
         return one_loss_and_jitter(plan)
     except ScenarioError as why:
