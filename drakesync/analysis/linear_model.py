@@ -34,6 +34,7 @@ into the reported delay τ (the largest link delay).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections import defaultdict
 
@@ -63,6 +64,12 @@ class DelaySystem:
     def delays(self, tau: float) -> np.ndarray:
         """The delays in seconds at reported delay τ (s)."""
         return np.asarray(self.mults, dtype=float) * (tau / self.tau_of_unit)
+
+    @functools.cached_property
+    def stacked_mats(self) -> np.ndarray:
+        """The delayed matrices as one (p, d·d) complex array, so that
+        Σ_k w_k mats[k] is one product (`spectral`); computed once."""
+        return np.asarray(self.mats, dtype=complex).reshape(len(self.mats), -1)
 
     def total(self) -> np.ndarray:
         """A0 + Σ A_m: the delay-free (τ = 0) system matrix."""

@@ -53,25 +53,11 @@ MAX_OPEN = 200_000         # uncertified intervals at one level before the searc
 CHUNK_BYTES = 64 << 20     # memory of one batch of θ points (or Newton seeds) in the crossing search
 
 
-_STACKED: dict[int, tuple[DelaySystem, np.ndarray]] = {}   # the last system's `_stacked`, by id
-
-
-def _stacked(system: DelaySystem) -> np.ndarray:
-    """The delayed matrices as one (p, d·d) complex array (kept for the
-    last system asked: Newton asks for it at every step)."""
-    hit = _STACKED.get(id(system))
-    if hit is None or hit[0] is not system:
-        _STACKED.clear()
-        stack = np.asarray(system.mats, dtype=complex).reshape(len(system.mats), -1)
-        hit = _STACKED[id(system)] = (system, stack)
-    return hit[1]
-
-
 def _delay_sum(system: DelaySystem, weights: np.ndarray) -> np.ndarray:
     """Σ_k weights[k] mats[k] (weights (p,), complex): (d, d), one product."""
     if not system.mats:
         return np.zeros((system.dim, system.dim), dtype=complex)
-    return (weights @ _stacked(system)).reshape(system.dim, system.dim)
+    return (weights @ system.stacked_mats).reshape(system.dim, system.dim)
 
 
 def characteristic_matrix(system: DelaySystem, s: complex, tau: float) -> np.ndarray:
@@ -323,7 +309,7 @@ def _characteristic_batch(system: DelaySystem, omega: np.ndarray, u: np.ndarray,
     s = 1j * omega[:, None]
     h = mults * u[:, None]                                               # (n, p) delays in units of u
     E = np.exp(-s * h)
-    stack = lambda w: (w @ _stacked(system)).reshape(-1, d, d)  # noqa: E731
+    stack = lambda w: (w @ system.stacked_mats).reshape(-1, d, d)  # noqa: E731
     D = -stack(E)
     D -= system.A0
     D[:, np.arange(d), np.arange(d)] += s
