@@ -94,7 +94,7 @@ def test_return_difference_in_batches(paper_yaml, monkeypatch):
     assert loop.modes is None                     # per-link delays: the whole 8×8 determinant
     theta = np.linspace(0.0, np.pi, 50_000)
     whole = loop.return_difference(theta)
-    monkeypatch.setattr(sampled, "CHUNK_BYTES", 1 << 20)
+    monkeypatch.setattr(spectral, "CHUNK_BYTES", 1 << 20)
     batched, peak = _peak_bytes(loop.return_difference, theta)
     np.testing.assert_allclose(batched, whole, rtol=1e-12, atol=0)
     assert peak < whole.nbytes * 2 + (8 << 20) < 50_000 * 64 * 16

@@ -45,7 +45,7 @@ difference on the torus |z| = |w| = 1, w = z^−n); its companions have
 (longest delay / ray unit) × N rows, so past TORUS_MAX_COST (720 rows for
 twelve robots with delay multiples up to 60: an hour) it is not run, the
 line logged saying so, and the scan alone decides.  Every evaluation on
-the circle goes in batches of CHUNK_BYTES.
+the circle goes in batches of `spectral.CHUNK_BYTES`.
 """
 
 from __future__ import annotations
@@ -58,6 +58,7 @@ from collections import defaultdict
 import numpy as np
 import scipy.linalg
 
+from drakesync.analysis.spectral import theta_chunk
 from drakesync.network import Network, laplacian
 from drakesync.scenario import DelayModel
 
@@ -73,7 +74,6 @@ TORUS_POINT = 1000            # the ray point at which a power z^−d is read as
 TORUS_FLOPS = 1e8             # θ points × companion size³ of the delay-independent test
 TORUS_MARGIN = 1e-3           # its radius must lie this far below 1 (the grid is not a proof)
 TORUS_MAX_COST = 1e10         # θ points × companion size³ beyond which the torus test is not run (~1 min)
-CHUNK_BYTES = 64 << 20        # memory of one batch of θ points (return difference, companion)
 ZERO_TOL = 1e-12              # |det| below this (relative) on the circle: a root on it, undecided
 SCAN_CAP_S = 10.0             # how far (s) the scan goes where no unstable delay is found
 MODAL_TOL = 1e-9              # relative size of a Schur-basis entry below the diagonal that counts as 0
@@ -149,8 +149,8 @@ def input_polys(network: Network, *, steps: dict[tuple[int, int], int], model: s
 
 def _in_chunks(f, theta: np.ndarray, per_point: int) -> np.ndarray:
     """f(θ) (θ (M,) -> (M, ...)) in batches whose `per_point` complex values
-    per point stay within CHUNK_BYTES."""
-    step = max(1, CHUNK_BYTES // (16 * per_point))
+    per point stay within the crossing search's CHUNK_BYTES (`spectral.theta_chunk`)."""
+    step = theta_chunk(per_point)
     if len(theta) <= step:
         return f(theta)
     return np.concatenate([f(theta[a: a + step]) for a in range(0, len(theta), step)])
@@ -213,7 +213,7 @@ class SampledLoop:
 
     def return_difference(self, theta: np.ndarray) -> np.ndarray:
         """det(I − diag(g_e) H_e − diag(g_c) H_c) at z = e^{iθ}: (M,), or
-        (M, N) per mode where the loop splits; θ in batches of CHUNK_BYTES."""
+        (M, N) per mode where the loop splits; θ in batches (`_in_chunks`)."""
         N, powers = self.n_robots, len(self.He) + len(self.Hc)
         per_point = powers + (N if self.modes is not None else 4 * N * N)
         return _in_chunks(self._return_difference, theta, per_point)
@@ -397,7 +397,7 @@ def _torus_copies(loop: SampledLoop) -> int:
 
 def _loop_torus_radius(loop: SampledLoop) -> float:
     """`torus_radius` of one joint's loop at the ray point TORUS_POINT, θ
-    in batches of CHUNK_BYTES (the companion is size² per point)."""
+    in batches (`_in_chunks`; the companion is size² per point)."""
     per_point = 4 * _torus_copies(loop) * _torus_size(loop) ** 2   # the companions, coefficients, eigvals
     radius = _in_chunks(lambda theta: _root_radius(_w_coefficients(loop, theta)), _torus_grid(loop),
                         per_point)
